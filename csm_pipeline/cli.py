@@ -141,6 +141,16 @@ _world_options = _option_group(
 )
 
 
+_payload_options = _option_group(
+    click.option("--payload-knowledge", type=click.Choice(["none", "declared"]), default="declared", show_default=True,
+                 help="What the controllers are told of the part at grasp: its declared inertial parameters (csm "
+                      "adds the table's payload terms, stanford their G and J_ii, computed-torque adds the part to "
+                      "its model) or nothing."),
+    click.option("--payload-error", type=float, default=0.0, show_default=True,
+                 help="Declared part mass and inertia = the true ones x (1 + F), -0.5 < F < 1."),
+)
+
+
 _recording_options = _option_group(
     click.option("--spawn", is_flag=True, help="Also open a Rerun viewer on the recording."),
     click.option("--connect", "connect_url", default=None, metavar="URL",
@@ -189,10 +199,11 @@ def _say(message: str) -> None:
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
 @_split_speed_options
 @_world_options
+@_payload_options
 @_recording_options
 def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_noise, encoder_resolution,
-        no_cache, torque_model, gross_speed, fine_speed, world, model_error, seed, spawn, connect_url,
-        no_record) -> None:
+        no_cache, torque_model, gross_speed, fine_speed, world, model_error, seed, payload_knowledge, payload_error,
+        spawn, connect_url, no_record) -> None:
     """Plan TASK at --speed and execute it in Drake under each controller; write results.json.
 
     Prints, per controller: success, cycle time (motion + settle waits + dwells), fine-move tracking error
@@ -205,7 +216,7 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
         task=task, speed=speed, controllers=controllers, levels=levels, lookup=lookup, bandwidth_rad_s=bandwidth,
         seed=seed, encoder_noise=encoder_noise, encoder_resolution=encoder_resolution, use_cache=not no_cache,
         torque_model=torque_model, world=world, model_error=model_error, gross_speed=gross_speed,
-        fine_speed=fine_speed,
+        fine_speed=fine_speed, payload_knowledge=payload_knowledge, payload_error=payload_error,
     )
     if connect_url is not None:
         check_viewer_url(connect_url)
@@ -233,9 +244,10 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
 @_split_speed_options
 @_world_options
+@_payload_options
 @_recording_options
 def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, torque_model, gross_speed, fine_speed,
-          world, model_error, seed, spawn, connect_url, no_record) -> None:
+          world, model_error, seed, payload_knowledge, payload_error, spawn, connect_url, no_record) -> None:
     """Run TASK at each speed under each controller in parallel; resumable; throughput reports.
 
     Each (speed, controller) result is saved as it finishes; re-running the same command with the same --out
@@ -249,7 +261,8 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
         run=RunRequest.from_options(task=task, controllers=controllers, levels=levels, lookup=lookup,
                                     bandwidth_rad_s=bandwidth, torque_model=torque_model, world=world,
                                     model_error=model_error, seed=seed, gross_speed=gross_speed,
-                                    fine_speed=fine_speed),
+                                    fine_speed=fine_speed, payload_knowledge=payload_knowledge,
+                                    payload_error=payload_error),
         speeds=_speeds(speeds), jobs=jobs,
     )
     if connect_url is not None:

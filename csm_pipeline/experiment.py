@@ -22,6 +22,7 @@ import numpy as np
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.encoder import Encoder
+from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.control_laws import (
     CONTROLLER_NAMES,
     CSM_1978,
@@ -51,6 +52,7 @@ from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.limits import check_speed
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import Robot, load_robot
+from csm_pipeline.robots.inertial_parameters import PARAMETER_NAMES
 from csm_pipeline.table import LOOKUP_MODES, ConfigurationSpaceTable, TableRequest, detect_dependence
 from csm_pipeline.table.accounting import accounting
 from csm_pipeline.tasks import load_task
@@ -59,6 +61,7 @@ from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld, analyse_task_world
 
 PD_MAX = "pd-max"
+PAYLOAD_AWARE = ("csm", "stanford", "computed-torque")  # the laws that use a declared part
 # Default table resolution of a run: the most levels per dimension that keep the table within this many
 # cells (16 for the Stanford arm's 4-D table, 9 for the UR5's 5-D one).
 DEFAULT_CELL_BUDGET = 65536
@@ -88,6 +91,8 @@ class RunRequest:
     encoder_resolution: float = 0.0
     torque_model: str = "exact"  # the planner's torque constraint: Drake's exact dynamics, or the table
     use_cache: bool = True
+    payload_knowledge: str = "declared"  # what the controllers are told of the part at grasp: none | declared
+    payload_error: float = 0.0  # the declared mass and inertia are the part's × (1 + payload_error)
 
     @classmethod
     def from_options(cls, *, controllers: str, levels: int | None, bandwidth_rad_s: float | None, **options) -> RunRequest:
@@ -109,6 +114,10 @@ class RunRequest:
         if self.encoder_noise == 0.0 and self.encoder_resolution == 0.0:
             return None
         return Encoder(np.full(n, self.encoder_resolution), np.full(n, self.encoder_noise), self.seed)
+
+    @property
+    def payload(self) -> PayloadKnowledge:
+        return PayloadKnowledge(self.payload_knowledge, self.payload_error)
 
     @property
     def speeds(self) -> tuple[float, float]:
@@ -135,6 +144,7 @@ class RunRequest:
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError("run", name, value, "must be a finite number > 0")
         WorldConfig(self.world or WORLD_PROFILES[0], self.model_error, self.seed).checked()
+        self.payload.checked()
         if self.torque_model not in TORQUE_MODELS:
             raise ConfigError("run", "torque_model", self.torque_model, f"allowed: {', '.join(TORQUE_MODELS)}")
         for name in ("encoder_noise", "encoder_resolution"):
@@ -164,6 +174,7 @@ def run_experiment(request: RunRequest, *, progress: Progress | None = None) -> 
     say(f"table: {robot.spec.name}, {levels} levels")
     table = load_or_build(robot, TableRequest(levels=levels), use_cache=request.use_cache)
     paper = load_or_build(robot, PAPER_TABLE, use_cache=request.use_cache) if CSM_1978 in request.controllers else None
+    request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused before any run
     gross, fine = request.speeds
     say(f"plan: {task.name} at speed {gross:g} (gross), {fine:g} (fine)")
     plan = plan_task(task, gross, planning_dynamics(request.torque_model, table), fine_speed=fine)
@@ -186,7 +197,8 @@ def run_experiment(request: RunRequest, *, progress: Progress | None = None) -> 
 
 def simulation_config(request: RunRequest, robot: Robot, world: TaskWorld) -> SimulationConfig:
     return SimulationConfig(period_s=request.period_s, encoder=request.encoder(robot.spec.num_joints),
-                            world=world.config, link_inertia_range=(world.link_inertia_min, world.link_inertia_max))
+                            world=world.config, link_inertia_range=(world.link_inertia_min, world.link_inertia_max),
+                            payload=request.payload)
 
 
 def servo_gains(name: str, request: RunRequest, robot: Robot, nominal: np.ndarray, servo: dict) -> ServoGains:
@@ -247,15 +259,30 @@ def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpa
         ],
         "servo": servo,
         "world": world.summary(robot),
-        "controllers_know_payload": False,
+        "payload": payload_summary(request, task, robot),
         "table": _table_summary(table_accounting),
         "table_csm_1978": None if paper is None else _table_summary(accounting(paper)),
         "controllers": metrics,
     }
 
 
+def payload_summary(request: RunRequest, task, robot: Robot) -> dict:
+    """results.json ``payload``: the part, what the controllers were told of it, and which of them use it."""
+    declared = request.payload.declared(robot, task)
+    return {
+        "part": None if task.part is None else task.part.name,
+        "mass_kg": None if task.part is None else task.part.mass_kg,
+        "knowledge": request.payload_knowledge,
+        "error": request.payload_error,
+        "declared_parameters": None if declared is None else dict(zip(PARAMETER_NAMES, declared.tolist())),
+        "frame": "the hand body's origin and axes",
+        "compensated_by": [] if declared is None else [c for c in request.controllers if c in PAYLOAD_AWARE],
+    }
+
+
 def _table_summary(table_accounting: dict) -> dict:
-    keys = ("table_dims", "levels", "cells", "coefficients_per_cell", "words", "bytes", "dtype")
+    keys = ("table_dims", "levels", "cells", "coefficients_per_cell", "words", "bytes", "dtype", "payload",
+            "payload_table_dims", "payload_coefficients_per_cell", "payload_words", "payload_bytes")
     return {key: table_accounting[key] for key in keys if key in table_accounting}
 
 
@@ -300,7 +327,7 @@ def make_law(name: str, robot: Robot, table: ConfigurationSpaceTable, lookup: st
         return StanfordScheme(table, lookup, nominal)
     if name == "csm":
         return ConfigurationSpaceMethod(table, lookup)
-    return ComputedTorque(robot.plant)
+    return ComputedTorque(robot.plant, robot.tool_frame.body().name())
 
 
 def nominal_inertia(robot: Robot) -> np.ndarray:

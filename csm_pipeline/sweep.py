@@ -98,6 +98,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     levels = table_levels(request.run, robot)
     request = replace(request, run=replace(request.run, levels=levels))  # workers use the same table
     load_or_build(robot, TableRequest(levels=levels), use_cache=True)  # once, before the workers
+    request.run.payload.declared(robot, task)  # refused here, not in every worker
     if CSM_1978 in request.run.controllers:
         load_or_build(robot, PAPER_TABLE, use_cache=True)
     jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]

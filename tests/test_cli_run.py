@@ -44,6 +44,12 @@ def test_run_writes_results_json_with_the_documented_schema(finished):
     assert len(servo["pd_max_bandwidth_rad_s"]) == 6 and "3 dB" in servo["pd_max_rule"]
     assert all(m is None or m > 1.0 for m in servo["gain_margin"])  # the default servo is stable on this world
     assert "realistic" in (out / "report.md").read_text()
+    payload = results["payload"]
+    assert payload["part"] == "peg" and payload["knowledge"] == "declared" and payload["error"] == 0.0
+    assert payload["declared_parameters"]["m"] == pytest.approx(payload["mass_kg"])
+    assert payload["compensated_by"] == ["csm", "computed-torque"]
+    assert results["table"]["payload"] is True and results["table"]["payload_words"] > 0
+    assert "declared at grasp" in (out / "report.md").read_text()
 
 
 def test_default_run_directories_never_overwrite(tmp_path):
@@ -77,6 +83,10 @@ def test_existing_results_are_not_overwritten(finished):
         (("--model-error", "-0.1"), "model_error"),
         (("--world", "heavenly"), "heavenly"),
         (("--seed", "-3"), "seed"),
+        (("--payload-knowledge", "psychic"), "psychic"),
+        (("--payload-error", "-0.5"), "payload_error"),
+        (("--payload-error", "1"), "payload_error"),
+        (("--payload-error", "inf"), "payload_error"),
     ],
 )
 def test_bad_options_are_one_line_errors(args, fragment):

@@ -11,7 +11,8 @@ from conftest import assert_usage_error, run_cli
 
 REQUIRED_KEYS = {
     "table_dims", "levels", "cells", "coefficients_per_cell", "paper_formula_coefficients", "words", "bytes",
-    "ops_per_eval", "paper_ops_per_eval", "accuracy",
+    "ops_per_eval", "paper_ops_per_eval", "accuracy", "payload", "payload_table_dims",
+    "payload_coefficients_per_cell", "payload_words", "payload_bytes",
 }
 
 
@@ -31,6 +32,11 @@ def test_build_json_has_the_documented_keys(built):
     assert set(info["accuracy"]) == {"nearest", "multilinear"}
     assert all({"rel_rms", "rel_max"} <= set(v) for v in info["accuracy"].values())
     assert info["paper_ops_per_eval"] == 6**3 + 3 * 6**2
+    # the payload terms: the same four dimensions (θ6 is carried by the parameters), ten parameter sets
+    assert info["payload"] is True and info["payload_table_dims"] == ["joint2", "joint3", "joint4", "joint5"]
+    assert info["payload_coefficients_per_cell"]["after_symmetry"] == 10 * 153
+    assert info["payload_words"] == 81 * info["payload_coefficients_per_cell"]["after_pruning"]
+    assert info["payload_bytes"] == 8 * info["payload_words"]
 
 
 def test_info_on_the_file_agrees_with_build(built):
@@ -46,6 +52,7 @@ def test_info_text_on_a_robot_uses_the_cache(built):
     first = run_cli("table", "info", "ur5", "--levels", "3")
     assert first.returncode == 0, first.stderr
     assert "coefficients per cell" in first.stdout and "multilinear" in first.stdout
+    assert "payload terms (m, hx" in first.stdout and "wrist_3_joint's parent side" in first.stdout
     cached = Path(next(line.split("file: ", 1)[1] for line in first.stdout.splitlines() if line.startswith("file: ")))
     stamp = cached.stat().st_mtime_ns
     second = run_cli("table", "info", "ur5", "--levels", "3")

@@ -81,7 +81,7 @@ def test_computed_torque_output_is_exact_inverse_dynamics_off_the_grid(robot, ga
     rng = np.random.default_rng(7)
     q = rng.uniform(robot.spec.position_lower, robot.spec.position_upper)
     v, a = rng.normal(size=6), rng.normal(size=6)
-    controller = TorqueController(ComputedTorque(robot.plant), gains, np.full(6, 1e6), PERIOD_S)
+    controller = TorqueController(ComputedTorque(robot.plant, robot.tool_frame.body().name()), gains, np.full(6, 1e6), PERIOD_S)
     applied, _ = _tick(controller, np.r_[q, v], np.r_[q, v, a])
     np.testing.assert_allclose(applied, ExactInverseDynamics(robot.plant)(q, v, a), rtol=1e-12, atol=1e-9)
 
@@ -179,10 +179,11 @@ def test_payload_matches_the_planners_held_part_model(robot):
 
 @pytest.fixture(scope="module")
 def run_at_speed_2():
-    """The model terms compared alone: the ideal world (rigid, exact sensing) without model error, the table read
-    nearest (with multilinear lookup csm's torque is within 2 % of exact and its fine-move error, set by the
-    unmodelled part, ties computed torque's to 0.2 %)."""
-    return run_experiment(RunRequest("assembly_task", 2.0, world="ideal", model_error=0.0, lookup="nearest"))
+    """The bare arm's model terms compared alone: the ideal world (rigid, exact sensing) without model error, no
+    part declared, the table read nearest (with multilinear lookup csm's torque is within 2 % of exact and its
+    fine-move error, set by the unmodelled part, ties computed torque's to 0.2 %)."""
+    return run_experiment(RunRequest("assembly_task", 2.0, world="ideal", model_error=0.0, lookup="nearest",
+                                     payload_knowledge="none"))
 
 
 @pytest.fixture(scope="module")
@@ -217,6 +218,50 @@ def test_on_the_realistic_world_every_model_term_still_beats_none(realistic_run_
         assert metrics[name]["fine_max_error_mm"] < metrics["pd"]["fine_max_error_mm"] / 3, name
         assert metrics[name]["success"], (name, metrics[name]["failure"])
     assert not metrics["pd"]["success"]
+
+
+@pytest.fixture(scope="module")
+def undeclared_realistic_run_at_speed_2():
+    return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "computed-torque"),
+                                     payload_knowledge="none"))
+
+
+def _transfer_and_bare_moves(metrics: dict) -> tuple[float, float]:
+    """The largest tracking error of the moves made holding the part, and of the gross moves without it."""
+    held, bare, holding = [], [], False
+    for step in metrics["steps"]:
+        if step["kind"] in ("grasp", "release"):
+            holding = step["kind"] == "grasp"
+        elif step["kind"] in ("gross", "fine"):
+            (held if holding else bare if step["kind"] == "gross" else []).append(step["max_error_mm"])
+    assert max(held) == pytest.approx(metrics["carrying_max_error_mm"])
+    return max(held), max(bare)
+
+
+@pytest.mark.parametrize("name, factor", [("csm", 5.0), ("computed-torque", 15.0)])
+def test_a_declared_part_cuts_the_carrying_error_on_the_ideal_world(name, factor):
+    """Rigid world, exact link model: told the part at grasp, csm (table payload terms, multilinear) and computed
+    torque (the part in its model) track the moves that carry it 5× and 15× better than told nothing (measured:
+    24.2 → 4.6 mm and 20.7 → 1.1 mm at speed 2)."""
+    errors = {}
+    for knowledge in ("none", "declared"):
+        run = run_experiment(RunRequest("assembly_task", 2.0, controllers=(name,), world="ideal", model_error=0.0,
+                                        payload_knowledge=knowledge))
+        errors[knowledge] = run.results["controllers"][name]["carrying_max_error_mm"]
+    assert errors["declared"] * factor < errors["none"], errors
+
+
+def test_a_declared_part_brings_the_carrying_error_down_to_the_worlds_floor(
+        realistic_run_at_speed_2, undeclared_realistic_run_at_speed_2):
+    """Realistic world (friction, flexible drives, delay, 10 % link model error, none of them in the controllers):
+    told nothing, the transfer tracks about twice as badly as the gross moves without the part; told the part, it
+    tracks within 25 % of them — the part's error is gone, what is left is the world's own (measured: computed
+    torque 24.4 → 11.7 mm against 11.9 mm without the part)."""
+    for name in ("csm", "computed-torque"):
+        declared_held, declared_bare = _transfer_and_bare_moves(realistic_run_at_speed_2.results["controllers"][name])
+        none_held, none_bare = _transfer_and_bare_moves(undeclared_realistic_run_at_speed_2.results["controllers"][name])
+        assert none_held > 1.8 * none_bare, (name, none_held, none_bare)
+        assert declared_held < 1.25 * declared_bare, (name, declared_held, declared_bare)
 
 
 def test_metrics_are_finite_and_cycle_times_consistent_with_the_plan(run_at_speed_2):
@@ -277,7 +322,7 @@ def test_a_runaway_stops_the_run_with_a_divergence_failure(robot, gains):
 
     task = load_task("assembly_task")
     plan = plan_task(task, 2.0)
-    log = simulate(plan, robot, task, ComputedTorque(robot.plant), gains, SimulationConfig(divergence_factor=0.2))
+    log = simulate(plan, robot, task, ComputedTorque(robot.plant, robot.tool_frame.body().name()), gains, SimulationConfig(divergence_factor=0.2))
     metrics = run_metrics(log)
     assert not metrics["success"]
     assert metrics["failure"].startswith("diverged at t = ") and "beyond" in metrics["failure"]

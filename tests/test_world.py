@@ -254,7 +254,8 @@ def test_shipped_robots_state_their_drives(name):
 
 
 def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactly():
-    """A stored regression of the first slice's default run (rigid plant, exact sensing, no delay)."""
+    """A stored regression of the first slice's default run (rigid plant, exact sensing, no delay, controllers
+    told nothing of the part)."""
     import json
     from pathlib import Path
 
@@ -262,7 +263,7 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
 
     reference = json.loads((Path(__file__).parent / "data" / "ideal_world_assembly_speed2.json").read_text())
     request = RunRequest("assembly_task", reference["speed"], controllers=tuple(reference["controllers"]),
-                         lookup=reference["lookup"], world="ideal", model_error=0.0)
+                         lookup=reference["lookup"], world="ideal", model_error=0.0, payload_knowledge="none")
     results = run_experiment(request).results
     assert results["world"]["profile"] == "ideal" and results["world"]["link_perturbations"] == []
     assert results["servo"]["pd_max_bandwidth_rad_s"] == [reference["pd_max_bandwidth_rad_s"]] * 6

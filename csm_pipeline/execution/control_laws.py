@@ -15,8 +15,14 @@ Every controller applies τ = τ_model(θ, θ̇_d, θ̈_d) + s(θ) ⊙ τ_servo,
   (:data:`PAPER_TABLE`).
 * ``computed-torque`` — Drake's exact inverse dynamics at (θ, θ̇_d, θ̈_d) every tick; the reference.
 
-``stanford`` and ``csm`` read the same table, so their difference is the model terms alone. Controllers know
-the bare arm: none of them models the part being carried.
+``stanford`` and ``csm`` read the same table, so their difference is the model terms alone.
+
+The part being carried: each law is given the payload the robot program declared (its ten inertial
+parameters in the hand body's frame, :mod:`csm_pipeline.execution.payload_knowledge`; None when none is
+declared). ``csm`` adds the table's payload terms for it, by lookup (no rebuild per part); ``stanford`` adds
+their G and J_ii parts; ``computed-torque`` adds the part to its Drake model; ``pd`` has no model and
+``csm-1978`` the paper's table, which holds no payload terms. No law models friction (the paper's Eq. 1
+neglects it).
 """
 
 from __future__ import annotations
@@ -30,7 +36,8 @@ from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
 
 CONTROLLER_NAMES = ("csm", "csm-1978", "pd", "stanford", "computed-torque")
 CSM_1978 = "csm-1978"
-PAPER_TABLE = TableRequest(levels=8, dtype="float16")  # Raibert & Horn's planned table: M = 8, 16-bit words
+# Raibert & Horn's planned table: M = 8, 16-bit words, no payload terms
+PAPER_TABLE = TableRequest(levels=8, dtype="float16", payload=False)
 PAPER_LOOKUP = "nearest"
 
 
@@ -45,9 +52,10 @@ class ControlLaw(ABC):
 
     @abstractmethod
     def evaluate(
-        self, scratch: object, q: np.ndarray, v_d: np.ndarray, a_d: np.ndarray
+        self, scratch: object, q: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, payload: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray | float]:
-        """τ_model (n,) in N·m or N, and s(θ): the factor each joint's servo gains are scaled by."""
+        """τ_model (n,) in N·m or N, and s(θ): the factor each joint's servo gains are scaled by; ``payload``:
+        the declared part's inertial parameters (hand body frame), None when none is declared."""
 
     def locate(self, q: np.ndarray) -> tuple[int, bool]:
         """The table cell (flat node index of the largest table) a nearest lookup at q reads, and whether q
@@ -61,12 +69,16 @@ class IndependentJointPD(ControlLaw):
     def __init__(self, n: int):
         self._zero = np.zeros(n)
 
-    def evaluate(self, scratch, q, v_d, a_d):
+    def evaluate(self, scratch, q, v_d, a_d, payload):
         return self._zero, 1.0
 
 
 class _TableLaw(ControlLaw):
+    uses_payload_terms = True
+
     def __init__(self, table: ConfigurationSpaceTable, mode: str):
+        if self.uses_payload_terms and table.payload is None:
+            raise ValueError(f"{self.name} needs a table with payload terms")
         self.table = table
         self.mode = mode
         self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
@@ -85,36 +97,64 @@ class StanfordScheme(_TableLaw):
         super().__init__(table, mode)
         self._nominal = np.asarray(nominal_inertia, dtype=float)
 
-    def evaluate(self, scratch, q, v_d, a_d):
+    def evaluate(self, scratch, q, v_d, a_d, payload):
         coefficients = scratch.coefficients(q)
-        diagonal = np.diagonal(coefficients.J)
-        return coefficients.G + diagonal * a_d, diagonal / self._nominal
+        gravity, diagonal = coefficients.G, np.diagonal(coefficients.J)
+        if payload is not None:
+            held = scratch.payload_coefficients(q, payload)
+            gravity, diagonal = gravity + held.G, diagonal + np.diagonal(held.J)
+        return gravity + diagonal * a_d, diagonal / self._nominal
 
 
 class ConfigurationSpaceMethod(_TableLaw):
     name = "csm"
 
-    def evaluate(self, scratch, q, v_d, a_d):
-        return scratch.torque(q, v_d, a_d), 1.0
+    def evaluate(self, scratch, q, v_d, a_d, payload):
+        tau = scratch.torque(q, v_d, a_d)
+        if payload is not None:
+            tau = tau + scratch.payload_torque(q, v_d, a_d, payload)
+        return tau, 1.0
 
 
 class PaperConfigurationSpaceMethod(ConfigurationSpaceMethod):
-    """``csm-1978``: the method on the paper's table (:data:`PAPER_TABLE`) with nearest lookup."""
+    """``csm-1978``: the method on the paper's table (:data:`PAPER_TABLE`) with nearest lookup; the paper's
+    table has no payload terms, so a declared part is not compensated."""
 
     name = CSM_1978
+    uses_payload_terms = False
 
     def __init__(self, table: ConfigurationSpaceTable):
         super().__init__(table, PAPER_LOOKUP)
+
+    def evaluate(self, scratch, q, v_d, a_d, payload):
+        return scratch.torque(q, v_d, a_d), 1.0
 
 
 class ComputedTorque(ControlLaw):
     name = "computed-torque"
 
-    def __init__(self, plant):
+    def __init__(self, plant, hand_body: str):
         self._plant = plant
+        self._hand_body = hand_body
 
     def make_scratch(self):
-        return ExactInverseDynamics(self._plant)
+        return _ModelWithPart(ExactInverseDynamics(self._plant))
 
-    def evaluate(self, scratch, q, v_d, a_d):
-        return scratch(q, v_d, a_d), 1.0
+    def evaluate(self, scratch, q, v_d, a_d, payload):
+        scratch.hold(self._hand_body, payload)
+        return scratch.dynamics(q, v_d, a_d), 1.0
+
+
+class _ModelWithPart:
+    """Computed torque's model and the part it last put in the hand (its inertia is set only on a change)."""
+
+    def __init__(self, dynamics: ExactInverseDynamics):
+        self.dynamics = dynamics
+        self._held: np.ndarray | None = None
+
+    def hold(self, body: str, payload: np.ndarray | None) -> None:
+        if payload is self._held or (payload is not None and self._held is not None
+                                     and np.array_equal(payload, self._held)):
+            return
+        self.dynamics.set_payload(body, payload)
+        self._held = None if payload is None else payload.copy()

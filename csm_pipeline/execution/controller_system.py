@@ -1,6 +1,8 @@
 """The controller as a Drake LeafSystem: a sampled servo with a model term, torques held between ticks.
 
-Ports: inputs ``estimated_state`` [θ, θ̇] (2n) and ``desired`` [θ_d, θ̇_d, θ̈_d] (3n); outputs ``actuation``
+Ports: inputs ``estimated_state`` [θ, θ̇] (2n), ``desired`` [θ_d, θ̇_d, θ̈_d] (3n) and, optionally,
+``payload`` (10: the declared part's inertial parameters in the hand body's frame; zero mass or unconnected:
+no part declared); outputs ``actuation``
 (n, the saturated torque applied until the next tick) and ``telemetry``: what the last tick saw and did,
 [θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n), table cell, clamped
 flag, tick time, ∫e (n)] (9n + 3), so one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the system reads its inputs, evaluates its
@@ -18,6 +20,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 from csm_pipeline.execution.control_laws import ControlLaw
 from csm_pipeline.execution.encoder import Encoder
 from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 
 
 def telemetry_layout(n: int) -> dict[str, slice]:
@@ -52,6 +55,7 @@ class TorqueController(LeafSystem):
         self.set_name(f"{law.name}_controller")
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
+        self._payload = self.DeclareVectorInputPort("payload", NUM_PARAMETERS)
         layout = telemetry_layout(n)
         initial = np.zeros(9 * n + 3)
         initial[layout["cell"]] = -1.0
@@ -79,6 +83,9 @@ class TorqueController(LeafSystem):
     def get_desired_input_port(self):
         return self._desired
 
+    def get_payload_input_port(self):
+        return self._payload
+
     def get_actuation_output_port(self):
         return self._actuation
 
@@ -104,7 +111,10 @@ class TorqueController(LeafSystem):
         integral = previous[9 * n + 3 - n:] + self._period_s * errors[:n]
         np.minimum(np.maximum(integral, -self._integral_bound), self._integral_bound, out=errors[2 * n:])
         scratch = self._scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
-        tau_model, schedule = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:])
+        payload = self._payload.Eval(context) if self._payload.HasValue(context) else None
+        if payload is not None and not payload[0] > 0.0:
+            payload = None
+        tau_model, schedule = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
         commanded = tau_model + schedule * (self._servo_matrix @ errors)
         applied = np.minimum(np.maximum(commanded, -self._limits), self._limits)
         row[5 * n:6 * n] = applied

@@ -8,6 +8,8 @@ the actual tool point to the move's target.
 * ``cycle_time_s`` = ``motion_time_s`` (trajectory phases) + ``settle_time_s`` (holding the last setpoint
   until within tolerance) + ``dwell_time_s`` (grasp, release, dwell steps);
 * ``fine_max_error_mm`` / ``fine_rms_error_mm``: over the trajectory phases of the fine moves;
+* ``carrying_max_error_mm``: over the trajectory phases of the moves made while the part is held (between a
+  grasp and its release), gross and fine;
 * ``place_error_mm``: the final error of the move that ends at the first release (the insert);
 * ``peak_effort_ratio``: max |τ_commanded| / effort limit (above 1: the actuator saturated);
 * ``saturated_fraction``: fraction of ticks on which some actuator saturated;
@@ -36,6 +38,10 @@ def run_metrics(log: SimulationLog) -> dict:
         if step.kind == "fine":
             fine |= _during(log.t, step.t_start_s, step.t_move_end_s)
     fine_errors = tracking_mm[fine]
+    carrying = np.zeros(log.t.shape, dtype=bool)
+    for step in _carrying_moves(log.steps):
+        carrying |= _during(log.t, step.t_start_s, step.t_move_end_s)
+    carrying_errors = tracking_mm[carrying]
 
     place = _place_step(log.steps)
     place_error = next((s["final_error_mm"] for s in steps if place is not None and s["step"] == place.step_index), None)
@@ -50,6 +56,7 @@ def run_metrics(log: SimulationLog) -> dict:
         "dwell_time_s": float(sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)),
         "fine_max_error_mm": float(np.max(fine_errors)) if fine_errors.size else None,
         "fine_rms_error_mm": float(np.sqrt(np.mean(fine_errors**2))) if fine_errors.size else None,
+        "carrying_max_error_mm": float(np.max(carrying_errors)) if carrying_errors.size else None,
         "place_error_mm": place_error,
         "peak_effort_ratio": float(np.max(ratio)) if ratio.size else 0.0,
         "saturated_fraction": float(np.mean(np.any(ratio > 1.0, axis=1))) if ratio.size else 0.0,
@@ -68,6 +75,17 @@ def _cycle_time(log: SimulationLog) -> float:
 
 def _during(t: np.ndarray, start: float, end: float) -> np.ndarray:
     return (t >= start - 1e-9) & (t <= end + 1e-9)
+
+
+def _carrying_moves(steps: tuple[StepRecord, ...]) -> list[StepRecord]:
+    """The moves made while the part is held."""
+    held, out = False, []
+    for step in steps:
+        if step.kind in ("grasp", "release"):
+            held = step.kind == "grasp"
+        elif held and step.kind in MOVE_KINDS:
+            out.append(step)
+    return out
 
 
 def _place_step(steps: tuple[StepRecord, ...]) -> StepRecord | None:

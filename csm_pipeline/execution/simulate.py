@@ -9,7 +9,8 @@ constant over each step, so the step sees smooth arm dynamics only).
 
 The executive follows the plan item by item: a move's trajectory, then hold its final setpoint until the
 tool point is within the step's tolerance and slower than ``settle_speed_mm_s`` (or ``settle_timeout_s``
-passes: the step fails); grasp and release change the plant's payload; dwells hold still. A run whose state
+passes: the step fails); grasp and release change the plant's payload and what the controller is told of it
+(``SimulationConfig.payload``); dwells hold still. A run whose state
 turns non-finite or whose joint speed exceeds ``divergence_factor`` × the velocity limits stops with a
 failure instead of going on.
 """
@@ -21,12 +22,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import LogVectorOutput, TrajectorySource
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, TrajectorySource
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import ControlLaw
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
 from csm_pipeline.execution.encoder import Encoder
+from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.world.payload import Payload
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.execution.trajectory_source import PlanPhases
@@ -41,7 +44,8 @@ from csm_pipeline.world.truth import check_world_step
 class SimulationConfig:
     """``period_s``: control period (s); settle criteria; ``encoder``: None = exact joint positions;
     ``world``: the simulated arm (default the ideal rigid one without model error); ``link_inertia_range``:
-    per joint the smallest and largest link-side inertia of the run (sets the realistic world's step)."""
+    per joint the smallest and largest link-side inertia of the run (sets the realistic world's step);
+    ``payload``: what the controller is told of the part at grasp (default: nothing)."""
 
     period_s: float = 1e-3
     settle_speed_mm_s: float = 5.0
@@ -52,6 +56,7 @@ class SimulationConfig:
     world: WorldConfig = WorldConfig(profile="ideal", model_error=0.0)
     link_inertia_range: tuple[np.ndarray, np.ndarray] | None = None
     world_step_s: float | None = None  # None: the world's own rule
+    payload: PayloadKnowledge = PayloadKnowledge(knowledge="none")
 
     def __post_init__(self):
         for name in ("period_s", "settle_speed_mm_s", "settle_timeout_s", "divergence_factor"):
@@ -60,6 +65,7 @@ class SimulationConfig:
                 raise ConfigError("simulation", name, value, "must be a finite number > 0")
         if self.world_step_s is not None:
             check_world_step(self.period_s, self.world_step_s)
+        self.payload.checked()
         if not (isinstance(self.settle_check_ticks, int) and self.settle_check_ticks >= 1):
             raise ConfigError("simulation", "settle_check_ticks", self.settle_check_ticks, "must be an integer >= 1")
 
@@ -125,6 +131,9 @@ def simulate(
     )
     builder.Connect(world.measurement_output, controller.get_estimated_state_input_port())
     builder.Connect(source.get_output_port(), controller.get_desired_input_port())
+    declared = builder.AddSystem(ConstantVectorSource(np.zeros(NUM_PARAMETERS)))
+    declared.set_name("declared_payload")
+    builder.Connect(declared.get_output_port(), controller.get_payload_input_port())
     builder.Connect(controller.get_actuation_output_port(), world.command_input)
     logger = LogVectorOutput(controller.get_telemetry_output_port(), builder, period)
     state_logger = LogVectorOutput(plant.get_state_output_port(instance), builder, period)
@@ -140,6 +149,8 @@ def simulate(
     tool = plant.GetFrameByName(task.tool.frame or robot.spec.tool_frame, instance)
     p_FT = np.asarray(task.tool.p_FT, dtype=float)
     payload = Payload(plant, tool, p_FT, task.part) if task.part is not None else None
+    declaration = config.payload.declared(robot, task)  # what the robot program tells the controller at grasp
+    declared_value = declared.get_mutable_source_value(declared.GetMyMutableContextFromRoot(root))
     executive = _Executive(simulator, world, plant_context, tool, p_FT, config.divergence_factor * robot.spec.velocity_limits,
                            period, config.settle_check_ticks)
 
@@ -151,8 +162,11 @@ def simulate(
         if isinstance(item, Event):
             if item.kind == "grasp" and payload is not None:
                 payload.attach(plant_context)
+                if declaration is not None:
+                    declared_value.SetFromVector(declaration)
             elif item.kind == "release" and payload is not None:
                 payload.detach(plant_context)
+                declared_value.SetFromVector(np.zeros(NUM_PARAMETERS))
             source.UpdateTrajectory(phases.hold(item.q))
             if not executive.advance(t0 + item.duration_s):
                 break

@@ -2,11 +2,11 @@
 
 A file holds the stored coefficient arrays of each table and a JSON ``metadata`` entry: format version,
 robot name and source, the SHA-256 of the model content, joint names, storage dtype, pruning threshold, and
-per table its grid and reduction bookkeeping. Loading checks the format and the model hash; a truncated or
+per table its grid and reduction bookkeeping; the payload terms' frame and tables, if any. Loading checks the format and the model hash; a truncated or
 corrupted file raises :class:`TableFileError` (the cache then rebuilds it).
 
 The cache lives in the user cache directory (``$XDG_CACHE_HOME/csm-pipeline/tables`` on Linux), one file
-per (robot, model hash, levels, dtype, pruning), so later commands reuse tables.
+per (robot, model hash, levels, dtype, pruning, payload terms), so later commands reuse tables.
 """
 
 from __future__ import annotations
@@ -25,11 +25,12 @@ from csm_pipeline.robots import Robot
 from csm_pipeline.table import FORMAT_VERSION, TableRequest, build_table
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.reduction import Reduction
-from csm_pipeline.table.table import CoefficientTable, ConfigurationSpaceTable, TableMetadata
+from csm_pipeline.table.payload_frame import PayloadFrame
+from csm_pipeline.table.table import CoefficientTable, ConfigurationSpaceTable, PayloadTerms, TableMetadata
 
 _ARRAYS = ("values", "stored_slots", "slot_source", "slot_sign")
 _HEADER_KEYS = {"format_version", "robot_name", "robot_source", "model_sha256", "joint_names", "dtype", "prune_threshold",
-                "dtype_added_rel_rms", "tables"}
+                "dtype_added_rel_rms", "tables", "payload"}
 
 
 def default_cache_dir() -> Path:
@@ -40,7 +41,8 @@ def cache_path(robot: Robot, request: TableRequest, cache_dir: Path | None = Non
     spec = robot.spec
     levels = f"M{request.levels}" + "".join(f"-{k}{m}" for k, m in sorted((request.per_joint_levels or {}).items()))
     prune = "" if request.prune_threshold is None else f"-prune{request.prune_threshold:g}"
-    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}.npz"
+    payload = "" if request.payload else "-nopayload"
+    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}{payload}.npz"
     return (cache_dir or default_cache_dir()) / name
 
 
@@ -55,34 +57,40 @@ def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str) ->
         "dtype": meta.dtype,
         "prune_threshold": meta.prune_threshold,
         "dtype_added_rel_rms": meta.dtype_added_rel_rms,
-        "tables": [
-            {
-                "name": part.name,
-                "joints": list(part.grid.joints),
-                "lower": list(part.grid.lower),
-                "upper": list(part.grid.upper),
-                "levels": list(part.grid.levels),
-                "slot_start": part.slot_start,
-                "slot_stop": part.slot_stop,
-                "nonzero": part.reduction.nonzero,
-                "unique": part.reduction.unique,
-                "pruned": part.reduction.pruned,
-                "pruned_max_contribution": part.reduction.pruned_max_contribution,
-            }
-            for part in table.tables
-        ],
+        "tables": [_part_header(part) for part in table.tables],
+        "payload": None if table.payload is None else {
+            "frame": table.payload.frame.to_dict(),
+            "tables": [_part_header(part) for part in table.payload.tables],
+        },
     }
     arrays = {
         "metadata": np.array(json.dumps(header)),
         "velocity_limits": table.velocity_limits,
         "acceleration_limits": table.acceleration_limits,
     }
-    for k, part in enumerate(table.tables):
-        arrays[f"t{k}_values"] = part.values
-        arrays[f"t{k}_stored_slots"] = part.reduction.stored_slots
-        arrays[f"t{k}_slot_source"] = part.reduction.slot_source
-        arrays[f"t{k}_slot_sign"] = part.reduction.slot_sign
+    for prefix, parts in (("t", table.tables), ("p", () if table.payload is None else table.payload.tables)):
+        for k, part in enumerate(parts):
+            arrays[f"{prefix}{k}_values"] = part.values
+            arrays[f"{prefix}{k}_stored_slots"] = part.reduction.stored_slots
+            arrays[f"{prefix}{k}_slot_source"] = part.reduction.slot_source
+            arrays[f"{prefix}{k}_slot_sign"] = part.reduction.slot_sign
     write_atomically(path, lambda stream: np.savez(stream, **arrays))
+
+
+def _part_header(part: CoefficientTable) -> dict:
+    return {
+        "name": part.name,
+        "joints": list(part.grid.joints),
+        "lower": list(part.grid.lower),
+        "upper": list(part.grid.upper),
+        "levels": list(part.grid.levels),
+        "slot_start": part.slot_start,
+        "slot_stop": part.slot_stop,
+        "nonzero": part.reduction.nonzero,
+        "unique": part.reduction.unique,
+        "pruned": part.reduction.pruned,
+        "pruned_max_contribution": part.reduction.pruned_max_contribution,
+    }
 
 
 def read_table_header(path: Path) -> dict:
@@ -96,22 +104,11 @@ def load_table(path: Path, robot: Robot | None = None) -> ConfigurationSpaceTabl
     if robot is not None and header["model_sha256"] != robot.spec.content_sha256:
         raise TableModelMismatchError(path, robot.spec.name, header["model_sha256"], robot.spec.content_sha256)
     try:
-        parts = []
-        for k, t in enumerate(header["tables"]):
-            reduction = Reduction(
-                stored_slots=arrays[f"t{k}_stored_slots"],
-                slot_source=arrays[f"t{k}_slot_source"],
-                slot_sign=arrays[f"t{k}_slot_sign"],
-                nonzero=int(t["nonzero"]),
-                unique=int(t["unique"]),
-                pruned=int(t["pruned"]),
-                pruned_max_contribution=float(t["pruned_max_contribution"]),
-            )
-            grid = Grid(tuple(t["joints"]), tuple(t["lower"]), tuple(t["upper"]), tuple(t["levels"]))
-            values = arrays[f"t{k}_values"]
-            if values.shape != (grid.num_nodes, reduction.num_stored) or str(values.dtype) != header["dtype"]:
-                raise TableFileError(path, f"table {k} has shape {values.shape} {values.dtype}, metadata disagrees")
-            parts.append(CoefficientTable(t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]), values, reduction))
+        parts = _read_parts(path, header["tables"], arrays, "t", header["dtype"])
+        payload = None
+        if header["payload"] is not None:
+            payload = PayloadTerms(PayloadFrame.from_dict(header["payload"]["frame"]),
+                                   _read_parts(path, header["payload"]["tables"], arrays, "p", header["dtype"]))
         metadata = TableMetadata(
             robot_name=header["robot_name"],
             model_sha256=header["model_sha256"],
@@ -122,10 +119,31 @@ def load_table(path: Path, robot: Robot | None = None) -> ConfigurationSpaceTabl
             dtype_added_rel_rms={str(k): float(v) for k, v in header["dtype_added_rel_rms"].items()},
         )
         return ConfigurationSpaceTable(
-            metadata, tuple(parts), arrays["velocity_limits"], arrays["acceleration_limits"]
+            metadata, parts, arrays["velocity_limits"], arrays["acceleration_limits"], payload
         )
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         raise TableFileError(path, f"inconsistent table file ({type(exc).__name__}: {exc})") from None
+
+
+def _read_parts(path: Path, headers: list[dict], arrays: dict[str, np.ndarray], prefix: str,
+                dtype: str) -> tuple[CoefficientTable, ...]:
+    parts = []
+    for k, t in enumerate(headers):
+        reduction = Reduction(
+            stored_slots=arrays[f"{prefix}{k}_stored_slots"],
+            slot_source=arrays[f"{prefix}{k}_slot_source"],
+            slot_sign=arrays[f"{prefix}{k}_slot_sign"],
+            nonzero=int(t["nonzero"]),
+            unique=int(t["unique"]),
+            pruned=int(t["pruned"]),
+            pruned_max_contribution=float(t["pruned_max_contribution"]),
+        )
+        grid = Grid(tuple(t["joints"]), tuple(t["lower"]), tuple(t["upper"]), tuple(t["levels"]))
+        values = arrays[f"{prefix}{k}_values"]
+        if values.shape != (grid.num_nodes, reduction.num_stored) or str(values.dtype) != dtype:
+            raise TableFileError(path, f"table {prefix}{k} has shape {values.shape} {values.dtype}, metadata disagrees")
+        parts.append(CoefficientTable(t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]), values, reduction))
+    return tuple(parts)
 
 
 def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
@@ -149,7 +167,13 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         raise TableFileError(path, f"metadata lacks {absent[0]!r}")
     if not isinstance(header["tables"], list) or not all(isinstance(t, dict) for t in header["tables"]):
         raise TableFileError(path, "metadata 'tables' is not a list of tables")
-    missing = [f"t{k}_{a}" for k in range(len(header["tables"])) for a in _ARRAYS if f"t{k}_{a}" not in arrays]
+    payload = header["payload"]
+    if payload is not None and not (isinstance(payload, dict) and isinstance(payload.get("tables"), list)
+                                    and all(isinstance(t, dict) for t in payload["tables"])):
+        raise TableFileError(path, "metadata 'payload' is not a payload section")
+    names = [f"t{k}" for k in range(len(header["tables"]))]
+    names += [] if payload is None else [f"p{k}" for k in range(len(payload["tables"]))]
+    missing = [f"{name}_{a}" for name in names for a in _ARRAYS if f"{name}_{a}" not in arrays]
     if missing:
         raise TableFileError(path, f"missing array {missing[0]}")
     return header, arrays

@@ -16,7 +16,7 @@ from __future__ import annotations
 import csv
 import io
 
-from csm_pipeline.reports.world import world_lines
+from csm_pipeline.reports.world import payload_line, world_lines
 
 CSV_COLUMNS = ("speed", "gross_speed", "fine_speed", "controller", "cycle_time_s", "cycles_per_hour", "fine_max_error_mm", "fine_rms_error_mm",
                "place_error_mm", "success", "meets_tolerance")
@@ -35,8 +35,8 @@ def markdown(summary: dict) -> str:
         f"Speeds {', '.join(f'{s:g}' for s in summary['speeds'])}. Fine-move tolerances (mm): "
         + ", ".join(f"{name} {tol:g}" for name, tol in summary["tolerances_mm"].items()) + ".",
         "A run **passes** when every move settles within the task's tolerance for it before the 2 s timeout (the "
-        "waits count in the cycle time); fine-move tracking precision is compared at fixed levels further down. "
-        "Controllers model the bare arm, not the part.",
+        "waits count in the cycle time); fine-move tracking precision is compared at fixed levels further down.",
+        payload_line(summary.get("payload")),
         "",
         "## Configuration-space table",
         "",
@@ -46,6 +46,12 @@ def markdown(summary: dict) -> str:
         f"{stages['after_pruning']} stored",
         f"- storage: {table['words']} words, {table['bytes']} bytes",
     ]
+    if table.get("payload"):
+        held = table["payload_coefficients_per_cell"]
+        lines.append(f"- payload terms (G, J, C_i per inertial parameter of a held part): dimensions "
+                     f"{', '.join(table['payload_table_dims'])}; {held['after_symmetry']} coefficients per cell after "
+                     f"symmetry, {held['after_pruning']} stored; {table['payload_words']} words, "
+                     f"{table['payload_bytes']} bytes")
     lines += world_lines(summary)
     lines += ["", "## Cycle time and precision", "",
               "| speed | gross / fine | controller | cycle (s) | cycles/h | fine max (mm) | fine RMS (mm) | place (mm) | pass |",

@@ -94,6 +94,14 @@ def format_table_info(info: dict) -> str:
         f"operations per evaluation: {info['ops_per_eval']} multiply-adds (paper's bound n^3+3n^2 = "
         f"{info['paper_ops_per_eval']})",
     ]
+    if info.get("payload"):
+        held = info["payload_coefficients_per_cell"]
+        lines.append(f"payload terms ({', '.join(info['payload_parameters'])}, in {info['payload_frame']}): "
+                     f"dims {', '.join(info['payload_table_dims']) or '(none)'}; {info['payload_cells']} cells; "
+                     "coefficients per cell: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in held.items()))
+        lines.append(f"payload storage: {info['payload_words']} words, {info['payload_bytes']} bytes")
+    else:
+        lines.append("payload terms: none")
     if info["prune_threshold"] is not None:
         lines.append(
             f"pruning at {info['prune_threshold']:g} N·m: {info['pruned']} coefficients dropped, largest "

@@ -140,6 +140,7 @@ def summary(run_results: list[dict]) -> dict:
         "table": first["table"],
         "servo": first.get("servo"),
         "world": first.get("world"),
+        "payload": first.get("payload"),
         "speeds": sorted({r["speed"] for r in run_results}),
         "rows": [row.to_dict() for row in table_rows],
         "best_throughput": best,

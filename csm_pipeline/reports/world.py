@@ -1,4 +1,5 @@
-"""The world and servo a run used, as report text (markdown lines, no file I/O)."""
+"""The world and servo a run used, and what its controllers knew of the part, as report text (markdown lines,
+no file I/O)."""
 
 from __future__ import annotations
 
@@ -33,5 +34,19 @@ def world_lines(results: Mapping) -> list[str]:
     return lines
 
 
+def payload_line(payload: dict | None) -> str:
+    """What the controllers knew of the part ('' for results that do not say)."""
+    if payload is None:
+        return ""
+    if payload.get("part") is None:
+        return "The task carries no part."
+    if payload["knowledge"] == "none":
+        return f"The part ({payload['part']}, {payload['mass_kg']:g} kg) is not declared: every controller models the bare arm."
+    error = "" if not payload["error"] else f" with its mass and inertia off by {payload['error']:+.0%}"
+    users = ", ".join(payload["compensated_by"]) or "none of the controllers run"
+    return (f"The part ({payload['part']}, {payload['mass_kg']:g} kg) is declared at grasp{error}; it is compensated by "
+            f"{users} (csm-1978's table has no payload terms; pd has no model).")
+
+
 def world_text(results: Mapping) -> str:
-    return "\n".join(["# World", "", *world_lines(results)]) + "\n"
+    return "\n".join(["# World", "", *world_lines(results), "", payload_line(results.get("payload"))]) + "\n"

@@ -9,7 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import MultibodyForces
+from pydrake.multibody.tree import MultibodyForces, SpatialInertia, UnitInertia
+
+from csm_pipeline.robots.inertial_parameters import unpack
+
+
+def spatial_inertia(pi: np.ndarray) -> SpatialInertia:
+    """Drake's SpatialInertia of inertial parameters π (mass > 0; :mod:`.inertial_parameters`)."""
+    m, h, inertia = unpack(pi)
+    unit = inertia / m
+    return SpatialInertia(m, h / m, UnitInertia(unit[0, 0], unit[1, 1], unit[2, 2], unit[0, 1], unit[0, 2], unit[1, 2]))
 
 
 class ExactInverseDynamics:
@@ -19,6 +28,16 @@ class ExactInverseDynamics:
         self._plant = plant
         self._context = plant.CreateDefaultContext()
         self._forces = MultibodyForces(plant)
+
+    def set_payload(self, body_name: str, pi_B: np.ndarray | None) -> None:
+        """Add a part of inertial parameters ``pi_B`` (about the body's origin, in its frame; None or zero mass:
+        no part) to body ``body_name`` of this model; replaces any part set before."""
+        body = self._plant.GetBodyByName(body_name)
+        bare = self._plant.CreateDefaultContext()
+        held = body.CalcSpatialInertiaInBodyFrame(bare)
+        if pi_B is not None and pi_B[0] > 0.0:
+            held += spatial_inertia(pi_B)
+        body.SetSpatialInertiaInBodyFrame(self._context, held)
 
     def __deepcopy__(self, memo) -> ExactInverseDynamics:
         """A copy for the same plant with its own scratch context (never a copy of the plant)."""

@@ -19,6 +19,7 @@ import numpy as np
 
 from csm_pipeline.robots import ExactInverseDynamics, Robot
 from csm_pipeline.table.grid import LOOKUP_MODES
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS, PARAMETER_NAMES
 from csm_pipeline.table.table import STORAGE_DTYPES, ConfigurationSpaceTable
 
 ACCURACY_SAMPLES = 200
@@ -64,17 +65,48 @@ def accounting(table: ConfigurationSpaceTable) -> dict:
         "prune_threshold": table.metadata.prune_threshold,
         "pruned": sum(part.reduction.pruned for part in table.tables),
         "pruned_max_contribution": max((part.reduction.pruned_max_contribution for part in table.tables), default=0.0),
-        "tables": [
-            {
-                "name": part.name,
-                "dims": [names[j] for j in part.grid.joints],
-                "levels": list(part.grid.levels),
-                "cells": part.grid.num_nodes,
-                "stored_coefficients": part.num_stored,
-                "words": part.grid.num_nodes * part.num_stored,
-            }
-            for part in table.tables
-        ],
+        "tables": [_part_summary(part, names) for part in table.tables],
+    } | payload_accounting(table)
+
+
+def _part_summary(part, names: tuple[str, ...]) -> dict:
+    return {
+        "name": part.name,
+        "dims": [names[j] for j in part.grid.joints],
+        "levels": list(part.grid.levels),
+        "cells": part.grid.num_nodes,
+        "stored_coefficients": part.num_stored,
+        "words": part.grid.num_nodes * part.num_stored,
+    }
+
+
+def payload_accounting(table: ConfigurationSpaceTable) -> dict:
+    """The payload terms' share (``payload: false`` and no other key when the table has none): coefficients
+    per cell at each stage (nominal: ten parameters × n + n² + n³), words, bytes, dims, and the payload frame."""
+    payload = table.payload
+    if payload is None:
+        return {"payload": False}
+    n, names = table.n, table.metadata.joint_names
+    parts = payload.tables
+    words = sum(part.grid.num_nodes * part.num_stored for part in parts)
+    frame = payload.frame
+    return {
+        "payload": True,
+        "payload_parameters": list(PARAMETER_NAMES),
+        "payload_frame": (f"the hand body {frame.body!r}" if frame.joint < 0 else
+                          f"{names[frame.joint]}'s parent side (the parameters turn with {names[frame.joint]})"),
+        "payload_table_dims": sorted({names[j] for part in parts for j in part.grid.joints}, key=names.index),
+        "payload_cells": sum(part.grid.num_nodes for part in parts),
+        "payload_coefficients_per_cell": {
+            "nominal": NUM_PARAMETERS * (n + n**2 + n**3),
+            "after_symmetry": NUM_PARAMETERS * (n + table.layout.num_pairs * (1 + n)),
+            "after_zeros": sum(part.reduction.nonzero for part in parts),
+            "after_duplicates": sum(part.reduction.unique for part in parts),
+            "after_pruning": sum(part.num_stored for part in parts),
+        },
+        "payload_words": words,
+        "payload_bytes": words * np.dtype(table.metadata.dtype).itemsize,
+        "payload_tables": [_part_summary(part, names) for part in parts],
     }
 
 
@@ -131,8 +163,13 @@ def dtype_errors(table: ConfigurationSpaceTable, robot: Robot, *, samples: int =
 
 
 def cast_table(table: ConfigurationSpaceTable, dtype: str) -> ConfigurationSpaceTable:
+    def cast(parts):
+        return tuple(dataclasses.replace(part, values=part.values.astype(dtype)) for part in parts)
+
+    payload = table.payload
     return dataclasses.replace(
         table,
         metadata=dataclasses.replace(table.metadata, dtype=dtype),
-        tables=tuple(dataclasses.replace(part, values=part.values.astype(dtype)) for part in table.tables),
+        tables=cast(table.tables),
+        payload=None if payload is None else dataclasses.replace(payload, tables=cast(payload.tables)),
     )

@@ -3,7 +3,9 @@
 Steps: detect which joints each group depends on (:mod:`.dependence`); lay a grid of ``levels`` nodes per
 dimension over those joints' limits; compute G, J and C_i at every node from Drake
 (:mod:`.coefficients`), in parallel worker processes; reduce (:mod:`.reduction`), with the zero and duplicate
-relations required to hold at seeded off-grid probes as well as at the nodes; cast to the storage dtype. The joints a table does not depend on sit at the robot's home position while it is computed.
+relations required to hold at seeded off-grid probes as well as at the nodes; cast to the storage dtype. The
+payload terms (:mod:`.payload`, unless the request leaves them out) go through the same steps on their own
+dependence. The joints a table does not depend on sit at the robot's home position while it is computed.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.robots import Robot, load_robot
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.coefficients import (
     SlotLayout,
     gravity_term,
@@ -28,15 +31,17 @@ from csm_pipeline.table.coefficients import (
 from csm_pipeline.table.accounting import cast_table, dtype_errors
 from csm_pipeline.table.dependence import Dependence, detect_dependence
 from csm_pipeline.table.grid import Grid
+from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
 from csm_pipeline.table.reduction import reduce_table
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
     CoefficientTable,
     ConfigurationSpaceTable,
+    PayloadTerms,
     TableMetadata,
 )
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: payload terms
 DEFAULT_LEVELS = 8
 MIN_LEVELS = 2
 PROBES = 64  # off-grid configurations the reductions are also checked on
@@ -48,12 +53,13 @@ Progress = Callable[[int, int], None]
 @dataclass(frozen=True)
 class TableRequest:
     """What to build: levels per table dimension (``default`` for every joint not in ``per_joint``),
-    storage dtype, optional significance pruning threshold (N·m / N)."""
+    storage dtype, optional significance pruning threshold (N·m / N), and whether to hold payload terms."""
 
     levels: int = DEFAULT_LEVELS
     per_joint_levels: Mapping[str, int] | None = None
     dtype: str = "float64"
     prune_threshold: float | None = None
+    payload: bool = True  # also store the payload terms (:mod:`.payload`)
 
     def validated(self, joint_names: tuple[str, ...]) -> TableRequest:
         for name, m in {"*": self.levels, **(self.per_joint_levels or {})}.items():
@@ -64,6 +70,8 @@ class TableRequest:
                 raise ConfigError("table", "levels", name, f"not a joint; joints: {', '.join(joint_names)}")
         if self.dtype not in STORAGE_DTYPES:
             raise ConfigError("table", "dtype", self.dtype, f"allowed: {', '.join(STORAGE_DTYPES)}")
+        if not isinstance(self.payload, bool):
+            raise ConfigError("table", "payload", self.payload, "must be true or false")
         if self.prune_threshold is not None and not (np.isfinite(self.prune_threshold) and self.prune_threshold > 0):
             raise ConfigError("table", "prune", self.prune_threshold, "must be a finite number > 0 (N·m)")
         return self
@@ -89,48 +97,45 @@ def build_table(
                           f"{name} is not a table dimension; dimensions: {', '.join(sorted(dims)) or 'none'}")
     layout = SlotLayout(spec.num_joints)
     n, p = layout.n, layout.num_pairs
-    groups = (
-        [("GJC", dependence.inertia_joints, 0, n + p * (1 + n))]
-        if dependence.gravity_joints == dependence.inertia_joints
-        else [("G", dependence.gravity_joints, 0, n), ("JC", dependence.inertia_joints, n, n + p * (1 + n))]
-    )
-    grids = [
-        Grid(
-            joints=joints,
-            lower=tuple(float(spec.position_lower[j]) for j in joints),
-            upper=tuple(float(spec.position_upper[j]) for j in joints),
-            levels=tuple(request.levels_for(spec.joint_names[j]) for j in joints),
-        )
-        for _, joints, _, _ in groups
-    ]
-    total = sum(grid.num_nodes for grid in grids)
-    done = 0
-    home = np.asarray(spec.home_q)
-    blocks = np.array(["G"] * n + ["J"] * p + ["C"] * (n * p))
-    probe_rng = np.random.default_rng(PROBE_SEED)
     scale = _contribution_scale(layout, spec.velocity_limits, spec.acceleration_limits)
-    parts = []
-    for (name, joints, start, stop), grid in zip(groups, grids, strict=True):
+    blocks = np.array(["G"] * n + ["J"] * p + ["C"] * (n * p))
+    plans = [_GroupPlan("", "arm", dependence, (n, p * (1 + n)), blocks, scale)]
+    frame = payload_frame(robot) if request.payload else None
+    if frame is not None:
+        # per parameter, the bare arm's blocks and scales (a unit parameter's contribution), parameter-major
+        k = NUM_PARAMETERS
+        per_block = ((0, n), (n, n + p), (n + p, n + p + n * p))  # G, J, C
+        plans.append(_GroupPlan("P", "payload", detect_payload_dependence(robot, frame), (k * n, k * p * (1 + n)),
+                                np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
+                                np.concatenate([np.tile(scale[a:b], k) for a, b in per_block])))
+    specs = [(plan, group) for plan in plans for group in plan.groups(spec, request)]
+    total = sum(grid.num_nodes for _, (_, grid, _, _) in specs)
+    done = 0
+
+    def advance(count: int) -> None:
+        nonlocal done
+        done += count
+        if progress is not None:
+            progress(done, total)
+
+    home = np.asarray(spec.home_q)
+    probe_rng = np.random.default_rng(PROBE_SEED)
+    built: dict[str, list[CoefficientTable]] = {"arm": [], "payload": []}
+    for plan, (name, grid, start, stop) in specs:
         q_nodes = np.repeat(home[None, :], grid.num_nodes, axis=0)
-        q_nodes[:, list(joints)] = grid.node_positions()
-
-        def advance(count: int) -> None:
-            nonlocal done
-            done += count
-            if progress is not None:
-                progress(done, total)
-
-        raw = _compute_slots(robot, q_nodes, start, stop, jobs=jobs, advance=advance)
+        q_nodes[:, list(grid.joints)] = grid.node_positions()
+        raw = _compute_slots(robot, plan.kind, q_nodes, start, stop, jobs=jobs, advance=advance)
         # Reductions must hold over the workspace, not only at the nodes (coarse grids alias: a ±2π joint
         # at 3 levels has one pose): they are detected on the nodes and on seeded off-grid probes too.
         q_probes = np.repeat(home[None, :], PROBES, axis=0)
-        q_probes[:, list(joints)] = probe_rng.uniform(grid.lower, grid.upper, size=(PROBES, len(joints)))
-        probes = _compute_slots(robot, q_probes, start, stop, jobs=1, advance=lambda count: None)
-        reduction = reduce_table(
-            np.vstack([raw, probes]), blocks[start:stop], scale[start:stop], prune_threshold=request.prune_threshold
-        )
+        q_probes[:, list(grid.joints)] = probe_rng.uniform(grid.lower, grid.upper, size=(PROBES, grid.ndim))
+        probes = _compute_slots(robot, plan.kind, q_probes, start, stop, jobs=1, advance=lambda count: None)
+        reduction = reduce_table(np.vstack([raw, probes]), plan.blocks[start:stop], plan.scale[start:stop],
+                                 prune_threshold=request.prune_threshold)
         values = np.ascontiguousarray(raw[:, reduction.stored_slots], dtype=np.float64)
-        parts.append(CoefficientTable(name, grid, start, stop, values, reduction))
+        del raw
+        built[plan.kind].append(CoefficientTable(name, grid, start, stop, values, reduction))
+    parts = built["arm"]
     full = ConfigurationSpaceTable(
         metadata=TableMetadata(
             robot_name=spec.name,
@@ -141,12 +146,44 @@ def build_table(
             format_version=FORMAT_VERSION,
         ),
         tables=tuple(parts),
+        payload=None if frame is None else PayloadTerms(frame, tuple(built["payload"])),
         velocity_limits=spec.velocity_limits,
         acceleration_limits=spec.acceleration_limits,
     )
     added = dtype_errors(full, robot)
     table = cast_table(full, request.dtype)
     return dataclasses.replace(table, metadata=dataclasses.replace(table.metadata, dtype_added_rel_rms=added))
+
+
+@dataclass(frozen=True)
+class _GroupPlan:
+    """One family of coefficients to tabulate (the bare arm's or the payload's): its slot-name prefix, kind,
+    dependence, the sizes of its gravity and inertia/velocity slot ranges, block labels and contribution
+    scales per slot."""
+
+    prefix: str
+    kind: str
+    dependence: Dependence
+    sizes: tuple[int, int]
+    blocks: np.ndarray
+    scale: np.ndarray
+
+    def groups(self, spec, request: TableRequest) -> list[tuple[str, Grid, int, int]]:
+        """(name, grid, slot start, slot stop) per table: one ``GJC`` when both groups have the same
+        dimensions, else ``G`` and ``JC``."""
+        dep, (g, jc) = self.dependence, self.sizes
+        same = dep.gravity_joints == dep.inertia_joints
+        layout = ([("GJC", dep.inertia_joints, 0, g + jc)] if same
+                  else [("G", dep.gravity_joints, 0, g), ("JC", dep.inertia_joints, g, g + jc)])
+        return [
+            (self.prefix + name,
+             Grid(joints=joints,
+                  lower=tuple(float(spec.position_lower[j]) for j in joints),
+                  upper=tuple(float(spec.position_upper[j]) for j in joints),
+                  levels=tuple(request.levels_for(spec.joint_names[j]) for j in joints)),
+             start, stop)
+            for name, joints, start, stop in layout
+        ]
 
 
 def _contribution_scale(layout: SlotLayout, velocity: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
@@ -163,7 +200,8 @@ _WORKER: dict = {}
 
 
 def _compute_slots(
-    robot: Robot, q_nodes: np.ndarray, start: int, stop: int, *, jobs: int | None, advance: Callable[[int], None]
+    robot: Robot, kind: str, q_nodes: np.ndarray, start: int, stop: int, *, jobs: int | None,
+    advance: Callable[[int], None],
 ) -> np.ndarray:
     jobs = jobs or os.cpu_count() or 1
     out = np.empty((q_nodes.shape[0], stop - start))
@@ -171,11 +209,11 @@ def _compute_slots(
         _init_worker_with(robot)
         for begin in range(0, q_nodes.shape[0], 256):
             chunk = q_nodes[begin:begin + 256]
-            out[begin:begin + chunk.shape[0]] = _evaluate_nodes((chunk, start, stop))
+            out[begin:begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop))
             advance(chunk.shape[0])
         return out
     chunk_size = max(64, q_nodes.shape[0] // (jobs * 16))
-    tasks = [(q_nodes[b:b + chunk_size], start, stop) for b in range(0, q_nodes.shape[0], chunk_size)]
+    tasks = [(kind, q_nodes[b:b + chunk_size], start, stop) for b in range(0, q_nodes.shape[0], chunk_size)]
     context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     with context.Pool(jobs, initializer=_init_worker, initargs=(_robot_source(robot),)) as pool:
         begin = 0
@@ -196,14 +234,23 @@ def _init_worker(source: str | Path) -> None:
 
 
 def _init_worker_with(robot: Robot) -> None:
+    _WORKER.pop("payload", None)  # made for this robot when first needed
+    _WORKER["robot"] = robot
     _WORKER["plant"] = robot.plant
     _WORKER["context"] = robot.plant.CreateDefaultContext()
     _WORKER["layout"] = SlotLayout(robot.spec.num_joints)
 
 
-def _evaluate_nodes(task: tuple[np.ndarray, int, int]) -> np.ndarray:
-    """Global slots [start, stop) at each configuration of the chunk."""
-    q_chunk, start, stop = task
+def _evaluate_nodes(task: tuple[str, np.ndarray, int, int]) -> np.ndarray:
+    """Global slots [start, stop) of the bare arm (kind ``arm``) or of the payload terms (``payload``) at
+    each configuration of the chunk."""
+    kind, q_chunk, start, stop = task
+    if kind == "payload":
+        if "payload" not in _WORKER:
+            robot = _WORKER["robot"]
+            _WORKER["payload"] = PayloadEvaluator(robot, payload_frame(robot))
+        evaluator = _WORKER["payload"]
+        return np.array([evaluator.slots(q)[start:stop] for q in q_chunk])
     plant, context, layout = _WORKER["plant"], _WORKER["context"], _WORKER["layout"]
     n, p = layout.n, layout.num_pairs
     out = np.empty((q_chunk.shape[0], stop - start))

@@ -5,11 +5,12 @@ and G, J and the bias term at a random velocity are recomputed. A joint is a tab
 (gravity ``G``; inertia and velocity terms ``J, C``) when moving it changes that group by more than
 ``rel_tol`` of the group's magnitude. θ1 drops out of every group when its axis is parallel to gravity;
 θn drops out when the hand is axially symmetric about its joint axis (its mass properties then do not
-change when it turns).
+change when it turns). The payload terms (:mod:`.payload`) are checked the same way.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,12 +36,9 @@ class Dependence:
 def detect_dependence(
     robot: Robot, *, samples: int = DEFAULT_SAMPLES, rel_tol: float = DEFAULT_REL_TOL, seed: int = 0
 ) -> Dependence:
-    spec = robot.spec
+    """The bare arm's dependence: G, and J with the bias term at a random velocity."""
     plant = robot.plant
     context = plant.CreateDefaultContext()
-    rng = np.random.default_rng(seed)
-    n = spec.num_joints
-    lower, upper = spec.position_lower, spec.position_upper
 
     def evaluate(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         plant.SetPositions(context, q)
@@ -48,6 +46,23 @@ def detect_dependence(
         inertia = np.concatenate([plant.CalcMassMatrix(context).ravel(), plant.CalcBiasTerm(context)])
         return gravity_term(plant, context), inertia
 
+    return detect_group_dependence(robot, evaluate, samples=samples, rel_tol=rel_tol, seed=seed)
+
+
+def detect_group_dependence(
+    robot: Robot,
+    evaluate: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]],
+    *,
+    samples: int = DEFAULT_SAMPLES,
+    rel_tol: float = DEFAULT_REL_TOL,
+    seed: int = 0,
+) -> Dependence:
+    """The dependence of the two groups ``evaluate(q, v) -> (gravity values, inertia/velocity values)``
+    returns, found by moving each joint in turn at seeded random states."""
+    spec = robot.spec
+    rng = np.random.default_rng(seed)
+    n = spec.num_joints
+    lower, upper = spec.position_lower, spec.position_upper
     base_q = rng.uniform(lower, upper, size=(samples, n))
     base_v = rng.uniform(-1.0, 1.0, size=(samples, n)) * spec.velocity_limits
     moved = rng.uniform(lower, upper, size=(samples, n))

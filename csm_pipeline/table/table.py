@@ -5,9 +5,11 @@ when gravity and the inertia/velocity terms depend on the same joints, else a ``
 table with their own grids. Each stores, per grid node, only the coefficients left after the reductions
 (:mod:`csm_pipeline.table.reduction`), in the storage dtype.
 
-Evaluation (:class:`TableLookup`) returns G, J, C_i or the torque τ = G + J θ̈ + [θ̇ᵀ C_i θ̇] by the
+With payload terms (:class:`PayloadTerms`) it also holds, per inertial parameter of a part in the hand,
+the G, J, C_i that parameter multiplies. Evaluation (:class:`TableLookup`) returns G, J, C_i or the torque τ = G + J θ̈ + [θ̇ᵀ C_i θ̇] by the
 ``nearest`` node (the paper's hyper-region lookup) or ``multilinear`` interpolation, for one sample (cheap
-enough for a 1 kHz loop) or a batch (vectorised). Queries outside the joint limits are clamped and counted.
+enough for a 1 kHz loop) or a batch (vectorised), and a declared part's added G, J, C_i or torque.
+Queries outside the joint limits are clamped and counted.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import numpy as np
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
+from csm_pipeline.table.payload_frame import PayloadFrame
 from csm_pipeline.table.reduction import Reduction
 
 STORAGE_DTYPES = ("float64", "float32", "float16")
@@ -96,6 +100,38 @@ class CoefficientTable:
         summing[np.arange(columns.size), row[mine][live]] = (self.reduction.slot_sign[local] * factor[mine])[live]
         return columns, u[mine][live], w[mine][live], summing
 
+    def payload_torque_plan(self, layout: SlotLayout) -> tuple[np.ndarray, ...]:
+        """:meth:`torque_plan` for a payload table: the live terms' stored columns, parameter indices, state
+        factors and summing matrix (each payload slot is a bare-arm term times one parameter)."""
+        param_of, bare_of = payload_slot_map(layout.n)
+        slot, row, u, w, factor = layout.torque_terms
+        # every (parameter, bare term) pair: the payload slot that holds it
+        payload_slot_of = np.empty((NUM_PARAMETERS, int(bare_of.max()) + 1), dtype=np.int64)
+        payload_slot_of[param_of, bare_of] = np.arange(param_of.size)
+        k = np.repeat(np.arange(NUM_PARAMETERS), slot.size)
+        global_slot = payload_slot_of[k, np.tile(slot, NUM_PARAMETERS)]
+        mine = (global_slot >= self.slot_start) & (global_slot < self.slot_stop)
+        local = global_slot[mine] - self.slot_start
+        live = self.reduction.slot_source[local] >= 0
+        columns = self.reduction.slot_source[local][live]
+        summing = np.zeros((columns.size, layout.n))
+        summing[np.arange(columns.size), np.tile(row, NUM_PARAMETERS)[mine][live]] = (
+            self.reduction.slot_sign[local] * np.tile(factor, NUM_PARAMETERS)[mine])[live]
+        return (columns, k[mine][live], np.tile(u, NUM_PARAMETERS)[mine][live], np.tile(w, NUM_PARAMETERS)[mine][live],
+                summing)
+
+
+def payload_slot_map(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per global payload slot (:mod:`csm_pipeline.table.payload`'s order), its parameter and its slot in the
+    bare arm's layout."""
+    layout = SlotLayout(n)
+    p = layout.num_pairs
+    params, bare = [], []
+    for start, size in ((0, n), (n, p), (n + p, n * p)):  # G, J, C blocks, parameter-major
+        params.append(np.repeat(np.arange(NUM_PARAMETERS), size))
+        bare.append(np.tile(np.arange(start, start + size), NUM_PARAMETERS))
+    return np.concatenate(params), np.concatenate(bare)
+
 
 @dataclass(frozen=True)
 class TableMetadata:
@@ -113,11 +149,21 @@ class TableMetadata:
 
 
 @dataclass(frozen=True)
+class PayloadTerms:
+    """The payload coefficients (:mod:`csm_pipeline.table.payload`): their frame and their tables (``PGJC``,
+    or ``PG`` and ``PJC``), whose slots are the global payload slots."""
+
+    frame: PayloadFrame
+    tables: tuple[CoefficientTable, ...]
+
+
+@dataclass(frozen=True)
 class ConfigurationSpaceTable:
     metadata: TableMetadata
     tables: tuple[CoefficientTable, ...]
     velocity_limits: np.ndarray = field(repr=False)
     acceleration_limits: np.ndarray = field(repr=False)
+    payload: PayloadTerms | None = None
 
     @property
     def n(self) -> int:
@@ -160,6 +206,8 @@ class TableLookup:
         self.clamped = 0
         self._layout = table.layout
         self._plans = [(part, *part.torque_plan(table.layout)) for part in table.tables]
+        self._payload_plans = None  # made on the first payload torque
+        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part, in the joint frame
         self._one = np.ones(1)
 
     def __deepcopy__(self, memo) -> TableLookup:
@@ -179,10 +227,7 @@ class TableLookup:
             slots[..., part.slot_start:part.slot_stop], outside = part.slots(q, self.mode)
             clamped |= outside
         self._count(clamped)
-        n, p = self.table.n, self._layout.num_pairs
-        pair_of = self._layout.pair_of
-        C_upper = slots[..., n + p:].reshape(*slots.shape[:-1], n, p)
-        return Coefficients(G=slots[..., :n], J=slots[..., n:n + p][..., pair_of], C=C_upper[..., pair_of])
+        return self._unpack(slots)
 
     def torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (N, n) each."""
@@ -227,6 +272,71 @@ class TableLookup:
             chunk = slice(start, start + _BATCH_CHUNK)
             out[chunk] = self.torque(q[chunk], v[chunk], a[chunk])
         return out
+
+    def _payload_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q; the
+        fixed hand-to-joint transform is computed once per declared part."""
+        payload = self.table.payload
+        if payload is None:
+            raise ConfigError("table", "payload", "none", "this table holds no payload terms (build it with them)")
+        key = pi_B.tobytes()
+        if self._declared[0] != key:
+            self._declared = (key, payload.frame.in_joint_frame(pi_B))
+        return payload.frame.turn(self._declared[1], q)
+
+    def _payload_stored(self, q: np.ndarray):
+        """Per payload table, its stored values (and a trailing 0) at q; counts the query."""
+        clamped = False
+        out = []
+        for part in self.table.payload.tables:
+            stored, outside = part.stored(q, self.mode)
+            out.append(stored)
+            clamped = clamped or bool(outside)
+        self.queries += 1
+        self.clamped += clamped
+        return out
+
+    def payload_slots(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """(num_slots,) the G, J, C slots (the bare arm's layout) a part of inertial parameters ``pi_B`` (in the
+        hand body's frame, :mod:`~csm_pipeline.robots.inertial_parameters`) adds at one joint vector q."""
+        q = np.asarray(q, dtype=float)
+        pi = self._payload_parameters(q, pi_B)
+        n, p = self.table.n, self._layout.num_pairs
+        flat = np.empty(NUM_PARAMETERS * self.table.num_slots)
+        for part, stored in zip(self.table.payload.tables, self._payload_stored(q), strict=True):
+            index, sign = part._gather
+            flat[part.slot_start:part.slot_stop] = stored[index] * sign
+        g_end, j_end = NUM_PARAMETERS * n, NUM_PARAMETERS * (n + p)
+        return np.concatenate([pi @ flat[:g_end].reshape(NUM_PARAMETERS, n),
+                               pi @ flat[g_end:j_end].reshape(NUM_PARAMETERS, p),
+                               pi @ flat[j_end:].reshape(NUM_PARAMETERS, n * p)])
+
+    def payload_coefficients(self, q: np.ndarray, pi_B: np.ndarray) -> Coefficients:
+        """G, J, C the part adds at one joint vector q."""
+        return self._unpack(self.payload_slots(q, pi_B))
+
+    def payload_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """τ_p = G_p + J_p a + [vᵀ C_p,i v] the part adds at one sample, term by term over the live payload
+        coefficients: (stored[columns] · π[k] · z[u] · z[w]) @ summing (see :meth:`CoefficientTable.payload_torque_plan`)."""
+        q = np.asarray(q, dtype=float)
+        pi = self._payload_parameters(q, pi_B)
+        if self._payload_plans is None:
+            self._payload_plans = [part.payload_torque_plan(self._layout) for part in self.table.payload.tables]
+        z = np.concatenate((self._one, a, v))
+        tau = 0.0
+        for stored, (columns, k, u, w, summing) in zip(self._payload_stored(q), self._payload_plans, strict=True):
+            terms = stored[columns]
+            terms *= pi[k]
+            terms *= z[u]
+            terms *= z[w]
+            tau = tau + terms @ summing
+        return tau
+
+    def _unpack(self, slots: np.ndarray) -> Coefficients:
+        n, p = self.table.n, self._layout.num_pairs
+        pair_of = self._layout.pair_of
+        C_upper = slots[..., n + p:].reshape(*slots.shape[:-1], n, p)
+        return Coefficients(G=slots[..., :n], J=slots[..., n:n + p][..., pair_of], C=C_upper[..., pair_of])
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Alias of :meth:`torque`, the ``inverse_dynamics(q, v, a) -> tau`` callable timing code takes."""
