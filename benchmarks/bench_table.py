@@ -5,7 +5,8 @@ Prints ratios measured in one run (the machine is shared and noisy, so only same
 * per-sample cost of single-sample and batched table evaluation (nearest, multilinear) against a
   per-sample loop over Drake's exact inverse dynamics (CalcInverseDynamics), on the same samples;
   target: batched >= 20x cheaper per sample than the Drake loop;
-* build rate (cells/s) and wall time of the Stanford arm's table at M = 16 on all cores; target <= 10 s.
+* build rate (cells/s) and wall time of the Stanford arm's table at M = 16 on all cores, without and with the
+  payload terms (medians of ``--repeat``); target <= 10 s for the bare arm.
 
 Run: python benchmarks/bench_table.py [--robot stanford_arm] [--levels 16] [--samples 20000]
 """
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import time
 
 from csm_pipeline.robots import ExactInverseDynamics, load_robot
@@ -36,17 +38,26 @@ def main() -> None:
     parser.add_argument("--levels", type=int, default=16)
     parser.add_argument("--eval-levels", type=int, default=8, help="levels of the table timed for evaluation")
     parser.add_argument("--samples", type=int, default=20000)
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
 
     robot = load_robot(args.robot)
     print(f"robot {args.robot}, {os.cpu_count()} cores")
 
-    start = time.perf_counter()
-    big = build_table(robot, TableRequest(levels=args.levels))
-    wall = time.perf_counter() - start
-    cells = sum(part.grid.num_nodes for part in big.tables)
-    print(f"build M={args.levels}: {cells} cells in {wall:.2f} s wall = {cells / wall:.0f} cells/s "
-          f"(target <= 10 s: {'met' if wall <= 10 else 'NOT met'})")
+    walls = {}
+    for payload in (False, True):
+        runs = []
+        for _ in range(args.repeat):
+            start = time.perf_counter()
+            big = build_table(robot, TableRequest(levels=args.levels, payload=payload))
+            runs.append(time.perf_counter() - start)
+        walls[payload] = statistics.median(runs)
+        cells = sum(part.grid.num_nodes for part in big.tables)
+        what = "with payload terms" if payload else "bare arm"
+        print(f"build M={args.levels}, {what}: {cells} cells in {walls[payload]:.2f} s wall (median of "
+              f"{args.repeat}: {', '.join(f'{r:.2f}' for r in runs)}) = {cells / walls[payload]:.0f} cells/s"
+              + ("" if payload else f" (target <= 10 s: {'met' if walls[payload] <= 10 else 'NOT met'})"))
+    print(f"payload terms cost {walls[True] / walls[False]:.2f}x the bare arm's build")
 
     table = build_table(robot, TableRequest(levels=args.eval_levels))
     q, v, a = random_states(robot, args.samples, seed=0)

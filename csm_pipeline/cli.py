@@ -291,6 +291,53 @@ def report(directory: Path) -> None:
     click.echo("wrote " + ", ".join(str(p) for p in paths))
 
 
+@cli.command()
+@click.argument("task")
+@click.option("--precision", "precision_mm", type=float, required=True, metavar="MM",
+              help="Required fine-move precision: max tool-point tracking error over the fine moves, mm.")
+@click.option("--controller", "controllers", default="all", show_default=True, metavar="NAME[,NAME...]",
+              help="csm, csm-1978, pd, stanford, computed-torque, pd-max, or all.")
+@click.option("--max-speed", type=float, default=4.0, show_default=True, help="The fastest speed factor tried.")
+@click.option("--levels", type=int, default=None, help="Table levels per dimension [default: as for run].")
+@click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
+              help="csm's and stanford's lookup in the run's table.")
+@click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s [default: 20].")
+@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Worker processes [default: cores].")
+@click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
+              help="Tune directory; name an existing one to resume it [default: a new runs/<task>-tune-<timestamp>/].")
+@click.option("--json", "as_json", is_flag=True, help="Print tune.json instead of a table.")
+@_world_options
+@_payload_options
+def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidth, jobs, out_dir, as_json, world,
+         model_error, seed, payload_knowledge, payload_error) -> None:
+    """For each controller, the gross and fine speed factors of the shortest cycle of TASK that passes with
+    the fine moves within --precision; resumable, verified by a fresh run.
+
+    Writes tune.json, tune.md and tune_runs.png (every run: cycle time against fine-move error, the frontier
+    per controller).
+    """
+    from csm_pipeline.experiment import RunRequest
+    from csm_pipeline.reports.tune import tune_rows
+    from csm_pipeline.tune import TuneRequest, execute_tune
+
+    request = TuneRequest(
+        run=RunRequest.from_options(task=task, controllers=controllers, levels=levels, lookup=lookup,
+                                    bandwidth_rad_s=bandwidth, world=world, model_error=model_error, seed=seed,
+                                    payload_knowledge=payload_knowledge, payload_error=payload_error),
+        precision_mm=precision_mm, max_speed=max_speed, jobs=jobs,
+    )
+    with _ProgressBar("tune") as bar:
+        outcome = execute_tune(request, out_dir, progress=bar)
+    if as_json:
+        click.echo(json.dumps(outcome.summary, indent=2))
+        return
+    click.echo(format_table(tune_rows(outcome.summary)))
+    gains = outcome.summary["csm_throughput_gain"]
+    if gains:
+        click.echo("csm's throughput gain: " + ", ".join(f"{name} {gain:.2f}x" for name, gain in gains.items()))
+    click.echo(f"{outcome.ran} runs made in {outcome.directory}; reports: {outcome.directory / 'tune.md'}")
+
+
 def _speeds(text: str) -> tuple[float, ...]:
     from csm_pipeline.errors import ConfigError
 

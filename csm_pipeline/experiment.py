@@ -43,6 +43,9 @@ from csm_pipeline.io.run_store import (
     RECORDING_FILE,
     SWEEP_FILE,
     SWEEP_FOLDERS,
+    TUNE_FILE,
+    TUNE_REQUEST_FILE,
+    TUNE_RUNS_FOLDER,
     new_run_dir,
     prepare_run_dir,
     refuse_existing,
@@ -363,7 +366,8 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
     else:
         run_dir = prepare_run_dir(out_dir)
         # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
-        refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS))
+        refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
+                                  TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
     try:
         outcome = run_experiment(request, progress=progress)
     except BaseException:

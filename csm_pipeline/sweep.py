@@ -15,33 +15,17 @@ import multiprocessing
 import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from functools import lru_cache
 from pathlib import Path
 
 from csm_pipeline.errors import ConfigError, OutputPathError
-from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
 from csm_pipeline.execution.metrics import run_metrics
-from csm_pipeline.execution.simulate import simulate
-from csm_pipeline.experiment import (
-    RunRequest,
-    make_law,
-    nominal_inertia,
-    planning_dynamics,
-    run_summary,
-    servo_gains,
-    servo_settings,
-    simulation_config,
-    table_levels,
-)
+from csm_pipeline.experiment import RunRequest
+from csm_pipeline.jobs import prepare_tables, simulate_job
 from csm_pipeline.io.run_store import SWEEP_FILE, new_run_dir, prepare_run_dir, read_json, write_json
 from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
-from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
-from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
-from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
-from csm_pipeline.world.task_analysis import analyse_task_world
 
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
@@ -95,12 +79,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     _claim(directory, request)
-    levels = table_levels(request.run, robot)
-    request = replace(request, run=replace(request.run, levels=levels))  # workers use the same table
-    load_or_build(robot, TableRequest(levels=levels), use_cache=True)  # once, before the workers
-    request.run.payload.declared(robot, task)  # refused here, not in every worker
-    if CSM_1978 in request.run.controllers:
-        load_or_build(robot, PAPER_TABLE, use_cache=True)
+    request = replace(request, run=prepare_tables(request.run))  # once, before the workers: all read one table
     jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]
     pending = [job for job in jobs if not job_paths(directory, *job).result.exists()]
     done = len(jobs) - len(pending)
@@ -181,46 +160,12 @@ def _first_difference(previous: dict, current: dict, prefix: str = "") -> tuple[
     return "", None, None
 
 
-@lru_cache(maxsize=None)
-def _paper_table(robot_name: str):
-    return load_or_build(load_robot(robot_name), PAPER_TABLE, use_cache=True)
-
-
-@lru_cache(maxsize=None)
-def _context(task_name: str, levels: int):
-    task = load_task(task_name)
-    robot = load_robot(task.robot)
-    table = load_or_build(robot, TableRequest(levels=levels), use_cache=True)
-    return task, robot, table
-
-
-@lru_cache(maxsize=8)
-def _plan(run_request: RunRequest, speed: float):
-    """The plan at ``speed``, the world it meets and the servo settings (shared by the speed's jobs)."""
-    task, robot, table = _context(run_request.task, run_request.levels)
-    gross, fine = replace(run_request, speed=speed).speeds
-    plan = plan_task(task, gross, planning_dynamics(run_request.torque_model, table), fine_speed=fine)
-    world = analyse_task_world(robot, run_request.world_config(robot), plan, task, run_request.period_s)
-    servo = servo_settings(run_request, robot, table, nominal_inertia(robot), world)
-    return plan, world, servo
-
-
 def _job(argument: tuple[RunRequest, float, str, str]) -> str:
     """One (speed, controller) run in a worker: simulate, save the log, then the result (the marker). Returns
     the job's name for the progress display."""
     run_request, speed, name, directory = argument
-    task, robot, table = _context(run_request.task, run_request.levels)
-    plan, world, servo = _plan(run_request, speed)
-    nominal = nominal_inertia(robot)
-    gains = servo_gains(name, run_request, robot, nominal, servo)
-    paper = _paper_table(task.robot) if CSM_1978 in run_request.controllers else None
-    log = simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, paper), gains,
-                   simulation_config(run_request, robot, world))
+    log, run = simulate_job(replace(run_request, speed=speed), name)
     paths = job_paths(Path(directory), speed, name)
     save_log(paths.log, log)
-    run = run_summary(replace(run_request, speed=speed), task, robot, table, plan, servo, world, {}, paper)
-    del run["controllers"]
     write_json(paths.result, {"controller": name, "run": run, "metrics": run_metrics(log)})
     return f"speed {speed:g} {name}"
-
-

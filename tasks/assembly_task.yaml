@@ -1,6 +1,9 @@
-# Peg-in-hole pick and place for the Stanford arm, the kind of assembly cycle the CSM is meant to speed up:
-# home -> gross to pre-grasp -> fine straight-line approach -> grasp -> fine lift -> gross transfer through
-# a via point -> fine straight-line insert (0.5 mm) -> release -> fine retract -> gross home.
+# Peg-in-hole pick and place for the Stanford arm, an assembly cycle of the kind the CSM is meant to speed up:
+# home -> gross to pre-grasp -> guarded fine approach and touch -> grasp -> fine lift -> gross transfer through
+# a via point -> fine alignment and insertion (0.5 mm) -> release -> fine retract -> gross home. The fine moves
+# are speed-limited as a cell runs them (contact and insertion at 10 mm/s at speed factor 1), so that, as in
+# the Draper Laboratory study Raibert & Horn cite, fine motions take about 60 % of the cycle and gross motions
+# about 25 % (report.md gives the composition per controller).
 #
 # World frame = the arm's base frame (joint1 vertical through the origin, shoulder 0.412 m up). Positions in
 # metres, orientations roll-pitch-yaw in degrees; rpy_deg [180, 0, 180] points the tool axis straight down.
@@ -8,7 +11,7 @@
 # +-90 deg) can only point the tool down while the wrist centre is below the shoulder: the work surface is
 # at z = 0 (the fixtures sit low beside the base), where joint5 stays between 83 and 88 deg (88 at the via
 # point). Pick and place are 0.65 m and 0.63 m out (boom 0.60-0.64 m, inside its 0.30-1.05 m stroke),
-# 51 deg apart in azimuth; gross moves span 0.5-1.4 m, fine moves 35-40 mm along world z.
+# 51 deg apart in azimuth; gross moves span 0.5-1.4 m, fine moves 15-65 mm along world z.
 # A gross move that ends where a fine move starts settles to that fine move's tolerance, so the fine move
 # (the insert above all) begins within its own clearance.
 title: Peg-in-hole pick and place (Stanford arm)
@@ -31,20 +34,26 @@ limits:
 start: home
 steps:
   - {type: move, kind: gross, name: to pre-grasp, tolerance_mm: 1.0,
-     target: {p_WT: [0.6, 0.25, 0.06], rpy_deg: [180, 0, 180]}}
-  - {type: move, kind: fine, name: approach, tolerance_mm: 1.0,
+     target: {p_WT: [0.6, 0.25, 0.08], rpy_deg: [180, 0, 180]}}
+  # Guarded approach: down to just above the peg at 50 mm/s, then onto it at 10 mm/s (contact speed).
+  - {type: move, kind: fine, name: approach, tolerance_mm: 1.0, speed_limit_mm_s: 50,
+     target: {p_WT: [0.6, 0.25, 0.035], rpy_deg: [180, 0, 180]}}
+  - {type: move, kind: fine, name: touch, tolerance_mm: 0.5, speed_limit_mm_s: 10,
      target: {p_WT: [0.6, 0.25, 0.02], rpy_deg: [180, 0, 180]}}
   - {type: grasp, name: close gripper}
-  - {type: dwell, name: gripper settles, duration_s: 0.2}
-  - {type: move, kind: fine, name: lift, tolerance_mm: 1.0,
-     target: {p_WT: [0.6, 0.25, 0.06], rpy_deg: [180, 0, 180]}}
+  - {type: dwell, name: gripper settles, duration_s: 0.3}
+  - {type: move, kind: fine, name: lift, tolerance_mm: 1.0, speed_limit_mm_s: 60,
+     target: {p_WT: [0.6, 0.25, 0.08], rpy_deg: [180, 0, 180]}}
   - {type: move, kind: gross, name: transfer, tolerance_mm: 0.5,
      via: [{p_WT: [0.62, -0.02, 0.08], rpy_deg: [180, 0, 180]}],
-     target: {p_WT: [0.55, -0.3, 0.06], rpy_deg: [180, 0, 180]}}
-  - {type: move, kind: fine, name: insert, tolerance_mm: 0.5,
-     target: {p_WT: [0.55, -0.3, 0.025], rpy_deg: [180, 0, 180]}}
+     target: {p_WT: [0.55, -0.3, 0.08], rpy_deg: [180, 0, 180]}}
+  # Alignment: down to the hole's chamfer at 40 mm/s, then the insertion proper at 10 mm/s (40 mm deep).
+  - {type: move, kind: fine, name: align, tolerance_mm: 0.5, speed_limit_mm_s: 40,
+     target: {p_WT: [0.55, -0.3, 0.055], rpy_deg: [180, 0, 180]}}
+  - {type: move, kind: fine, name: insert, tolerance_mm: 0.5, speed_limit_mm_s: 10,
+     target: {p_WT: [0.55, -0.3, 0.015], rpy_deg: [180, 0, 180]}}
   - {type: release, name: open gripper}
-  - {type: dwell, name: gripper opens, duration_s: 0.2}
-  - {type: move, kind: fine, name: retract, tolerance_mm: 1.0,
-     target: {p_WT: [0.55, -0.3, 0.06], rpy_deg: [180, 0, 180]}}
+  - {type: dwell, name: gripper opens, duration_s: 0.3}
+  - {type: move, kind: fine, name: retract, tolerance_mm: 1.0, speed_limit_mm_s: 60,
+     target: {p_WT: [0.55, -0.3, 0.08], rpy_deg: [180, 0, 180]}}
   - {type: move, kind: gross, name: home, tolerance_mm: 2.0, target: home}

@@ -28,7 +28,6 @@ from csm_pipeline.robots.dynamics import spatial_inertia
 from csm_pipeline.robots.inertial_parameters import from_central, transform, unpack
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy, random_states, torque_error
-from csm_pipeline.table.payload import payload_frame
 from csm_pipeline.tasks import Part, load_task
 from csm_pipeline.world.payload import part_parameters
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -154,12 +155,15 @@ def test_fine_moves_scale_exactly_as_one_over_speed_below_the_torque_limit(plans
             assert run.segments[k].duration_s * speed == pytest.approx(segment.duration_s, rel=1e-9)
 
 
+FIRST_SLICE_TASK = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # fine moves uncapped
+
+
 def test_high_speed_fine_moves_are_torque_limited(plans):
-    """At speed 4 the assembly_task fine moves would need about 2.2 times the torque budget on joint2 if timed
-    by the joint limits alone (1/4 of their speed-1 durations); the torque bound slows them to within 6 % of
-    their torque-limited duration, with the peak torque (recomputed here) close to the budget."""
-    fast, slow = plans("assembly_task", 4.0), plans("assembly_task", 1.0)
-    models = {held: IndependentDynamics("assembly_task", held) for held in (False, True)}
+    """At speed 4 the first slice's fine moves (no tool speed cap) would need about 2.2 times the torque budget
+    on joint2 if timed by the joint limits alone (1/4 of their speed-1 durations); the torque bound slows them
+    to within 6 % of their torque-limited duration, with the peak torque (recomputed here) close to the budget."""
+    fast, slow = plans(FIRST_SLICE_TASK, 4.0), plans(FIRST_SLICE_TASK, 1.0)
+    models = {held: IndependentDynamics(FIRST_SLICE_TASK, held) for held in (False, True)}
     fine = [(a, b) for a, b in zip(fast.segments, slow.segments, strict=True) if isinstance(a, FineSegment)]
     assert len(fine) == 4
     for segment, at_speed_1 in fine:
@@ -169,6 +173,32 @@ def test_high_speed_fine_moves_are_torque_limited(plans):
         ratio = np.abs(models[segment.holding_part].segment_torques(segment)) / fast.limits.effort
         assert 0.95 <= ratio.max() <= 1 + REL_TOL, (segment.step_index, ratio.max())
         assert fast.joint_names[np.unravel_index(np.argmax(ratio), ratio.shape)[1]] == "joint2"
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("speed", (0.5, 1.0, 2.0))
+def test_capped_fine_moves_keep_the_tool_within_their_speed_limit_and_reach_it(plans, task, speed):
+    """A fine move's ``speed_limit_mm_s`` × the fine speed factor bounds the tool point's speed along the line
+    (finite differences of its position at the 1 kHz samples) and, on a line long enough, is reached."""
+    plan = plans(task, speed)
+    robot = load_robot(load_task(task).robot)
+    steps = load_task(task).steps
+    kinematics = IndependentDynamics(task, with_part=False)
+    plant, context = kinematics.plant, kinematics.context
+    frame = plant.GetFrameByName(load_task(task).tool.frame or robot.spec.tool_frame, kinematics.instance)
+    p_FT = np.asarray(load_task(task).tool.p_FT)
+    capped = [seg for seg in plan.segments if isinstance(seg, FineSegment) and steps[seg.step_index].speed_limit_mm_s]
+    assert capped
+    for segment in capped:
+        cap = steps[segment.step_index].speed_limit_mm_s * speed
+        t = segment.sample_times(RATE_HZ)
+        points = []
+        for q in segment.q(t):
+            plant.SetPositions(context, kinematics.instance, q)
+            points.append(plant.CalcPointsPositions(context, frame, p_FT, plant.world_frame())[:, 0])
+        speeds = 1e3 * np.linalg.norm(np.diff(points, axis=0), axis=1) / np.diff(t)
+        assert speeds.max() <= cap * (1 + 1e-3), (segment.step_index, speeds.max(), cap)
+        assert speeds.max() >= 0.9 * cap * 0.99, (segment.step_index, speeds.max(), cap)
 
 
 def test_a_fine_move_that_cannot_hold_still_within_the_torque_limit_names_its_step():
@@ -311,7 +341,7 @@ def test_fine_moves_follow_their_line_within_0_1_mm(plans, task, speed):
         return robot.plant.CalcPointsPositions(context, frame, np.array(spec.tool.p_FT), world)[:, 0]
 
     fine = [s for s in plan.segments if isinstance(s, FineSegment)]
-    assert len(fine) == 4
+    assert len(fine) == sum(1 for s in spec.steps if isinstance(s, MoveStep) and s.kind == "fine") == 6
     for segment in fine:
         t = segment.sample_times(RATE_HZ)
         points = np.array([tool_point(q) for q in segment.q(t)])
@@ -321,7 +351,7 @@ def test_fine_moves_follow_their_line_within_0_1_mm(plans, task, speed):
         assert off_line.max() < 1e-4, (segment.step_index, off_line.max())
         along = (points - start) @ axis
         assert np.all(np.diff(along) >= -1e-9), "the tool point moves monotonically along the line"
-        assert 0.03 <= np.linalg.norm(end - start) <= 0.05
+        assert 0.015 - 1e-9 <= np.linalg.norm(end - start) <= 0.065 + 1e-9  # the shipped fine moves: 15-65 mm
         target = spec.steps[segment.step_index].target
         assert np.linalg.norm(end - np.array(target.p_WT)) < 1e-6
         assert segment.line_deviation_mm < 0.1

@@ -35,10 +35,13 @@ def test_shipped_tasks_load_with_the_documented_steps():
     task = load_task("assembly_task")
     assert task.robot == "stanford_arm" and task.part is not None and 0.5 <= task.part.mass_kg <= 1.0
     kinds = [s.kind if isinstance(s, MoveStep) else type(s).__name__ for s in task.steps]
-    assert kinds == ["gross", "fine", "GraspStep", "DwellStep", "fine", "gross", "fine", "ReleaseStep",
-                     "DwellStep", "fine", "gross"]
-    transfer, insert = task.steps[5], task.steps[6]
-    assert len(transfer.via) == 1 and insert.tolerance_mm < 1.0
+    assert kinds == ["gross", "fine", "fine", "GraspStep", "DwellStep", "fine", "gross", "fine", "fine",
+                     "ReleaseStep", "DwellStep", "fine", "gross"]
+    transfer, insert = task.steps[6], task.steps[8]
+    assert len(transfer.via) == 1 and insert.tolerance_mm < 1.0 and insert.name == "insert"
+    # guarded fine moves: every fine move is speed-capped, contact and insertion the slowest
+    fine = [s for s in task.steps if isinstance(s, MoveStep) and s.kind == "fine"]
+    assert all(s.speed_limit_mm_s for s in fine) and insert.speed_limit_mm_s == min(s.speed_limit_mm_s for s in fine)
     assert isinstance(task.steps[-1].target, HomeTarget)
     assert all(isinstance(s.target, PoseTarget) for s in task.steps[:-1] if isinstance(s, MoveStep))
 
@@ -64,7 +67,7 @@ def test_tasks_command_lists_shipped_tasks():
     assert [t["name"] for t in listed] == shipped_task_names()
     stanford = next(t for t in listed if t["name"] == "assembly_task")
     assert stanford["robot"] == "stanford_arm" and stanford["step_counts"] == {
-        "gross": 3, "fine": 4, "grasp": 1, "release": 1, "dwell": 2}
+        "gross": 3, "fine": 6, "grasp": 1, "release": 1, "dwell": 2}
 
 
 BAD_FILES = [
@@ -78,6 +81,11 @@ BAD_FILES = [
     ("unknown move kind", "kind: fine", "kind: medium", ("steps[1].kind", "'medium'", "gross, fine")),
     ("unknown step field", "{type: grasp}", "{type: grasp, force_n: 20}", ("steps[2].force_n", "unknown field")),
     ("via on a fine move", "kind: fine,", "kind: fine, via: [home],", ("steps[1].via", "gross moves only")),
+    ("speed cap on a gross move", "kind: gross,", "kind: gross, speed_limit_mm_s: 20,",
+     ("steps[0].speed_limit_mm_s", "fine moves only")),
+    ("speed cap out of range", "kind: fine,", "kind: fine, speed_limit_mm_s: 1.0e+5,",
+     ("steps[1].speed_limit_mm_s", "100000.0", "(0, 5000] mm/s")),
+    ("speed cap not positive", "kind: fine,", "kind: fine, speed_limit_mm_s: 0,", ("steps[1].speed_limit_mm_s", "0")),
     ("target not a mapping", "target: home", "target: 42", ("steps[3].target", "42")),
     ("release without grasp", "{type: grasp}", "{type: release}", ("steps[2].type", "'release'", "no part")),
     ("negative mass", "mass_kg: 0.5", "mass_kg: -0.5", ("part.mass_kg", "-0.5", "> 0")),

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
-from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from csm_pipeline.errors import ConfigError
@@ -262,7 +262,8 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     from csm_pipeline.experiment import RunRequest, run_experiment
 
     reference = json.loads((Path(__file__).parent / "data" / "ideal_world_assembly_speed2.json").read_text())
-    request = RunRequest("assembly_task", reference["speed"], controllers=tuple(reference["controllers"]),
+    task = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # the first slice's cycle
+    request = RunRequest(task, reference["speed"], controllers=tuple(reference["controllers"]),
                          lookup=reference["lookup"], world="ideal", model_error=0.0, payload_knowledge="none")
     results = run_experiment(request).results
     assert results["world"]["profile"] == "ideal" and results["world"]["link_perturbations"] == []

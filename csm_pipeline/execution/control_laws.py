@@ -101,8 +101,8 @@ class StanfordScheme(_TableLaw):
         coefficients = scratch.coefficients(q)
         gravity, diagonal = coefficients.G, np.diagonal(coefficients.J)
         if payload is not None:
-            held = scratch.payload_coefficients(q, payload)
-            gravity, diagonal = gravity + held.G, diagonal + np.diagonal(held.J)
+            held_gravity, held_diagonal = scratch.payload_gravity_and_diagonal(q, payload)
+            gravity, diagonal = gravity + held_gravity, diagonal + held_diagonal
         return gravity + diagonal * a_d, diagonal / self._nominal
 
 

@@ -6,7 +6,9 @@ step's end (measured in the plant when the executive ends the step), ``final_err
 the actual tool point to the move's target.
 
 * ``cycle_time_s`` = ``motion_time_s`` (trajectory phases) + ``settle_time_s`` (holding the last setpoint
-  until within tolerance) + ``dwell_time_s`` (grasp, release, dwell steps);
+  until within tolerance) + ``dwell_time_s`` (grasp, release, dwell steps); ``fine_motion_time_s`` and
+  ``gross_motion_time_s`` split the motion time, and ``composition`` gives the shares of the cycle (fine,
+  gross, dwell, settle);
 * ``fine_max_error_mm`` / ``fine_rms_error_mm``: over the trajectory phases of the fine moves;
 * ``carrying_max_error_mm``: over the trajectory phases of the moves made while the part is held (between a
   grasp and its release), gross and fine;
@@ -52,6 +54,8 @@ def run_metrics(log: SimulationLog) -> dict:
         "failure": log.failure,
         "cycle_time_s": _cycle_time(log),
         "motion_time_s": float(sum(s.t_move_end_s - s.t_start_s for s in moves)),
+        "fine_motion_time_s": _motion_time(moves, "fine"),
+        "gross_motion_time_s": _motion_time(moves, "gross"),
         "settle_time_s": float(sum(s.t_end_s - s.t_move_end_s for s in moves)),
         "dwell_time_s": float(sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)),
         "fine_max_error_mm": float(np.max(fine_errors)) if fine_errors.size else None,
@@ -64,7 +68,22 @@ def run_metrics(log: SimulationLog) -> dict:
         "bandwidth_rad_s": np.asarray(log.bandwidth_rad_s, dtype=float).tolist(),  # per joint
         "payload_mass_kg": log.payload_mass_kg,
         "steps": steps,
-    }
+    } | {"composition": _composition(log, moves)}
+
+
+def _motion_time(moves: list[StepRecord], kind: str) -> float:
+    return float(sum(s.t_move_end_s - s.t_start_s for s in moves if s.kind == kind))
+
+
+def _composition(log: SimulationLog, moves: list[StepRecord]) -> dict[str, float]:
+    """The shares of the cycle time spent in fine motion, gross motion, dwells and settling (sum 1)."""
+    cycle = _cycle_time(log)
+    if cycle <= 0.0:
+        return {"fine": 0.0, "gross": 0.0, "dwell": 0.0, "settle": 0.0}
+    dwell = sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)
+    settle = sum(s.t_end_s - s.t_move_end_s for s in moves)
+    return {"fine": _motion_time(moves, "fine") / cycle, "gross": _motion_time(moves, "gross") / cycle,
+            "dwell": float(dwell) / cycle, "settle": float(settle) / cycle}
 
 
 def _cycle_time(log: SimulationLog) -> float:

@@ -9,6 +9,7 @@ from csm_pipeline.io.run_store import write_json
 from csm_pipeline.reports.documents import cycle_time_plot_png, markdown, metrics_csv
 
 REPORT_FILES = ("report.md", "report.json", "metrics.csv", "cycle_time_vs_precision.png")
+TUNE_REPORT_FILES = ("tune.md", "tune_runs.png")
 
 
 def write_reports(directory: Path, summary: dict) -> list[Path]:
@@ -21,3 +22,13 @@ def write_reports(directory: Path, summary: dict) -> list[Path]:
     for name, data in contents.items():
         write_atomically(directory / name, lambda stream, data=data: stream.write(data))
     return [directory / name for name in REPORT_FILES]
+
+
+def write_tune_reports(directory: Path, summary: dict) -> list[Path]:
+    """``tune.md`` and ``tune_runs.png`` (``tune.json`` is written by the tune itself)."""
+    from csm_pipeline.reports.tune import tune_markdown, tune_plot_png
+
+    contents = {"tune.md": tune_markdown(summary).encode(), "tune_runs.png": tune_plot_png(summary)}
+    for name, data in contents.items():
+        write_atomically(directory / name, lambda stream, data=data: stream.write(data))
+    return [directory / name for name in TUNE_REPORT_FILES]

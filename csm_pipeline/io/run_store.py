@@ -34,6 +34,9 @@ def new_run_dir(task_name: str, parent: Path = DEFAULT_RUNS_DIR) -> Path:
 RECORDING_FILE = "recording.rrd"
 SWEEP_FILE = "sweep.json"
 SWEEP_FOLDERS = ("results", "logs")  # a sweep's per-job results and tick logs
+TUNE_REQUEST_FILE = "tune_request.json"  # what a tune directory was started with
+TUNE_FILE = "tune.json"
+TUNE_RUNS_FOLDER = "tune_runs"
 
 
 def refuse_existing(directory: Path, names: tuple[str, ...]) -> None:

@@ -221,8 +221,9 @@ def dense_s(line: LinePath) -> np.ndarray:
     return np.unique((line.s_knots[:-1, None] + np.diff(line.s_knots)[:, None] * fractions[None, :]).ravel())
 
 
-def path_limits(line: LinePath, limits: ScaledLimits) -> PathLimits:
-    """The largest ṡ, s̈, s⃛ limits that keep every joint within its velocity, acceleration and jerk limits."""
+def path_limits(line: LinePath, limits: ScaledLimits, tool_speed_m_s: float | None = None) -> PathLimits:
+    """The largest ṡ, s̈, s⃛ limits that keep every joint within its velocity, acceleration and jerk limits,
+    and ṡ within ``tool_speed_m_s`` (the move's tool speed cap at this speed factor; None: none)."""
     s = dense_s(line)
     q1 = np.abs(line.dq(s)).max(axis=0)
     q2 = np.abs(line.ddq(s)).max(axis=0)
@@ -232,6 +233,8 @@ def path_limits(line: LinePath, limits: ScaledLimits) -> PathLimits:
     j = PLANNING_MARGIN * limits.jerk
     moving = q1 > _TINY
     velocity = float(np.min(v[moving] / q1[moving]))
+    if tool_speed_m_s is not None:
+        velocity = min(velocity, PLANNING_MARGIN * tool_speed_m_s)
     acceleration = float(np.min(a[moving] / q1[moving]))
     jerk = float(np.min(j[moving] / q1[moving]))
     acc_need = (q2 * velocity**2 + q1 * acceleration)[moving]
@@ -241,12 +244,13 @@ def path_limits(line: LinePath, limits: ScaledLimits) -> PathLimits:
 
 
 def time_fine_move(
-    line: LinePath, limits: ScaledLimits, inverse_dynamics: InverseDynamics, joint_names: tuple[str, ...]
+    line: LinePath, limits: ScaledLimits, inverse_dynamics: InverseDynamics, joint_names: tuple[str, ...],
+    tool_speed_m_s: float | None = None,
 ) -> FineTrajectory:
     """Rest-to-rest, jerk-limited profile of s from 0 to the line's length (Ruckig), time-optimal under the
-    kinematic path limits and the torque bound (module docstring)."""
+    kinematic path limits (the tool speed cap included) and the torque bound (module docstring)."""
     length = line.length_m
-    kinematic = path_limits(line, limits)
+    kinematic = path_limits(line, limits, tool_speed_m_s)
     torque = PathTorque.sample(line, inverse_dynamics, dense_s(line))
     budget = PLANNING_MARGIN * limits.effort
     _check_static(torque, budget, limits, joint_names)

@@ -152,7 +152,8 @@ class _Planner:
             q_end = line.q_knots[-1]
             if not isinstance(step.target, PoseTarget):
                 self._check_branch(q_end, self._resolve(step.target, q, f"{field}.target"))
-            timing = time_fine_move(line, limits, dynamics, self.spec.joint_names)
+            cap = None if step.speed_limit_mm_s is None else 1e-3 * step.speed_limit_mm_s * limits.speed
+            timing = time_fine_move(line, limits, dynamics, self.spec.joint_names, cap)
             return FineSegment(
                 **common, duration_s=timing.duration_s, target=self._reached(q_end), trajectory=timing,
                 bound_duration_s=timing.bound_duration_s, line_deviation_mm=line.max_deviation_m * 1e3,

@@ -5,7 +5,7 @@ series styles, metrics) with one ``log(..., static=True)`` each. Entity paths: s
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np

@@ -61,6 +61,14 @@ def markdown(summary: dict) -> str:
         lines.append(f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
                      f"{row['cycle_time_s']:.3f} | {row['cycles_per_hour']:.0f} | "
                      f"{_num(row['fine_max_error_mm'])} | {_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | {verdict} |")
+    lines += ["", "## Where the cycle goes", "",
+              "Shares of each cycle: fine motion, gross motion, dwells (gripper), settling after the moves.", "",
+              "| speed | controller | fine | gross | dwell | settle |", "|---:|---|---:|---:|---:|---:|"]
+    for row in summary["rows"]:
+        share = row.get("composition")
+        if share:
+            lines.append(f"| {row['speed']:g} | {row['controller']} | {share['fine']:.0%} | {share['gross']:.0%} | "
+                         f"{share['dwell']:.0%} | {share['settle']:.0%} |")
     lines += ["", "## Best throughput within tolerance", "", "| controller | speed | cycles/h | cycle (s) | fine max (mm) |",
               "|---|---:|---:|---:|---:|"]
     for name, best in summary["best_throughput"].items():

@@ -41,6 +41,7 @@ class Row:
     place_error_mm: float | None
     success: bool
     meets_tolerance: bool
+    composition: dict | None = None  # shares of the cycle: fine, gross, dwell, settle
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -57,6 +58,7 @@ def rows(run_results: list[dict]) -> list[Row]:
                 cycles_per_hour=3600.0 / cycle if cycle > 0 else 0.0,
                 fine_max_error_mm=m["fine_max_error_mm"], fine_rms_error_mm=m["fine_rms_error_mm"],
                 place_error_mm=m["place_error_mm"], success=m["success"], meets_tolerance=meets_tolerance(m),
+                composition=m.get("composition"),
             ))
     return out
 

@@ -252,7 +252,7 @@ def _evaluate_nodes(task: tuple[str, np.ndarray, int, int]) -> np.ndarray:
         evaluator = _WORKER["payload"]
         return np.array([evaluator.slots(q)[start:stop] for q in q_chunk])
     plant, context, layout = _WORKER["plant"], _WORKER["context"], _WORKER["layout"]
-    n, p = layout.n, layout.num_pairs
+    n = layout.n
     out = np.empty((q_chunk.shape[0], stop - start))
     for row, q in enumerate(q_chunk):
         plant.SetPositions(context, q)

@@ -207,6 +207,7 @@ class TableLookup:
         self._layout = table.layout
         self._plans = [(part, *part.torque_plan(table.layout)) for part in table.tables]
         self._payload_plans = None  # made on the first payload torque
+        self._diagonal_plan = None  # made on the first payload gravity and diagonal
         self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part, in the joint frame
         self._one = np.ones(1)
 
@@ -310,6 +311,28 @@ class TableLookup:
         return np.concatenate([pi @ flat[:g_end].reshape(NUM_PARAMETERS, n),
                                pi @ flat[g_end:j_end].reshape(NUM_PARAMETERS, p),
                                pi @ flat[j_end:].reshape(NUM_PARAMETERS, n * p)])
+
+    def payload_gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """G (n,) and the diagonal of J (n,) the part adds at one joint vector q (the Stanford scheme's terms),
+        reading only those slots."""
+        q = np.asarray(q, dtype=float)
+        pi = self._payload_parameters(q, pi_B)
+        if self._diagonal_plan is None:
+            n, p = self.table.n, self._layout.num_pairs
+            k, joint = np.divmod(np.arange(NUM_PARAMETERS * n), n)
+            wanted = np.concatenate([k * n + joint, NUM_PARAMETERS * n + k * p + self._layout.pair_of[joint, joint]])
+            plan = []
+            for part in self.table.payload.tables:
+                mine = np.flatnonzero((wanted >= part.slot_start) & (wanted < part.slot_stop))
+                index, sign = part._gather
+                local = wanted[mine] - part.slot_start
+                plan.append((mine, index[local], sign[local]))
+            self._diagonal_plan = plan
+        values = np.empty(2 * NUM_PARAMETERS * self.table.n)
+        for stored, (mine, index, sign) in zip(self._payload_stored(q), self._diagonal_plan, strict=True):
+            values[mine] = stored[index] * sign
+        both = pi @ values.reshape(2, NUM_PARAMETERS, self.table.n)
+        return both[0], both[1]
 
     def payload_coefficients(self, q: np.ndarray, pi_B: np.ndarray) -> Coefficients:
         """G, J, C the part adds at one joint vector q."""

@@ -41,8 +41,9 @@ _HOME = "home"
 
 _REQUIRED = {"robot", "steps"}
 _OPTIONAL = {"title", "tool", "part", "limits", "start"}
+MAX_TOOL_SPEED_MM_S = 5000.0  # a fine move's tool speed cap at speed factor 1: up to 5 m/s
 _STEP_FIELDS = {
-    "move": ({"type", "kind", "target", "tolerance_mm"}, {"name", "via"}),
+    "move": ({"type", "kind", "target", "tolerance_mm"}, {"name", "via", "speed_limit_mm_s"}),
     "grasp": ({"type"}, {"name"}),
     "release": ({"type"}, {"name"}),
     "dwell": ({"type", "duration_s"}, {"name"}),
@@ -232,10 +233,20 @@ def _step(value: Any, source: str, field: str) -> Step:
         if not isinstance(data["via"], list) or not data["via"]:
             raise ConfigError(source, f"{field}.via", data["via"], "must be a non-empty list of targets")
         via = tuple(_target(v, source, f"{field}.via[{k}]") for k, v in enumerate(data["via"]))
+    speed_limit = None
+    if "speed_limit_mm_s" in data:
+        if move_kind != "fine":
+            raise ConfigError(source, f"{field}.speed_limit_mm_s", data["speed_limit_mm_s"],
+                              "a tool speed limit is allowed on fine moves only")
+        speed_limit = as_float(data["speed_limit_mm_s"], source, f"{field}.speed_limit_mm_s", positive=True)
+        if speed_limit > MAX_TOOL_SPEED_MM_S:
+            raise ConfigError(source, f"{field}.speed_limit_mm_s", speed_limit,
+                              f"must be in (0, {MAX_TOOL_SPEED_MM_S:g}] mm/s")
     return MoveStep(
         kind=move_kind,
         target=_target(data["target"], source, f"{field}.target"),
         tolerance_mm=_tolerance(data["tolerance_mm"], source, f"{field}.tolerance_mm"),
         via=via,
         name=name,
+        speed_limit_mm_s=speed_limit,
     )

@@ -54,13 +54,16 @@ Target = PoseTarget | JointTarget | HomeTarget
 @dataclass(frozen=True)
 class MoveStep:
     """A motion to ``target``: ``gross`` (TOPP-RA through ``via`` points) or ``fine`` (straight tool-point line,
-    Ruckig). ``tolerance_mm`` is the settle tolerance of the tool point at the target."""
+    Ruckig). ``tolerance_mm`` is the settle tolerance of the tool point at the target; ``speed_limit_mm_s``
+    (fine moves only, None: none) caps the tool point's speed along the line at speed factor 1 (a guarded
+    approach, an insertion), scaled by the fine speed factor like the joint velocity limits."""
 
     kind: str
     target: Target
     tolerance_mm: float
     via: tuple[Target, ...] = ()
     name: str = ""
+    speed_limit_mm_s: float | None = None
 
 
 @dataclass(frozen=True)

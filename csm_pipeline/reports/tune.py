@@ -1,0 +1,96 @@
+"""What ``tune`` prints and writes: the answer per controller, the method, and the plot of every run made
+(no file I/O here)."""
+
+from __future__ import annotations
+
+import io
+
+
+def tune_rows(summary: dict) -> list[tuple[str, ...]]:
+    rows = [("controller", "met", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "runs", "at_max_speed")]
+    for name, entry in summary["controllers"].items():
+        if entry["met"]:
+            rows.append((name, "yes", f"{entry['gross_speed']:.3g}", f"{entry['fine_speed']:.3g}",
+                         f"{entry['cycle_time_s']:.3f}", f"{entry['cycles_per_hour']:.0f}",
+                         f"{entry['fine_max_error_mm']:.3f}", str(entry["runs"]), "yes" if entry["hit_max_speed"] else "no"))
+        else:
+            rows.append((name, "NO", "–", "–", "–", "–", "–", str(entry["runs"]), "–"))
+    return rows
+
+
+def tune_markdown(summary: dict) -> str:
+    lines = [
+        f"# Fastest cycle of {summary['task']} on {summary['robot']} at {summary['precision_mm']:g} mm",
+        "",
+        f"World: {summary['world']}. A run is **ok** when every move settles within its tolerance and the fine moves "
+        f"track within {summary['precision_mm']:g} mm (max tool-point error); speed factors up to "
+        f"{summary['max_speed']:g}.",
+        "",
+        f"Method: {summary['method']}.",
+        "",
+        "| controller | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | runs | at max speed |",
+        "|---|---:|---:|---:|---:|---:|---:|:---:|",
+    ]
+    for name, entry in summary["controllers"].items():
+        if entry["met"]:
+            lines.append(f"| {name} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | {entry['cycle_time_s']:.3f} | "
+                         f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | {entry['runs']} | "
+                         f"{'yes' if entry['hit_max_speed'] else 'no'} |")
+        else:
+            lines.append(f"| {name} | – | – | – | never ok | – | {entry['runs']} | – |")
+    unmet = [f"{name}: {entry['reason']}" for name, entry in summary["controllers"].items() if not entry["met"]]
+    if unmet:
+        lines += ["", *(f"- {line}" for line in unmet)]
+    if summary["csm_throughput_gain"]:
+        lines += ["", "CSM's throughput at this precision over: "
+                  + ", ".join(f"{name} {gain:.2f}×" for name, gain in summary["csm_throughput_gain"].items()) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def frontier(runs: list[dict]) -> list[tuple[float, float]]:
+    """The (cycle time, fine error) points no other passing run beats in both, sorted by cycle time."""
+    points = sorted((r["cycle_time_s"], r["fine_max_error_mm"]) for r in runs
+                    if r["passed"] and r["fine_max_error_mm"] is not None)
+    out, best = [], float("inf")
+    for cycle, error in points:
+        if error < best:
+            out.append((cycle, error))
+            best = error
+    return out
+
+
+def tune_plot_png(summary: dict) -> bytes:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot
+
+    figure, axes = pyplot.subplots(figsize=(7.5, 5.0), dpi=120)
+    for name, entry in summary["controllers"].items():
+        runs = [r for r in entry["search_runs"] if r["fine_max_error_mm"] is not None]
+        if not runs:
+            continue
+        passed = [r for r in runs if r["passed"]]
+        failed = [r for r in runs if not r["passed"]]
+        line, = axes.plot([c for c, _ in frontier(runs)], [e for _, e in frontier(runs)], drawstyle="steps-post",
+                          label=f"{name} (frontier)")
+        color = line.get_color()
+        axes.scatter([r["cycle_time_s"] for r in passed], [r["fine_max_error_mm"] for r in passed], color=color, s=14)
+        axes.scatter([r["cycle_time_s"] for r in failed], [r["fine_max_error_mm"] for r in failed], color=color, s=14,
+                     marker="x", alpha=0.6)
+        if entry["met"]:
+            axes.scatter([entry["cycle_time_s"]], [entry["fine_max_error_mm"]], color=color, s=80, marker="*",
+                         edgecolors="black", zorder=5)
+    axes.axhline(summary["precision_mm"], color="black", linestyle="--", linewidth=1,
+                 label=f"precision {summary['precision_mm']:g} mm")
+    axes.set_yscale("log")
+    axes.set_xlabel("cycle time (s)")
+    axes.set_ylabel("fine-move max tool-point error (mm)")
+    axes.set_title(f"{summary['task']}: every tune run (x: did not settle; star: the answer)")
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    pyplot.close(figure)
+    return buffer.getvalue()

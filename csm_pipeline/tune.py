@@ -1,0 +1,295 @@
+"""``csm-pipeline tune``: per controller, the gross and fine speed factors of the shortest cycle that passes
+with the fine moves tracked within a required precision.
+
+Each controller's search (:mod:`csm_pipeline.tuning.search`) asks for batches of (gross, fine) speed pairs;
+the scheduler here runs the batches of every controller side by side on ``jobs`` worker processes, so both
+cores stay busy while one search bisects. Every run is saved as it finishes
+(``tune_runs/<controller>/gross_<g>_fine_<f>.json``); the same command on the same directory reuses them, so an
+interrupted tune resumes without redoing work (the searches are deterministic and ask for the same points).
+The chosen point of each controller is then verified by a fresh run (``verify.json``), whose figures are the
+answer. The directory remembers what it was started with (``tune_request.json``).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from csm_pipeline.errors import ConfigError
+from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.experiment import RESULTS_FILE, RunRequest
+from csm_pipeline.io.run_store import (
+    SWEEP_FILE,
+    TUNE_FILE,
+    TUNE_REQUEST_FILE,
+    TUNE_RUNS_FOLDER,
+    new_run_dir,
+    prepare_run_dir,
+    read_json,
+    refuse_existing,
+    write_json,
+)
+from csm_pipeline.jobs import prepare_tables, simulate_job
+from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
+from csm_pipeline.robots import load_robot
+from csm_pipeline.tasks import load_task
+from csm_pipeline.tuning.search import MIN_SPEED as SEARCH_MIN_SPEED
+from csm_pipeline.tuning.search import Outcome, Point, SearchResult, max_runs, speed_search
+
+DEFAULT_MAX_SPEED = 4.0
+CSM = "csm"
+
+Progress = Callable[[int, int, str], None]  # (runs done, most runs in all, the run that just finished or "")
+
+
+@dataclass(frozen=True)
+class TuneRequest:
+    run: RunRequest  # its speeds are what the search sets
+    precision_mm: float
+    max_speed: float = DEFAULT_MAX_SPEED
+    jobs: int | None = None
+
+    def validated(self) -> TuneRequest:
+        self.run.validated()
+        if self.run.gross_speed is not None or self.run.fine_speed is not None:
+            raise ConfigError("tune", "--gross-speed/--fine-speed", (self.run.gross_speed, self.run.fine_speed),
+                              "tune chooses both speeds; give neither")
+        if isinstance(self.precision_mm, bool) or not (math.isfinite(self.precision_mm) and 0 < self.precision_mm <= 100):
+            raise ConfigError("tune", "precision", self.precision_mm, "must be a number of mm in (0, 100]")
+        low = max(MIN_SPEED, SEARCH_MIN_SPEED)
+        if isinstance(self.max_speed, bool) or not (math.isfinite(self.max_speed) and low <= self.max_speed <= MAX_SPEED):
+            raise ConfigError("tune", "max_speed", self.max_speed, f"must be a speed factor in [{low:g}, {MAX_SPEED:g}]")
+        if self.jobs is not None and self.jobs < 1:
+            raise ConfigError("tune", "jobs", self.jobs, "must be >= 1")
+        return self
+
+    def identity(self) -> dict:
+        """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
+        run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items()
+               if k not in ("speed", "use_cache", "controllers")}
+        return {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
+                "max_speed": self.max_speed}
+
+
+@dataclass(frozen=True)
+class TuneOutcome:
+    directory: Path
+    summary: dict  # the tune.json structure
+    ran: int  # runs simulated by this call (the rest were read back)
+
+
+def run_path(directory: Path, controller: str, point: Point) -> Path:
+    return directory / TUNE_RUNS_FOLDER / controller / f"gross_{point.gross_speed!r}_fine_{point.fine_speed!r}.json"
+
+
+def verify_path(directory: Path, controller: str) -> Path:
+    return directory / TUNE_RUNS_FOLDER / controller / "verify.json"
+
+
+def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None = None) -> TuneOutcome:
+    request = request.validated()
+    task = load_task(request.run.task)
+    robot = load_robot(task.robot)
+    request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
+    directory = prepare_run_dir(directory)
+    _claim(directory, request)
+    run_request = prepare_tables(request.run)  # once, before the workers
+    names = request.run.controllers
+    searches = {name: speed_search(request.precision_mm, max_speed=request.max_speed) for name in names}
+    total = len(names) * (max_runs(SEARCH_MIN_SPEED, request.max_speed) + 1)
+    state = _Scheduler(run_request, directory, request.jobs, progress, total)
+    try:
+        results = state.run_searches(searches)
+        verified = state.verify({name: result.best for name, result in results.items() if result.met})
+    finally:
+        state.close()
+    summary = tune_summary(request, task.name, robot.spec.name, results, verified)
+    write_json(directory / TUNE_FILE, summary)
+    if progress is not None:
+        progress(total, total, "")
+    return TuneOutcome(directory, summary, state.ran)
+
+
+def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progress | None = None) -> TuneOutcome:
+    """The ``tune`` command: run (or resume) the searches, then write ``tune.json``, ``tune.md`` and the plot."""
+    from csm_pipeline.io.report_files import write_tune_reports
+
+    request = request.validated()
+    directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
+    outcome = run_tune(request, directory, progress=progress)
+    write_tune_reports(outcome.directory, outcome.summary)
+    return outcome
+
+
+class _Scheduler:
+    """Runs the points the searches ask for, in worker processes (or inline with one job), reading back the
+    points a previous call already saved."""
+
+    def __init__(self, run_request: RunRequest, directory: Path, jobs: int | None, progress: Progress | None, total: int):
+        self._run = run_request
+        self._directory = directory
+        self._progress = progress
+        self._total = total
+        self._done = 0
+        self.ran = 0
+        workers = jobs or os.cpu_count() or 1
+        self._pool = None
+        if workers > 1:
+            context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+            self._pool = ProcessPoolExecutor(workers, mp_context=context)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+
+    def _tick(self, finished: str) -> None:
+        self._done += 1
+        if self._progress is not None:
+            self._progress(min(self._done, self._total), self._total, finished)
+
+    def _submit(self, name: str, point: Point, path: Path, fresh: bool) -> Future | dict:
+        """The saved record at ``path`` (unless ``fresh``), or a running job that will write it."""
+        if not fresh and path.exists():
+            return read_json(path)
+        argument = (self._run, name, point, str(path))
+        if self._pool is None:
+            self.ran += 1
+            return _point_job(argument)
+        self.ran += 1
+        return self._pool.submit(_point_job, argument)
+
+    def _gather(self, jobs: dict[tuple, Future | dict]) -> dict[tuple, dict]:
+        """Wait for every job; tick the progress as each finishes."""
+        done: dict[tuple, dict] = {}
+        running = {}
+        for key, job in jobs.items():
+            if isinstance(job, dict):
+                done[key] = job
+                self._tick(_label(*key))
+            else:
+                running[job] = key
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                key = running.pop(future)
+                done[key] = future.result()
+                self._tick(_label(*key))
+        return done
+
+    def run_searches(self, searches: dict) -> dict[str, SearchResult]:
+        """Drive every search to its end, one round of batches at a time (all controllers' batches together)."""
+        results: dict[str, SearchResult] = {}
+        asking = {}
+        for name, search in searches.items():
+            asking[name] = next(search)
+        while asking:
+            jobs = {(name, point): self._submit(name, point, run_path(self._directory, name, point), fresh=False)
+                    for name, batch in asking.items() for point in batch}
+            records = self._gather(jobs)
+            following = {}
+            for name, batch in asking.items():
+                outcomes = [_outcome(records[name, point]["metrics"]) for point in batch]
+                try:
+                    following[name] = searches[name].send(outcomes)
+                except StopIteration as stop:
+                    results[name] = stop.value
+            asking = following
+        return {name: results[name] for name in searches}
+
+    def verify(self, best: dict[str, Point]) -> dict[str, dict]:
+        """A fresh run at each controller's chosen point (read back only if this tune already verified it)."""
+        jobs = {}
+        for name, point in best.items():
+            path = verify_path(self._directory, name)
+            saved = read_json(path) if path.exists() else None
+            fresh = saved is None or (saved["gross_speed"], saved["fine_speed"]) != (point.gross_speed, point.fine_speed)
+            jobs[name, point] = self._submit(name, point, path, fresh=fresh)
+        return {name: record for (name, _), record in self._gather(jobs).items()}
+
+
+def _label(name: str, point: Point) -> str:
+    return f"{name} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}"
+
+
+def _outcome(metrics: dict) -> Outcome:
+    return Outcome(passed=bool(metrics["success"]), fine_max_error_mm=metrics["fine_max_error_mm"],
+                   cycle_time_s=float(metrics["cycle_time_s"]))
+
+
+def _point_job(argument: tuple[RunRequest, str, Point, str]) -> dict:
+    """One run in a worker: controller ``name`` at the point's speeds; saves and returns its record."""
+    run_request, name, point, path = argument
+    request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,))
+    log, _ = simulate_job(request, name)
+    record = {"controller": name, "gross_speed": point.gross_speed, "fine_speed": point.fine_speed,
+              "metrics": run_metrics(log)}
+    write_json(Path(path), record)
+    return record
+
+
+def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, SearchResult],
+                 verified: dict[str, dict]) -> dict:
+    """``tune.json``: per controller its answer (from the verification run) and every run the search made; the
+    CSM's throughput gain over every other controller that met the precision."""
+    controllers = {}
+    for name, result in results.items():
+        runs = [{"gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
+                 "fine_max_error_mm": o.fine_max_error_mm, "cycle_time_s": o.cycle_time_s,
+                 "ok": o.ok(request.precision_mm)} for p, o in result.history]
+        entry = {"met": result.met, "runs": result.runs + (1 if result.met else 0), "search_runs": runs,
+                 "hit_max_speed": result.hit_max_speed}
+        if result.met:
+            metrics = verified[name]["metrics"]
+            entry |= {
+                "gross_speed": result.best.gross_speed,
+                "fine_speed": result.best.fine_speed,
+                "cycle_time_s": metrics["cycle_time_s"],
+                "cycles_per_hour": 3600.0 / metrics["cycle_time_s"],
+                "fine_max_error_mm": metrics["fine_max_error_mm"],
+                "verified": bool(metrics["success"]) and metrics["fine_max_error_mm"] is not None
+                and metrics["fine_max_error_mm"] <= request.precision_mm,
+                "search_cycle_time_s": result.best_outcome.cycle_time_s,
+            }
+        else:
+            entry["reason"] = (f"no speed in [{SEARCH_MIN_SPEED:g}, {request.max_speed:g}] passes with the fine moves "
+                               f"within {request.precision_mm:g} mm")
+        controllers[name] = entry
+    gains = {}
+    if controllers.get(CSM, {}).get("met"):
+        for name, entry in controllers.items():
+            if name != CSM and entry["met"]:
+                gains[name] = controllers[CSM]["cycles_per_hour"] / entry["cycles_per_hour"]
+    return {
+        "task": task,
+        "robot": robot,
+        "precision_mm": request.precision_mm,
+        "max_speed": request.max_speed,
+        "world": request.run.world,
+        "method": ("per controller: one speed for both kinds of move on the grid "
+                   f"{SEARCH_MIN_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
+                   "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
+                   "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
+                   "speed; the answer is the ok run with the shortest cycle, verified by a fresh run"),
+        "controllers": controllers,
+        "csm_throughput_gain": gains,
+    }
+
+
+def _claim(directory: Path, request: TuneRequest) -> None:
+    """Mark the directory as this tune's, or check it already is (a run or sweep directory is never taken over)."""
+    path = directory / TUNE_REQUEST_FILE
+    identity = request.identity()
+    if path.exists():
+        previous = read_json(path)
+        if previous != identity:
+            changed = sorted(key for key in set(previous) | set(identity) if previous.get(key) != identity.get(key))
+            raise ConfigError(str(path), changed[0], identity.get(changed[0]),
+                              f"this directory's tune was started with {previous.get(changed[0])!r}; use another --out")
+        return
+    refuse_existing(directory, (RESULTS_FILE, SWEEP_FILE))  # a tune never takes over a run's or a sweep's directory
+    write_json(path, identity)

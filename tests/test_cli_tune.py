@@ -1,0 +1,90 @@
+"""``csm-pipeline tune`` as a user runs it: the answer holds when re-run, is the fastest to the search's
+resolution, and an interrupted tune resumes."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from conftest import assert_usage_error, run_cli
+from csm_pipeline.experiment import RunRequest, run_experiment
+from csm_pipeline.tune import TUNE_RUNS_FOLDER, TUNE_FILE
+
+# Small enough for the suite: the ideal world, one controller, speeds up to 2.
+TUNE = ("assembly_task", "--precision", "0.6", "--controller", "computed-torque", "--world", "ideal",
+        "--max-speed", "2", "--jobs", "2")
+
+
+@pytest.fixture(scope="module")
+def tuned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "t"
+    result = run_cli("tune", *TUNE, "--out", str(out), "--json")
+    assert result.returncode == 0, result.stderr
+    return out, json.loads(result.stdout)
+
+
+def test_tune_answers_with_a_verified_point_and_its_method(tuned):
+    out, summary = tuned
+    entry = summary["controllers"]["computed-torque"]
+    assert entry["met"] and entry["verified"]
+    assert entry["fine_max_error_mm"] <= 0.6
+    assert entry["cycle_time_s"] == pytest.approx(entry["search_cycle_time_s"], abs=1e-9)  # deterministic
+    assert entry["cycles_per_hour"] == pytest.approx(3600.0 / entry["cycle_time_s"])
+    assert entry["runs"] == len(entry["search_runs"]) + 1
+    assert "bisection" in summary["method"]
+    assert json.loads((out / TUNE_FILE).read_text()) == summary
+    assert (out / "tune.md").read_text().startswith("# Fastest cycle of assembly_task")
+    assert (out / "tune_runs.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_answer_re_runs_and_fifteen_percent_faster_fine_moves_break_the_precision(tuned):
+    _, summary = tuned
+    entry = summary["controllers"]["computed-torque"]
+    base = RunRequest("assembly_task", controllers=("computed-torque",), world="ideal",
+                      gross_speed=entry["gross_speed"], fine_speed=entry["fine_speed"])
+    again = run_experiment(base).results["controllers"]["computed-torque"]
+    assert again["success"] and again["fine_max_error_mm"] <= 0.6
+    assert again["cycle_time_s"] == pytest.approx(entry["cycle_time_s"], abs=1e-9)
+    if not entry["hit_max_speed"]:
+        faster = RunRequest("assembly_task", controllers=("computed-torque",), world="ideal",
+                            gross_speed=entry["gross_speed"], fine_speed=1.15 * entry["fine_speed"])
+        metrics = run_experiment(faster).results["controllers"]["computed-torque"]
+        assert not (metrics["success"] and metrics["fine_max_error_mm"] <= 0.6), metrics["fine_max_error_mm"]
+
+
+def test_an_interrupted_tune_resumes_without_redoing_saved_runs(tuned):
+    out, summary = tuned
+    saved = sorted((out / TUNE_RUNS_FOLDER / "computed-torque").glob("gross_*.json"))
+    for path in saved[-2:]:  # as if the tune had stopped before these two finished
+        path.unlink()
+    result = run_cli("tune", *TUNE, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "2 runs made" in result.stdout
+    assert json.loads((out / TUNE_FILE).read_text()) == summary
+
+
+def test_a_tune_directory_refuses_other_settings(tuned):
+    out, _ = tuned
+    changed = [arg if arg != "0.6" else "0.7" for arg in TUNE]
+    assert_usage_error(run_cli("tune", *changed, "--out", str(out)), "precision_mm")
+
+
+def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
+    result = run_cli("tune", "assembly_task", "--precision", "0.001", "--controller", "pd", "--world", "ideal",
+                     "--max-speed", "0.5", "--out", str(tmp_path / "t"), "--json", "--jobs", "1")
+    assert result.returncode == 0, result.stderr
+    entry = json.loads(result.stdout)["controllers"]["pd"]
+    assert not entry["met"] and "0.001 mm" in entry["reason"] and entry["runs"] == 2  # the grid 0.25, 0.5
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (("--precision", "0"), "precision"),
+    (("--precision", "nan"), "precision"),
+    (("--precision", "1", "--max-speed", "500"), "max_speed"),
+    (("--precision", "1", "--max-speed", "0.1"), "max_speed"),
+    (("--precision", "1", "--controller", "fuzzy"), "fuzzy"),
+    (("--precision", "1", "--payload-error", "2"), "payload_error"),
+])
+def test_bad_tune_options_are_one_line_errors(args, fragment):
+    assert_usage_error(run_cli("tune", "assembly_task", *args), fragment)

@@ -1,0 +1,71 @@
+"""The speed search of ``tune`` on synthetic cells whose answers are known in closed form."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from csm_pipeline.tuning.search import MAX_SPEED, Outcome, max_runs, speed_grid, speed_search
+
+
+def _drive(search, cell):
+    """Run a search against ``cell(gross, fine) -> Outcome``; the result and the points it asked for."""
+    asked = []
+    try:
+        batch = next(search)
+        while True:
+            asked.extend(batch)
+            batch = search.send([cell(p.gross_speed, p.fine_speed) for p in batch])
+    except StopIteration as stop:
+        return stop.value, asked
+
+
+def _cell(error_per_speed_mm: float, gross_settles_below: float):
+    """Fine error grows linearly with the fine speed; the gross moves settle below a speed; cycle time falls
+    with both speeds."""
+    def cell(gross: float, fine: float) -> Outcome:
+        return Outcome(passed=gross <= gross_settles_below, fine_max_error_mm=error_per_speed_mm * fine,
+                       cycle_time_s=6.0 / gross + 4.0 / fine)
+    return cell
+
+
+@pytest.mark.parametrize("precision, per_speed, settle_limit", [(1.0, 0.5, 2.6), (0.3, 0.4, 3.3), (2.0, 1.0, 1.1)])
+def test_the_search_finds_the_fastest_fine_and_gross_speeds_to_two_percent(precision, per_speed, settle_limit):
+    result, asked = _drive(speed_search(precision), _cell(per_speed, settle_limit))
+    fine_limit = precision / per_speed
+    assert result.met and not result.hit_max_speed
+    assert fine_limit / 1.02 <= result.best.fine_speed <= fine_limit
+    assert settle_limit / 1.02 <= result.best.gross_speed <= settle_limit
+    assert result.runs == len(asked) <= max_runs(0.25, MAX_SPEED)
+    assert len(set(asked)) == len(asked)  # no point twice
+
+
+def test_a_precision_out_of_reach_is_reported_not_raised():
+    result, asked = _drive(speed_search(0.01), _cell(1.0, 4.0))
+    assert not result.met and result.best is None
+    assert asked and len(asked) == len(speed_grid(0.25, MAX_SPEED))  # the bracket only
+
+
+def test_the_search_reports_hitting_the_speed_cap():
+    result, _ = _drive(speed_search(10.0, max_speed=3.0), _cell(0.1, 10.0))
+    assert result.met and result.hit_max_speed
+    assert result.best.fine_speed == result.best.gross_speed == 3.0
+
+
+def test_a_non_monotonic_error_is_bracketed_by_the_whole_grid():
+    """An error that is bad at 1 but good again above (a resonance at 1): the grid still finds the fast ok speed,
+    here the cap."""
+    def cell(gross, fine):
+        error = 5.0 if 0.8 < fine < 1.2 else 0.2 * fine
+        return Outcome(True, error, 6.0 / gross + 4.0 / fine)
+
+    result, _ = _drive(speed_search(1.0), cell)
+    assert result.best.fine_speed == MAX_SPEED and result.hit_max_speed
+
+
+@pytest.mark.parametrize("low, high", [(0.25, 4.0), (0.25, 3.0), (0.5, 0.5)])
+def test_the_grid_doubles_and_ends_on_the_cap(low, high):
+    grid = speed_grid(low, high)
+    assert grid[0] == min(low, high) and grid[-1] == high
+    assert all(math.isclose(b / a, 2.0) for a, b in zip(grid[:-2], grid[1:-1], strict=True))
