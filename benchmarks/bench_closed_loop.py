@@ -8,7 +8,8 @@ interleaved so that a noisy slice of the shared machine does not decide one cont
 * per-tick cost of the controller update alone (the LeafSystem callback) csm / computed-torque, target <= 1.2x;
 * convergence of the realistic world's integration: the same run (csm) at half the world's step; the fine-move
   max error must differ by < 1 %;
-* wall time and peak memory of the whole default ``run`` (all controllers, realistic world, cached table);
+* wall time and peak memory of the whole default ``run`` (all controllers, realistic world, cached table), run
+  as the CLI in a process of its own;
   targets <= 60 s and <= 1.5 GB.
 
 Run: python benchmarks/bench_closed_loop.py [--task assembly_task] [--speed 2.0] [--repeat 3]
@@ -19,6 +20,8 @@ from __future__ import annotations
 import argparse
 import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -31,7 +34,6 @@ from csm_pipeline.execution.simulate import simulate
 from csm_pipeline.experiment import (
     ALL_CONTROLLERS,
     RunRequest,
-    execute_run,
     make_law,
     nominal_inertia,
     servo_gains,
@@ -121,18 +123,20 @@ def main() -> None:
                   f"{errors[1]:.4f} mm at half the step: {100 * change:.2f} % (target < 1 %: "
                   f"{'met' if change < 0.01 else 'NOT met'})")
 
+    # The whole run as a user starts it, in a process of its own, so that its peak memory is its own.
+    cli = Path(sys.executable).with_name("csm-pipeline")
     walls = []
     for _ in range(args.repeat):
         with tempfile.TemporaryDirectory() as scratch:
             start = time.perf_counter()
-            execute_run(RunRequest(args.task, args.speed), Path(scratch) / "run")
+            subprocess.run([str(cli), "run", args.task, "--speed", str(args.speed), "--no-record", "--out",
+                            str(Path(scratch) / "run")], check=True, capture_output=True)
             walls.append(time.perf_counter() - start)
     wall = statistics.median(walls)
-    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
     print(f"whole default run ({len(ALL_CONTROLLERS)} controllers, realistic world, cached table): median {wall:.1f} s "
-          f"wall (target <= 60 s: {'met' if wall <= 60 else 'NOT met'}); peak memory of this process {peak_gb:.2f} GB "
-          f"(target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})")
-
+          f"wall (target <= 60 s: {'met' if wall <= 60 else 'NOT met'}); peak memory of the run's process "
+          f"{peak_gb:.2f} GB (target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})")
 
 if __name__ == "__main__":
     main()

@@ -21,6 +21,7 @@ from csm_pipeline.experiment import (
     servo_gains,
     servo_settings,
     simulation_config,
+    table_levels,
 )
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
@@ -73,8 +74,6 @@ def simulate_job(run_request: RunRequest, name: str) -> tuple[SimulationLog, dic
 def prepare_tables(run_request: RunRequest) -> RunRequest:
     """Build (or read) the tables the jobs need, in this process, and return the request with its levels set,
     so that every worker reads the same cached table."""
-    from csm_pipeline.experiment import table_levels
-
     task = load_task(run_request.task)
     robot = load_robot(task.robot)
     levels = table_levels(run_request, robot)

@@ -157,11 +157,8 @@ class _Scheduler:
         if not fresh and path.exists():
             return read_json(path)
         argument = (self._run, name, point, str(path))
-        if self._pool is None:
-            self.ran += 1
-            return _point_job(argument)
         self.ran += 1
-        return self._pool.submit(_point_job, argument)
+        return _point_job(argument) if self._pool is None else self._pool.submit(_point_job, argument)
 
     def _gather(self, jobs: dict[tuple, Future | dict]) -> dict[tuple, dict]:
         """Wait for every job; tick the progress as each finishes."""
