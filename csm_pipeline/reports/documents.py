@@ -113,13 +113,35 @@ def metrics_csv(summary: dict) -> str:
     return buffer.getvalue()
 
 
-def cycle_time_plot_png(summary: dict) -> bytes:
+def precision_figure():
+    """A figure and axes for cycle time (x) against fine-move error (y), on the non-interactive backend."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot
 
-    figure, axes = pyplot.subplots(figsize=(7.5, 5.0), dpi=120)
+    return pyplot.subplots(figsize=(7.5, 5.0), dpi=120)
+
+
+def precision_plot_png(figure, axes, title: str) -> bytes:
+    """Finish a :func:`precision_figure` (log error axis, labels, grid, legend) and return it as PNG bytes."""
+    from matplotlib import pyplot
+
+    axes.set_yscale("log")
+    axes.set_xlabel("cycle time (s)")
+    axes.set_ylabel("fine-move max tool-point error (mm)")
+    axes.set_title(title)
+    axes.grid(True, which="both", alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png")
+    pyplot.close(figure)
+    return buffer.getvalue()
+
+
+def cycle_time_plot_png(summary: dict) -> bytes:
+    figure, axes = precision_figure()
     controllers = list(dict.fromkeys(row["controller"] for row in summary["rows"]))
     for name in controllers:
         points = [(r["cycle_time_s"], r["fine_max_error_mm"], r["speed"], r["meets_tolerance"])
@@ -135,14 +157,5 @@ def cycle_time_plot_png(summary: dict) -> bytes:
         steps = ", ".join(name for name, value in summary["tolerances_mm"].items() if value == tolerance)
         axes.axhline(tolerance, color="black", linestyle="--", linewidth=1, alpha=0.6,
                      label=f"tolerance {tolerance:g} mm ({steps})")
-    axes.set_yscale("log")
-    axes.set_xlabel("cycle time (s)")
-    axes.set_ylabel("fine-move max tool-point error (mm)")
-    axes.set_title(f"{summary['task']} on {summary['robot']}: cycle time vs precision (labels: speed)")
-    axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=8)
-    figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png")
-    pyplot.close(figure)
-    return buffer.getvalue()
+    return precision_plot_png(figure, axes,
+                              f"{summary['task']} on {summary['robot']}: cycle time vs precision (labels: speed)")

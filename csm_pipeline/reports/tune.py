@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-import io
+from csm_pipeline.reports.documents import precision_figure, precision_plot_png
 
 
 def tune_rows(summary: dict) -> list[tuple[str, ...]]:
@@ -60,12 +60,7 @@ def frontier(runs: list[dict]) -> list[tuple[float, float]]:
 
 
 def tune_plot_png(summary: dict) -> bytes:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot
-
-    figure, axes = pyplot.subplots(figsize=(7.5, 5.0), dpi=120)
+    figure, axes = precision_figure()
     for name, entry in summary["controllers"].items():
         runs = [r for r in entry["search_runs"] if r["fine_max_error_mm"] is not None]
         if not runs:
@@ -83,14 +78,4 @@ def tune_plot_png(summary: dict) -> bytes:
                          edgecolors="black", zorder=5)
     axes.axhline(summary["precision_mm"], color="black", linestyle="--", linewidth=1,
                  label=f"precision {summary['precision_mm']:g} mm")
-    axes.set_yscale("log")
-    axes.set_xlabel("cycle time (s)")
-    axes.set_ylabel("fine-move max tool-point error (mm)")
-    axes.set_title(f"{summary['task']}: every tune run (x: did not settle; star: the answer)")
-    axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=8)
-    figure.tight_layout()
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png")
-    pyplot.close(figure)
-    return buffer.getvalue()
+    return precision_plot_png(figure, axes, f"{summary['task']}: every tune run (x: did not settle; star: the answer)")
