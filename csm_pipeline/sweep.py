@@ -17,11 +17,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from csm_pipeline.errors import ConfigError, OutputPathError
+from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RunRequest
 from csm_pipeline.jobs import prepare_tables, simulate_job
-from csm_pipeline.io.run_store import SWEEP_FILE, new_run_dir, prepare_run_dir, read_json, write_json
+from csm_pipeline.io.run_store import SWEEP_FILE, claim_directory, new_run_dir, prepare_run_dir, read_json, write_json
 from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
@@ -78,7 +78,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     robot = load_robot(task.robot)
     directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
-    _claim(directory, request)
+    claim_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",))
     request = replace(request, run=prepare_tables(request.run))  # once, before the workers: all read one table
     jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]
     pending = [job for job in jobs if not job_paths(directory, *job).result.exists()]
@@ -131,33 +131,6 @@ def logs(directory: Path, run_results: list[dict]) -> dict[tuple[float, str], ob
     """The saved tick logs of every (speed, controller) job, for the recording."""
     return {(run["speed"], name): load_log(job_paths(directory, run["speed"], name).log)
             for run in run_results for name in run["controllers"]}
-
-
-def _claim(directory: Path, request: SweepRequest) -> None:
-    """Mark the directory as this sweep's, or check it already is (a run directory is never taken over)."""
-    path = directory / SWEEP_FILE
-    identity = request.identity()
-    if path.exists():
-        previous = read_json(path)
-        if previous != identity:
-            field, old, new = _first_difference(previous, identity)
-            raise ConfigError(str(path), field, new, f"this directory's sweep was started with {old!r}; use another --out")
-        return
-    if (directory / "results.json").exists():
-        raise OutputPathError(directory, "holds a run's results.json; a sweep never overwrites a run, use another --out")
-    write_json(path, identity)
-
-
-def _first_difference(previous: dict, current: dict, prefix: str = "") -> tuple[str, object, object]:
-    for key in sorted(set(previous) | set(current)):
-        old, new = previous.get(key), current.get(key)
-        if isinstance(old, dict) and isinstance(new, dict):
-            found = _first_difference(old, new, f"{prefix}{key}.")
-            if found[0]:
-                return found
-        elif old != new:
-            return f"{prefix}{key}", old, new
-    return "", None, None
 
 
 def _job(argument: tuple[RunRequest, float, str, str]) -> str:

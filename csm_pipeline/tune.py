@@ -28,10 +28,10 @@ from csm_pipeline.io.run_store import (
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
+    claim_directory,
     new_run_dir,
     prepare_run_dir,
     read_json,
-    refuse_existing,
     write_json,
 )
 from csm_pipeline.jobs import prepare_tables, simulate_job
@@ -97,7 +97,7 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     robot = load_robot(task.robot)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     directory = prepare_run_dir(directory)
-    _claim(directory, request)
+    claim_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE))
     run_request = prepare_tables(request.run)  # once, before the workers
     names = request.run.controllers
     searches = {name: speed_search(request.precision_mm, max_speed=request.max_speed) for name in names}
@@ -275,18 +275,3 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
         "controllers": controllers,
         "csm_throughput_gain": gains,
     }
-
-
-def _claim(directory: Path, request: TuneRequest) -> None:
-    """Mark the directory as this tune's, or check it already is (a run or sweep directory is never taken over)."""
-    path = directory / TUNE_REQUEST_FILE
-    identity = request.identity()
-    if path.exists():
-        previous = read_json(path)
-        if previous != identity:
-            changed = sorted(key for key in set(previous) | set(identity) if previous.get(key) != identity.get(key))
-            raise ConfigError(str(path), changed[0], identity.get(changed[0]),
-                              f"this directory's tune was started with {previous.get(changed[0])!r}; use another --out")
-        return
-    refuse_existing(directory, (RESULTS_FILE, SWEEP_FILE))  # a tune never takes over a run's or a sweep's directory
-    write_json(path, identity)

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from csm_pipeline.errors import OutputPathError
+from csm_pipeline.errors import ConfigError, OutputPathError
 from csm_pipeline.io.atomic import write_atomically
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -44,6 +44,36 @@ def refuse_existing(directory: Path, names: tuple[str, ...]) -> None:
     for name in names:
         if (directory / name).exists():
             raise OutputPathError(directory / name, "exists: a previous run is never overwritten; choose another --out")
+
+
+def claim_directory(directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]) -> None:
+    """Mark ``directory`` as this ``kind`` of job's (``marker`` holds its ``identity``), or check that it already
+    is: resuming with other settings is refused naming the first setting that differs, and a directory holding
+    one of ``foreign`` (another job's files) is never taken over."""
+    path = directory / marker
+    if path.exists():
+        previous = read_json(path)
+        if previous != identity:
+            field, old, new = _first_difference(previous, identity)
+            raise ConfigError(str(path), field, new, f"this directory's {kind} was started with {old!r}; use another --out")
+        return
+    for name in foreign:
+        if (directory / name).exists():
+            raise OutputPathError(directory, f"holds {name}; a {kind} never takes over another job's directory, "
+                                             "use another --out")
+    write_json(path, identity)
+
+
+def _first_difference(previous: dict, current: dict, prefix: str = "") -> tuple[str, object, object]:
+    for key in sorted(set(previous) | set(current)):
+        old, new = previous.get(key), current.get(key)
+        if isinstance(old, dict) and isinstance(new, dict):
+            found = _first_difference(old, new, f"{prefix}{key}.")
+            if found[0]:
+                return found
+        elif old != new:
+            return f"{prefix}{key}", old, new
+    return "", None, None
 
 
 def prepare_run_dir(path: Path) -> Path:
