@@ -20,8 +20,12 @@ _PACKED_INERTIA = np.array([0, 4, 8, 1, 2, 5])  # row-major 3×3 entries of (Ixx
 
 
 def skew(x: np.ndarray) -> np.ndarray:
-    """[x]× with [x]× y = x × y."""
-    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+    """[x]× with [x]× y = x × y, for one vector (3,) or a stack (..., 3) → (..., 3, 3)."""
+    x = np.asarray(x, dtype=float)
+    out = np.zeros((*x.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -x[..., 2], x[..., 1], -x[..., 0]
+    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = x[..., 2], -x[..., 1], x[..., 0]
+    return out
 
 
 def inertia_matrix(entries: np.ndarray) -> np.ndarray:
@@ -104,19 +108,12 @@ def wrench_regressor(alpha: np.ndarray, a_O: np.ndarray, omega: np.ndarray) -> n
     alpha, a_O, omega = (np.asarray(x, dtype=float) for x in (alpha, a_O, omega))
     out = np.zeros((*alpha.shape[:-1], 6, NUM_PARAMETERS))
     out[..., 3:, 0] = a_O
-    out[..., 3:, 1:4] = _skew_batch(alpha) + _skew_batch(omega) @ _skew_batch(omega)
-    out[..., :3, 1:4] = -_skew_batch(a_O)
+    out[..., 3:, 1:4] = skew(alpha) + skew(omega) @ skew(omega)
+    out[..., :3, 1:4] = -skew(a_O)
     for k, (r, c) in enumerate(_INERTIA_INDEX):
         unit = np.zeros((3, 3))
         unit[r, c] = unit[c, r] = 1.0
         out[..., :3, 4 + k] = alpha @ unit + np.cross(omega, omega @ unit)  # unit is symmetric
-    return out
-
-
-def _skew_batch(x: np.ndarray) -> np.ndarray:
-    out = np.zeros((*x.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -x[..., 2], x[..., 1], -x[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = x[..., 2], -x[..., 1], x[..., 0]
     return out
 
 

@@ -28,20 +28,10 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable, RevoluteJoint
 
 from csm_pipeline.robots import Robot
+from csm_pipeline.robots.inertial_parameters import gravity_wrench_regressor, spatial_inertia_basis, wrench_regressor
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.dependence import Dependence, detect_group_dependence
-from csm_pipeline.robots.inertial_parameters import (
-    NUM_PARAMETERS,
-    gravity_wrench_regressor,
-    spatial_inertia_basis,
-    wrench_regressor,
-)
 from csm_pipeline.table.payload_frame import PayloadFrame
-
-
-def payload_num_slots(n: int) -> int:
-    layout = SlotLayout(n)
-    return NUM_PARAMETERS * (n + layout.num_pairs * (1 + n))
 
 
 def payload_frame(robot: Robot) -> PayloadFrame:

@@ -22,11 +22,6 @@ class PayloadFrame:
     R_MB: np.ndarray
     p_MB: np.ndarray
 
-    def parameters(self, pi_B: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """The table's parameters π_F at joint positions q of a part whose parameters in the hand body's frame
-        are ``pi_B``."""
-        return self.turn(self.in_joint_frame(pi_B), q)
-
     def in_joint_frame(self, pi_B: np.ndarray) -> np.ndarray:
         """π_M: the part's parameters in the joint's child-side frame M (fixed to the hand)."""
         return transform(pi_B, self.R_MB, self.p_MB)
