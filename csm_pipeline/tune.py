@@ -215,7 +215,13 @@ def _label(name: str, point: Point) -> str:
 
 def _outcome(metrics: dict) -> Outcome:
     return Outcome(passed=bool(metrics["success"]), fine_max_error_mm=metrics["fine_max_error_mm"],
-                   cycle_time_s=float(metrics["cycle_time_s"]))
+                   cycle_time_s=float(metrics["cycle_time_s"]), limiting_step=limiting_step(metrics))
+
+
+def limiting_step(metrics: dict) -> str | None:
+    """The name of the fine move with the largest max tracking error (the one that sets the fine-move error)."""
+    fine = [s for s in metrics["steps"] if s["kind"] == "fine" and s.get("max_error_mm") is not None]
+    return max(fine, key=lambda s: s["max_error_mm"])["name"] if fine else None
 
 
 def _point_job(argument: tuple[RunRequest, str, Point, str]) -> dict:
@@ -229,6 +235,31 @@ def _point_job(argument: tuple[RunRequest, str, Point, str]) -> dict:
     return record
 
 
+def _floor(result: SearchResult, request: TuneRequest) -> dict:
+    """Why a controller never met the precision: the smallest fine-move error any passing run reached, where and
+    at which speeds, and how it changed from the slowest to the fastest passing run (a floor that slowing down
+    does not lower is set by something other than tracking lag: a load the servo sags under, friction)."""
+    passing = [(p, o) for p, o in result.history if o.passed and o.fine_max_error_mm is not None]
+    window = f"[{SEARCH_MIN_SPEED:g}, {request.max_speed:g}]"
+    if not passing:
+        return {"best_fine_max_error_mm": None,
+                "reason": f"no run at speeds in {window} passes (some move never settles within its tolerance)"}
+    point, best = min(passing, key=lambda item: item[1].fine_max_error_mm)
+    slowest = min(passing, key=lambda item: max(item[0].gross_speed, item[0].fine_speed))
+    fastest = max(passing, key=lambda item: min(item[0].gross_speed, item[0].fine_speed))
+    return {
+        "best_fine_max_error_mm": best.fine_max_error_mm,
+        "best_gross_speed": point.gross_speed,
+        "best_fine_speed": point.fine_speed,
+        "limiting_step": best.limiting_step,
+        "reason": (f"no speed in {window} tracks the fine moves within {request.precision_mm:g} mm: the smallest "
+                   f"fine-move error of a passing run is {best.fine_max_error_mm:.3g} mm (gross {point.gross_speed:.3g}, "
+                   f"fine {point.fine_speed:.3g}), in '{best.limiting_step}'; "
+                   f"{slowest[1].fine_max_error_mm:.3g} mm at the slowest passing run, "
+                   f"{fastest[1].fine_max_error_mm:.3g} mm at the fastest"),
+    }
+
+
 def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, SearchResult],
                  verified: dict[str, dict]) -> dict:
     """``tune.json``: per controller its answer (from the verification run) and every run the search made; the
@@ -237,7 +268,7 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
     for name, result in results.items():
         runs = [{"gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
                  "fine_max_error_mm": o.fine_max_error_mm, "cycle_time_s": o.cycle_time_s,
-                 "ok": o.ok(request.precision_mm)} for p, o in result.history]
+                 "limiting_step": o.limiting_step, "ok": o.ok(request.precision_mm)} for p, o in result.history]
         entry = {"met": result.met, "runs": result.runs + (1 if result.met else 0), "search_runs": runs,
                  "hit_max_speed": result.hit_max_speed}
         if result.met:
@@ -248,13 +279,13 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
                 "cycle_time_s": metrics["cycle_time_s"],
                 "cycles_per_hour": 3600.0 / metrics["cycle_time_s"],
                 "fine_max_error_mm": metrics["fine_max_error_mm"],
+                "limiting_step": limiting_step(metrics),
                 "verified": bool(metrics["success"]) and metrics["fine_max_error_mm"] is not None
                 and metrics["fine_max_error_mm"] <= request.precision_mm,
                 "search_cycle_time_s": result.best_outcome.cycle_time_s,
             }
         else:
-            entry["reason"] = (f"no speed in [{SEARCH_MIN_SPEED:g}, {request.max_speed:g}] passes with the fine moves "
-                               f"within {request.precision_mm:g} mm")
+            entry |= _floor(result, request)
         controllers[name] = entry
     gains = {}
     if controllers.get(CSM, {}).get("met"):

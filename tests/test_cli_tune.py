@@ -29,6 +29,7 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
     entry = summary["controllers"]["computed-torque"]
     assert entry["met"] and entry["verified"]
     assert entry["fine_max_error_mm"] <= 0.6
+    assert entry["limiting_step"] in {"approach", "touch", "lift", "align", "insert", "retract"}
     assert entry["cycle_time_s"] == pytest.approx(entry["search_cycle_time_s"], abs=1e-9)  # deterministic
     assert entry["cycles_per_hour"] == pytest.approx(3600.0 / entry["cycle_time_s"])
     assert entry["runs"] == len(entry["search_runs"]) + 1
@@ -76,6 +77,13 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
     assert not entry["met"] and "0.001 mm" in entry["reason"] and entry["runs"] == 2  # the grid 0.25, 0.5
+    passing = [r for r in entry["search_runs"] if r["passed"]]
+    best = min(passing, key=lambda r: r["fine_max_error_mm"])  # the floor, by hand from the saved runs
+    assert entry["best_fine_max_error_mm"] == best["fine_max_error_mm"]
+    assert (entry["best_gross_speed"], entry["best_fine_speed"]) == (best["gross_speed"], best["fine_speed"])
+    fine_moves = {"approach", "touch", "lift", "align", "insert", "retract"}
+    assert entry["limiting_step"] == best["limiting_step"] and entry["limiting_step"] in fine_moves
+    assert f"'{entry['limiting_step']}'" in entry["reason"]
 
 
 @pytest.mark.parametrize("args, fragment", [

@@ -7,14 +7,18 @@ from csm_pipeline.reports.documents import precision_figure, precision_plot_png
 
 
 def tune_rows(summary: dict) -> list[tuple[str, ...]]:
-    rows = [("controller", "met", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "runs", "at_max_speed")]
+    rows = [("controller", "met", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "limited_by", "runs",
+             "at_max_speed")]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
             rows.append((name, "yes", f"{entry['gross_speed']:.3g}", f"{entry['fine_speed']:.3g}",
                          f"{entry['cycle_time_s']:.3f}", f"{entry['cycles_per_hour']:.0f}",
-                         f"{entry['fine_max_error_mm']:.3f}", str(entry["runs"]), "yes" if entry["hit_max_speed"] else "no"))
+                         f"{entry['fine_max_error_mm']:.3f}", entry["limiting_step"] or "–", str(entry["runs"]),
+                         "yes" if entry["hit_max_speed"] else "no"))
         else:
-            rows.append((name, "NO", "–", "–", "–", "–", "–", str(entry["runs"]), "–"))
+            best = entry["best_fine_max_error_mm"]
+            rows.append((name, "NO", "–", "–", "–", "–", "–" if best is None else f">={best:.3f}",
+                         entry.get("limiting_step") or "–", str(entry["runs"]), "–"))
     return rows
 
 
@@ -24,20 +28,24 @@ def tune_markdown(summary: dict) -> str:
         "",
         f"World: {summary['world']}. A run is **ok** when every move settles within its tolerance and the fine moves "
         f"track within {summary['precision_mm']:g} mm (max tool-point error); speed factors up to "
-        f"{summary['max_speed']:g}.",
+        f"{summary['max_speed']:g}. *Limited by*: the fine move whose tracking error is the largest (the one that "
+        "sets how fast the fine moves may run); for a controller that never meets the precision, the smallest "
+        "fine-move error any passing run reached.",
         "",
         f"Method: {summary['method']}.",
         "",
-        "| controller | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | runs | at max speed |",
-        "|---|---:|---:|---:|---:|---:|---:|:---:|",
+        "| controller | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
+        "|---|---:|---:|---:|---:|---:|---|---:|:---:|",
     ]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
             lines.append(f"| {name} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | {entry['cycle_time_s']:.3f} | "
-                         f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | {entry['runs']} | "
-                         f"{'yes' if entry['hit_max_speed'] else 'no'} |")
+                         f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | "
+                         f"{entry['limiting_step'] or '–'} | {entry['runs']} | {'yes' if entry['hit_max_speed'] else 'no'} |")
         else:
-            lines.append(f"| {name} | – | – | – | never ok | – | {entry['runs']} | – |")
+            best = entry["best_fine_max_error_mm"]
+            lines.append(f"| {name} | – | – | – | never ok | {'–' if best is None else f'≥ {best:.3f}'} | "
+                         f"{entry.get('limiting_step') or '–'} | {entry['runs']} | – |")
     unmet = [f"{name}: {entry['reason']}" for name, entry in summary["controllers"].items() if not entry["met"]]
     if unmet:
         lines += ["", *(f"- {line}" for line in unmet)]

@@ -41,6 +41,7 @@ class Outcome:
     passed: bool  # every move settled within its tolerance
     fine_max_error_mm: float | None
     cycle_time_s: float
+    limiting_step: str | None = None  # the fine move where the fine-move max error occurred
 
     def ok(self, precision_mm: float) -> bool:
         return self.passed and self.fine_max_error_mm is not None and self.fine_max_error_mm <= precision_mm
