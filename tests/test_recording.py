@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
+import threading
 import uuid
 from pathlib import Path
 
@@ -33,6 +34,7 @@ from csm_pipeline.recording import (
     record_sweep,
     speed_prefix,
 )
+from csm_pipeline.recording import stream as stream_module
 from csm_pipeline.recording.scene import KinematicChain, RobotScene, quaternions_xyzw
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -250,6 +252,43 @@ def test_reachable_viewer_gets_the_stream_and_the_file_is_written(outcome, tmp_p
         assert "/world/pd/robot/link1" in read_recording(tmp_path / RECORDING_FILE).entities
     finally:
         server.disconnect()
+
+
+@pytest.fixture
+def silent_server():
+    """A loopback server that accepts TCP connections and never answers (a stalled or foreign service)."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def accept() -> None:
+        while not stop.is_set():
+            try:
+                connection, _ = listener.accept()
+            except OSError:  # the listener was closed
+                return
+            held.append(connection)
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    yield listener.getsockname()[1]
+    stop.set()
+    listener.close()
+    for connection in held:
+        connection.close()
+
+
+def test_a_viewer_that_never_answers_is_given_up_on_and_the_file_is_written(outcome, tmp_path, silent_server,
+                                                                          monkeypatch):
+    monkeypatch.setattr(stream_module, "VIEWER_CLOSE_TIMEOUT_S", 0.5)
+    url = f"rerun+http://127.0.0.1:{silent_server}/proxy"
+    warnings: list[str] = []
+    path = record_run(outcome, tmp_path / RECORDING_FILE, connect_url=url, warn=warnings.append)
+    assert len(warnings) == 1 and url in warnings[0] and "did not take the recording" in warnings[0]
+    assert "/controllers/pd/tool_error_mm" in read_recording(path).entities
+    assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
 
 
 def test_spawn_without_display_warns_once(tmp_path, monkeypatch):
