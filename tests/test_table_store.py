@@ -135,3 +135,15 @@ def test_a_user_robot_reusing_a_shipped_name_reloads_from_its_own_file(tmp_path,
     path = tmp_path / "mine.npz"
     save_table(build_table(mine, TableRequest(levels=3), jobs=1), path, robot_source(mine))
     assert load_robot(read_table_header(path)["robot_source"]).spec.content_sha256 == mine.spec.content_sha256
+
+
+def test_a_failed_write_is_an_output_path_error_and_leaves_no_temporary_file(tmp_path, table):
+    from csm_pipeline.errors import OutputPathError
+
+    target = tmp_path / "in_the_way.npz"
+    target.mkdir()  # a directory where the file should go: os.replace fails
+    with pytest.raises(OutputPathError) as caught:
+        save_table(table, target, "stanford_arm")
+    message = str(caught.value)
+    assert "\n" not in message and str(target) in message and "cannot write" in message
+    assert target.is_dir() and list(tmp_path.iterdir()) == [target]
