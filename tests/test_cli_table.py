@@ -91,3 +91,16 @@ def test_unwritable_out_is_a_one_line_error(tmp_path):
     blocker.write_text("x")
     target = blocker / "table.npz"
     assert_usage_error(run_cli("table", "build", "stanford_arm", "--levels", "3", "--out", str(target)), str(target))
+
+
+def test_a_file_with_bad_contents_is_a_one_line_error(tmp_path, built):
+    import numpy as np
+
+    out, _ = built
+    with np.load(out) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["t0_values"] = arrays["t0_values"].copy()
+    arrays["t0_values"][0, 0] = np.nan
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    assert_usage_error(run_cli("table", "info", str(bad)), str(bad), "t0_values", "nan", "must be finite")

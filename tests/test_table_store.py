@@ -1,4 +1,5 @@
-"""Table files: exact round trip, model mismatch, truncated/corrupted files, and the cache rebuilding them."""
+"""Table files: exact round trip, model mismatch, truncated/corrupted files or bad contents, the cache rebuilding
+them, and a failed write."""
 
 from __future__ import annotations
 
@@ -147,3 +148,104 @@ def test_a_failed_write_is_an_output_path_error_and_leaves_no_temporary_file(tmp
     message = str(caught.value)
     assert "\n" not in message and str(target) in message and "cannot write" in message
     assert target.is_dir() and list(tmp_path.iterdir()) == [target]
+
+
+def _rewrite(path, damage) -> None:
+    """Re-save the table file at ``path`` with ``damage(header, arrays)`` applied to its parsed metadata and
+    its arrays (every other member as it was)."""
+    import json
+
+    with np.load(path) as data:
+        arrays = {name: data[name] for name in data.files}
+    header = json.loads(str(arrays["metadata"]))
+    damage(header, arrays)
+    arrays["metadata"] = np.array(json.dumps(header))
+    np.savez(path, **arrays)
+
+
+def _set(name, index, value):
+    """A damage writing ``value`` at ``index`` of array ``name``."""
+    def damage(header, arrays):
+        arrays[name] = arrays[name].copy()
+        arrays[name][index] = value
+    return damage
+
+
+def _replace(name, change):
+    """A damage replacing array ``name`` by ``change(array)``."""
+    def damage(header, arrays):
+        arrays[name] = change(arrays[name])
+    return damage
+
+
+def _edit_part(key, change):
+    """A damage replacing the first arm table's metadata entry ``key`` by ``change(entry)``."""
+    def damage(header, arrays):
+        header["tables"][0][key] = change(header["tables"][0][key])
+    return damage
+
+
+BAD_CONTENTS = {
+    "nan lower bound": (_edit_part("lower", lambda v: [float("nan"), *v[1:]]), "tables[0].lower[0] = nan"),
+    "inf upper bound": (_edit_part("upper", lambda v: [v[0], float("inf"), *v[2:]]), "tables[0].upper[1] = inf"),
+    "lower not below upper": (lambda h, a: h["tables"][0].update(upper=h["tables"][0]["lower"]), "below its upper"),
+    "no tables": (lambda h, a: h.update(tables=[]), "holds no tables"),
+    "levels not integers": (_edit_part("levels", lambda v: ["3", *v[1:]]), "tables[0].levels[0] = '3'"),
+    "levels disagreeing with the values": (_edit_part("levels", lambda v: [4, *v[1:]]), "t0_values has shape"),
+    "joint index out of range": (_edit_part("joints", lambda v: [*v[:-1], 17]), "joints[3] = 17"),
+    "slot range short": (_edit_part("slot_stop", lambda v: v - 1), "slot_stop"),
+    "prune threshold a string": (lambda h, a: h.update(prune_threshold="high"), "prune_threshold = 'high'"),
+    "joint names not a list": (lambda h, a: h.update(joint_names="joint1"), "joint_names"),
+    "payload axis nan": (lambda h, a: h["payload"]["frame"].update(axis=[float("nan"), 0.0, 1.0]), "frame.axis"),
+    "missing coefficient array": (lambda h, a: a.pop("t0_values"), "missing array t0_values"),
+    "missing limits": (lambda h, a: a.pop("velocity_limits"), "missing array velocity_limits"),
+    "slot map index outside the columns": (_set("t0_slot_source", -1, 10**6), "t0_slot_source: index 1000000"),
+    "slot map index below -1": (_set("t0_slot_source", 0, -3), "t0_slot_source: index -3"),
+    "stored slot outside the slots": (_set("t0_stored_slots", -1, 10**6), "t0_stored_slots"),
+    "slot map of floats": (_replace("t0_slot_source", lambda x: x.astype(float)), "t0_slot_source has dtype float64"),
+    "slot map too short": (_replace("p0_slot_source", lambda x: x[:-1]), "p0_slot_source has shape"),
+    "sign not 1 or -1": (_set("t0_slot_sign", 0, 0.5), "t0_slot_sign: value 0.5"),
+    "values of another dtype": (_replace("t0_values", lambda x: x.astype(np.float32)), "t0_values has shape"),
+    "values of another shape": (_replace("t0_values", lambda x: x[:-1]), "t0_values has shape"),
+    "nan coefficient": (_set("t0_values", (3, 2), np.nan), "t0_values: value nan at [3, 2]"),
+    "inf payload coefficient": (_set("p0_values", (0, 1), np.inf), "p0_values: value inf at [0, 1]"),
+    "negative velocity limit": (_set("velocity_limits", 2, -1.0), "velocity_limits: value -1.0 at [2]"),
+    "limits of another length": (_replace("acceleration_limits", lambda x: x[:3]), "acceleration_limits has shape"),
+}
+
+
+@pytest.mark.parametrize("kind", BAD_CONTENTS)
+def test_a_file_with_bad_contents_raises_a_one_line_table_file_error(saved, robot, kind):
+    damage, fragment = BAD_CONTENTS[kind]
+    _rewrite(saved, damage)
+    with pytest.raises(TableFileError) as caught:
+        load_table(saved, robot)
+    message = str(caught.value)
+    assert "\n" not in message and message.startswith(f"{saved}: ") and fragment in message, message
+
+
+@pytest.fixture(scope="module")
+def fresh(tmp_path_factory, robot):
+    """A fresh build of the cache's levels-3 table, saved as the cache saves it."""
+    path = tmp_path_factory.mktemp("fresh") / "fresh.npz"
+    save_table(build_table(robot, TableRequest(levels=3), jobs=1), path, "stanford_arm")
+    return path
+
+
+@pytest.mark.parametrize("kind", BAD_CONTENTS)
+def test_the_cache_rebuilds_a_file_with_bad_contents(tmp_path, robot, fresh, kind):
+    request = TableRequest(levels=3)
+    cache = tmp_path / "cache"
+    path = cache_path(robot, request, cache)
+    path.parent.mkdir()
+    shutil.copyfile(fresh, path)
+    _rewrite(path, BAD_CONTENTS[kind][0])
+    reasons = []
+    rebuilt = load_or_build(robot, request, cache_dir=cache, jobs=1, on_rebuild=reasons.append)
+    assert len(reasons) == 1 and isinstance(reasons[0], TableFileError) and str(path) in str(reasons[0])
+    with np.load(fresh) as expected, np.load(path) as replaced:
+        assert expected.files == replaced.files
+        for name in expected.files:
+            np.testing.assert_array_equal(expected[name], replaced[name], err_msg=name)
+    np.testing.assert_array_equal(rebuilt.tables[0].values, load_table(fresh, robot).tables[0].values)
+    assert sorted(p.name for p in path.parent.iterdir()) == [path.name]  # replaced whole, no temporary left

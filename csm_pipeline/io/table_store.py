@@ -2,8 +2,9 @@
 
 A file holds the stored coefficient arrays of each table and a JSON ``metadata`` entry: format version,
 robot name and source, the SHA-256 of the model content, joint names, storage dtype, pruning threshold, and
-per table its grid and reduction bookkeeping; the payload terms' frame and tables, if any. Loading checks the format and the model hash; a truncated or
-corrupted file raises :class:`TableFileError` (the cache then rebuilds it).
+per table its grid and reduction bookkeeping; the payload terms' frame and tables, if any. Loading checks the
+format, every entry and array (:mod:`.table_validation`) and the model hash; a truncated, corrupted or
+inconsistent file raises :class:`TableFileError` (the cache then rebuilds it).
 
 The cache lives in the user cache directory (``$XDG_CACHE_HOME/csm-pipeline/tables`` on Linux), one file
 per (robot, model hash, levels, dtype, pruning, payload terms), so later commands reuse tables.
@@ -21,16 +22,14 @@ import platformdirs
 
 from csm_pipeline.errors import TableFileError, TableModelMismatchError
 from csm_pipeline.io.atomic import write_atomically
+from csm_pipeline.io.table_validation import check_contents
 from csm_pipeline.robots import Robot
-from csm_pipeline.table import FORMAT_VERSION, TableRequest, build_table
+from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.reduction import Reduction
 from csm_pipeline.table.payload_frame import PayloadFrame
 from csm_pipeline.table.table import CoefficientTable, ConfigurationSpaceTable, PayloadTerms, TableMetadata
 
-_ARRAYS = ("values", "stored_slots", "slot_source", "slot_sign")
-_HEADER_KEYS = {"format_version", "robot_name", "robot_source", "model_sha256", "joint_names", "dtype", "prune_threshold",
-                "dtype_added_rel_rms", "tables", "payload"}
 
 
 def default_cache_dir() -> Path:
@@ -103,30 +102,25 @@ def load_table(path: Path, robot: Robot | None = None) -> ConfigurationSpaceTabl
     header, arrays = _read(path)
     if robot is not None and header["model_sha256"] != robot.spec.content_sha256:
         raise TableModelMismatchError(path, robot.spec.name, header["model_sha256"], robot.spec.content_sha256)
-    try:
-        parts = _read_parts(path, header["tables"], arrays, "t", header["dtype"])
-        payload = None
-        if header["payload"] is not None:
-            payload = PayloadTerms(PayloadFrame.from_dict(header["payload"]["frame"]),
-                                   _read_parts(path, header["payload"]["tables"], arrays, "p", header["dtype"]))
-        metadata = TableMetadata(
-            robot_name=header["robot_name"],
-            model_sha256=header["model_sha256"],
-            joint_names=tuple(header["joint_names"]),
-            dtype=header["dtype"],
-            prune_threshold=header["prune_threshold"],
-            format_version=int(header["format_version"]),
-            dtype_added_rel_rms={str(k): float(v) for k, v in header["dtype_added_rel_rms"].items()},
-        )
-        return ConfigurationSpaceTable(
-            metadata, parts, arrays["velocity_limits"], arrays["acceleration_limits"], payload
-        )
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
-        raise TableFileError(path, f"inconsistent table file ({type(exc).__name__}: {exc})") from None
+    parts = _read_parts(header["tables"], arrays, "t")
+    payload = None
+    if header["payload"] is not None:
+        payload = PayloadTerms(PayloadFrame.from_dict(header["payload"]["frame"]),
+                               _read_parts(header["payload"]["tables"], arrays, "p"))
+    metadata = TableMetadata(
+        robot_name=header["robot_name"],
+        model_sha256=header["model_sha256"],
+        joint_names=tuple(header["joint_names"]),
+        dtype=header["dtype"],
+        prune_threshold=header["prune_threshold"],
+        format_version=int(header["format_version"]),
+        dtype_added_rel_rms={str(k): float(v) for k, v in header["dtype_added_rel_rms"].items()},
+    )
+    return ConfigurationSpaceTable(metadata, parts, arrays["velocity_limits"], arrays["acceleration_limits"], payload)
 
 
-def _read_parts(path: Path, headers: list[dict], arrays: dict[str, np.ndarray], prefix: str,
-                dtype: str) -> tuple[CoefficientTable, ...]:
+def _read_parts(headers: list[dict], arrays: dict[str, np.ndarray], prefix: str) -> tuple[CoefficientTable, ...]:
+    """The tables of one family (``t``: the arm's, ``p``: the payload's) from checked contents."""
     parts = []
     for k, t in enumerate(headers):
         reduction = Reduction(
@@ -138,15 +132,15 @@ def _read_parts(path: Path, headers: list[dict], arrays: dict[str, np.ndarray], 
             pruned=int(t["pruned"]),
             pruned_max_contribution=float(t["pruned_max_contribution"]),
         )
-        grid = Grid(tuple(t["joints"]), tuple(t["lower"]), tuple(t["upper"]), tuple(t["levels"]))
-        values = arrays[f"{prefix}{k}_values"]
-        if values.shape != (grid.num_nodes, reduction.num_stored) or str(values.dtype) != dtype:
-            raise TableFileError(path, f"table {prefix}{k} has shape {values.shape} {values.dtype}, metadata disagrees")
-        parts.append(CoefficientTable(t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]), values, reduction))
+        grid = Grid(tuple(t["joints"]), tuple(float(x) for x in t["lower"]), tuple(float(x) for x in t["upper"]),
+                    tuple(t["levels"]))
+        parts.append(CoefficientTable(t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]),
+                                      arrays[f"{prefix}{k}_values"], reduction))
     return tuple(parts)
 
 
 def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """The parsed metadata and the arrays of a table file, checked (:mod:`.table_validation`)."""
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {name: data[name] for name in data.files}
@@ -158,24 +152,7 @@ def _read(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         header = json.loads(str(arrays["metadata"]))
     except (KeyError, json.JSONDecodeError):
         raise TableFileError(path, "no valid metadata entry: not a csm-pipeline table file") from None
-    if not isinstance(header, dict):
-        raise TableFileError(path, "metadata is not a mapping: not a csm-pipeline table file")
-    if header.get("format_version") != FORMAT_VERSION:
-        raise TableFileError(path, f"format version {header.get('format_version')!r}; this build reads {FORMAT_VERSION}")
-    absent = sorted(_HEADER_KEYS - header.keys())
-    if absent:
-        raise TableFileError(path, f"metadata lacks {absent[0]!r}")
-    if not isinstance(header["tables"], list) or not all(isinstance(t, dict) for t in header["tables"]):
-        raise TableFileError(path, "metadata 'tables' is not a list of tables")
-    payload = header["payload"]
-    if payload is not None and not (isinstance(payload, dict) and isinstance(payload.get("tables"), list)
-                                    and all(isinstance(t, dict) for t in payload["tables"])):
-        raise TableFileError(path, "metadata 'payload' is not a payload section")
-    names = [f"t{k}" for k in range(len(header["tables"]))]
-    names += [] if payload is None else [f"p{k}" for k in range(len(payload["tables"]))]
-    missing = [f"{name}_{a}" for name in names for a in _ARRAYS if f"{name}_{a}" not in arrays]
-    if missing:
-        raise TableFileError(path, f"missing array {missing[0]}")
+    check_contents(path, header, arrays)
     return header, arrays
 
 

@@ -44,6 +44,7 @@ from csm_pipeline.table.table import (
 FORMAT_VERSION = 2  # 2: payload terms
 DEFAULT_LEVELS = 8
 MIN_LEVELS = 2
+MAX_LEVELS = 64  # per dimension; the storage a build needs is bounded too (MAX_BUILD_BYTES)
 PROBES = 64  # off-grid configurations the reductions are also checked on
 PROBE_SEED = 17
 
@@ -64,8 +65,8 @@ class TableRequest:
     def validated(self, joint_names: tuple[str, ...]) -> TableRequest:
         for name, m in {"*": self.levels, **(self.per_joint_levels or {})}.items():
             field = "levels" if name == "*" else f"levels[{name}]"
-            if isinstance(m, bool) or not isinstance(m, int) or m < MIN_LEVELS:
-                raise ConfigError("table", field, m, f"must be an integer >= {MIN_LEVELS}")
+            if isinstance(m, bool) or not isinstance(m, int) or not MIN_LEVELS <= m <= MAX_LEVELS:
+                raise ConfigError("table", field, m, f"must be an integer in [{MIN_LEVELS}, {MAX_LEVELS}]")
             if name != "*" and name not in joint_names:
                 raise ConfigError("table", "levels", name, f"not a joint; joints: {', '.join(joint_names)}")
         if self.dtype not in STORAGE_DTYPES:
