@@ -436,6 +436,7 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json) -> 
 def _table_request(levels: str, dtype: str, prune: float | None):
     from csm_pipeline.errors import ConfigError
     from csm_pipeline.table import TableRequest
+    from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
 
     default, *overrides = levels.split(",")
     per_joint = {}
@@ -445,7 +446,8 @@ def _table_request(levels: str, dtype: str, prune: float | None):
             per_joint[name.strip()] = int(value)
         return TableRequest(levels=int(default), per_joint_levels=per_joint or None, dtype=dtype, prune_threshold=prune)
     except ValueError:
-        raise ConfigError("--levels", "levels", levels, "must be M or M,JOINT=M,... with integers M >= 2") from None
+        raise ConfigError("--levels", "levels", levels,
+                          f"must be M or M,JOINT=M,... with integers M in [{MIN_LEVELS}, {MAX_LEVELS}]") from None
 
 
 class _ProgressBar:

@@ -57,6 +57,7 @@ from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.robots.inertial_parameters import PARAMETER_NAMES
 from csm_pipeline.table import LOOKUP_MODES, ConfigurationSpaceTable, TableRequest, detect_dependence
+from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
 from csm_pipeline.table.accounting import accounting
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES, WorldConfig
@@ -140,8 +141,9 @@ class RunRequest:
             raise ConfigError("run", "controller", ",".join(self.controllers), "name each controller once")
         if self.lookup not in LOOKUP_MODES:
             raise ConfigError("run", "lookup", self.lookup, f"allowed: {', '.join(LOOKUP_MODES)}")
-        if self.levels is not None and (isinstance(self.levels, bool) or not isinstance(self.levels, int) or self.levels < 2):
-            raise ConfigError("run", "levels", self.levels, "must be an integer >= 2")
+        if self.levels is not None and (isinstance(self.levels, bool) or not isinstance(self.levels, int)
+                                        or not MIN_LEVELS <= self.levels <= MAX_LEVELS):
+            raise ConfigError("run", "levels", self.levels, f"must be an integer in [{MIN_LEVELS}, {MAX_LEVELS}]")
         for name in ("bandwidth_rad_s", "damping", "period_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):

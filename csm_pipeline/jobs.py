@@ -25,8 +25,9 @@ from csm_pipeline.experiment import (
 )
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
-from csm_pipeline.robots import load_robot
+from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.table import TableRequest
+from csm_pipeline.table.build import check_build_size
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
 
@@ -69,6 +70,12 @@ def simulate_job(run_request: RunRequest, name: str) -> tuple[SimulationLog, dic
     run = run_summary(run_request, task, robot, table, plan, servo, world, {}, paper)
     del run["controllers"]
     return log, run
+
+
+def check_table_size(run_request: RunRequest, robot: Robot) -> None:
+    """Refuse the run's table levels if the table would be too big to build (:func:`check_build_size`), before
+    the command claims a directory."""
+    check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
 
 
 def prepare_tables(run_request: RunRequest) -> RunRequest:

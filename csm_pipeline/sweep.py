@@ -20,7 +20,7 @@ from pathlib import Path
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import prepare_tables, simulate_job
+from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
 from csm_pipeline.io.run_store import SWEEP_FILE, claim_directory, new_run_dir, prepare_run_dir, read_json, write_json
 from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
@@ -78,6 +78,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     robot = load_robot(task.robot)
     directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
+    check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     claim_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",))
     request = replace(request, run=prepare_tables(request.run))  # once, before the workers: all read one table
     jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]

@@ -34,7 +34,7 @@ from csm_pipeline.io.run_store import (
     read_json,
     write_json,
 )
-from csm_pipeline.jobs import prepare_tables, simulate_job
+from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -97,6 +97,7 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     robot = load_robot(task.robot)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     directory = prepare_run_dir(directory)
+    check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     claim_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE))
     run_request = prepare_tables(request.run)  # once, before the workers
     names = request.run.controllers

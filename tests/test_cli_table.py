@@ -104,3 +104,24 @@ def test_a_file_with_bad_contents_is_a_one_line_error(tmp_path, built):
     bad = tmp_path / "bad.npz"
     np.savez(bad, **arrays)
     assert_usage_error(run_cli("table", "info", str(bad)), str(bad), "t0_values", "nan", "must be finite")
+
+
+LEVELS_COMMANDS = {
+    "run": ("run", "assembly_task", "--no-record"),
+    "sweep": ("sweep", "assembly_task", "--no-record", "--jobs", "1"),
+    "tune": ("tune", "assembly_task", "--precision", "1", "--jobs", "1"),
+    "table build": ("table", "build", "stanford_arm", "--no-cache", "--jobs", "1"),
+}
+
+
+@pytest.mark.parametrize("command", LEVELS_COMMANDS)
+@pytest.mark.parametrize("levels, fragments", [
+    ("65", ("levels = 65", "[2, 64]")),
+    ("99999999999999999999", ("levels = 99999999999999999999", "[2, 64]")),
+    ("30", ("levels = 30", "GiB", "4 GiB allowed", "levels in [2, 23] fit")),  # the Stanford arm's 4-D tables
+])
+def test_levels_beyond_the_bounds_are_one_line_errors_before_anything_is_written(tmp_path, command, levels, fragments):
+    out = tmp_path / ("table.npz" if command == "table build" else "out")
+    result = run_cli(*LEVELS_COMMANDS[command], "--levels", levels, "--out", str(out), cwd=tmp_path)
+    assert_usage_error(result, *fragments)
+    assert not out.exists() or list(out.iterdir()) == []  # no table, no results, no claimed directory

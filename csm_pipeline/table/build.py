@@ -11,6 +11,7 @@ dependence. The joints a table does not depend on sit at the robot's home positi
 from __future__ import annotations
 
 import dataclasses
+import math
 import multiprocessing
 import os
 from collections.abc import Callable, Mapping
@@ -32,6 +33,7 @@ from csm_pipeline.table.accounting import cast_table, dtype_errors
 from csm_pipeline.table.dependence import Dependence, detect_dependence
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
+from csm_pipeline.table.payload_frame import PayloadFrame
 from csm_pipeline.table.reduction import reduce_table
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
@@ -45,6 +47,7 @@ FORMAT_VERSION = 2  # 2: payload terms
 DEFAULT_LEVELS = 8
 MIN_LEVELS = 2
 MAX_LEVELS = 64  # per dimension; the storage a build needs is bounded too (MAX_BUILD_BYTES)
+MAX_BUILD_BYTES = 4 * 2**30  # the float64 coefficients a build may compute: cells x slots x 8 bytes, all tables
 PROBES = 64  # off-grid configurations the reductions are also checked on
 PROBE_SEED = 17
 
@@ -91,25 +94,7 @@ def build_table(
 ) -> ConfigurationSpaceTable:
     spec = robot.spec
     request = request.validated(spec.joint_names)
-    dependence = dependence or detect_dependence(robot)
-    dims = {spec.joint_names[j] for j in (*dependence.gravity_joints, *dependence.inertia_joints)}
-    for name in sorted(set(request.per_joint_levels or {}) - dims):
-        raise ConfigError("table", f"levels[{name}]", request.per_joint_levels[name],
-                          f"{name} is not a table dimension; dimensions: {', '.join(sorted(dims)) or 'none'}")
-    layout = SlotLayout(spec.num_joints)
-    n, p = layout.n, layout.num_pairs
-    scale = _contribution_scale(layout, spec.velocity_limits, spec.acceleration_limits)
-    blocks = np.array(["G"] * n + ["J"] * p + ["C"] * (n * p))
-    plans = [_GroupPlan("", "arm", dependence, (n, p * (1 + n)), blocks, scale)]
-    frame = payload_frame(robot) if request.payload else None
-    if frame is not None:
-        # per parameter, the bare arm's blocks and scales (a unit parameter's contribution), parameter-major
-        k = NUM_PARAMETERS
-        per_block = ((0, n), (n, n + p), (n + p, n + p + n * p))  # G, J, C
-        plans.append(_GroupPlan("P", "payload", detect_payload_dependence(robot, frame), (k * n, k * p * (1 + n)),
-                                np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
-                                np.concatenate([np.tile(scale[a:b], k) for a, b in per_block])))
-    specs = [(plan, group) for plan in plans for group in plan.groups(spec, request)]
+    frame, specs = _planned_tables(robot, request, dependence or detect_dependence(robot))
     total = sum(grid.num_nodes for _, (_, grid, _, _) in specs)
     done = 0
 
@@ -154,6 +139,58 @@ def build_table(
     added = dtype_errors(full, robot)
     table = cast_table(full, request.dtype)
     return dataclasses.replace(table, metadata=dataclasses.replace(table.metadata, dtype_added_rel_rms=added))
+
+
+def check_build_size(robot: Robot, request: TableRequest) -> None:
+    """Refuse, with a one-line :class:`ConfigError`, a request :func:`build_table` would refuse for its size
+    (or its levels), without computing anything: for commands that check their options before writing."""
+    _planned_tables(robot, request.validated(robot.spec.joint_names), detect_dependence(robot))
+
+
+def _planned_tables(
+    robot: Robot, request: TableRequest, dependence: Dependence
+) -> tuple[PayloadFrame | None, list[tuple[_GroupPlan, tuple[str, Grid, int, int]]]]:
+    """The payload frame (None without payload terms) and, per table to build, its group plan and (name, grid,
+    slot start, slot stop); refuses per-joint levels of a joint no table depends on, and a size over
+    ``MAX_BUILD_BYTES``."""
+    spec = robot.spec
+    dims = {spec.joint_names[j] for j in (*dependence.gravity_joints, *dependence.inertia_joints)}
+    for name in sorted(set(request.per_joint_levels or {}) - dims):
+        raise ConfigError("table", f"levels[{name}]", request.per_joint_levels[name],
+                          f"{name} is not a table dimension; dimensions: {', '.join(sorted(dims)) or 'none'}")
+    layout = SlotLayout(spec.num_joints)
+    n, p = layout.n, layout.num_pairs
+    scale = _contribution_scale(layout, spec.velocity_limits, spec.acceleration_limits)
+    blocks = np.array(["G"] * n + ["J"] * p + ["C"] * (n * p))
+    plans = [_GroupPlan("", "arm", dependence, (n, p * (1 + n)), blocks, scale)]
+    frame = payload_frame(robot) if request.payload else None
+    if frame is not None:
+        # per parameter, the bare arm's blocks and scales (a unit parameter's contribution), parameter-major
+        k = NUM_PARAMETERS
+        per_block = ((0, n), (n, n + p), (n + p, n + p + n * p))  # G, J, C
+        plans.append(_GroupPlan("P", "payload", detect_payload_dependence(robot, frame), (k * n, k * p * (1 + n)),
+                                np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
+                                np.concatenate([np.tile(scale[a:b], k) for a, b in per_block])))
+    specs = [(plan, group) for plan in plans for group in plan.groups(spec, request)]
+    _check_build_size(spec.name, request, [(grid, stop - start) for _, (_, grid, start, stop) in specs])
+    return frame, specs
+
+
+def _check_build_size(robot_name: str, request: TableRequest, groups: list[tuple[Grid, int]]) -> None:
+    """Refuse, before anything is allocated, tables (grid, slots) needing more than ``MAX_BUILD_BYTES``; name
+    the most uniform levels that fit."""
+    def needed(levels_of: Callable[[Grid], tuple[int, ...]]) -> int:
+        return 8 * sum(math.prod(levels_of(grid)) * slots for grid, slots in groups)
+
+    size = needed(lambda grid: grid.levels)
+    if size <= MAX_BUILD_BYTES:
+        return
+    fitting = [m for m in range(MIN_LEVELS, MAX_LEVELS + 1) if needed(lambda grid: (m,) * grid.ndim) <= MAX_BUILD_BYTES]
+    hint = f"levels in [{MIN_LEVELS}, {fitting[-1]}] fit" if fitting else "no levels fit"
+    overrides = "".join(f",{name}={m}" for name, m in sorted((request.per_joint_levels or {}).items()))
+    raise ConfigError("table", "levels", f"{request.levels}{overrides}" if overrides else request.levels,
+                      f"{robot_name}'s tables would need {size / 2**30:.3g} GiB to build (cells x coefficient slots x "
+                      f"8 bytes), more than the {MAX_BUILD_BYTES // 2**30} GiB allowed; {hint}")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ counted by the caller.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -36,7 +37,7 @@ class Grid:
 
     @property
     def num_nodes(self) -> int:
-        return int(np.prod(self.levels, dtype=np.int64))
+        return math.prod(self.levels)
 
     @cached_property
     def spacing(self) -> np.ndarray:
