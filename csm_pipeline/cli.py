@@ -399,7 +399,8 @@ def _table_options(command):
 @table.command("build")
 @click.argument("robot")
 @_table_options
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None, help="Also write the table here.")
+@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Also write the table to this new .npz file (an existing file is not overwritten).")
 def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, out) -> None:
     """Build ROBOT's table from Drake and save it (to the cache and/or --out)."""
     from csm_pipeline.reports.table_info import build_table_file, format_table_info
@@ -415,13 +416,14 @@ def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, out) -> No
 @_table_options
 def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json) -> None:
     """Accounting and accuracy of ROBOT's table (cached, built if missing) or of a table FILE (.npz)."""
+    from csm_pipeline.io.table_store import names_table_file
     from csm_pipeline.reports.table_info import format_table_info
     from csm_pipeline.reports.table_info import table_info as describe
 
     def rebuilding(exc) -> None:
         click.echo(f"warning: {exc}; rebuilding", err=True)
 
-    if robot_or_file.endswith(".npz") and (levels != "8" or dtype != "float64" or prune is not None or no_cache):
+    if names_table_file(robot_or_file) and (levels != "8" or dtype != "float64" or prune is not None or no_cache):
         from csm_pipeline.errors import ConfigError
 
         raise ConfigError("table info", "options", robot_or_file,

@@ -125,3 +125,20 @@ def test_levels_beyond_the_bounds_are_one_line_errors_before_anything_is_written
     result = run_cli(*LEVELS_COMMANDS[command], "--levels", levels, "--out", str(out), cwd=tmp_path)
     assert_usage_error(result, *fragments)
     assert not out.exists() or list(out.iterdir()) == []  # no table, no results, no claimed directory
+
+
+def test_build_refuses_an_existing_out_file_and_leaves_it_as_it_was(tmp_path):
+    existing = tmp_path / "mine.npz"
+    existing.write_bytes(b"someone's file")
+    result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--out", str(existing))
+    assert_usage_error(result, str(existing), "already exists", "another name")
+    assert existing.read_bytes() == b"someone's file"
+
+
+@pytest.mark.parametrize("name", ["mytable", "mytable.NPZ", "mytable.npz.bak"])
+def test_build_refuses_an_out_name_info_would_not_read_as_a_file(tmp_path, name):
+    out = tmp_path / name
+    result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--out", str(out))
+    assert_usage_error(result, str(out), "must end in .npz", f"{name}.npz")
+    assert list(tmp_path.iterdir()) == []
+

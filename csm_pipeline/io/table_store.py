@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import platformdirs
 
-from csm_pipeline.errors import TableFileError, TableModelMismatchError
+from csm_pipeline.errors import OutputPathError, TableFileError, TableModelMismatchError
 from csm_pipeline.io.atomic import write_atomically
 from csm_pipeline.io.table_validation import check_contents
 from csm_pipeline.robots import Robot
@@ -32,6 +32,25 @@ from csm_pipeline.table.table import CoefficientTable, ConfigurationSpaceTable, 
 
 
 
+TABLE_SUFFIX = ".npz"  # what names a table file (not a robot) to ``table info``
+
+
+def names_table_file(name: str | Path) -> bool:
+    """Whether ``name`` is read as a table file (else as a robot): it ends in :data:`TABLE_SUFFIX`."""
+    return Path(name).suffix == TABLE_SUFFIX
+
+
+def check_new_table_file(path: Path) -> None:
+    """Refuse, as :class:`OutputPathError`, an output path ``table info`` could not read back as a table file,
+    or one that already exists (a table file is never overwritten)."""
+    if not names_table_file(path):
+        raise OutputPathError(path, f"a table file's name must end in {TABLE_SUFFIX} (what table info reads as a "
+                                    f"file), e.g. {path.name}{TABLE_SUFFIX}")
+    if path.exists() or path.is_symlink():
+        raise OutputPathError(path, "already exists; a table file is not overwritten: choose another name "
+                                    "or remove it first")
+
+
 def default_cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("csm-pipeline")) / "tables"
 
@@ -41,7 +60,7 @@ def cache_path(robot: Robot, request: TableRequest, cache_dir: Path | None = Non
     levels = f"M{request.levels}" + "".join(f"-{k}{m}" for k, m in sorted((request.per_joint_levels or {}).items()))
     prune = "" if request.prune_threshold is None else f"-prune{request.prune_threshold:g}"
     payload = "" if request.payload else "-nopayload"
-    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}{payload}.npz"
+    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}{payload}{TABLE_SUFFIX}"
     return (cache_dir or default_cache_dir()) / name
 
 

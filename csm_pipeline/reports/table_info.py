@@ -12,8 +12,10 @@ from pathlib import Path
 from csm_pipeline.errors import TableFileError
 from csm_pipeline.io.table_store import (
     cache_path,
+    check_new_table_file,
     load_or_build,
     load_table,
+    names_table_file,
     read_table_header,
     robot_source,
     save_table,
@@ -43,10 +45,15 @@ def build_table_file(
     jobs: int | None,
     progress: Progress | None,
 ) -> dict:
-    """Build afresh; save to ``out`` and/or the cache; describe the result."""
+    """Build afresh; save to ``out`` (a new ``.npz`` file, checked before building) and/or the cache; describe
+    the result."""
+    if out is not None:
+        check_new_table_file(out)
     robot = load_robot(robot_name)
     request = request.validated(robot.spec.joint_names)
     table = build_table(robot, request, jobs=jobs, progress=progress)
+    if out is not None:
+        check_new_table_file(out)  # again: it may have appeared while the table was built
     written = None
     for path in ([out] if out is not None else []) + ([cache_path(robot, request)] if use_cache else []):
         save_table(table, path, robot_source(robot))
@@ -65,7 +72,7 @@ def table_info(
 ) -> dict:
     """Describe a table file (``.npz``) or the table of a robot (from the cache, built if missing)."""
     path = Path(robot_or_file)
-    if path.suffix == ".npz":
+    if names_table_file(path):
         robot = load_robot(read_table_header(path)["robot_source"])
         return describe(load_table(path, robot), robot, path)
     robot = load_robot(robot_or_file)
