@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -142,3 +143,36 @@ def test_build_refuses_an_out_name_info_would_not_read_as_a_file(tmp_path, name)
     assert_usage_error(result, str(out), "must end in .npz", f"{name}.npz")
     assert list(tmp_path.iterdir()) == []
 
+
+def _leftovers(directory: Path) -> list[str]:
+    return sorted(p.name for p in directory.iterdir() if p.name.endswith(".tmp"))
+
+
+def test_a_write_failing_on_a_directory_in_the_way_is_a_one_line_error(isolated_cache):
+    from csm_pipeline.io.table_store import cache_path
+    from csm_pipeline.robots import load_robot
+    from csm_pipeline.table import TableRequest
+
+    in_the_way = cache_path(load_robot("stanford_arm"), TableRequest(levels=3, dtype="float32"))
+    in_the_way.mkdir(parents=True)  # where this build's cache file goes (no other test uses float32)
+    try:
+        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--dtype", "float32", "--jobs", "1")
+        assert_usage_error(result, str(in_the_way), "cannot write")
+        assert in_the_way.is_dir() and list(in_the_way.iterdir()) == []
+        assert _leftovers(in_the_way.parent) == []
+    finally:
+        in_the_way.rmdir()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_a_write_into_a_read_only_directory_is_a_one_line_error(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        out = locked / "table.npz"
+        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1", "--out", str(out))
+        assert_usage_error(result, str(out))
+        assert list(locked.iterdir()) == []
+    finally:
+        locked.chmod(0o755)

@@ -249,3 +249,22 @@ def test_the_cache_rebuilds_a_file_with_bad_contents(tmp_path, robot, fresh, kin
             np.testing.assert_array_equal(expected[name], replaced[name], err_msg=name)
     np.testing.assert_array_equal(rebuilt.tables[0].values, load_table(fresh, robot).tables[0].values)
     assert sorted(p.name for p in path.parent.iterdir()) == [path.name]  # replaced whole, no temporary left
+
+
+def test_a_full_disk_while_writing_keeps_the_old_file_and_leaves_no_temporary_file(tmp_path):
+    import errno
+
+    from csm_pipeline.errors import OutputPathError
+    from csm_pipeline.io.atomic import write_atomically
+
+    target = tmp_path / "table.npz"
+    target.write_bytes(b"old table")
+
+    def fill_the_disk(stream) -> None:
+        stream.write(b"half a tab")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(OutputPathError) as caught:
+        write_atomically(target, fill_the_disk)
+    assert str(caught.value) == f"{target}: cannot write: No space left on device"
+    assert target.read_bytes() == b"old table" and list(tmp_path.iterdir()) == [target]
