@@ -171,7 +171,8 @@ def test_a_write_into_a_read_only_directory_is_a_one_line_error(tmp_path):
     locked.chmod(0o555)
     try:
         out = locked / "table.npz"
-        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1", "--out", str(out))
+        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1",
+                         "--out", str(out))
         assert_usage_error(result, str(out))
         assert list(locked.iterdir()) == []
     finally:

@@ -143,7 +143,7 @@ def build_table(
 
 def check_build_size(robot: Robot, request: TableRequest) -> None:
     """Refuse, with a one-line :class:`ConfigError`, a request :func:`build_table` would refuse for its size
-    (or its levels), without computing anything: for commands that check their options before writing."""
+    (or its levels), without computing the tables: for commands that check their options before writing."""
     _planned_tables(robot, request.validated(robot.spec.joint_names), detect_dependence(robot))
 
 
