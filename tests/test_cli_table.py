@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -91,3 +92,88 @@ def test_unwritable_out_is_a_one_line_error(tmp_path):
     blocker.write_text("x")
     target = blocker / "table.npz"
     assert_usage_error(run_cli("table", "build", "stanford_arm", "--levels", "3", "--out", str(target)), str(target))
+
+
+def test_a_file_with_bad_contents_is_a_one_line_error(tmp_path, built):
+    import numpy as np
+
+    out, _ = built
+    with np.load(out) as data:
+        arrays = {name: data[name] for name in data.files}
+    arrays["t0_values"] = arrays["t0_values"].copy()
+    arrays["t0_values"][0, 0] = np.nan
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **arrays)
+    assert_usage_error(run_cli("table", "info", str(bad)), str(bad), "t0_values", "nan", "must be finite")
+
+
+LEVELS_COMMANDS = {
+    "run": ("run", "assembly_task", "--no-record"),
+    "sweep": ("sweep", "assembly_task", "--no-record", "--jobs", "1"),
+    "tune": ("tune", "assembly_task", "--precision", "1", "--jobs", "1"),
+    "table build": ("table", "build", "stanford_arm", "--no-cache", "--jobs", "1"),
+}
+
+
+@pytest.mark.parametrize("command", LEVELS_COMMANDS)
+@pytest.mark.parametrize("levels, fragments", [
+    ("65", ("levels = 65", "[2, 64]")),
+    ("99999999999999999999", ("levels = 99999999999999999999", "[2, 64]")),
+    ("30", ("levels = 30", "GiB", "4 GiB allowed", "levels in [2, 23] fit")),  # the Stanford arm's 4-D tables
+])
+def test_levels_beyond_the_bounds_are_one_line_errors_before_anything_is_written(tmp_path, command, levels, fragments):
+    out = tmp_path / ("table.npz" if command == "table build" else "out")
+    result = run_cli(*LEVELS_COMMANDS[command], "--levels", levels, "--out", str(out), cwd=tmp_path)
+    assert_usage_error(result, *fragments)
+    assert not out.exists() or list(out.iterdir()) == []  # no table, no results, no claimed directory
+
+
+def test_build_refuses_an_existing_out_file_and_leaves_it_as_it_was(tmp_path):
+    existing = tmp_path / "mine.npz"
+    existing.write_bytes(b"someone's file")
+    result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--out", str(existing))
+    assert_usage_error(result, str(existing), "already exists", "another name")
+    assert existing.read_bytes() == b"someone's file"
+
+
+@pytest.mark.parametrize("name", ["mytable", "mytable.NPZ", "mytable.npz.bak"])
+def test_build_refuses_an_out_name_info_would_not_read_as_a_file(tmp_path, name):
+    out = tmp_path / name
+    result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--out", str(out))
+    assert_usage_error(result, str(out), "must end in .npz", f"{name}.npz")
+    assert list(tmp_path.iterdir()) == []
+
+
+def _leftovers(directory: Path) -> list[str]:
+    return sorted(p.name for p in directory.iterdir() if p.name.endswith(".tmp"))
+
+
+def test_a_write_failing_on_a_directory_in_the_way_is_a_one_line_error(isolated_cache):
+    from csm_pipeline.io.table_store import cache_path
+    from csm_pipeline.robots import load_robot
+    from csm_pipeline.table import TableRequest
+
+    in_the_way = cache_path(load_robot("stanford_arm"), TableRequest(levels=3, dtype="float32"))
+    in_the_way.mkdir(parents=True)  # where this build's cache file goes (no other test uses float32)
+    try:
+        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--dtype", "float32", "--jobs", "1")
+        assert_usage_error(result, str(in_the_way), "cannot write")
+        assert in_the_way.is_dir() and list(in_the_way.iterdir()) == []
+        assert _leftovers(in_the_way.parent) == []
+    finally:
+        in_the_way.rmdir()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only directories")
+def test_a_write_into_a_read_only_directory_is_a_one_line_error(tmp_path):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        out = locked / "table.npz"
+        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1",
+                         "--out", str(out))
+        assert_usage_error(result, str(out))
+        assert list(locked.iterdir()) == []
+    finally:
+        locked.chmod(0o755)
