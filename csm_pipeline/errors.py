@@ -7,8 +7,30 @@ value and what is allowed. The CLI turns these into ``error: <message>`` on stde
 
 from __future__ import annotations
 
+import reprlib
 from collections.abc import Sequence
 from pathlib import Path
+
+MAX_EXCERPT_CHARS = 80  # a value quoted in a message: at most this many characters
+
+_EXCERPT = reprlib.Repr()
+_EXCERPT.maxlevel = 3  # containers nested deeper print as [...]: shared or cyclic structures stay cheap
+_EXCERPT.maxlist = _EXCERPT.maxtuple = _EXCERPT.maxset = _EXCERPT.maxdict = 6
+_EXCERPT.maxstring = _EXCERPT.maxother = _EXCERPT.maxlong = MAX_EXCERPT_CHARS
+
+
+def shorten(text: str, limit: int = MAX_EXCERPT_CHARS) -> str:
+    """``text`` if it has at most ``limit`` characters, else its start and ``...`` (``limit`` in all)."""
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
+def excerpt(value: object) -> str:
+    """A repr of ``value`` for a one-line message, at most :data:`MAX_EXCERPT_CHARS` characters.
+
+    Built with :mod:`reprlib`: at most three levels of nesting, six entries per container and the start of
+    long strings are shown, so a huge value (a YAML alias bomb, a long string) costs no more than a small one.
+    """
+    return shorten(_EXCERPT.repr(value))
 
 
 class CsmPipelineError(Exception):
@@ -41,14 +63,18 @@ class ModelFileError(FileProblemError):
 
 
 class ConfigError(CsmPipelineError):
-    """A value in a typed configuration (YAML file or option) outside what is allowed."""
+    """A value in a typed configuration (YAML file or option) outside what is allowed.
+
+    The message quotes the field and the value in bounded form (:func:`shorten`, :func:`excerpt`); the
+    attributes keep them whole.
+    """
 
     def __init__(self, source: str, field: str, value: object, allowed: str):
         self.source = source
         self.field = field
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{source}: {field} = {value!r}: {allowed}")
+        super().__init__(f"{source}: {shorten(field)} = {excerpt(value)}: {allowed}")
 
 
 class TaskNotFoundError(CsmPipelineError):
