@@ -22,6 +22,7 @@ MAX_YAML_BYTES = 1 << 20  # 1 MiB: the shipped task files are a few KiB
 MAX_YAML_DEPTH = 32  # nested lists/mappings; a task needs five
 MAX_YAML_ALIASES = 100  # alias uses (*name) in one file
 MAX_ALIAS_NODES = 10_000  # the nodes all alias uses of one file stand for, expanded: no "billion laughs"
+MAX_PATH_CHARS = 1024  # a file path given in a YAML field
 MAX_NUMBER_CHARS = 1000  # an integer scalar's length (a float's magnitude is refused by as_float)
 _MAX_PROBLEM_CHARS = 200  # PyYAML's description of a syntax error, which may quote the document
 
@@ -195,6 +196,16 @@ def as_str(value: Any, source: str, field: str) -> str:
     if not isinstance(value, str) or not value:
         raise ConfigError(source, field, value, "must be a non-empty string")
     return value
+
+
+def as_path_text(value: Any, source: str, field: str) -> str:
+    """A file path (or name) given in a field: a non-empty, printable, one-line string of at most
+    :data:`MAX_PATH_CHARS` characters."""
+    text = as_str(value, source, field)
+    if not text.isprintable() or len(text) > MAX_PATH_CHARS:
+        allowed = f"must be a printable one-line path of at most {MAX_PATH_CHARS} characters"
+        raise ConfigError(source, field, value, allowed)
+    return text
 
 
 def as_float(

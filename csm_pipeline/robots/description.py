@@ -12,7 +12,7 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from csm_pipeline.config import as_float_list, as_str, check_fields, read_yaml_mapping
+from csm_pipeline.config import as_float_list, as_path_text, as_str, check_fields, read_yaml_mapping
 from csm_pipeline.errors import ConfigError, ModelFileError, RobotNotFoundError
 from csm_pipeline.robots.drive import DriveParameters, read_drive
 from csm_pipeline.shipped import shipped_dir
@@ -57,12 +57,22 @@ def resolve_robot(name_or_path: str | Path) -> RobotDescription:
     if path.suffix.lower() in (".yaml", ".yml"):
         return read_robot_yaml(path)
     if path.suffix.lower() in MODEL_SUFFIXES:
-        if not path.is_file():
-            raise ModelFileError(path, "model file not found")
+        require_file(path, "model file not found")
         return RobotDescription(
             name=path.stem, title=path.stem, source=f"user model file {path}", model_path=path.resolve()
         )
     raise RobotNotFoundError(text, shipped_robot_names())
+
+
+def require_file(path: Path, missing: str) -> None:
+    """Refuse a path that is not an existing file: ``missing`` if absent, the OS's reason if it cannot be
+    looked at (a name too long, a permission)."""
+    try:
+        found = path.is_file()
+    except OSError as exc:
+        raise ModelFileError(path, f"cannot access: {exc.strerror}") from None
+    if not found:
+        raise ModelFileError(path, missing)
 
 
 def read_robot_yaml(path: Path) -> RobotDescription:
@@ -71,7 +81,7 @@ def read_robot_yaml(path: Path) -> RobotDescription:
     check_fields(data, source, "", _REQUIRED, _OPTIONAL)
     drive = read_drive(data["drive"], source) if "drive" in data else None
     package_paths: dict[str, Path] = {}
-    model = as_str(data["model"], source, "model")
+    model = as_path_text(data["model"], source, "model")
     if model.startswith("package://"):
         package, _, relative = model.removeprefix("package://").partition("/")
         root = package_root(package, source)
@@ -81,8 +91,7 @@ def read_robot_yaml(path: Path) -> RobotDescription:
         model_path = (path.parent / model).resolve()
     if model_path.suffix.lower() not in MODEL_SUFFIXES:
         raise ConfigError(source, "model", model, "must name a .urdf or .sdf file")
-    if not model_path.is_file():
-        raise ModelFileError(model_path, f"model file named by {source} not found")
+    require_file(model_path, f"model file named by {source} not found")
     gravity = DEFAULT_GRAVITY_MPS2
     if "gravity_mps2" in data:
         gravity = as_float_list(data["gravity_mps2"], source, "gravity_mps2", length=3)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from csm_pipeline.config import as_float, as_float_list, as_str, check_fields, read_yaml_mapping
+from csm_pipeline.config import as_float, as_float_list, as_path_text, as_str, check_fields, read_yaml_mapping
 from csm_pipeline.errors import ConfigError, FileProblemError, RobotNotFoundError, TaskNotFoundError
 from csm_pipeline.robots import resolve_robot, shipped_robot_names
 from csm_pipeline.shipped import shipped_dir
@@ -105,7 +105,7 @@ def _mapping(value: Any, source: str, field: str) -> dict[str, Any]:
 
 def _robot(value: Any, source: str, folder: Path) -> str:
     """A shipped robot name, or a robot.yaml/.urdf/.sdf path (relative to the task file's folder)."""
-    name = as_str(value, source, "robot")
+    name = as_path_text(value, source, "robot")
     if name in shipped_robot_names():
         return name
     path = Path(name).expanduser()
