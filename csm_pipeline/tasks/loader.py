@@ -8,6 +8,7 @@ within the robot's, reachability) are made by the planner, which names the same 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +68,28 @@ def resolve_task_path(name_or_path: str | Path) -> Path:
 
 MAX_DWELL_S = 60.0
 TOLERANCE_RANGE_MM = (1e-3, 100.0)
+MAX_DISTANCE_M = 10.0  # a position or offset (p_WT, p_FT, p_TP): farther than any arm here reaches
+MAX_ANGLE_DEG = 360.0  # each roll, pitch, yaw
+MAX_PART_MASS_KG = 1000.0
+MAX_PART_INERTIA_KGM2 = 1000.0  # each entry of the part's inertia about its centre of mass
+
+
+def _position(value: Any, source: str, field: str) -> tuple[float, float, float]:
+    """``[x, y, z]`` in metres, at most :data:`MAX_DISTANCE_M` from the origin of its frame."""
+    position = as_float_list(value, source, field, length=3)
+    if math.hypot(*position) > MAX_DISTANCE_M:
+        raise ConfigError(source, field, list(position), f"must lie within {MAX_DISTANCE_M:g} m of its frame's origin")
+    return position
+
+
+def _angles(value: Any, source: str, field: str) -> tuple[float, float, float]:
+    """``[roll, pitch, yaw]`` in degrees, each in [-:data:`MAX_ANGLE_DEG`, :data:`MAX_ANGLE_DEG`]."""
+    angles = as_float_list(value, source, field, length=3)
+    for k, angle in enumerate(angles):
+        if abs(angle) > MAX_ANGLE_DEG:
+            raise ConfigError(source, f"{field}[{k}]", angle,
+                              f"an angle lies in [-{MAX_ANGLE_DEG:g}, {MAX_ANGLE_DEG:g}] deg")
+    return angles
 
 
 def _tolerance(value, source: str, field: str) -> float:
@@ -125,7 +148,7 @@ def _tool(value: Any, source: str) -> ToolPoint:
     check_fields(data, source, "tool", set(), {"frame", "p_FT"})
     return ToolPoint(
         frame=as_str(data["frame"], source, "tool.frame") if "frame" in data else None,
-        p_FT=as_float_list(data["p_FT"], source, "tool.p_FT", length=3) if "p_FT" in data else (0.0, 0.0, 0.0),
+        p_FT=_position(data["p_FT"], source, "tool.p_FT") if "p_FT" in data else (0.0, 0.0, 0.0),
     )
 
 
@@ -133,6 +156,10 @@ def _part(value: Any, source: str) -> Part:
     data = _mapping(value, source, "part")
     check_fields(data, source, "part", {"name", "mass_kg", "inertia_kgm2", "p_TP"}, set())
     inertia = as_float_list(data["inertia_kgm2"], source, "part.inertia_kgm2", length=6)
+    for k, entry in enumerate(inertia):
+        if abs(entry) > MAX_PART_INERTIA_KGM2:
+            raise ConfigError(source, f"part.inertia_kgm2[{k}]", entry,
+                              f"must lie in [-{MAX_PART_INERTIA_KGM2:g}, {MAX_PART_INERTIA_KGM2:g}] kg m^2")
     ixx, iyy, izz, ixy, ixz, iyz = inertia
     moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
     slack = 1e-12 + 1e-9 * float(np.abs(moments).max())
@@ -142,11 +169,14 @@ def _part(value: Any, source: str) -> Part:
             "[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the centre of mass must be physically valid: principal moments "
             ">= 0, each at most the sum of the other two",
         )
+    mass = as_float(data["mass_kg"], source, "part.mass_kg", positive=True)
+    if mass > MAX_PART_MASS_KG:
+        raise ConfigError(source, "part.mass_kg", mass, f"must be in (0, {MAX_PART_MASS_KG:g}] kg")
     return Part(
         name=as_str(data["name"], source, "part.name"),
-        mass_kg=as_float(data["mass_kg"], source, "part.mass_kg", positive=True),
+        mass_kg=mass,
         inertia_kgm2=inertia,
-        p_TP=as_float_list(data["p_TP"], source, "part.p_TP", length=3),
+        p_TP=_position(data["p_TP"], source, "part.p_TP"),
     )
 
 
@@ -179,8 +209,8 @@ def _target(value: Any, source: str, field: str) -> Target:
         return JointTarget(q=as_float_list(value["q"], source, f"{field}.q"))
     check_fields(value, source, field, {"p_WT", "rpy_deg"}, set())
     return PoseTarget(
-        p_WT=as_float_list(value["p_WT"], source, f"{field}.p_WT", length=3),
-        rpy_deg=as_float_list(value["rpy_deg"], source, f"{field}.rpy_deg", length=3),
+        p_WT=_position(value["p_WT"], source, f"{field}.p_WT"),
+        rpy_deg=_angles(value["rpy_deg"], source, f"{field}.rpy_deg"),
     )
 
 
