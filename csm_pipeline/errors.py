@@ -24,6 +24,11 @@ def shorten(text: str, limit: int = MAX_EXCERPT_CHARS) -> str:
     return text if len(text) <= limit else f"{text[: limit - 3]}..."
 
 
+def one_line(text: str) -> str:
+    """``text`` with any non-printable character (a newline, a control character) escaped as in a repr."""
+    return text if text.isprintable() else repr(text)[1:-1]
+
+
 def excerpt(value: object) -> str:
     """A repr of ``value`` for a one-line message, at most :data:`MAX_EXCERPT_CHARS` characters.
 
@@ -65,8 +70,8 @@ class ModelFileError(FileProblemError):
 class ConfigError(CsmPipelineError):
     """A value in a typed configuration (YAML file or option) outside what is allowed.
 
-    The message quotes the field and the value in bounded form (:func:`shorten`, :func:`excerpt`); the
-    attributes keep them whole.
+    The message quotes the field and the value in bounded, one-line form (:func:`one_line`, :func:`shorten`,
+    :func:`excerpt`); the attributes keep them whole.
     """
 
     def __init__(self, source: str, field: str, value: object, allowed: str):
@@ -74,7 +79,7 @@ class ConfigError(CsmPipelineError):
         self.field = field
         self.value = value
         self.allowed = allowed
-        super().__init__(f"{source}: {shorten(field)} = {excerpt(value)}: {allowed}")
+        super().__init__(f"{source}: {shorten(one_line(field))} = {excerpt(value)}: {allowed}")
 
 
 class TaskNotFoundError(CsmPipelineError):

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from csm_pipeline.config import as_float, as_float_list, as_path_text, as_str, check_fields, read_yaml_mapping
-from csm_pipeline.errors import ConfigError, FileProblemError, RobotNotFoundError, TaskNotFoundError
+from csm_pipeline.errors import ConfigError, FileProblemError, RobotNotFoundError, TaskNotFoundError, shorten
 from csm_pipeline.robots import resolve_robot, shipped_robot_names
 from csm_pipeline.shipped import shipped_dir
 from csm_pipeline.tasks.spec import (
@@ -139,7 +139,7 @@ def _robot(value: Any, source: str, folder: Path) -> str:
         allowed = f"not a shipped robot ({', '.join(shipped_robot_names())}) nor a robot.yaml/.urdf/.sdf path"
         raise ConfigError(source, "robot", name, allowed) from None
     except FileProblemError as exc:
-        raise ConfigError(source, "robot", name, f"{exc.path}: {exc.reason}") from None
+        raise ConfigError(source, "robot", name, f"{shorten(str(exc.path), 200)}: {exc.reason}") from None
     return str(path)
 
 
