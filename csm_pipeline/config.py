@@ -1,16 +1,17 @@
 """Validation helpers for typed configurations read from YAML.
 
 Each helper checks one value and raises :class:`~csm_pipeline.errors.ConfigError` naming the source file,
-the dotted field path and the offending value, so a bad file gets a one-line message.
+the dotted field path and the offending value, so a bad file gets a one-line message. :func:`read_yaml_mapping`
+is the one way a task file or ``robot.yaml`` is read: bounded in size, nesting and aliases, strict about keys.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 import re
 import sys
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 

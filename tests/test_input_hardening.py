@@ -15,7 +15,7 @@ import yaml
 
 from conftest import assert_usage_error, run_cli
 from csm_pipeline.config import MAX_YAML_BYTES, MAX_YAML_DEPTH, StrictLoader
-from csm_pipeline.errors import MAX_EXCERPT_CHARS, ConfigError, CsmPipelineError, ModelFileError, excerpt
+from csm_pipeline.errors import MAX_EXCERPT_CHARS, ConfigError, CsmPipelineError, excerpt
 from csm_pipeline.robots.description import read_robot_yaml, resolve_robot
 from csm_pipeline.shipped import shipped_dir
 from csm_pipeline.tasks import load_task
