@@ -15,15 +15,34 @@ import yaml
 
 from csm_pipeline.errors import ConfigError, ModelFileError
 
+MAX_INPUT_BYTES = 50 * 2**20  # model and configuration files above this are refused unread
 
-def read_yaml_mapping(path: Path) -> dict[str, Any]:
-    """Read a YAML file whose top level must be a mapping."""
+
+def read_utf8_text(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """The text of a UTF-8 input file of at most ``max_bytes`` bytes (a leading byte-order mark dropped).
+
+    A missing, unreadable, oversized or non-UTF-8 file is a one-line :class:`ModelFileError`. At most
+    ``max_bytes + 1`` bytes are read, so neither a huge file nor a device behind a symlink is read whole.
+    """
     try:
-        text = path.read_text()
+        with path.open("rb") as stream:
+            data = stream.read(max_bytes + 1)
     except FileNotFoundError:
         raise ModelFileError(path, "file not found") from None
     except OSError as exc:
         raise ModelFileError(path, f"cannot read: {exc.strerror}") from None
+    if len(data) > max_bytes:
+        raise ModelFileError(path, f"is larger than {max_bytes / 2**20:g} MiB; allowed: at most {max_bytes / 2**20:g} MiB")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(path, f"is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+                                   "allowed: a UTF-8 encoded file") from None
+
+
+def read_yaml_mapping(path: Path) -> dict[str, Any]:
+    """Read a YAML file whose top level must be a mapping."""
+    text = read_utf8_text(path)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -22,6 +22,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, ModelInstanceIndex
 
+from csm_pipeline.config import read_utf8_text
 from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
@@ -68,8 +69,8 @@ def add_robot_model(plant: MultibodyPlant, description: RobotDescription) -> Mod
         parser.package_map().Add(package, str(root))
     path = description.model_path
     is_urdf = path.suffix.lower() == ".urdf"
+    text = read_utf8_text(path)
     if is_urdf:
-        text = _read_text(path)
         check_urdf(path, text)
     drake_log = logging.getLogger("drake")
     level = drake_log.level
@@ -249,15 +250,6 @@ def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Pat
             raise ModelFileError(path, f"link {body.name()!r} has mass {inertia.get_mass():g} kg and an inertia that "
                                        "is not physically valid; allowed: mass >= 0, principal moments >= 0 obeying "
                                        "the triangle inequality")
-
-
-def _read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except FileNotFoundError:
-        raise ModelFileError(path, "model file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFileError(path, f"cannot read: {exc}") from None
 
 
 def _weld_floating_roots(plant: MultibodyPlant, instance: ModelInstanceIndex) -> None:
