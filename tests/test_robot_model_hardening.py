@@ -48,3 +48,84 @@ def test_an_entity_bomb_is_refused(tmp_path):
     path = tmp_path / "bomb.urdf"
     path.write_text(f'<?xml version="1.0"?><!DOCTYPE r [<!ENTITY e0 "lol">{entities}]><robot name="&e9;"/>')
     _refused(path, "not well-formed XML")
+
+
+# --- URDF building blocks -----------------------------------------------------------------------------
+
+_INERTIAL = '<inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>'
+
+
+def _link(name: str, inner: str = _INERTIAL) -> str:
+    return f'<link name="{name}">{inner}</link>'
+
+
+def _joint(name: str, parent: str, child: str, kind: str = "revolute") -> str:
+    """A joint, and for a moving one the limits and transmission the loader requires."""
+    if kind == "fixed":
+        return f'<joint name="{name}" type="fixed"><parent link="{parent}"/><child link="{child}"/></joint>'
+    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/>'
+            '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>'
+            f'<transmission name="t_{name}"><type>transmission_interface/SimpleTransmission</type><joint name="{name}">'
+            f'<hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="m_{name}"/></transmission>')
+
+
+def _urdf(tmp_path: Path, *parts: str, name: str = "model.urdf") -> Path:
+    path = tmp_path / name
+    path.write_text('<?xml version="1.0"?><robot name="r">' + "".join(parts) + "</robot>")
+    return path
+
+
+_ARM = (_link("base"), _link("a"), _joint("j1", "base", "a"))
+
+
+# --- one kinematic tree -------------------------------------------------------------------------------
+
+_NOT_A_TREE = {
+    "link child of two joints": ((_link("b"), _joint("j2", "a", "b"), _joint("j3", "base", "b")),
+                                 ("'b'", "'j2'", "'j3'", "kinematic loop")),
+    "two joints between the same links": ((_joint("j2", "base", "a"),), ("'a'", "'j1'", "'j2'", "kinematic loop")),
+    "a joint back to the base": ((_joint("j2", "a", "base"),), ("closed chain", "'j1'", "'j2'", "'base'")),
+    "closed chain off the tree": ((_link("b"), _link("c"), _link("d"), _joint("j2", "b", "c"), _joint("j3", "c", "d"),
+                                   _joint("j4", "d", "b")), ("closed chain", "'j2'", "'j3'", "'j4'", "'b'")),
+    "joint to a missing link": ((_joint("j2", "a", "nosuch"),), ("'j2'", "'nosuch'", "does not exist")),
+    "joint from a missing link": ((_link("b"), _joint("j2", "ghost", "b")), ("'j2'", "'ghost'", "does not exist")),
+    "joint without a child": (('<joint name="j2" type="fixed"><parent link="a"/></joint>',), ("'j2'", "no child")),
+    "a link defined twice": ((_link("a"),), ("'a'", "defined twice")),
+    "second root link": ((_link("other"),), ("2 kinematic trees", "'base'", "'other'")),
+    "second root beside a tree on the world": ((_link("world", ""), _joint("jw", "world", "base", "fixed"), _link("other")),
+                                               ("'base' (joined to the world)", "'other' (no parent joint)")),
+    "two trees on the world": ((_link("world", ""), _joint("jw", "world", "base", "fixed"), _link("other"),
+                                _joint("jo", "world", "other", "fixed")), ("'base'", "'other'", "one root link")),
+}
+
+
+@pytest.mark.parametrize("extra, fragments", list(_NOT_A_TREE.values()), ids=list(_NOT_A_TREE))
+def test_a_urdf_that_is_not_one_tree_is_refused(tmp_path, extra, fragments):
+    _refused(_urdf(tmp_path, *_ARM, *extra), *fragments)
+
+
+def test_a_urdf_kinematic_loop_is_one_line_through_the_cli(tmp_path):
+    path = _urdf(tmp_path, *_ARM, _link("b"), _joint("j2", "a", "b"), _joint("j3", "base", "b"))
+    assert_usage_error(run_cli("robots", str(path)), str(path), "'b'", "kinematic loop")
+
+
+def test_many_root_links_are_named_in_a_bounded_message(tmp_path):
+    long_name = "x" * 5000
+    _refused(_urdf(tmp_path, *_ARM, *(_link(f"{long_name}{k}") for k in range(50))), "51 kinematic trees", "and 48 more")
+
+
+@pytest.mark.parametrize("on_world", [False, True], ids=["free base", "base joined to the world"])
+def test_a_single_tree_loads_with_its_base_welded(tmp_path, on_world):
+    world = (_link("world", ""), _joint("jw", "world", "base", "fixed")) if on_world else ()
+    robot = load_robot(_urdf(tmp_path, *_ARM, *world))
+    assert [j.name for j in robot.spec.joints] == ["j1"]
+    assert robot.plant.num_positions() == 1  # the base is welded, not floating
+
+
+def test_an_sdf_that_is_not_one_tree_is_refused_as_parsed(tmp_path):
+    links = "".join(f'<link name="{n}"><inertial><mass>1</mass></inertial></link>' for n in ("base", "a", "b", "c"))
+    joints = "".join(f'<joint name="{n}" type="fixed"><parent>{p}</parent><child>{c}</child></joint>'
+                     for n, p, c in (("j1", "base", "a"), ("j2", "a", "b"), ("j3", "b", "c"), ("j4", "base", "c")))
+    path = tmp_path / "loop.sdf"
+    path.write_text(f'<?xml version="1.0"?><sdf version="1.9"><model name="r">{links}{joints}</model></sdf>')
+    _refused(path, "'c'", "'j3'", "'j4'", "kinematic loop")

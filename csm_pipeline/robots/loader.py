@@ -27,6 +27,7 @@ from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
 from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
+from csm_pipeline.robots.model_checks import WORLD, check_tree
 from csm_pipeline.robots.urdf_checks import check_urdf
 
 DERIVED_JERK_PER_S = 20.0
@@ -237,12 +238,14 @@ def derive_spec(
 
 
 def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Path) -> None:
-    """Physically valid mass properties on every link, and one base (a single body without a parent)."""
-    children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
-    roots = [plant.get_body(b).name() for b in plant.GetBodyIndices(instance) if b not in children]
-    if len(roots) > 1:
-        raise ModelFileError(path, f"links {', '.join(repr(r) for r in roots)} have no parent joint (a floating joint "
-                                   "or a second tree); allowed: one kinematic tree with one base")
+    """One kinematic tree with one base (as parsed, so also for SDF), and physically valid mass properties
+    on every link."""
+    bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)]
+    own = {body.index() for body in bodies}
+    joints = [plant.get_joint(i) for i in plant.GetJointIndices(instance)]
+    check_tree(path, [body.name() for body in bodies],
+               [(joint.name(), joint.parent_body().name() if joint.parent_body().index() in own else WORLD,
+                 joint.child_body().name()) for joint in joints])
     for body_index in plant.GetBodyIndices(instance):
         body = plant.get_body(body_index)
         inertia = body.default_spatial_inertia()
@@ -253,7 +256,8 @@ def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Pat
 
 
 def _weld_floating_roots(plant: MultibodyPlant, instance: ModelInstanceIndex) -> None:
-    """Weld every body of the instance that no joint moves relative to a parent (the base) to the world."""
+    """Weld the instance's base to the world if no joint holds it (after :func:`_check_bodies`, the only
+    body without a parent joint)."""
     children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
     for body_index in plant.GetBodyIndices(instance):
         if body_index not in children:
