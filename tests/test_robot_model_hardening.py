@@ -129,3 +129,49 @@ def test_an_sdf_that_is_not_one_tree_is_refused_as_parsed(tmp_path):
     path = tmp_path / "loop.sdf"
     path.write_text(f'<?xml version="1.0"?><sdf version="1.9"><model name="r">{links}{joints}</model></sdf>')
     _refused(path, "'c'", "'j3'", "'j4'", "kinematic loop")
+
+
+# --- SDF mass properties and limits -------------------------------------------------------------------
+
+
+def _sdf(tmp_path: Path, *, inertial: str = "<mass>1</mass>", limit: str = "", visual: str = "") -> Path:
+    """A one-joint SDF arm: ``base`` and ``l1`` (with ``inertial``, ``visual``), revolute ``j1`` with ``limit``."""
+    limits = "<lower>-1</lower><upper>1</upper><velocity>2</velocity><effort>10</effort>"
+    path = tmp_path / "arm.sdf"
+    path.write_text(f'<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="base"/>'
+                    f'<link name="l1"><inertial>{inertial}</inertial>{visual}</link>'
+                    f'<joint name="j1" type="revolute"><parent>base</parent><child>l1</child>'
+                    f'<axis><xyz>0 0 1</xyz><limit>{limit or limits}</limit></axis></joint></model></sdf>')
+    return path
+
+
+def _inertia(ixx: float = 0.01, iyy: float = 0.01, izz: float = 0.01) -> str:
+    return f"<inertia><ixx>{ixx}</ixx><iyy>{iyy}</iyy><izz>{izz}</izz><ixy>0</ixy><ixz>0</ixz><iyz>0</iyz></inertia>"
+
+
+_BAD_SDF = {
+    "negative mass": ({"inertial": f"<mass>-1</mass>{_inertia()}"}, ("'l1'", "mass -1 kg", "mass >= 0")),
+    "triangle inequality": ({"inertial": f"<mass>1</mass>{_inertia(ixx=1.0)}"}, ("'l1'", "ixx 1", "triangle")),
+    "negative moment": ({"inertial": f"<mass>1</mass>{_inertia(-0.01, 0.01, 0.0)}"}, ("'l1'", "ixx -0.01", "triangle")),
+    "default inertia, massless": ({"inertial": "<mass>0</mass>"}, ("'l1'", "massless")),
+    "mass not a number": ({"inertial": "<mass>heavy</mass>"}, ("'l1'", "'heavy'", "a number")),
+    "lower above upper": ({"limit": "<lower>1</lower><upper>-1</upper><velocity>2</velocity><effort>10</effort>"},
+                          ("'j1'", "lower 1 > upper -1", "lower <= upper")),
+    "negative velocity": ({"limit": "<velocity>-2</velocity><effort>10</effort>"}, ("'j1'", "<velocity> = -2", "> 0")),
+    "unlimited effort": ({"limit": "<velocity>2</velocity><effort>-1</effort>"}, ("'j1'", "<effort> = -1", "no limit")),
+}
+
+
+@pytest.mark.parametrize("change, fragments", list(_BAD_SDF.values()), ids=list(_BAD_SDF))
+def test_an_sdf_with_unphysical_mass_or_limits_is_refused(tmp_path, change, fragments):
+    _refused(_sdf(tmp_path, **change), *fragments)
+
+
+def test_a_valid_sdf_loads(tmp_path):
+    robot = load_robot(_sdf(tmp_path, inertial=f"<mass>1</mass>{_inertia()}"))
+    assert [j.name for j in robot.spec.joints] == ["j1"] and robot.spec.joints[0].velocity_limit == 2.0
+
+
+def test_an_sdf_negative_mass_is_one_line_through_the_cli(tmp_path):
+    path = _sdf(tmp_path, inertial=f"<mass>-1</mass>{_inertia()}")
+    assert_usage_error(run_cli("robots", str(path)), str(path), "'l1'", "mass -1 kg")

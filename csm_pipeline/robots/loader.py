@@ -28,6 +28,7 @@ from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
 from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
 from csm_pipeline.robots.model_checks import WORLD, check_tree
+from csm_pipeline.robots.sdf_checks import check_sdf
 from csm_pipeline.robots.urdf_checks import check_urdf
 
 DERIVED_JERK_PER_S = 20.0
@@ -71,8 +72,7 @@ def add_robot_model(plant: MultibodyPlant, description: RobotDescription) -> Mod
     path = description.model_path
     is_urdf = path.suffix.lower() == ".urdf"
     text = read_utf8_text(path)
-    if is_urdf:
-        check_urdf(path, text)
+    (check_urdf if is_urdf else check_sdf)(path, text)
     drake_log = logging.getLogger("drake")
     level = drake_log.level
     drake_log.setLevel(logging.ERROR)  # what Drake would only warn about is checked below, as one error
