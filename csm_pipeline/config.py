@@ -18,6 +18,14 @@ from csm_pipeline.errors import ConfigError, ModelFileError
 MAX_INPUT_BYTES = 50 * 2**20  # model and configuration files above this are refused unread
 
 
+def is_existing_file(path: Path) -> bool:
+    """``path.is_file()``, False also where the operating system refuses the name (e.g. too long)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
 def read_utf8_text(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> str:
     """The text of a UTF-8 input file of at most ``max_bytes`` bytes (a leading byte-order mark dropped).
 

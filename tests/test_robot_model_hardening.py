@@ -12,7 +12,7 @@ from csm_pipeline.config import MAX_INPUT_BYTES
 from csm_pipeline.errors import ModelFileError
 from csm_pipeline.robots import load_robot
 
-MAX_MESSAGE_CHARS = 400
+MAX_MESSAGE_CHARS = 600  # the file's path, plus bounded excerpts of its values
 
 
 def _refused(path: Path, *fragments: str) -> ModelFileError:
@@ -175,3 +175,59 @@ def test_a_valid_sdf_loads(tmp_path):
 def test_an_sdf_negative_mass_is_one_line_through_the_cli(tmp_path):
     path = _sdf(tmp_path, inertial=f"<mass>-1</mass>{_inertia()}")
     assert_usage_error(run_cli("robots", str(path)), str(path), "'l1'", "mass -1 kg")
+
+
+# --- mesh files ---------------------------------------------------------------------------------------
+
+
+def _with_mesh(filename: str, element: str = "visual") -> str:
+    return _link("a", f'{_INERTIAL}<{element}><geometry><mesh filename="{filename}"/></geometry></{element}>')
+
+
+_MISSING_MESH = {
+    "relative visual": ("meshes/nosuch.obj", "visual", ("'a'", "'meshes/nosuch.obj'", "no file at")),
+    "relative collision": ("nosuch.stl", "collision", ("'a'", "'nosuch.stl'", "no file at")),
+    "unknown package": ("package://nopkg/x.obj", "visual", ("'a'", "unknown package 'nopkg'")),
+    "absolute file URI": ("file:///nonexistent/x.obj", "visual", ("'a'", "'file:///nonexistent/x.obj'")),
+    "a folder, not a file": ("meshes", "visual", ("'a'", "no file at")),
+    "no file name": ("", "visual", ("'a'", "naming no file")),
+}
+
+
+@pytest.mark.parametrize("filename, element, fragments", list(_MISSING_MESH.values()), ids=list(_MISSING_MESH))
+def test_a_urdf_mesh_that_does_not_resolve_to_a_file_is_refused(tmp_path, filename, element, fragments):
+    (tmp_path / "meshes").mkdir()
+    _refused(_urdf(tmp_path, _link("base"), _with_mesh(filename, element), _joint("j1", "base", "a")), *fragments)
+
+
+def test_a_huge_missing_mesh_name_is_cut_short(tmp_path):
+    _refused(_urdf(tmp_path, _link("base"), _with_mesh("m" * 100_000 + ".obj"), _joint("j1", "base", "a")), "'a'", "...")
+
+
+def test_a_missing_sdf_mesh_is_refused(tmp_path):
+    visual = '<visual name="v"><geometry><mesh><uri>nosuch.obj</uri></mesh></geometry></visual>'
+    _refused(_sdf(tmp_path, visual=visual), "'l1'", "'nosuch.obj'", "no file at")
+
+
+def test_a_missing_mesh_is_one_line_through_the_cli(tmp_path):
+    path = _urdf(tmp_path, _link("base"), _with_mesh("nosuch.obj"), _joint("j1", "base", "a"))
+    assert_usage_error(run_cli("robots", str(path)), str(path), "'a'", "nosuch.obj")
+
+
+def test_meshes_that_exist_load_by_relative_path_and_file_uri(tmp_path):
+    mesh = tmp_path / "meshes" / "a.obj"
+    mesh.parent.mkdir()
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    robot = load_robot(_urdf(tmp_path, _link("base"), _with_mesh("meshes/a.obj"), _joint("j1", "base", "a")))
+    assert robot.spec.num_joints == 1
+    visual = '<visual name="v"><geometry><mesh><uri>file://{}</uri></mesh></geometry></visual>'.format(mesh)
+    assert load_robot(_sdf(tmp_path, visual=visual)).spec.num_joints == 1
+
+
+# --- the shipped robots -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["stanford_arm", "ur5"])
+def test_the_shipped_robots_load_with_every_mesh_resolved(name):
+    robot = load_robot(name)
+    assert robot.spec.num_joints == 6 and robot.plant.num_positions() == 6

@@ -12,7 +12,7 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from csm_pipeline.config import as_float_list, as_str, check_fields, read_yaml_mapping
+from csm_pipeline.config import as_float_list, as_str, check_fields, is_existing_file, read_yaml_mapping
 from csm_pipeline.errors import ConfigError, ModelFileError, RobotNotFoundError
 from csm_pipeline.robots.drive import DriveParameters, read_drive
 from csm_pipeline.shipped import shipped_dir
@@ -57,7 +57,7 @@ def resolve_robot(name_or_path: str | Path) -> RobotDescription:
     if path.suffix.lower() in (".yaml", ".yml"):
         return read_robot_yaml(path)
     if path.suffix.lower() in MODEL_SUFFIXES:
-        if not path.is_file():
+        if not is_existing_file(path):
             raise ModelFileError(path, "model file not found")
         return RobotDescription(
             name=path.stem, title=path.stem, source=f"user model file {path}", model_path=path.resolve()
@@ -81,7 +81,7 @@ def read_robot_yaml(path: Path) -> RobotDescription:
         model_path = (path.parent / model).resolve()
     if model_path.suffix.lower() not in MODEL_SUFFIXES:
         raise ConfigError(source, "model", model, "must name a .urdf or .sdf file")
-    if not model_path.is_file():
+    if not is_existing_file(model_path):
         raise ModelFileError(model_path, f"model file named by {source} not found")
     gravity = DEFAULT_GRAVITY_MPS2
     if "gravity_mps2" in data:

@@ -72,7 +72,7 @@ def add_robot_model(plant: MultibodyPlant, description: RobotDescription) -> Mod
     path = description.model_path
     is_urdf = path.suffix.lower() == ".urdf"
     text = read_utf8_text(path)
-    (check_urdf if is_urdf else check_sdf)(path, text)
+    (check_urdf if is_urdf else check_sdf)(path, text, parser.package_map())
     drake_log = logging.getLogger("drake")
     level = drake_log.level
     drake_log.setLevel(logging.ERROR)  # what Drake would only warn about is checked below, as one error

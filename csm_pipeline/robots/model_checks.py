@@ -8,17 +8,23 @@ make a message long.
 from __future__ import annotations
 
 import math
+import re
 import xml.etree.ElementTree as ElementTree
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from pydrake.multibody.parsing import PackageMap
 
+from csm_pipeline.config import is_existing_file
 from csm_pipeline.errors import ModelFileError
 
 WORLD = "world"  # the name URDF, SDF and Drake give the world body
 EXCERPT_CHARS = 60
 NAMES_SHOWN = 3
+REASON_CHARS = 160
+MESH_PATHS = ("visual/geometry/mesh", "collision/geometry/mesh")  # a link's meshes, in URDF and SDF alike
+_URI = re.compile(r"[a-z0-9+.-]+://[^/]*/+.*")  # what Drake reads as a URI (file://, package://, model://)
 
 
 def excerpt(value: object, limit: int = EXCERPT_CHARS) -> str:
@@ -73,6 +79,34 @@ def check_mass_properties(path: Path, link: str, mass: float, inertia: Sequence[
         raise ModelFileError(path, f"link {excerpt(link)} inertia (ixx {ixx:g}, iyy {iyy:g}, izz {izz:g}, ixy {ixy:g}, "
                                    f"ixz {ixz:g}, iyz {iyz:g}) with mass {mass:g} kg is not physically valid; allowed: "
                                    "principal moments >= 0 obeying the triangle inequality (all zero for a massless link)")
+
+
+def check_mesh_files(path: Path, link: str, uris: Sequence[str | None], package_map: PackageMap) -> None:
+    """Each mesh ``uris`` names for ``link`` resolves to an existing file, as Drake resolves it: a URI through
+    ``package_map``, a bare file name relative to the model file's folder."""
+    for uri in uris:
+        if uri is None or not uri.strip():
+            raise ModelFileError(path, f"link {excerpt(link)} has a <mesh> naming no file; allowed: a file path or a "
+                                       "package:// URI")
+        uri = uri.strip()
+        if _URI.fullmatch(uri):
+            try:
+                resolved = Path(package_map.ResolveUrl(uri))
+            except RuntimeError as exc:
+                raise ModelFileError(path, f"link {excerpt(link)} mesh {excerpt(uri)} does not resolve: {_reason(exc)}; "
+                                           "allowed: an existing mesh file") from None
+        else:
+            resolved = path.parent / uri
+        if not is_existing_file(resolved):
+            raise ModelFileError(path, f"link {excerpt(link)} mesh {excerpt(uri)}: no file at "
+                                       f"{excerpt(str(resolved), REASON_CHARS)}; allowed: an existing mesh file (a path "
+                                       "relative to the model file, or a package:// URI)")
+
+
+def _reason(exc: RuntimeError) -> str:
+    """The first line of Drake's message, without its ``error:`` prefix, at most ``REASON_CHARS`` long."""
+    line = next((s.strip() for s in str(exc).splitlines() if s.strip()), "unknown reason").removeprefix("error: ")
+    return line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 3] + "..."
 
 
 def check_tree(path: Path, links: Sequence[str], joints: Sequence[tuple[str, str | None, str | None]]) -> None:

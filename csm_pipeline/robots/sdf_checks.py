@@ -13,19 +13,24 @@ from __future__ import annotations
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+from pydrake.multibody.parsing import PackageMap
+
 from csm_pipeline.errors import ModelFileError
-from csm_pipeline.robots.model_checks import check_mass_properties, excerpt, number, parse_xml
+from csm_pipeline.robots.model_checks import MESH_PATHS, check_mass_properties, check_mesh_files, excerpt, number, parse_xml
 
 DEFAULT_MASS_KG = 1.0  # SDFormat's defaults where <inertial> leaves a value out
 DEFAULT_INERTIA = {"ixx": 1.0, "iyy": 1.0, "izz": 1.0, "ixy": 0.0, "ixz": 0.0, "iyz": 0.0}
 _AXES = ("axis", "axis2")
 
 
-def check_sdf(path: Path, text: str) -> None:
-    """Every link's mass properties and every joint axis's limits."""
+def check_sdf(path: Path, text: str, package_map: PackageMap) -> None:
+    """Every link's mass properties and mesh files (URIs resolved through ``package_map``), and every joint
+    axis's limits."""
     root = parse_xml(path, text)
     for link in root.iter("link"):
         _check_inertial(path, link)
+        check_mesh_files(path, link.get("name", "?"),
+                         [mesh.findtext("uri") for where in MESH_PATHS for mesh in link.findall(where)], package_map)
     for joint in root.iter("joint"):
         for axis in _AXES:
             limit = joint.find(f"{axis}/limit")

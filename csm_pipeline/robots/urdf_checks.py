@@ -13,19 +13,27 @@ from __future__ import annotations
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+from pydrake.multibody.parsing import PackageMap
+
 from csm_pipeline.errors import ModelFileError
-from csm_pipeline.robots.model_checks import check_mass_properties, check_tree, excerpt, number, parse_xml
+from csm_pipeline.robots.model_checks import (
+    MESH_PATHS, check_mass_properties, check_mesh_files, check_tree, excerpt, number, parse_xml,
+)
 
 ALLOWED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 _MOVING = ("revolute", "continuous", "prismatic")
 _INERTIA_KEYS = ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")
 
 
-def check_urdf(path: Path, text: str) -> None:
-    """Joint types and limits, every link's mass properties, and one kinematic tree of links."""
+def check_urdf(path: Path, text: str, package_map: PackageMap) -> None:
+    """Joint types and limits, every link's mass properties and mesh files (``package://`` resolved through
+    ``package_map``), and one kinematic tree of links."""
     root = parse_xml(path, text)
     for link in root.iter("link"):
         _check_inertial(path, link)
+    for link in root.findall("link"):
+        check_mesh_files(path, link.get("name", "?"),
+                         [mesh.get("filename") for where in MESH_PATHS for mesh in link.findall(where)], package_map)
     _check_joints(path, root)
     check_tree(path, [link.get("name", "?") for link in root.findall("link") if link.get("name") != "world"],
                [(joint.get("name", "?"), _end(joint, "parent"), _end(joint, "child")) for joint in root.findall("joint")])
