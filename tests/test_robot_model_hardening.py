@@ -43,10 +43,11 @@ def test_an_oversized_model_file_is_refused_unparsed(tmp_path):
     _refused(path, "larger than 50 MiB")
 
 
-def test_an_entity_bomb_is_refused(tmp_path):
+@pytest.mark.parametrize("suffix, root", [(".urdf", '<robot name="&e9;"/>'), (".sdf", '<sdf version="1.9">&e9;</sdf>')])
+def test_an_entity_bomb_is_refused(tmp_path, suffix, root):
     entities = "".join(f'<!ENTITY e{k + 1} "{f"&e{k};" * 10}">' for k in range(9))
-    path = tmp_path / "bomb.urdf"
-    path.write_text(f'<?xml version="1.0"?><!DOCTYPE r [<!ENTITY e0 "lol">{entities}]><robot name="&e9;"/>')
+    path = tmp_path / f"bomb{suffix}"
+    path.write_text(f'<?xml version="1.0"?><!DOCTYPE r [<!ENTITY e0 "lol">{entities}]>{root}')
     _refused(path, "not well-formed XML")
 
 
@@ -170,6 +171,13 @@ def test_an_sdf_with_unphysical_mass_or_limits_is_refused(tmp_path, change, frag
 def test_a_valid_sdf_loads(tmp_path):
     robot = load_robot(_sdf(tmp_path, inertial=f"<mass>1</mass>{_inertia()}"))
     assert [j.name for j in robot.spec.joints] == ["j1"] and robot.spec.joints[0].velocity_limit == 2.0
+
+
+def test_drake_s_own_parse_error_is_one_bounded_line(tmp_path):
+    path = tmp_path / "bad.sdf"
+    path.write_text('<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="a"/>'
+                    f'<joint name="j" type="fixed"><parent>a</parent><child>{"q" * 5000}</child></joint></model></sdf>')
+    _refused(path, "...")
 
 
 def test_an_sdf_negative_mass_is_one_line_through_the_cli(tmp_path):

@@ -27,7 +27,7 @@ from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
 from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
-from csm_pipeline.robots.model_checks import WORLD, check_tree
+from csm_pipeline.robots.model_checks import REASON_CHARS, WORLD, check_tree, excerpt
 from csm_pipeline.robots.sdf_checks import check_sdf
 from csm_pipeline.robots.urdf_checks import check_urdf
 
@@ -250,7 +250,7 @@ def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Pat
         body = plant.get_body(body_index)
         inertia = body.default_spatial_inertia()
         if inertia.get_mass() < 0 or not inertia.IsPhysicallyValid():
-            raise ModelFileError(path, f"link {body.name()!r} has mass {inertia.get_mass():g} kg and an inertia that "
+            raise ModelFileError(path, f"link {excerpt(body.name())} has mass {inertia.get_mass():g} kg and an inertia that "
                                        "is not physically valid; allowed: mass >= 0, principal moments >= 0 obeying "
                                        "the triangle inequality")
 
@@ -291,7 +291,9 @@ def _content_hash(description: RobotDescription) -> str:
 
 
 def _first_line(message: str, path: Path) -> str:
-    """Drake's parser message, first line, without its own ``<file>:<line>: error:`` prefix."""
+    """Drake's parser message, first line, without its own ``<file>:<line>: error:`` prefix, at most
+    ``REASON_CHARS`` long (it may quote names from the file)."""
     line = next((s.strip() for s in message.splitlines() if s.strip()), "")
-    line = re.sub(rf"^{re.escape(str(path))}:(\d+:)?\s*(error:)?\s*", "", line)
+    line = re.sub(rf"^(/*{re.escape(str(path).lstrip('/'))}:(\d+:)?)?\s*(error:)?\s*", "", line)
+    line = line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 3] + "..."
     return line or "could not be parsed"
