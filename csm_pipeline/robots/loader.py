@@ -26,9 +26,9 @@ from csm_pipeline.config import read_utf8_text
 from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
-from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
 from csm_pipeline.robots.model_checks import REASON_CHARS, WORLD, check_tree, excerpt
 from csm_pipeline.robots.sdf_checks import check_sdf
+from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
 from csm_pipeline.robots.urdf_checks import check_urdf
 
 DERIVED_JERK_PER_S = 20.0
@@ -246,8 +246,7 @@ def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Pat
     check_tree(path, [body.name() for body in bodies],
                [(joint.name(), joint.parent_body().name() if joint.parent_body().index() in own else WORLD,
                  joint.child_body().name()) for joint in joints])
-    for body_index in plant.GetBodyIndices(instance):
-        body = plant.get_body(body_index)
+    for body in bodies:
         inertia = body.default_spatial_inertia()
         if inertia.get_mass() < 0 or not inertia.IsPhysicallyValid():
             raise ModelFileError(path, f"link {excerpt(body.name())} has mass {inertia.get_mass():g} kg and an inertia that "
