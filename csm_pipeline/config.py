@@ -19,6 +19,7 @@ import yaml
 
 from csm_pipeline.errors import ConfigError, ModelFileError, excerpt, shorten
 
+MAX_INPUT_BYTES = 50 * 2**20  # model files above this are refused unread
 MAX_YAML_BYTES = 1 << 20  # 1 MiB: the shipped task files are a few KiB
 MAX_YAML_DEPTH = 32  # nested lists/mappings; a task needs five
 MAX_YAML_ALIASES = 100  # alias uses (*name) in one file
@@ -81,6 +82,35 @@ class StrictLoader(yaml.SafeLoader):
 StrictLoader.add_constructor("tag:yaml.org,2002:int", StrictLoader.construct_yaml_int)
 StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
 
+def is_existing_file(path: Path) -> bool:
+    """``path.is_file()``, False also where the operating system refuses the name (e.g. too long)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False
+
+
+def read_utf8_text(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> str:
+    """The text of a UTF-8 input file of at most ``max_bytes`` bytes (a leading byte-order mark dropped).
+
+    A missing, unreadable, oversized or non-UTF-8 file is a one-line :class:`ModelFileError`. At most
+    ``max_bytes + 1`` bytes are read, so neither a huge file nor a device behind a symlink is read whole.
+    """
+    try:
+        with path.open("rb") as stream:
+            data = stream.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise ModelFileError(path, "file not found") from None
+    except OSError as exc:
+        raise ModelFileError(path, f"cannot read: {exc.strerror}") from None
+    if len(data) > max_bytes:
+        raise ModelFileError(path, f"larger than {max_bytes / 2**20:g} MiB; allowed: at most {max_bytes / 2**20:g} MiB")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(path, f"not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} ({exc.reason}); "
+                                   "save it as UTF-8") from None
+
 
 def read_yaml_mapping(path: Path) -> dict[str, Any]:
     """Read a YAML file whose top level must be a mapping.
@@ -90,7 +120,7 @@ def read_yaml_mapping(path: Path) -> dict[str, Any]:
     recursive alias, no duplicate key; read with :class:`StrictLoader`. Anything else is one
     :class:`~csm_pipeline.errors.ModelFileError` naming the file and where in it.
     """
-    text = _read_text(path)
+    text = read_utf8_text(path, MAX_YAML_BYTES)
     try:
         check_yaml_structure(text)
         data = yaml.load(text, Loader=StrictLoader)  # noqa: S506 - StrictLoader is a SafeLoader
@@ -99,25 +129,6 @@ def read_yaml_mapping(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(str(path), "<top level>", type(data).__name__, "must be a mapping of fields")
     return data
-
-
-def _read_text(path: Path) -> str:
-    """The file's text: at most :data:`MAX_YAML_BYTES` bytes of UTF-8 (read no further than that)."""
-    try:
-        with path.open("rb") as file:
-            raw = file.read(MAX_YAML_BYTES + 1)
-    except FileNotFoundError:
-        raise ModelFileError(path, "file not found") from None
-    except OSError as exc:
-        raise ModelFileError(path, f"cannot read: {exc.strerror}") from None
-    if len(raw) > MAX_YAML_BYTES:
-        raise ModelFileError(path, f"larger than {MAX_YAML_BYTES >> 10} KiB; a YAML file here is at most that")
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ModelFileError(
-            path, f"not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start} ({exc.reason}); save it as UTF-8"
-        ) from None
 
 
 @dataclass

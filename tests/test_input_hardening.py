@@ -56,7 +56,7 @@ BAD_TASKS: list[tuple[str, Callable[[str], str | bytes], tuple[str, ...]]] = [
     ("not UTF-8", lambda t: t.replace("hardening", "hard\xffening").encode("latin-1"),
      ("not UTF-8", "0xff", f"offset {GOOD.index('hardening') + 4}")),
     ("UTF-16", lambda t: t.encode("utf-16"), ("not UTF-8", "offset 0")),
-    ("too large", lambda t: t + "#" * MAX_YAML_BYTES + "\n", ("larger than 1024 KiB",)),
+    ("too large", lambda t: t + "#" * MAX_YAML_BYTES + "\n", ("larger than 1 MiB",)),
     ("deep lists", _replace("title: hardening", f"title: {'[' * 10_000}"), ("line 2", "nesting deeper than 32")),
     ("deep mappings", _replace("title: hardening", "title: " + "{a: " * 40 + "1" + "}" * 40),
      ("line 2", "nesting deeper than 32")),

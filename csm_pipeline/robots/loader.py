@@ -22,9 +22,12 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, ModelInstanceIndex
 
+from csm_pipeline.config import read_utf8_text
 from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
+from csm_pipeline.robots.model_checks import REASON_CHARS, WORLD, check_tree, excerpt
+from csm_pipeline.robots.sdf_checks import check_sdf
 from csm_pipeline.robots.spec import JOINT_KINDS, JointSpec, RobotSpec
 from csm_pipeline.robots.urdf_checks import check_urdf
 
@@ -68,9 +71,8 @@ def add_robot_model(plant: MultibodyPlant, description: RobotDescription) -> Mod
         parser.package_map().Add(package, str(root))
     path = description.model_path
     is_urdf = path.suffix.lower() == ".urdf"
-    if is_urdf:
-        text = _read_text(path)
-        check_urdf(path, text)
+    text = read_utf8_text(path)
+    (check_urdf if is_urdf else check_sdf)(path, text, parser.package_map())
     drake_log = logging.getLogger("drake")
     level = drake_log.level
     drake_log.setLevel(logging.ERROR)  # what Drake would only warn about is checked below, as one error
@@ -236,32 +238,25 @@ def derive_spec(
 
 
 def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Path) -> None:
-    """Physically valid mass properties on every link, and one base (a single body without a parent)."""
-    children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
-    roots = [plant.get_body(b).name() for b in plant.GetBodyIndices(instance) if b not in children]
-    if len(roots) > 1:
-        raise ModelFileError(path, f"links {', '.join(repr(r) for r in roots)} have no parent joint (a floating joint "
-                                   "or a second tree); allowed: one kinematic tree with one base")
-    for body_index in plant.GetBodyIndices(instance):
-        body = plant.get_body(body_index)
+    """One kinematic tree with one base (as parsed, so also for SDF), and physically valid mass properties
+    on every link."""
+    bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)]
+    own = {body.index() for body in bodies}
+    joints = [plant.get_joint(i) for i in plant.GetJointIndices(instance)]
+    check_tree(path, [body.name() for body in bodies],
+               [(joint.name(), joint.parent_body().name() if joint.parent_body().index() in own else WORLD,
+                 joint.child_body().name()) for joint in joints])
+    for body in bodies:
         inertia = body.default_spatial_inertia()
         if inertia.get_mass() < 0 or not inertia.IsPhysicallyValid():
-            raise ModelFileError(path, f"link {body.name()!r} has mass {inertia.get_mass():g} kg and an inertia that "
+            raise ModelFileError(path, f"link {excerpt(body.name())} has mass {inertia.get_mass():g} kg and an inertia that "
                                        "is not physically valid; allowed: mass >= 0, principal moments >= 0 obeying "
                                        "the triangle inequality")
 
 
-def _read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except FileNotFoundError:
-        raise ModelFileError(path, "model file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ModelFileError(path, f"cannot read: {exc}") from None
-
-
 def _weld_floating_roots(plant: MultibodyPlant, instance: ModelInstanceIndex) -> None:
-    """Weld every body of the instance that no joint moves relative to a parent (the base) to the world."""
+    """Weld the instance's base to the world if no joint holds it (after :func:`_check_bodies`, the only
+    body without a parent joint)."""
     children = {plant.get_joint(i).child_body().index() for i in plant.GetJointIndices(instance)}
     for body_index in plant.GetBodyIndices(instance):
         if body_index not in children:
@@ -295,7 +290,9 @@ def _content_hash(description: RobotDescription) -> str:
 
 
 def _first_line(message: str, path: Path) -> str:
-    """Drake's parser message, first line, without its own ``<file>:<line>: error:`` prefix."""
+    """Drake's parser message, first line, without its own ``<file>:<line>: error:`` prefix, at most
+    ``REASON_CHARS`` long (it may quote names from the file)."""
     line = next((s.strip() for s in message.splitlines() if s.strip()), "")
-    line = re.sub(rf"^{re.escape(str(path))}:(\d+:)?\s*(error:)?\s*", "", line)
+    line = re.sub(rf"^(/*{re.escape(str(path).lstrip('/'))}:(\d+:)?)?\s*(error:)?\s*", "", line)
+    line = line if len(line) <= REASON_CHARS else line[: REASON_CHARS - 3] + "..."
     return line or "could not be parsed"
