@@ -40,12 +40,15 @@ from csm_pipeline.execution.servo import DEFAULT_BANDWIDTH_RAD_S, DEFAULT_DAMPIN
 from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, simulate
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import (
+    FORMAT_VERSION,
+    LOCK_FILE,
     RECORDING_FILE,
     SWEEP_FILE,
     SWEEP_FOLDERS,
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
+    directory_lock,
     new_run_dir,
     prepare_run_dir,
     refuse_existing,
@@ -250,6 +253,7 @@ def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpa
     """The ``results.json`` structure of one speed (``paper``: csm-1978's table, if it ran)."""
     table_accounting = accounting(table)
     return {
+        "format_version": FORMAT_VERSION,
         "task": task.name,
         "robot": robot.spec.name,
         "speed": request.speed,
@@ -363,21 +367,20 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
     request = request.validated()
     task = load_task(request.task)
     created = out_dir is None or not out_dir.exists()
-    if out_dir is None:
-        run_dir = new_run_dir(task.name)
-    else:
-        run_dir = prepare_run_dir(out_dir)
-        # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
-        refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
-                                  TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
+    run_dir = new_run_dir(task.name) if out_dir is None else prepare_run_dir(out_dir)
     try:
-        outcome = run_experiment(request, progress=progress)
+        with directory_lock(run_dir, "run"):
+            # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
+            refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
+                                      TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
+            outcome = run_experiment(request, progress=progress)
+            write_results(outcome, run_dir)
+            from csm_pipeline.reports.directory import report_directory
+
+            report_directory(run_dir, [outcome.results])
     except BaseException:
-        if created and not any(run_dir.iterdir()):
+        if created and not [p for p in run_dir.iterdir() if p.name != LOCK_FILE]:
+            (run_dir / LOCK_FILE).unlink(missing_ok=True)
             run_dir.rmdir()  # leave no empty run directory behind
         raise
-    write_results(outcome, run_dir)
-    from csm_pipeline.reports.directory import report_directory
-
-    report_directory(run_dir, [outcome.results])
     return outcome, run_dir

@@ -21,7 +21,18 @@ from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RunRequest
 from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
-from csm_pipeline.io.run_store import SWEEP_FILE, claim_directory, new_run_dir, prepare_run_dir, read_json, write_json
+from csm_pipeline.io.run_store import (
+    FORMAT_VERSION,
+    SWEEP_FILE,
+    claim_directory,
+    directory_lock,
+    ignore_interrupts,
+    new_run_dir,
+    prepare_run_dir,
+    read_record,
+    remove_temporaries,
+    write_json,
+)
 from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
@@ -79,7 +90,13 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
-    claim_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",))
+    with directory_lock(directory, "sweep"):
+        claim_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",))
+        remove_temporaries(directory)  # half-written files of an interrupted sweep
+        return _run_claimed(request, directory, progress)
+
+
+def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None) -> SweepOutcome:
     request = replace(request, run=prepare_tables(request.run))  # once, before the workers: all read one table
     jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]
     pending = [job for job in jobs if not job_paths(directory, *job).result.exists()]
@@ -96,7 +113,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
                 progress(done, len(jobs), finished)
     else:
         context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        with context.Pool(workers, maxtasksperchild=None) as pool:
+        with context.Pool(workers, initializer=ignore_interrupts) as pool:  # leaving it terminates the workers
             for finished in pool.imap_unordered(_job, arguments):
                 done += 1
                 if progress is not None:
@@ -111,10 +128,12 @@ def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Prog
 
     request = request.validated()
     directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
-    outcome = run_sweep(request, directory, progress=progress)
-    write_json(outcome.directory / "results.json", {"task": outcome.run_results[0]["task"],
-                                                    "speeds": list(request.speeds), "runs": outcome.run_results})
-    summary, _ = report_directory(outcome.directory, outcome.run_results)
+    with directory_lock(prepare_run_dir(directory), "sweep"):
+        outcome = run_sweep(request, directory, progress=progress)
+        write_json(outcome.directory / "results.json",
+                   {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
+                    "speeds": list(request.speeds), "runs": outcome.run_results})
+        summary, _ = report_directory(outcome.directory, outcome.run_results)
     return outcome, summary
 
 
@@ -122,7 +141,7 @@ def collect(directory: Path) -> list[dict]:
     """The saved job results grouped into one run result per speed (the ``results.json`` structure)."""
     by_speed: dict[float, dict] = {}
     for path in sorted((directory / "results").glob("speed_*/*.json")):
-        job = read_json(path)
+        job = read_record(path)
         run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
         run["controllers"][job["controller"]] = job["metrics"]
     return [by_speed[s] for s in sorted(by_speed)]
@@ -141,5 +160,6 @@ def _job(argument: tuple[RunRequest, float, str, str]) -> str:
     log, run = simulate_job(replace(run_request, speed=speed), name)
     paths = job_paths(Path(directory), speed, name)
     save_log(paths.log, log)
-    write_json(paths.result, {"controller": name, "run": run, "metrics": run_metrics(log)})
+    write_json(paths.result, {"format_version": FORMAT_VERSION, "controller": name, "run": run,
+                              "metrics": run_metrics(log)})
     return f"speed {speed:g} {name}"

@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
+import queue
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -24,14 +24,18 @@ from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RESULTS_FILE, RunRequest
 from csm_pipeline.io.run_store import (
+    FORMAT_VERSION,
     SWEEP_FILE,
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
     claim_directory,
+    directory_lock,
+    ignore_interrupts,
     new_run_dir,
     prepare_run_dir,
-    read_json,
+    read_record,
+    remove_temporaries,
     write_json,
 )
 from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
@@ -98,18 +102,26 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     directory = prepare_run_dir(directory)
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
-    claim_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE))
+    with directory_lock(directory, "tune"):
+        claim_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE))
+        remove_temporaries(directory)  # half-written files of an interrupted tune
+        return _tune_claimed(request, directory, task.name, robot.spec.name, progress)
+
+
+def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None) -> TuneOutcome:
     run_request = prepare_tables(request.run)  # once, before the workers
     names = request.run.controllers
     searches = {name: speed_search(request.precision_mm, max_speed=request.max_speed) for name in names}
     total = len(names) * (max_runs(SEARCH_MIN_SPEED, request.max_speed) + 1)
     state = _Scheduler(run_request, directory, request.jobs, progress, total)
+    completed = False
     try:
         results = state.run_searches(searches)
         verified = state.verify({name: result.best for name, result in results.items() if result.met})
+        completed = True
     finally:
-        state.close()
-    summary = tune_summary(request, task.name, robot.spec.name, results, verified)
+        state.close(completed)
+    summary = tune_summary(request, task, robot, results, verified)
     write_json(directory / TUNE_FILE, summary)
     if progress is not None:
         progress(total, total, "")
@@ -122,14 +134,15 @@ def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progre
 
     request = request.validated()
     directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
-    outcome = run_tune(request, directory, progress=progress)
-    write_tune_reports(outcome.directory, outcome.summary)
+    with directory_lock(prepare_run_dir(directory), "tune"):
+        outcome = run_tune(request, directory, progress=progress)
+        write_tune_reports(outcome.directory, outcome.summary)
     return outcome
 
 
 class _Scheduler:
     """Runs the points the searches ask for, in worker processes (or inline with one job), reading back the
-    points a previous call already saved."""
+    points a previous call already saved. Leaving it by an exception (Ctrl-C) stops the workers at once."""
 
     def __init__(self, run_request: RunRequest, directory: Path, jobs: int | None, progress: Progress | None, total: int):
         self._run = run_request
@@ -138,45 +151,55 @@ class _Scheduler:
         self._total = total
         self._done = 0
         self.ran = 0
+        self._finished: queue.SimpleQueue = queue.SimpleQueue()  # (key, record, error) of each finished job
         workers = jobs or os.cpu_count() or 1
         self._pool = None
         if workers > 1:
             context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-            self._pool = ProcessPoolExecutor(workers, mp_context=context)
+            self._pool = context.Pool(workers, initializer=ignore_interrupts)
 
-    def close(self) -> None:
+    def close(self, completed: bool) -> None:
         if self._pool is not None:
-            self._pool.shutdown(cancel_futures=True)
+            if completed:
+                self._pool.close()
+                self._pool.join()
+            else:
+                self._pool.terminate()
 
     def _tick(self, finished: str) -> None:
         self._done += 1
         if self._progress is not None:
             self._progress(min(self._done, self._total), self._total, finished)
 
-    def _submit(self, name: str, point: Point, path: Path, fresh: bool) -> Future | dict:
-        """The saved record at ``path`` (unless ``fresh``), or a running job that will write it."""
+    def _submit(self, key: tuple[str, Point], path: Path, fresh: bool) -> dict | None:
+        """The saved record at ``path`` (unless ``fresh``), or None: a job now runs that will write it."""
         if not fresh and path.exists():
-            return read_json(path)
-        argument = (self._run, name, point, str(path))
+            return read_record(path)
+        argument = (self._run, *key, str(path))
         self.ran += 1
-        return _point_job(argument) if self._pool is None else self._pool.submit(_point_job, argument)
+        if self._pool is None:
+            return _point_job(argument)
+        self._pool.apply_async(_point_job, (argument,), callback=lambda record: self._finished.put((key, record, None)),
+                               error_callback=lambda error: self._finished.put((key, None, error)))
+        return None
 
-    def _gather(self, jobs: dict[tuple, Future | dict]) -> dict[tuple, dict]:
-        """Wait for every job; tick the progress as each finishes."""
+    def _gather(self, paths: dict[tuple, tuple[Path, bool]]) -> dict[tuple, dict]:
+        """Run or read back every job; tick the progress as each finishes."""
         done: dict[tuple, dict] = {}
-        running = {}
-        for key, job in jobs.items():
-            if isinstance(job, dict):
-                done[key] = job
-                self._tick(_label(*key))
+        running = 0
+        for key, (path, fresh) in paths.items():
+            record = self._submit(key, path, fresh)
+            if record is None:
+                running += 1
             else:
-                running[job] = key
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                key = running.pop(future)
-                done[key] = future.result()
+                done[key] = record
                 self._tick(_label(*key))
+        for _ in range(running):
+            key, record, error = self._finished.get()
+            if error is not None:
+                raise error
+            done[key] = record
+            self._tick(_label(*key))
         return done
 
     def run_searches(self, searches: dict) -> dict[str, SearchResult]:
@@ -186,9 +209,8 @@ class _Scheduler:
         for name, search in searches.items():
             asking[name] = next(search)
         while asking:
-            jobs = {(name, point): self._submit(name, point, run_path(self._directory, name, point), fresh=False)
-                    for name, batch in asking.items() for point in batch}
-            records = self._gather(jobs)
+            records = self._gather({(name, point): (run_path(self._directory, name, point), False)
+                                    for name, batch in asking.items() for point in batch})
             following = {}
             for name, batch in asking.items():
                 outcomes = [_outcome(records[name, point]["metrics"]) for point in batch]
@@ -204,9 +226,9 @@ class _Scheduler:
         jobs = {}
         for name, point in best.items():
             path = verify_path(self._directory, name)
-            saved = read_json(path) if path.exists() else None
+            saved = read_record(path) if path.exists() else None
             fresh = saved is None or (saved["gross_speed"], saved["fine_speed"]) != (point.gross_speed, point.fine_speed)
-            jobs[name, point] = self._submit(name, point, path, fresh=fresh)
+            jobs[name, point] = (path, fresh)
         return {name: record for (name, _), record in self._gather(jobs).items()}
 
 
@@ -230,8 +252,8 @@ def _point_job(argument: tuple[RunRequest, str, Point, str]) -> dict:
     run_request, name, point, path = argument
     request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,))
     log, _ = simulate_job(request, name)
-    record = {"controller": name, "gross_speed": point.gross_speed, "fine_speed": point.fine_speed,
-              "metrics": run_metrics(log)}
+    record = {"format_version": FORMAT_VERSION, "controller": name, "gross_speed": point.gross_speed,
+              "fine_speed": point.fine_speed, "metrics": run_metrics(log)}
     write_json(Path(path), record)
     return record
 
@@ -294,6 +316,7 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
             if name != CSM and entry["met"]:
                 gains[name] = controllers[CSM]["cycles_per_hour"] / entry["cycles_per_hour"]
     return {
+        "format_version": FORMAT_VERSION,
         "task": task,
         "robot": robot,
         "precision_mm": request.precision_mm,

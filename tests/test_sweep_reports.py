@@ -8,7 +8,9 @@ import json
 import os
 import signal
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import matplotlib.image
 import numpy as np
@@ -16,6 +18,9 @@ import pytest
 
 from conftest import CLI, assert_usage_error, run_cli
 from csm_pipeline.io.report_files import REPORT_FILES
+from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
+
+HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"
 
 SWEEP = ("--speeds", "1.5,2", "--controller", "computed-torque,pd", "--levels", "4")
 
@@ -91,25 +96,74 @@ def test_sweep_covers_every_speed_and_controller(complete_sweep):
 
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete_sweep):
     out = tmp_path / "interrupted"
-    env = dict(os.environ, CI="true")
-    process = subprocess.Popen([str(CLI), "sweep", "assembly_task", *SWEEP, "--out", str(out), "--jobs", "1"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
-    deadline = time.monotonic() + 300
-    while not list((out / "results").glob("*/*.json")) and time.monotonic() < deadline and process.poll() is None:
-        time.sleep(0.1)
-    process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=120)
-    finished = sorted((out / "results").glob("*/*.json"))
-    assert 1 <= len(finished) < 4, (len(finished), stderr)
-    assert b"Traceback" not in stderr
-    stamps = {path: path.stat().st_mtime_ns for path in finished}
+    free = out / "results" / "speed_1.5" / "computed-torque.json"  # the one job that may finish
+    process = subprocess.Popen(
+        [sys.executable, str(HELD_SWEEP), "1.5", "computed-torque", "sweep", "assembly_task", *SWEEP,
+         "--out", str(out), "--jobs", "2"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300  # a bound on a hang, not a moment: the other jobs never finish
+        while not free.exists() and process.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert free.exists(), process.poll()
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C on a terminal: the parent and its workers
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 130, stderr
+    lines = stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("interrupted:"), stderr  # no worker's traceback
+    assert sorted((out / "results").glob("*/*.json")) == [free]
+    stamp = free.stat().st_mtime_ns
+    stale = out / "logs" / "speed_2.0" / ".pd.npz.x1y2z3.tmp"  # as a worker killed mid-write leaves it
+    stale.parent.mkdir(parents=True, exist_ok=True)
+    stale.write_bytes(b"half")
 
     resumed = run_cli("sweep", "assembly_task", *SWEEP, "--out", str(out), "--jobs", "1")
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{4 - len(finished)} runs done, {len(finished)} already saved" in resumed.stdout
-    assert all(path.stat().st_mtime_ns == stamp for path, stamp in stamps.items())
+    assert "3 runs done, 1 already saved" in resumed.stdout
+    assert free.stat().st_mtime_ns == stamp
+    assert not list(out.rglob("*.tmp")) and not (out / LOCK_FILE).exists()
     assert (out / "report.json").read_text() == (complete_sweep / "report.json").read_text()
     assert (out / "metrics.csv").read_text() == (complete_sweep / "metrics.csv").read_text()
+
+
+@pytest.mark.parametrize("command", [
+    ("run", "assembly_task", "--controller", "pd", "--levels", "4", "--no-record"),
+    ("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--levels", "4"),
+    ("tune", "assembly_task", "--precision", "1", "--controller", "pd", "--levels", "4"),
+])
+def test_a_directory_another_job_holds_is_refused(tmp_path, command):
+    out = tmp_path / "busy"
+    out.mkdir()
+    with directory_lock(out, "sweep"):
+        assert_usage_error(run_cli(*command, "--out", str(out)), str(out), "in use by another csm-pipeline job",
+                           f"sweep, pid {os.getpid()}")
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]
+    assert list(out.iterdir()) == []
+
+
+def test_a_lock_file_its_dead_owner_left_is_no_obstacle(tmp_path):
+    (tmp_path / LOCK_FILE).write_text("sweep, pid 999999\n")  # a killed job's file: nobody holds its lock
+    with directory_lock(tmp_path, "run"):
+        assert (tmp_path / LOCK_FILE).read_text() == f"run, pid {os.getpid()}\n"
+    assert not (tmp_path / LOCK_FILE).exists()
+
+
+@pytest.mark.parametrize("change, fragment", [
+    (lambda r: r.pop("format_version"), "format_version None"),
+    (lambda r: r.update(format_version=0), "format_version 0"),
+    (lambda r: next(iter(r["controllers"].values())).update(cycle_time_s="fast"), "not what this csm-pipeline writes"),
+    (lambda r: next(iter(r["controllers"].values())).pop("success"), "not what this csm-pipeline writes"),
+    (lambda r: r.update(controllers={"pd": [1, 2]}), "not a csm-pipeline results file"),
+])
+def test_report_on_results_of_another_version_or_shape_is_a_one_line_error(tmp_path, run_dir, change, fragment):
+    results = json.loads((run_dir / "results.json").read_text())
+    change(results)
+    (tmp_path / "results.json").write_text(json.dumps(results))
+    assert_usage_error(run_cli("report", str(tmp_path)), fragment)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
 
 
 def test_resuming_with_other_settings_is_refused(complete_sweep):

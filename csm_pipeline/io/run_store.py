@@ -3,15 +3,27 @@
 A run directory is new for every run unless the user names one: ``runs/<task>-<YYYYmmdd-HHMMSS>`` with a
 ``-2``, ``-3`` … suffix if that exists, so a previous run is never overwritten. Files are written
 atomically (a reader sees the old file or the whole new one).
+
+A job (run, sweep, tune, report) holds its directory with :func:`directory_lock` while it works: an exclusive
+``flock`` on ``.csm-pipeline.lock`` (holding the owner's pid), so a second job on the same directory is
+refused instead of racing it; the kernel drops the lock when its owner dies, so a crashed job's lock is never
+in the way. Every file the tool reads back carries ``format_version`` (:data:`FORMAT_VERSION`), checked on
+read by :func:`read_record`.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
+import os
+import signal
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from csm_pipeline.errors import ConfigError, OutputPathError
+from csm_pipeline.errors import ConfigError, OutputPathError, excerpt, one_line, shorten
 from csm_pipeline.io.atomic import write_atomically
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -31,6 +43,8 @@ def new_run_dir(task_name: str, parent: Path = DEFAULT_RUNS_DIR) -> Path:
     raise OutputPathError(parent, "no free run directory name")
 
 
+FORMAT_VERSION = 1  # of results.json, sweep.json, the sweep's and tune's per-run files, tune_request.json, tune.json
+LOCK_FILE = ".csm-pipeline.lock"
 RECORDING_FILE = "recording.rrd"
 SWEEP_FILE = "sweep.json"
 SWEEP_FOLDERS = ("results", "logs")  # a sweep's per-job results and tick logs
@@ -51,8 +65,9 @@ def claim_directory(directory: Path, marker: str, identity: dict, kind: str, for
     is: resuming with other settings is refused naming the first setting that differs, and a directory holding
     one of ``foreign`` (another job's files) is never taken over."""
     path = directory / marker
+    identity = {"format_version": FORMAT_VERSION, **identity}
     if path.exists():
-        previous = read_json(path)
+        previous = read_record(path)
         if previous != identity:
             field, old, new = _first_difference(previous, identity)
             raise ConfigError(str(path), field, new, f"this directory's {kind} was started with {old!r}; use another --out")
@@ -94,6 +109,86 @@ def prepare_run_dir(path: Path) -> Path:
 def write_json(path: Path, data: object) -> None:
     text = json.dumps(data, indent=2, allow_nan=False)
     write_atomically(path, lambda stream: stream.write(text.encode() + b"\n"))
+
+
+def read_record(path: Path) -> dict:
+    """A JSON object this tool wrote, of this :data:`FORMAT_VERSION` (another version's file is refused, not
+    misread)."""
+    data = read_json(path)
+    if not isinstance(data, dict):
+        raise OutputPathError(path, f"not a csm-pipeline file: a JSON {type(data).__name__}, not an object")
+    if data.get("format_version") != FORMAT_VERSION:
+        raise OutputPathError(path, f"format_version {excerpt(data.get('format_version'))}: this csm-pipeline reads "
+                                    f"format {FORMAT_VERSION} only; re-run the job that wrote it (in another directory)")
+    return data
+
+
+_HELD: set[Path] = set()  # directories this process holds (a job's steps may each ask for its lock)
+
+
+@contextmanager
+def directory_lock(directory: Path, job: str) -> Iterator[None]:
+    """Hold ``directory`` for one job: a second job on it (another process) is refused naming the holder."""
+    key = directory.resolve()
+    if key in _HELD:
+        yield
+        return
+    path = directory / LOCK_FILE
+    while True:
+        try:
+            handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputPathError(path, f"cannot create the lock file: {exc.strerror}") from None
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            owner = _lock_owner(handle)
+            os.close(handle)
+            if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                raise OutputPathError(path, f"cannot lock: {exc.strerror}") from None
+            raise OutputPathError(directory, f"in use by another csm-pipeline job ({owner}); wait for it to finish "
+                                             "or use another --out") from None
+        if _same_file(handle, path):  # not a lock file its previous holder removed just now
+            break
+        os.close(handle)
+    _HELD.add(key)
+    try:
+        os.ftruncate(handle, 0)
+        os.write(handle, f"{job}, pid {os.getpid()}\n".encode())
+        yield
+    finally:
+        _HELD.discard(key)
+        path.unlink(missing_ok=True)
+        os.close(handle)
+
+
+def ignore_interrupts() -> None:
+    """A worker process's initializer: Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it
+    stops the workers, so they print no traceback of their own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _lock_owner(handle: int) -> str:
+    try:
+        return one_line(shorten(os.pread(handle, 200, 0).decode(errors="replace").strip())) or "starting"
+    except OSError:
+        return "unknown"
+
+
+def _same_file(handle: int, path: Path) -> bool:
+    try:
+        return os.path.samestat(os.fstat(handle), os.stat(path))
+    except FileNotFoundError:
+        return False
+
+
+def remove_temporaries(directory: Path) -> int:
+    """Delete the hidden temporary files (``.<name>.<random>.tmp``) an interrupted job left anywhere under
+    ``directory``; only call it holding the directory's lock. Returns how many were removed."""
+    stale = [p for p in directory.rglob(".*.tmp") if p.is_file()]
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return len(stale)
 
 
 def read_json(path: Path) -> object:
