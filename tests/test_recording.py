@@ -22,7 +22,7 @@ import rerun as rr
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RotationMatrix
 
-from csm_pipeline.errors import ConfigError
+from csm_pipeline.errors import ConfigError, OutputPathError
 from csm_pipeline.experiment import RunRequest, run_experiment
 from csm_pipeline.recording import (
     RECORDING_FILE,
@@ -34,7 +34,6 @@ from csm_pipeline.recording import (
     record_sweep,
     speed_prefix,
 )
-from csm_pipeline.recording import stream as stream_module
 from csm_pipeline.recording.scene import KinematicChain, RobotScene, quaternions_xyzw
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -280,13 +279,13 @@ def silent_server():
         connection.close()
 
 
-def test_a_viewer_that_never_answers_is_given_up_on_and_the_file_is_written(outcome, tmp_path, silent_server,
-                                                                          monkeypatch):
-    monkeypatch.setattr(stream_module, "VIEWER_CLOSE_TIMEOUT_S", 0.5)
-    url = f"rerun+http://127.0.0.1:{silent_server}/proxy"
+def test_a_server_that_takes_the_connection_but_never_answers_gets_one_warning_and_the_file(
+        outcome, tmp_path, silent_server, capfd):
+    url = f"rerun+http://127.0.0.1:{silent_server}/proxy"  # a stalled or foreign service: Rerun's sink would block
     warnings: list[str] = []
     path = record_run(outcome, tmp_path / RECORDING_FILE, connect_url=url, warn=warnings.append)
-    assert len(warnings) == 1 and url in warnings[0] and "did not take the recording" in warnings[0]
+    assert len(warnings) == 1 and url in warnings[0] and "did not answer" in warnings[0]
+    assert "grpc" not in capfd.readouterr().err.lower()
     assert "/controllers/pd/tool_error_mm" in read_recording(path).entities
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
 
@@ -307,6 +306,13 @@ def test_bad_viewer_url_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="connect_url"):
         open_recording(tmp_path / RECORDING_FILE, connect_url="http://127.0.0.1:9876")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_directory_in_the_way_is_an_output_path_error_and_leaves_no_temporary_file(outcome, tmp_path):
+    (tmp_path / RECORDING_FILE).mkdir()
+    with pytest.raises(OutputPathError, match="cannot write the recording"):
+        record_run(outcome, tmp_path / RECORDING_FILE)
+    assert [p.name for p in tmp_path.iterdir()] == [RECORDING_FILE] and (tmp_path / RECORDING_FILE).is_dir()
 
 
 def test_exception_leaves_no_file(outcome, tmp_path):

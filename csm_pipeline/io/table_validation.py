@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from csm_pipeline.errors import TableFileError
+from csm_pipeline.errors import TableFileError, excerpt
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.build import FORMAT_VERSION, MAX_LEVELS, MIN_LEVELS
 from csm_pipeline.table.table import STORAGE_DTYPES
@@ -45,24 +45,24 @@ def _check_header(header: object) -> None:
     if not isinstance(header, dict):
         raise _Problem("metadata is not a mapping: not a csm-pipeline table file")
     if header.get("format_version") != FORMAT_VERSION:
-        raise _Problem(f"format version {header.get('format_version')!r}; this build reads {FORMAT_VERSION}")
+        raise _Problem(f"format version {excerpt(header.get('format_version'))}; this build reads {FORMAT_VERSION}")
     absent = [key for key in HEADER_KEYS if key not in header]
     if absent:
-        raise _Problem(f"metadata lacks {absent[0]!r}")
+        raise _Problem(f"metadata lacks {excerpt(absent[0])}")
     for key in ("robot_name", "robot_source", "model_sha256"):
         if not isinstance(header[key], str) or not header[key]:
-            raise _Problem(f"metadata {key} = {header[key]!r}: must be a non-empty string")
+            raise _Problem(f"metadata {key} = {excerpt(header[key])}: must be a non-empty string")
     if header["dtype"] not in STORAGE_DTYPES:
-        raise _Problem(f"metadata dtype = {header['dtype']!r}: allowed: {', '.join(STORAGE_DTYPES)}")
+        raise _Problem(f"metadata dtype = {excerpt(header['dtype'])}: allowed: {', '.join(STORAGE_DTYPES)}")
     names = header["joint_names"]
     if not (isinstance(names, list) and names and all(isinstance(name, str) for name in names)
             and len(set(names)) == len(names)):
-        raise _Problem(f"metadata joint_names = {names!r}: must be a non-empty list of distinct names")
+        raise _Problem(f"metadata joint_names = {excerpt(names)}: must be a non-empty list of distinct names")
     if header["prune_threshold"] is not None:
         _number(header["prune_threshold"], "metadata prune_threshold", positive=True)
     errors = header["dtype_added_rel_rms"]
     if not isinstance(errors, dict):
-        raise _Problem(f"metadata dtype_added_rel_rms = {errors!r}: must be a mapping of dtype to error")
+        raise _Problem(f"metadata dtype_added_rel_rms = {excerpt(errors)}: must be a mapping of dtype to error")
     for dtype, error in errors.items():
         _number(error, f"metadata dtype_added_rel_rms[{dtype}]")
     n = len(names)
@@ -96,13 +96,13 @@ def _check_family(tables: object, where: str, prefix: str, n: int, total_slots: 
     for k, table in enumerate(tables):
         _check_part(table, f"{where}[{k}]", n)
         if table["slot_start"] != stop:
-            raise _Problem(f"metadata {where}[{k}].slot_start = {table['slot_start']!r}: must be {stop} "
+            raise _Problem(f"metadata {where}[{k}].slot_start = {excerpt(table['slot_start'])}: must be {stop} "
                            "(the tables' slot ranges follow one another)")
         stop = table["slot_stop"]
         if stop <= table["slot_start"]:
-            raise _Problem(f"metadata {where}[{k}].slot_stop = {stop!r}: must exceed slot_start")
+            raise _Problem(f"metadata {where}[{k}].slot_stop = {excerpt(stop)}: must exceed slot_start")
     if stop != total_slots:
-        raise _Problem(f"metadata {where}[{len(tables) - 1}].slot_stop = {stop!r}: must be {total_slots} "
+        raise _Problem(f"metadata {where}[{len(tables) - 1}].slot_stop = {excerpt(stop)}: must be {total_slots} "
                        f"(all slots of {n} joints)")
 
 
@@ -111,23 +111,23 @@ def _check_part(table: dict, where: str, n: int) -> None:
     absent = [key for key in ("joints", "lower", "upper", "levels", "slot_start", "slot_stop", "nonzero", "unique",
                               "pruned", "pruned_max_contribution") if key not in table]
     if absent:
-        raise _Problem(f"metadata {where} lacks {absent[0]!r}")
+        raise _Problem(f"metadata {where} lacks {excerpt(absent[0])}")
     joints = table["joints"]
     if not isinstance(joints, list):
-        raise _Problem(f"metadata {where}.joints = {joints!r}: must be a list of joint indices")
+        raise _Problem(f"metadata {where}.joints = {excerpt(joints)}: must be a list of joint indices")
     for i, joint in enumerate(joints):
         _integer(joint, f"metadata {where}.joints[{i}]", 0, n - 1)
     if len(set(joints)) != len(joints):
-        raise _Problem(f"metadata {where}.joints = {joints!r}: must be distinct joint indices")
+        raise _Problem(f"metadata {where}.joints = {excerpt(joints)}: must be distinct joint indices")
     for key in ("lower", "upper", "levels"):
         if not isinstance(table[key], list) or len(table[key]) != len(joints):
-            raise _Problem(f"metadata {where}.{key} = {table[key]!r}: must be a list of {len(joints)} "
+            raise _Problem(f"metadata {where}.{key} = {excerpt(table[key])}: must be a list of {len(joints)} "
                            "(one per joint of the grid)")
     for i, (lower, upper, levels) in enumerate(zip(table["lower"], table["upper"], table["levels"], strict=True)):
         _number(lower, f"metadata {where}.lower[{i}]", minimum=-math.inf)
         _number(upper, f"metadata {where}.upper[{i}]", minimum=-math.inf)
         if not lower < upper:
-            raise _Problem(f"metadata {where}: lower[{i}] = {lower!r} >= upper[{i}] = {upper!r}: "
+            raise _Problem(f"metadata {where}: lower[{i}] = {excerpt(lower)} >= upper[{i}] = {excerpt(upper)}: "
                            "a grid's lower bound must be below its upper bound")
         _integer(levels, f"metadata {where}.levels[{i}]", MIN_LEVELS, MAX_LEVELS)
     for key in ("slot_start", "slot_stop", "nonzero", "unique", "pruned"):
@@ -138,27 +138,27 @@ def _check_part(table: dict, where: str, n: int) -> None:
 def _check_frame(frame: object, n: int) -> None:
     """The payload frame: hand body name, joint index (-1: the hand body's frame), axis and fixed pose."""
     if not isinstance(frame, dict):
-        raise _Problem(f"metadata payload.frame = {frame!r}: must be a mapping")
+        raise _Problem(f"metadata payload.frame = {excerpt(frame)}: must be a mapping")
     absent = [key for key in ("body", "joint", "axis", "R_MB", "p_MB") if key not in frame]
     if absent:
-        raise _Problem(f"metadata payload.frame lacks {absent[0]!r}")
+        raise _Problem(f"metadata payload.frame lacks {excerpt(absent[0])}")
     if not isinstance(frame["body"], str) or not frame["body"]:
-        raise _Problem(f"metadata payload.frame.body = {frame['body']!r}: must be a body name")
+        raise _Problem(f"metadata payload.frame.body = {excerpt(frame['body'])}: must be a body name")
     _integer(frame["joint"], "metadata payload.frame.joint", -1, n - 1)
     for key, shape in (("axis", (3,)), ("R_MB", (3, 3)), ("p_MB", (3,))):
         try:
             value = np.asarray(frame[key], dtype=float)
         except (TypeError, ValueError):
-            raise _Problem(f"metadata payload.frame.{key} = {frame[key]!r}: must be numbers") from None
+            raise _Problem(f"metadata payload.frame.{key} = {excerpt(frame[key])}: must be numbers") from None
         if value.shape != shape or not np.all(np.isfinite(value)):
-            raise _Problem(f"metadata payload.frame.{key} = {frame[key]!r}: must be finite numbers of shape {shape}")
+            raise _Problem(f"metadata payload.frame.{key} = {excerpt(frame[key])}: must be finite numbers of shape {shape}")
 
 
 def _integer(value: object, where: str, low: int, high: int | None) -> None:
     """A JSON integer (not a bool) in ``[low, high]`` (no upper bound when ``high`` is None)."""
     if isinstance(value, bool) or not isinstance(value, int) or value < low or (high is not None and value > high):
         allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise _Problem(f"{where} = {value!r}: must be an integer {allowed}")
+        raise _Problem(f"{where} = {excerpt(value)}: must be an integer {allowed}")
 
 
 def _number(value: object, where: str, *, minimum: float = 0.0, positive: bool = False) -> None:
@@ -167,7 +167,7 @@ def _number(value: object, where: str, *, minimum: float = 0.0, positive: bool =
     ok = ok and (value > 0 if positive else value >= minimum)
     if not ok:
         bound = "> 0" if positive else "" if minimum == -math.inf else f">= {minimum:g}"
-        raise _Problem(f"{where} = {value!r}: must be a finite number {bound}".rstrip())
+        raise _Problem(f"{where} = {excerpt(value)}: must be a finite number {bound}".rstrip())
 
 
 # ---- arrays ----------------------------------------------------------------------------------------------
@@ -240,4 +240,4 @@ def _array(arrays: dict[str, np.ndarray], name: str, kind: str, shape: tuple[int
 def _first_bad(array: np.ndarray, bad: np.ndarray) -> str:
     """The first offending value and where it is, e.g. ``nan at [0, 3]``."""
     index = tuple(int(i) for i in np.argwhere(bad)[0])
-    return f"{array[index].item()!r} at {list(index)}"
+    return f"{excerpt(array[index].item())} at {list(index)}"

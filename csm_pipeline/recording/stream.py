@@ -7,24 +7,19 @@ with its footer, fsyncs it and renames it over the target. A crash or an excepti
 block leaves no ``recording.rrd`` (the temporary file is removed on an exception; a killed process leaves
 only the hidden ``.tmp``).
 
-A viewer is only attached if its port answers a TCP connect within a second: an unreachable
-``connect_url`` or a viewer that cannot be spawned gives one warning (through ``warn``) and the recording
-goes to the file only; Rerun's own retry loop and log spam are never started.
-
-The file and the viewers have separate streams (the same recording id; everything logged goes to both), and
-the file's is finished first, so a viewer can never hold the file back. A viewer that takes the connection
-but does not take the data (a stalled or foreign server) never blocks the recording: the viewers' stream is fed
-by its own thread, which is given ``VIEWER_CLOSE_TIMEOUT_S`` at the end to finish; then one warning, the stream
-is abandoned, and Rerun's exit handler (which would wait for it again) is removed.
+A viewer is only attached if it answers within a second: its port accepts a TCP connection and, for a
+plain ``rerun+http`` URL, answers the HTTP/2 connection preface with its SETTINGS frame (as every gRPC server
+must). An unreachable ``connect_url``, a server that takes the connection but never answers (which would make
+Rerun's sink block the closing of the file forever) or a viewer that cannot be spawned gives one warning
+(through ``warn``) and the recording goes to the file only; Rerun's own retry loop and log spam are never
+started.
 """
 
 from __future__ import annotations
 
 import os
-import queue
 import socket
 import sys
-import threading
 import uuid
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -50,7 +45,6 @@ DEFAULT_VIEWER_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
 URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 CONNECT_TIMEOUT_S = 1.0
 FLUSH_TIMEOUT_S = 60.0
-VIEWER_CLOSE_TIMEOUT_S = 30.0
 
 Warn = Callable[[str], None]
 
@@ -82,14 +76,34 @@ def check_viewer_url(url: str) -> str:
 
 
 def _unreachable(url: str) -> str | None:
-    """None if the URL's host and port accept a TCP connection, else why not."""
+    """None if a viewer answers at the URL (see the module docstring), else why not."""
     parts = urlsplit(url)
     port = parts.port or (80 if parts.scheme == "rerun+http" else 443)
     try:
-        socket.create_connection((parts.hostname, port), timeout=CONNECT_TIMEOUT_S).close()
+        with socket.create_connection((parts.hostname, port), timeout=CONNECT_TIMEOUT_S) as connection:
+            if parts.scheme == "rerun+http":  # plaintext gRPC (HTTP/2): the server speaks first after the preface
+                connection.sendall(_HTTP2_PREFACE + _HTTP2_EMPTY_SETTINGS)
+                header = _receive(connection, 9)
+                if len(header) < 9 or header[3] != _HTTP2_SETTINGS_TYPE:
+                    return "it took the connection but did not answer as a gRPC server"
         return None
+    except TimeoutError:
+        return f"it took the connection but did not answer within {CONNECT_TIMEOUT_S:g} s"
     except OSError as exc:
         return exc.strerror or str(exc) or type(exc).__name__
+
+
+_HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+_HTTP2_SETTINGS_TYPE = 0x4
+_HTTP2_EMPTY_SETTINGS = bytes([0, 0, 0, _HTTP2_SETTINGS_TYPE, 0, 0, 0, 0, 0])  # length 0, type, flags, stream 0
+
+
+def _receive(connection: socket.socket, size: int) -> bytes:
+    """Up to ``size`` bytes (fewer if the peer closes); the socket's timeout bounds each wait."""
+    data = b""
+    while len(data) < size and (chunk := connection.recv(size - len(data))):
+        data += chunk
+    return data
 
 
 class Recording:
@@ -107,9 +121,7 @@ class Recording:
         self._robots: dict[str, Robot] = {}
         self._tasks: dict[str, Task] = {}
         self._closed = not enabled
-        self._stream: rr.RecordingStream | _Tee | None = None  # what is logged to: the file's stream and the viewers'
-        self._file: rr.RecordingStream | None = None
-        self._viewer: _ViewerFeed | None = None
+        self._stream: rr.RecordingStream | None = None
         self._temp = self.path.parent / f".{self.path.name}.{uuid.uuid4().hex[:8]}.tmp"
         if not enabled:
             return
@@ -119,31 +131,27 @@ class Recording:
             self.path.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise OutputPathError(self.path.parent, f"cannot create the directory: {exc.strerror}") from None
-        recording_id = uuid.uuid4()
-        stream = rr.RecordingStream(application_id, recording_id=recording_id)
+        stream = rr.RecordingStream(application_id, recording_id=uuid.uuid4())
         if not stream.is_enabled():
             warn("Rerun logging is disabled (environment variable RERUN): no recording written")
             self._closed = True
             return
         try:
-            stream.set_sinks(rr.FileSink(self._temp))
+            sinks = [rr.FileSink(self._temp)]
         except Exception as exc:  # Rerun raises a plain exception when it cannot create the file
             raise OutputPathError(self.path, f"cannot write the recording: {exc}") from None
-        self._file = stream
-        viewer = rr.RecordingStream(application_id, recording_id=recording_id) if spawn or connect_url else None
-        urls = ([self._spawn(viewer)] if spawn else []) + ([connect_url] if connect_url else [])
+        urls = ([self._spawn(stream)] if spawn else []) + ([connect_url] if connect_url else [])
         for url in dict.fromkeys(u for u in urls if u):
             reason = _unreachable(url)
             if reason is not None:
                 warn(f"no Rerun viewer reachable at {url} ({reason}); recording to {self.path} only")
                 continue
+            sinks.append(rr.GrpcSink(url))
             self.viewer_urls.append(url)
-        if self.viewer_urls:
-            viewer.set_sinks(*(rr.GrpcSink(url) for url in self.viewer_urls))
-            self._viewer = _ViewerFeed(viewer)
-        self._stream = _Tee(stream, self._viewer) if self._viewer is not None else stream
+        stream.set_sinks(*sinks)
         if name:
-            self._stream.send_recording_name(name)
+            stream.send_recording_name(name)
+        self._stream = stream
 
     def _spawn(self, stream: rr.RecordingStream) -> str | None:
         """Start a viewer listening on the default port (reuses one already there); its URL, or None."""
@@ -219,29 +227,30 @@ class Recording:
         if self._closed:
             return self.result
         self._closed = True
+        stream = self._stream
         try:
             if self._runs:
-                log_summary(self._stream, self._runs)
-            self._stream.send_blueprint(default_blueprint(self._runs), make_active=True, make_default=True)
-            self._file.flush(timeout_sec=FLUSH_TIMEOUT_S)
-            self._file.disconnect()  # drops the sink: it writes the file's footer and joins its writer thread
+                log_summary(stream, self._runs)
+            stream.send_blueprint(default_blueprint(self._runs), make_active=True, make_default=True)
+            try:
+                stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            except Exception as exc:  # a viewer that went away; the file sink has been flushed regardless
+                if not self.viewer_urls:
+                    raise
+                self._warn(f"the Rerun viewer stream failed ({exc}); the file is still written")
+            stream.disconnect()  # drops the sinks: the file sink writes its footer and joins its writer thread
             _check_complete(self._temp)
-            with open(self._temp, "rb") as handle:
-                os.fsync(handle.fileno())
-            os.replace(self._temp, self.path)
+            try:
+                with open(self._temp, "rb") as handle:
+                    os.fsync(handle.fileno())
+                os.replace(self._temp, self.path)
+            except OSError as exc:  # a directory in the way, no permission, a full disk
+                raise OutputPathError(self.path, f"cannot write the recording: {exc.strerror}") from None
         except BaseException:
             self._temp.unlink(missing_ok=True)
-            self._release_viewer()
             raise
         self.result = self.path
-        self._release_viewer()
         return self.path
-
-    def _release_viewer(self) -> None:
-        """Let the viewers' feed finish, waiting at most ``VIEWER_CLOSE_TIMEOUT_S``; one warning if it does not."""
-        viewer, self._viewer = self._viewer, None
-        if viewer is not None and (problem := viewer.finish(VIEWER_CLOSE_TIMEOUT_S)) is not None:
-            self._warn(f"the Rerun viewer stream to {', '.join(self.viewer_urls)} {problem}; {self.path} is written")
 
     def abort(self) -> None:
         """Stop recording without producing the file."""
@@ -249,10 +258,9 @@ class Recording:
             return
         self._closed = True
         try:
-            self._file.disconnect()
+            self._stream.disconnect()
         finally:
             self._temp.unlink(missing_ok=True)
-            self._release_viewer()
 
     def __enter__(self) -> Recording:
         return self
@@ -262,67 +270,6 @@ class Recording:
             self.close()
         else:
             self.abort()
-
-
-class _ViewerFeed:
-    """The viewers' stream, fed from a queue by its own thread, so that a viewer that stops taking data (Rerun's
-    gRPC sink then blocks its sender) never blocks the recording; :meth:`finish` waits a bounded time."""
-
-    def __init__(self, stream: rr.RecordingStream):
-        self._stream = stream
-        self._calls: queue.SimpleQueue = queue.SimpleQueue()
-        self._failure: Exception | None = None
-        self._thread = threading.Thread(target=self._feed, name="rerun-viewer-feed", daemon=True)
-        self._thread.start()
-
-    def _feed(self) -> None:
-        while (call := self._calls.get()) is not None:
-            method, args, kwargs = call
-            try:
-                getattr(self._stream, method)(*args, **kwargs)
-            except Exception as exc:  # a viewer that went away: keep draining, report once at the end
-                self._failure = self._failure or exc
-        try:
-            self._stream.flush(timeout_sec=VIEWER_CLOSE_TIMEOUT_S)
-            self._stream.disconnect()
-        except Exception as exc:
-            self._failure = self._failure or exc
-
-    def send(self, method: str, *args, **kwargs) -> None:
-        self._calls.put((method, args, kwargs))
-
-    def finish(self, timeout_s: float) -> str | None:
-        """Hand over the rest and close; None when done, else what went wrong (the stream is then abandoned)."""
-        self._calls.put(None)
-        self._thread.join(timeout_s)
-        if self._thread.is_alive():
-            rr.unregister_shutdown()  # Rerun's exit handler would wait for the stalled stream forever
-            return f"did not take the recording within {timeout_s:g} s; gave up on it"
-        return None if self._failure is None else f"failed ({self._failure})"
-
-
-class _Tee:
-    """The logging calls the recording makes, sent to the file's stream and to the viewers' feed."""
-
-    def __init__(self, file: rr.RecordingStream, viewer: _ViewerFeed):
-        self._file = file
-        self._viewer = viewer
-
-    def _both(self, method: str, *args, **kwargs) -> None:
-        getattr(self._file, method)(*args, **kwargs)
-        self._viewer.send(method, *args, **kwargs)
-
-    def log(self, *args, **kwargs) -> None:
-        self._both("log", *args, **kwargs)
-
-    def send_columns(self, *args, **kwargs) -> None:
-        self._both("send_columns", *args, **kwargs)
-
-    def send_blueprint(self, *args, **kwargs) -> None:
-        self._both("send_blueprint", *args, **kwargs)
-
-    def send_recording_name(self, name: str) -> None:
-        self._both("send_recording_name", name)
 
 
 def _check_complete(path: Path) -> None:
