@@ -6,17 +6,17 @@ import csv
 import io
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import matplotlib.image
 import numpy as np
 import pytest
 
-from conftest import CLI, assert_usage_error, run_cli
+from conftest import assert_usage_error, run_cli
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
 
@@ -97,18 +97,20 @@ def test_sweep_covers_every_speed_and_controller(complete_sweep):
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete_sweep):
     out = tmp_path / "interrupted"
     free = out / "results" / "speed_1.5" / "computed-torque.json"  # the one job that may finish
+    saved, signal_saved = os.pipe()
     process = subprocess.Popen(
-        [sys.executable, str(HELD_SWEEP), "1.5", "computed-torque", "sweep", "assembly_task", *SWEEP,
+        [sys.executable, str(HELD_SWEEP), str(signal_saved), "1.5", "computed-torque", "sweep", "assembly_task", *SWEEP,
          "--out", str(out), "--jobs", "2"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
+        pass_fds=(signal_saved,))
+    os.close(signal_saved)
     try:
-        deadline = time.monotonic() + 300  # a bound on a hang, not a moment: the other jobs never finish
-        while not free.exists() and process.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert free.exists(), process.poll()
+        ready, _, _ = select.select([saved], [], [], 300)  # a bound on a hang, not a moment: the others never finish
+        assert ready and os.read(saved, 1) == b"s", process.poll()
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C on a terminal: the parent and its workers
         _, stderr = process.communicate(timeout=120)
     finally:
+        os.close(saved)
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
     assert process.returncode == 130, stderr
