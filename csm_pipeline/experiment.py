@@ -41,7 +41,6 @@ from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, sim
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
-    LOCK_FILE,
     RECORDING_FILE,
     SWEEP_FILE,
     SWEEP_FOLDERS,
@@ -379,8 +378,7 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
 
             report_directory(run_dir, [outcome.results])
     except BaseException:
-        if created and not [p for p in run_dir.iterdir() if p.name != LOCK_FILE]:
-            (run_dir / LOCK_FILE).unlink(missing_ok=True)
+        if created and not any(run_dir.iterdir()):  # the lock is released by now
             run_dir.rmdir()  # leave no empty run directory behind
         raise
     return outcome, run_dir

@@ -7,6 +7,7 @@ its own process).
 
 from __future__ import annotations
 
+import signal
 from dataclasses import replace
 from functools import lru_cache
 
@@ -89,3 +90,9 @@ def prepare_tables(run_request: RunRequest) -> RunRequest:
         load_or_build(robot, PAPER_TABLE, use_cache=True)
     run_request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused here
     return replace(run_request, levels=levels)
+
+
+def ignore_interrupts() -> None:
+    """A worker process's initializer: Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it
+    stops the workers, so they print no traceback of their own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -20,13 +20,12 @@ from pathlib import Path
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
+from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_tables, simulate_job
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     SWEEP_FILE,
     claim_directory,
     directory_lock,
-    ignore_interrupts,
     new_run_dir,
     prepare_run_dir,
     read_record,

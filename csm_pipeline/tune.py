@@ -31,14 +31,13 @@ from csm_pipeline.io.run_store import (
     TUNE_RUNS_FOLDER,
     claim_directory,
     directory_lock,
-    ignore_interrupts,
     new_run_dir,
     prepare_run_dir,
     read_record,
     remove_temporaries,
     write_json,
 )
-from csm_pipeline.jobs import check_table_size, prepare_tables, simulate_job
+from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_tables, simulate_job
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task

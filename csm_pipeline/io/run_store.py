@@ -17,7 +17,6 @@ import errno
 import fcntl
 import json
 import os
-import signal
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -161,11 +160,6 @@ def directory_lock(directory: Path, job: str) -> Iterator[None]:
         path.unlink(missing_ok=True)
         os.close(handle)
 
-
-def ignore_interrupts() -> None:
-    """A worker process's initializer: Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it
-    stops the workers, so they print no traceback of their own."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _lock_owner(handle: int) -> str:
