@@ -24,12 +24,11 @@ from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_table
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     SWEEP_FILE,
-    claim_directory,
+    claimed_directory,
     directory_lock,
     new_run_dir,
     prepare_run_dir,
     read_record,
-    remove_temporaries,
     write_json,
 )
 from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
@@ -89,9 +88,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
-    with directory_lock(directory, "sweep"):
-        claim_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",))
-        remove_temporaries(directory)  # half-written files of an interrupted sweep
+    with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)):
         return _run_claimed(request, directory, progress)
 
 

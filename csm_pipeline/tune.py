@@ -29,12 +29,11 @@ from csm_pipeline.io.run_store import (
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
-    claim_directory,
+    claimed_directory,
     directory_lock,
     new_run_dir,
     prepare_run_dir,
     read_record,
-    remove_temporaries,
     write_json,
 )
 from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_tables, simulate_job
@@ -101,9 +100,7 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     directory = prepare_run_dir(directory)
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
-    with directory_lock(directory, "tune"):
-        claim_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE))
-        remove_temporaries(directory)  # half-written files of an interrupted tune
+    with claimed_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)):
         return _tune_claimed(request, directory, task.name, robot.spec.name, progress)
 
 

@@ -176,13 +176,17 @@ def _same_file(handle: int, path: Path) -> bool:
         return False
 
 
-def remove_temporaries(directory: Path) -> int:
-    """Delete the hidden temporary files (``.<name>.<random>.tmp``) an interrupted job left anywhere under
-    ``directory``; only call it holding the directory's lock. Returns how many were removed."""
-    stale = [p for p in directory.rglob(".*.tmp") if p.is_file()]
-    for path in stale:
-        path.unlink(missing_ok=True)
-    return len(stale)
+@contextmanager
+def claimed_directory(directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]) -> Iterator[None]:
+    """Hold ``directory`` for a resumable job (a sweep, a tune): lock it (:func:`directory_lock`), claim it
+    (:func:`claim_directory`), and delete the hidden temporary files (``.<name>.<random>.tmp``) an interrupted
+    run of the same job left anywhere under it."""
+    with directory_lock(directory, kind):
+        claim_directory(directory, marker, identity, kind, foreign)
+        for path in directory.rglob(".*.tmp"):
+            if path.is_file():
+                path.unlink(missing_ok=True)
+        yield
 
 
 def read_json(path: Path) -> object:
