@@ -202,6 +202,7 @@ BAD_ROBOTS: list[tuple[str, Callable[[str], str | bytes], tuple[str, ...]]] = [
      ("too many aliases",)),
     ("integer beyond a float", lambda t: t.replace("-9.81]", f"-9{'0' * 400}]"),
      ("gravity_mps2[2]", "magnitude at most")),
+    ("gravity in mm/s²", lambda t: t.replace("-9.81]", "-9810]"), ("gravity_mps2", "-9810", "at most 100 m/s²")),
     ("model path with a newline", lambda t: t.replace("model: stanford_arm.urdf", 'model: "a\\nb.urdf"'),
      ("model", "one-line path")),
     ("model name too long", lambda t: t.replace("model: stanford_arm.urdf", f"model: {'m' * 300}.urdf"),

@@ -9,6 +9,7 @@ file, in which case the limits URDF cannot hold are derived (see :mod:`csm_pipel
 from __future__ import annotations
 
 import importlib.metadata
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +20,7 @@ from csm_pipeline.shipped import shipped_dir
 
 MODEL_SUFFIXES = (".urdf", ".sdf")
 DEFAULT_GRAVITY_MPS2 = (0.0, 0.0, -9.81)
+MAX_GRAVITY_MPS2 = 100.0  # about 10 g: any cell on a planet is well within; beyond it is a unit slip
 
 _REQUIRED = {"name", "title", "model", "source", "tool_frame"}
 _OPTIONAL = {"gravity_mps2", "acceleration_limits", "jerk_limits", "home_q", "armature", "collision_geometry", "drive"}
@@ -95,6 +97,9 @@ def read_robot_yaml(path: Path) -> RobotDescription:
     gravity = DEFAULT_GRAVITY_MPS2
     if "gravity_mps2" in data:
         gravity = as_float_list(data["gravity_mps2"], source, "gravity_mps2", length=3)
+        if math.hypot(*gravity) > MAX_GRAVITY_MPS2:
+            raise ConfigError(source, "gravity_mps2", list(gravity),
+                              f"must have magnitude at most {MAX_GRAVITY_MPS2:g} m/s² (about 10 g; mm/s² by mistake?)")
     optional_lists = {
         key: as_float_list(data[key], source, key, positive=key in ("acceleration_limits", "jerk_limits"))
         if key in data else None
