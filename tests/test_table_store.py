@@ -268,3 +268,24 @@ def test_a_full_disk_while_writing_keeps_the_old_file_and_leaves_no_temporary_fi
         write_atomically(target, fill_the_disk)
     assert str(caught.value) == f"{target}: cannot write: No space left on device"
     assert target.read_bytes() == b"old table" and list(tmp_path.iterdir()) == [target]
+
+
+@pytest.mark.parametrize("replace", [False, True], ids=["a new file", "replacing"])
+def test_a_file_that_appears_while_a_new_one_is_written_is_kept_unless_replacing(tmp_path, replace):
+    from csm_pipeline.errors import OutputPathError
+    from csm_pipeline.io.atomic import write_atomically
+
+    target = tmp_path / "table.npz"
+
+    def another_writer_gets_there_first(stream) -> None:
+        stream.write(b"ours")
+        target.write_bytes(b"theirs")  # the moment is the callback's, not a clock's
+
+    if replace:
+        write_atomically(target, another_writer_gets_there_first)
+        assert target.read_bytes() == b"ours"
+    else:
+        with pytest.raises(OutputPathError, match="already exists"):
+            write_atomically(target, another_writer_gets_there_first, replace=False)
+        assert target.read_bytes() == b"theirs"
+    assert list(tmp_path.iterdir()) == [target]  # no temporary file left either way

@@ -17,11 +17,13 @@ def _umask() -> int:
     return current
 
 
-def write_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+def write_atomically(path: Path, write: Callable[[IO[bytes]], None], *, replace: bool = True) -> None:
     """Call ``write`` on a temporary file beside ``path``, then rename it over ``path``.
 
     Any :class:`OSError` (no space left, a directory in the way, no permission) removes the temporary file
-    and becomes :class:`OutputPathError`; ``path`` keeps its old content.
+    and becomes :class:`OutputPathError`; ``path`` keeps its old content. With ``replace=False`` the complete
+    file is hard-linked into place instead, which the kernel refuses if ``path`` exists by then: a file that
+    appeared while this one was written is never overwritten.
     """
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -34,7 +36,15 @@ def write_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
             stream.flush()
             os.fsync(stream.fileno())
         os.chmod(temporary, 0o666 & ~_umask())  # mkstemp makes it private; give it a normal file's mode
-        os.replace(temporary, path)
+        if replace:
+            os.replace(temporary, path)
+        else:
+            os.link(temporary, path, follow_symlinks=False)
+            os.unlink(temporary)
+    except FileExistsError:
+        Path(temporary).unlink(missing_ok=True)
+        raise OutputPathError(path, "already exists (it appeared while this file was written) and is not "
+                                    "overwritten: choose another name or remove it first") from None
     except OSError as exc:
         Path(temporary).unlink(missing_ok=True)
         raise OutputPathError(path, f"cannot write: {exc.strerror or exc}") from None

@@ -64,7 +64,9 @@ def cache_path(robot: Robot, request: TableRequest, cache_dir: Path | None = Non
     return (cache_dir or default_cache_dir()) / name
 
 
-def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str) -> None:
+def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str, *, replace: bool = True) -> None:
+    """Write ``table`` to ``path`` atomically; with ``replace=False`` an existing ``path`` is refused, never
+    overwritten, even one that appears while the file is written."""
     meta = table.metadata
     header = {
         "format_version": meta.format_version,
@@ -92,7 +94,7 @@ def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str) ->
             arrays[f"{prefix}{k}_stored_slots"] = part.reduction.stored_slots
             arrays[f"{prefix}{k}_slot_source"] = part.reduction.slot_source
             arrays[f"{prefix}{k}_slot_sign"] = part.reduction.slot_sign
-    write_atomically(path, lambda stream: np.savez(stream, **arrays))
+    write_atomically(path, lambda stream: np.savez(stream, **arrays), replace=replace)
 
 
 def _part_header(part: CoefficientTable) -> dict:

@@ -45,18 +45,16 @@ def build_table_file(
     jobs: int | None,
     progress: Progress | None,
 ) -> dict:
-    """Build afresh; save to ``out`` (a new ``.npz`` file, checked before building) and/or the cache; describe
-    the result."""
+    """Build afresh; save to ``out`` (a new ``.npz`` file: checked before building, and never written over if
+    one appears while the table is built) and/or the cache; describe the result."""
     if out is not None:
         check_new_table_file(out)
     robot = load_robot(robot_name)
     request = request.validated(robot.spec.joint_names)
     table = build_table(robot, request, jobs=jobs, progress=progress)
-    if out is not None:
-        check_new_table_file(out)  # again: it may have appeared while the table was built
     written = None
     for path in ([out] if out is not None else []) + ([cache_path(robot, request)] if use_cache else []):
-        save_table(table, path, robot_source(robot))
+        save_table(table, path, robot_source(robot), replace=path != out)  # a file that appeared meanwhile stays
         written = written or path
     return describe(table, robot, written)
 
