@@ -289,3 +289,20 @@ def test_a_file_that_appears_while_a_new_one_is_written_is_kept_unless_replacing
             write_atomically(target, another_writer_gets_there_first, replace=False)
         assert target.read_bytes() == b"theirs"
     assert list(tmp_path.iterdir()) == [target]  # no temporary file left either way
+
+
+def test_a_new_file_is_written_where_the_file_system_has_no_hard_links(tmp_path, monkeypatch):
+    import errno
+
+    from csm_pipeline.io import atomic
+
+    def no_hard_links(*args, **kwargs):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(atomic.os, "link", no_hard_links)
+    target = tmp_path / "table.npz"
+    atomic.write_atomically(target, lambda stream: stream.write(b"ours"), replace=False)
+    assert target.read_bytes() == b"ours" and list(tmp_path.iterdir()) == [target]
+    with pytest.raises(atomic.OutputPathError, match="already exists"):
+        atomic.write_atomically(target, lambda stream: stream.write(b"again"), replace=False)
+    assert target.read_bytes() == b"ours" and list(tmp_path.iterdir()) == [target]

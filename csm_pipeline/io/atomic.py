@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import tempfile
 from collections.abc import Callable
@@ -15,6 +16,24 @@ def _umask() -> int:
     current = os.umask(0)
     os.umask(current)
     return current
+
+
+def _move_without_replacing(temporary: str, path: Path) -> None:
+    """Hard-link ``temporary`` to ``path`` (refused by the kernel if ``path`` exists), then drop the temporary
+    name. Where the file system has no hard links (FAT, some network mounts), an existence check and a
+    rename: the window between them is the best such a file system allows."""
+    try:
+        os.link(temporary, path, follow_symlinks=False)
+    except FileExistsError:
+        raise
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK):
+            raise
+        if path.exists() or path.is_symlink():
+            raise FileExistsError(errno.EEXIST, "File exists", str(path)) from None
+        os.replace(temporary, path)
+        return
+    os.unlink(temporary)
 
 
 def write_atomically(path: Path, write: Callable[[IO[bytes]], None], *, replace: bool = True) -> None:
@@ -39,8 +58,7 @@ def write_atomically(path: Path, write: Callable[[IO[bytes]], None], *, replace:
         if replace:
             os.replace(temporary, path)
         else:
-            os.link(temporary, path, follow_symlinks=False)
-            os.unlink(temporary)
+            _move_without_replacing(temporary, path)
     except FileExistsError:
         Path(temporary).unlink(missing_ok=True)
         raise OutputPathError(path, "already exists (it appeared while this file was written) and is not "
