@@ -239,3 +239,11 @@ def test_meshes_that_exist_load_by_relative_path_and_file_uri(tmp_path):
 def test_the_shipped_robots_load_with_every_mesh_resolved(name):
     robot = load_robot(name)
     assert robot.spec.num_joints == 6 and robot.plant.num_positions() == 6
+
+
+
+def test_a_joint_with_a_huge_name_and_no_actuator_is_named_in_a_bounded_line(tmp_path):
+    name = "j" * 5000
+    joint = (f'<joint name="{name}" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>'
+             '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>')
+    _refused(_urdf(tmp_path, *_ARM, _link("b"), joint), "'jjjj", "...", "has no actuator")

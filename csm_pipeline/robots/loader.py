@@ -23,7 +23,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, ModelInstanceIndex
 
 from csm_pipeline.config import read_utf8_text
-from csm_pipeline.errors import ConfigError, ModelFileError
+from csm_pipeline.errors import ConfigError, ModelFileError, excerpt
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
 from csm_pipeline.robots.model_checks import REASON_CHARS, WORLD, check_tree, excerpt
@@ -138,7 +138,7 @@ def derive_spec(
     for joint in joints:
         if joint.type_name() not in JOINT_KINDS or joint.num_velocities() != 1:
             raise ModelFileError(
-                path, f"joint {joint.name()!r} is {joint.type_name()}; allowed: {', '.join(JOINT_KINDS)}"
+                path, f"joint {excerpt(joint.name())} is {joint.type_name()}; allowed: {', '.join(JOINT_KINDS)}"
             )
     if not joints:
         raise ModelFileError(path, "has no revolute or prismatic joints")
@@ -151,18 +151,21 @@ def derive_spec(
     velocity = np.array([j.velocity_upper_limits()[0] for j in joints])
     for name, lo, hi, v in zip(names, lower, upper, velocity, strict=True):
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise ModelFileError(path, f"joint {name!r} position limits [{lo}, {hi}]; allowed: finite, lower < upper")
+            raise ModelFileError(
+                path, f"joint {excerpt(name)} position limits [{lo}, {hi}]; allowed: finite, lower < upper")
         if not (math.isfinite(v) and v > 0):
-            raise ModelFileError(path, f"joint {name!r} velocity limit {v}; allowed: finite and > 0")
+            raise ModelFileError(path, f"joint {excerpt(name)} velocity limit {v}; allowed: finite and > 0")
     effort = np.empty(n)
     armature = np.empty(n)
     for k, joint in enumerate(joints):
         actuator = actuators.get(joint.index())
         if actuator is None:
-            raise ModelFileError(path, f"joint {joint.name()!r} has no actuator (URDF <transmission>); one is required")
+            raise ModelFileError(
+                path, f"joint {excerpt(joint.name())} has no actuator (URDF <transmission>); one is required")
         effort[k] = actuator.effort_limit()
         if not (math.isfinite(effort[k]) and effort[k] > 0):
-            raise ModelFileError(path, f"joint {joint.name()!r} effort limit {effort[k]}; allowed: finite and > 0")
+            raise ModelFileError(
+                path, f"joint {excerpt(joint.name())} effort limit {effort[k]}; allowed: finite and > 0")
         armature[k] = actuator.default_rotor_inertia() * actuator.default_gear_ratio() ** 2
 
     stated = _per_joint(description.armature, n, str(description.description_path), "armature")
