@@ -23,7 +23,7 @@ from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import Frame, ModelInstanceIndex
 
 from csm_pipeline.config import read_utf8_text
-from csm_pipeline.errors import ConfigError, ModelFileError, excerpt
+from csm_pipeline.errors import ConfigError, ModelFileError
 from csm_pipeline.robots.description import RobotDescription, resolve_robot
 from csm_pipeline.robots.drive import check_drive_joints, locked_motor_resonance_hz
 from csm_pipeline.robots.model_checks import REASON_CHARS, WORLD, check_tree, excerpt
