@@ -1,8 +1,10 @@
 """Rerun recordings: written atomically, read back with rerun.chunk.RrdReader, contents equal to the run's.
 
 One small run (assembly_task at speed 2, computed-torque and pd, a 4-level table) is simulated once per
-module and recorded; the tests read the file back and compare entity by entity. No viewer is spawned: the
-"live viewer" case uses an in-process Rerun gRPC server (``serve_grpc``).
+module and recorded; the tests read the file back and compare entity by entity. The "live viewer" case uses an
+in-process Rerun gRPC server (``serve_grpc``); one test opens the recording in the real viewer, run headless
+(software Vulkan) on a loopback port and stopped by its pid: it skips, with the reason, where the viewer cannot
+start, unless ``CSM_PIPELINE_REQUIRE_VIEWER=1`` (``.ci/run``) makes that a failure.
 """
 
 from __future__ import annotations
@@ -11,8 +13,10 @@ import os
 import socket
 import sys
 import threading
+import time
 import uuid
 from pathlib import Path
+from types import SimpleNamespace
 
 os.environ.setdefault("CI", "true")  # no analytics from Rerun
 
@@ -23,10 +27,12 @@ from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.math import RotationMatrix
 
 from csm_pipeline.errors import ConfigError, OutputPathError
+from csm_pipeline.execution.simulate import StepRecord
 from csm_pipeline.experiment import RunRequest, run_experiment
 from csm_pipeline.recording import (
+    ALIGNED_TIMELINE,
     RECORDING_FILE,
-    SPEED_TIMELINE,
+    TIMELINE,
     RecordingError,
     open_recording,
     read_recording,
@@ -34,6 +40,8 @@ from csm_pipeline.recording import (
     record_sweep,
     speed_prefix,
 )
+from csm_pipeline.recording.alignment import aligned_step_starts, aligned_time_in_step, aligned_times
+from csm_pipeline.recording.run import scene_ticks
 from csm_pipeline.recording.scene import KinematicChain, RobotScene, quaternions_xyzw
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -77,52 +85,88 @@ def test_file_is_complete_and_alone(recorded):
     assert contents.application_id == "csm-pipeline"
 
 
-def test_blueprint_is_stored(recorded):
+JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+
+
+def test_blueprint_has_few_large_views_and_collapsed_panels(recorded):
     _, contents, _ = recorded
     assert contents.blueprints == 1
-    by_name = {view["name"]: view for view in contents.views}
-    for name in CONTROLLERS:
-        assert by_name[f"3D: {name}"]["kind"] == "3D"
-        assert by_name[f"joint error: {name}"]["kind"] == "TimeSeries"
-        assert by_name[f"{name}: joint1 torque"]["origin"] == f"/controllers/{name}/torque/joint1"
-    assert by_name["tool-point error (mm)"]["kind"] == "TimeSeries"
-    assert by_name["cycle time (s, x) vs fine max error (mm, y)"]["kind"] == "2D"
+    kinds = sorted(view["kind"] for view in contents.views)
+    assert kinds == ["2D", "3D", "TextDocument", "TimeSeries", "TimeSeries"] and len(kinds) <= 8
+    by_kind = {view["kind"]: view for view in contents.views}
+    assert by_kind["3D"]["origin"] == "/world" and by_kind["2D"]["origin"] == "/summary/cycle_vs_precision"
 
 
-def test_joint_series_equal_the_log(recorded, outcome):
-    _, contents, _ = recorded
-    for name in CONTROLLERS:
-        log = outcome.logs[name]
-        for j, joint in enumerate(("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")):
-            base = f"/controllers/{name}/joints/{joint}"
-            for leaf, expected in (("q_actual", log.q[:, j]), ("q_desired", log.q_d[:, j]),
-                                   ("error", log.q[:, j] - log.q_d[:, j])):
-                t, values = contents.scalars(f"{base}/{leaf}")
-                assert t.shape == log.t.shape, (base, leaf)
-                np.testing.assert_allclose(t, log.t, rtol=0, atol=1e-9)
-                np.testing.assert_array_equal(values, expected)
+def _held(times: np.ndarray, kept_t: np.ndarray, kept: np.ndarray) -> np.ndarray:
+    """The value held at each time: the last kept row at or before it."""
+    return kept[np.searchsorted(kept_t, times + 1e-12, side="right") - 1]
 
 
-def test_tool_error_torques_limits_and_cell(recorded, outcome):
+def test_joint_series_are_one_entity_per_quantity_with_a_series_per_joint(recorded, outcome):
     _, contents, _ = recorded
     for name in CONTROLLERS:
         log = outcome.logs[name]
         base = f"/controllers/{name}"
+        t, q = contents.scalars(f"{base}/q_actual")
+        np.testing.assert_allclose(t, log.t, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(q, log.q)  # (ticks, 6): one series per joint
+        t_d, q_d = contents.scalars(f"{base}/q_desired")
+        assert q_d.shape[1] == 6 and t_d.size < 0.9 * log.t.size  # held setpoints are stored once
+        np.testing.assert_array_equal(_held(log.t, t_d, q_d), log.q_d)  # holding each row gives every tick
+        assert contents.static[f"{base}/q_actual"]["SeriesLines:names"] == [f"{name} {j} actual" for j in JOINTS]
+    per_joint = [e for e in contents.entities if "/joint" in e.split("/controllers/")[-1]]
+    assert per_joint == [] and not any(e.endswith("/error") for e in contents.entities)  # no derived duplicate
+
+
+def test_tool_error_and_torque_ratio(recorded, outcome):
+    _, contents, _ = recorded
+    limits = contents.static["/limits/effort"]
+    assert limits["joint"] == list(JOINTS)
+    for name in CONTROLLERS:
+        log = outcome.logs[name]
+        base = f"/controllers/{name}"
         t, error = contents.scalars(f"{base}/tool_error_mm")
-        assert error.shape == log.t.shape
+        np.testing.assert_allclose(t, log.t, atol=1e-9)
         expected = 1e3 * np.linalg.norm(log.tool_points["actual"] - log.tool_points["desired"], axis=1)
         np.testing.assert_allclose(error, expected, rtol=1e-12, atol=1e-12)
-        for j in range(6):
-            _, applied = contents.scalars(f"{base}/torque/joint{j + 1}/applied")
-            _, commanded = contents.scalars(f"{base}/torque/joint{j + 1}/commanded")
-            np.testing.assert_array_equal(applied, log.tau[:, j])
-            np.testing.assert_array_equal(commanded, log.tau_commanded[:, j])
-            t_limit, upper = contents.scalars(f"{base}/torque/joint{j + 1}/limit_upper")
-            _, lower = contents.scalars(f"{base}/torque/joint{j + 1}/limit_lower")
-            np.testing.assert_allclose(t_limit, log.t[[0, -1]], atol=1e-9)
-            np.testing.assert_array_equal(upper, [log.effort_limits[j]] * 2)
-            np.testing.assert_array_equal(lower, [-log.effort_limits[j]] * 2)
+        t, ratio = contents.scalars(f"{base}/effort_ratio")
+        assert ratio.shape == log.tau.shape
+        np.testing.assert_allclose(ratio * np.array(limits["effort_limit"]), log.tau_commanded, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(np.clip(ratio, -1, 1) * log.effort_limits, log.tau, rtol=1e-13, atol=1e-12)
+        # on the aligned axis the same rows, plus NaN rows where this controller waits for a slower one
+        t_aligned, aligned_error = contents.scalars(f"{base}/tool_error_mm", timeline=ALIGNED_TIMELINE)
+        real = ~np.isnan(aligned_error)
+        np.testing.assert_allclose(np.sort(aligned_error[real]), np.sort(expected), rtol=1e-12)
+        assert np.all(np.diff(t_aligned) > 0)
         assert f"{base}/cell" not in contents.entities  # neither controller uses the table
+    _, bounds = contents.scalars("/limits/effort_ratio", timeline=ALIGNED_TIMELINE)
+    np.testing.assert_array_equal(bounds, [[1.0, -1.0], [1.0, -1.0]])
+
+
+def test_aligned_time_starts_every_step_together_and_the_band_follows_the_steps(recorded, outcome):
+    _, contents, _ = recorded
+    starts = {}
+    for name in CONTROLLERS:
+        t, texts = contents.component(f"/controllers/{name}/steps", "TextLog:text", timeline=ALIGNED_TIMELINE)
+        starts[name] = {text[0].split(":")[0]: at for at, text in zip(t, texts, strict=True) if ": start" in text[0]}
+    assert starts[CONTROLLERS[0]] and starts[CONTROLLERS[0]] == starts[CONTROLLERS[1]]
+    log = outcome.logs["pd"]
+    insert = next(step for step in log.steps if step.name == "insert")
+    t_band, band = contents.scalars("/steps/tolerance_mm", timeline=ALIGNED_TIMELINE)
+    at = starts["pd"][f"step {insert.step_index} fine 'insert'"]
+    inside = (t_band > at) & (t_band < at + insert.t_move_end_s - insert.t_start_s)
+    assert band[np.flatnonzero(inside)[0]] == insert.tolerance_mm
+    assert band[np.argmin(np.abs(t_band - at))] == 0.0  # the drop that marks the boundary
+
+
+def test_scene_is_logged_at_100_hz(recorded, outcome):
+    _, contents, _ = recorded
+    log = outcome.logs["pd"]
+    t, _ = contents.component("/world/pd/robot/link2", "Transform3D:translation")
+    np.testing.assert_allclose(np.diff(t)[:-1], 0.01, atol=1e-9)
+    assert t[0] == 0.0 and t[-1] == pytest.approx(log.t[-1])
+    t_point, _ = contents.component("/world/pd/tool_point/actual", "Points3D:positions", timeline=ALIGNED_TIMELINE)
+    assert t_point.size == t.size
 
 
 def test_steps_and_metrics(recorded, outcome):
@@ -138,6 +182,7 @@ def test_steps_and_metrics(recorded, outcome):
         assert len(hits) == 1 and t[hits[0]] == pytest.approx(insert.t_start_s, abs=1e-9)
         document = contents.static[f"/controllers/{name}/metrics"]["TextDocument:text"][0]
         assert f"| cycle_time_s | {outcome.results['controllers'][name]['cycle_time_s']:.4g} |" in document
+        assert f"| {insert.step_index} | fine | insert |" in document  # its per-step table
     world = contents.static["/about_world"]["TextDocument:text"][0]
     assert "world: **realistic**, model error 0.1 (seed 0)" in world and "pd-max per joint" in world
 
@@ -151,9 +196,10 @@ def test_robot_transforms_are_the_forward_kinematics(recorded, outcome):
         entity = f"/world/pd/robot/{body}"
         t, translations = contents.component(entity, "Transform3D:translation")
         _, quaternions = contents.component(entity, "Transform3D:quaternion")
-        assert len(t) == log.t.size
-        for k in (0, log.t.size // 3, log.t.size - 1):
-            plant.SetPositions(context, log.q[k])
+        ticks = scene_ticks(log.t, 100.0)
+        np.testing.assert_allclose(t, log.t[ticks], atol=1e-9)
+        for k in (0, ticks.size // 3, ticks.size - 1):
+            plant.SetPositions(context, log.q[ticks[k]])
             X = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(body))
             np.testing.assert_allclose(translations[k][0], X.translation(), atol=1e-6)
             w, x, y, z = X.rotation().ToQuaternion().wxyz()
@@ -163,7 +209,7 @@ def test_robot_transforms_are_the_forward_kinematics(recorded, outcome):
     assert len(visuals) == 17  # the Stanford arm's boxes and cylinders
     assert "Boxes3D:half_sizes" in contents.static["/world/pd/robot/base_link/visual_0"]
     strip = contents.static["/world/pd/tool_path/actual"]["LineStrips3D:strips"][0]
-    np.testing.assert_allclose(np.array(strip), log.tool_points["actual"], atol=1e-6)
+    np.testing.assert_allclose(np.array(strip), log.tool_points["actual"][scene_ticks(log.t, 100.0)], atol=1e-6)
 
 
 def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, outcome):
@@ -173,8 +219,8 @@ def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, ou
     t, translations = contents.component("/world/computed-torque/part", "Transform3D:translation")
     grasp = next(s for s in log.steps if s.kind == "grasp")
     release = next(s for s in log.steps if s.kind == "release")
-    assert t[0] == 0.0 and t[1] == pytest.approx(grasp.t_start_s, abs=1e-9)
-    assert t[-1] == pytest.approx(release.t_start_s, abs=1e-9)
+    assert t[0] == 0.0 and grasp.t_start_s - 1e-9 <= t[1] <= grasp.t_start_s + 0.01  # the scene's first tick in it
+    assert release.t_start_s - 0.01 <= t[-1] <= release.t_start_s + 1e-9
     # Tool axis points down (rpy 180, 0, 180): the part's centre is p_TP[2] = 40 mm below the tool point.
     k = int(np.searchsorted(log.t, t[len(t) // 2] - 1e-9))
     expected = log.tool_points["actual"][k] + np.array([0.0, 0.0, -task.part.p_TP[2]])
@@ -187,18 +233,17 @@ def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, ou
     assert len(fixture["Boxes3D:half_sizes"]) == 5
 
 
-def test_summary(recorded, outcome):
+def test_summary_holds_the_reports_plot_and_table(recorded, outcome):
     _, contents, _ = recorded
-    for name in CONTROLLERS:
-        metrics = outcome.results["controllers"][name]
-        speeds, cycle = contents.scalars(f"/summary/{name}/cycle_time_s", timeline=SPEED_TIMELINE)
-        assert speeds.tolist() == [200] and cycle.tolist() == [metrics["cycle_time_s"]]
-        points = contents.static[f"/summary/cycle_vs_precision/{name}"]["Points2D:positions"]
-        np.testing.assert_allclose(points, [[metrics["cycle_time_s"], metrics["fine_max_error_mm"]]], rtol=1e-6)
+    image = contents.static["/summary/cycle_vs_precision"]
+    assert image["EncodedImage:media_type"] == ["image/png"]
+    assert bytes(image["EncodedImage:blob"][0])[:8] == b"\x89PNG\r\n\x1a\n"
     table = contents.static["/summary/table"]["TextDocument:text"][0]
+    assert "**Precision** (one definition throughout" in table
     for name in CONTROLLERS:
         metrics = outcome.results["controllers"][name]
-        assert f"| 2 | {name} | {'yes' if metrics['success'] else 'no'} | {metrics['cycle_time_s']:.4g} |" in table
+        assert f"| 2 | 2 / 2 | {name} | {metrics['cycle_time_s']:.3f} | {metrics['motion_time_s']:.3f} |" in table
+        assert f"### {name}, speed 2" in table  # its per-step table
 
 
 def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
@@ -210,15 +255,14 @@ def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
     contents = read_recording(path)
     log = outcome.logs["pd"]
     for speed in ("2", "3"):
-        _, q = contents.scalars(f"/speed_{speed}/controllers/pd/joints/joint2/q_actual")
-        np.testing.assert_array_equal(q, log.q[:, 1])
+        _, q = contents.scalars(f"/speed_{speed}/controllers/pd/q_actual")
+        np.testing.assert_array_equal(q, log.q)
         assert f"/speed_{speed}/world/pd/robot/link2" in contents.entities
     assert not any(e.startswith("/controllers") for e in contents.entities)
-    speeds, cycle = contents.scalars("/summary/pd/cycle_time_s", timeline=SPEED_TIMELINE)
-    assert speeds.tolist() == [200, 300]
-    assert cycle[1] == pytest.approx(cycle[0] / 2)
-    assert len(contents.static["/summary/cycle_vs_precision/pd"]["Points2D:positions"]) == 2
-    assert sum(view["origin"] == "/speed_3/world" for view in contents.views) == len(CONTROLLERS)
+    table = contents.static["/summary/table"]["TextDocument:text"][0]
+    cycle = outcome.results["controllers"]["pd"]["cycle_time_s"]
+    assert f"| 3 | 2 / 2 | pd | {cycle / 2:.3f} |" in table and f"| 2 | 2 / 2 | pd | {cycle:.3f} |" in table
+    assert sum(view["origin"] == "/speed_3/world" for view in contents.views) == 1  # one tab per speed
 
 
 def test_a_speed_is_recorded_once(outcome, tmp_path):
@@ -384,3 +428,102 @@ def test_outcome_shape_is_what_log_run_reads(outcome):
     """log_run reads results["request"]["task"], results["speed"], results["controllers"] and the logs."""
     assert outcome.results["request"]["task"] == "assembly_task" and outcome.results["speed"] == 2.0
     assert set(outcome.logs) == set(CONTROLLERS) == set(outcome.results["controllers"])
+
+
+def _step(index: int, start: float, move_end: float, end: float, kind: str = "fine") -> StepRecord:
+    return StepRecord(index, f"s{index}", kind, start, move_end, end, True, 1.0, None)
+
+
+def test_aligned_time_gives_each_step_the_span_of_its_slowest_controller():
+    """Two controllers, same motions (1 s, then a 0.5 s dwell), settling 0.2 s vs 0.6 s on the first move."""
+    fast = (_step(0, 0.0, 1.0, 1.2), _step(1, 1.2, 1.2, 1.7, "dwell"))
+    slow = (_step(0, 0.0, 1.0, 1.6), _step(1, 1.6, 1.6, 2.1, "dwell"))
+    logs = {name: SimpleNamespace(steps=steps, t=np.arange(0.0, steps[-1].t_end_s + 1e-9, 0.1))
+            for name, steps in (("fast", fast), ("slow", slow))}
+    starts = aligned_step_starts(logs)
+    np.testing.assert_allclose(starts, [0.0, 1.6, 2.1])
+    aligned = aligned_times(logs["fast"].t, fast, starts)
+    np.testing.assert_allclose(aligned, [0, .1, .2, .3, .4, .5, .6, .7, .8, .9, 1.0, 1.1, 1.6, 1.7, 1.8, 1.9, 2.0, 2.1],
+                               atol=1e-12)  # the tick at 1.2 s starts the dwell, at 1.6 s on the aligned axis
+    np.testing.assert_allclose(aligned_times(logs["slow"].t, slow, starts), logs["slow"].t, atol=1e-12)
+    assert aligned_time_in_step(1.2, fast[0], starts) == pytest.approx(1.2)  # a step's end stays in that step
+
+
+VIEWER_BINARY = Path(rr.__file__).resolve().parents[1] / "rerun_cli" / "rerun"
+VIEWER_REQUIRED = os.environ.get("CSM_PIPELINE_REQUIRE_VIEWER") == "1"  # set by .ci/run: a viewer that cannot start fails
+VIEWER_LOAD_TIMEOUT_S = 120.0
+
+
+@pytest.fixture
+def headless_viewer(tmp_path):
+    """The real Rerun viewer, headless at 1920x1080 on a loopback port, started here and stopped by its pid."""
+    import subprocess
+
+    from rerun.experimental import ViewerClient
+
+    def unavailable(reason: str):
+        if VIEWER_REQUIRED:
+            pytest.fail(f"the Rerun viewer must run here: {reason}")
+        pytest.skip(f"the Rerun viewer cannot start here: {reason}")
+
+    if not VIEWER_BINARY.is_file():
+        unavailable(f"no viewer binary at {VIEWER_BINARY}")
+    port = free_port()
+    log_path = tmp_path / "viewer.log"
+    with open(log_path, "wb") as log:
+        process = subprocess.Popen(
+            [str(VIEWER_BINARY), "--headless", "--bind", "127.0.0.1", "--port", str(port), "--window-size", "1920x1080",
+             "--hide-welcome-screen"],
+            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env=dict(os.environ, RUST_LOG="error"))  # no log toasts over the views
+    try:
+        deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
+        while True:  # wait until the viewer answers (or has exited)
+            if process.poll() is not None:
+                unavailable(f"it exited with {process.returncode}: {log_path.read_text(errors='replace')[-400:]}")
+            try:
+                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                client.get_state()
+                break
+            except Exception as exc:  # not listening yet
+                if time.monotonic() > deadline:
+                    pytest.fail(f"the viewer did not answer within {VIEWER_LOAD_TIMEOUT_S:g} s: {exc}")
+                time.sleep(0.1)
+        yield client
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=10)
+
+
+def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, headless_viewer, tmp_path):
+    from matplotlib.image import imread
+
+    path, contents, _ = recorded
+    opened = headless_viewer.open(str(path))
+    assert len(opened.store_ids) == 1
+    deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
+    while True:  # wait until loaded: nothing loading, the recording's timelines and the blueprint's views in
+        state = headless_viewer.get_state()
+        recording = next((r for r in state.recordings if r.store_id == opened.store_ids[0]), None)
+        if not state.loading and recording is not None and recording.timelines and state.views:
+            break
+        assert time.monotonic() < deadline, f"not loaded after {VIEWER_LOAD_TIMEOUT_S:g} s: {state}"
+        time.sleep(0.1)
+    assert {t.name for t in recording.timelines} == {TIMELINE, ALIGNED_TIMELINE}
+    assert recording.current_timeline == ALIGNED_TIMELINE
+    views = {(v.view_class, v.name) for v in state.views}
+    assert views == {(v["kind"], v["name"]) for v in contents.views}  # every view of the stored blueprint
+    assert sum(v.visible for v in state.views) <= 8
+    for view in state.views:
+        assert view.visible and view.reports == [], (view.name, view.reports)
+        shot = tmp_path / f"{view.view_class}-{view.view_id}.png"
+        headless_viewer.save_screenshot(str(shot), view_id=view.view_id)
+        pixels = imread(shot)
+        assert pixels.shape[0] > 100 and pixels.shape[1] > 100, (view.name, pixels.shape)
+        assert pixels[..., :3].std() > 0.02, f"{view.name}: a blank screenshot"
+    headless_viewer.save_screenshot(str(tmp_path / "viewer.png"))
+    assert imread(tmp_path / "viewer.png").shape[:2] == (1080, 1920)

@@ -19,56 +19,62 @@ simulated; static things (geometry, styles, paths, metrics) are logged once each
 
 Timelines
 ---------
-``sim_time``: simulation time (a duration timeline, s), shared by every controller and every run (each run
-starts at 0). ``speed_percent``: round(100 × speed factor), a sequence timeline used by ``/summary`` only.
+``sim_time``: simulation time (a duration timeline, s), each run from 0. ``aligned_time``: the step-aligned time
+(:mod:`.alignment`): every controller's step k starts at the same instant, the step lasting as long as its
+slowest controller took, so the same motion of every controller is drawn one over the other (the default
+blueprint's timeline). What the default views show is on both timelines; joint positions and table cells on
+``sim_time`` only.
 
 Entity layout
 -------------
 ``<P>`` is empty for ``run`` and ``/speed_<s>`` (``%g``: ``/speed_2``, ``/speed_0.5``) for each run of a
-sweep; ``<c>`` a controller (``csm``, ``pd``, ``stanford``, ``computed-torque``, ``pd-max``); ``<j>`` a joint
-name of the robot (``joint1`` …); ``<b>`` a body name of its model. Rows are control ticks (row k at
-``log.t[k]``) unless said otherwise.
+sweep; ``<c>`` a controller (``csm``, ``pd``, ``stanford``, ``computed-torque``, ``pd-max``, ``csm-1978``);
+``<b>`` a body name of its model. One entity per controller and quantity, one series per joint (``Scalars``
+with a batch of n scalars per row, in the robot's joint order); rows are control ticks (1 kHz) unless said
+otherwise; nothing derived from another entity is stored twice.
 
 =================================================  ===========================================================
-``<P>/controllers/<c>/joints/<j>/q_desired``       Scalars: desired joint position (rad or m)
-``<P>/controllers/<c>/joints/<j>/q_actual``        Scalars: actual joint position
-``<P>/controllers/<c>/joints/<j>/error``           Scalars: actual − desired
+``<P>/controllers/<c>/q_actual``                   Scalars (n series): the true joint positions (rad or m)
+``<P>/controllers/<c>/q_desired``                  Scalars (n series): the setpoints; a held setpoint only at
+                                                   the first and last tick it is held (hold each row until the
+                                                   next to get every tick)
+``<P>/controllers/<c>/effort_ratio``               Scalars (n series): commanded torque / effort limit; the
+                                                   applied torque is this clipped to [-1, 1] times the limit
 ``<P>/controllers/<c>/tool_error_mm``              Scalars: |p_actual − p_desired| of the tool point (mm)
-``<P>/controllers/<c>/torque/<j>/applied``         Scalars: applied (saturated) torque (N m or N)
-``<P>/controllers/<c>/torque/<j>/commanded``       Scalars: commanded torque before saturation
-``<P>/controllers/<c>/torque/<j>/limit_upper``     Scalars: +effort limit, two rows (first and last tick)
-``<P>/controllers/<c>/torque/<j>/limit_lower``     Scalars: −effort limit, two rows
-``<P>/controllers/<c>/cell``                       Scalars: table cell index (only controllers with a table)
-``<P>/controllers/<c>/steps``                      TextLog: each step's start, trajectory end, settled or not;
-                                                   the failure, if any (level ERROR)
-``<P>/controllers/<c>/metrics``                    static TextDocument (markdown): the run's metrics
+``<P>/controllers/<c>/cell``                       Scalars: table cell index, its changes only (controllers
+                                                   with a table)
+``<P>/controllers/<c>/steps``                      TextLog: each step's start, trajectory end, settled (or
+                                                   not, WARN) with its final error; the failure (ERROR)
+``<P>/controllers/<c>/metrics``                    static TextDocument: its results entry and per-step table
+``<P>/steps/tolerance_mm``                         Scalars on ``aligned_time``: each step's settle tolerance
+                                                   over its span, 0 at every step boundary
+``<P>/steps/names``                                TextLog on ``aligned_time``: each step at its start
+``<P>/limits/effort``                              static AnyValues: ``joint``, ``effort_limit``, ``unit``
+``<P>/limits/effort_ratio``                        Scalars (2 series): the ±1 lines of the torque view
 ``<P>/about_world``                                static TextDocument (markdown): the world the run used
-                                                   (profile, model error, resonances) and the servo
-``<P>/world/<c>/robot/<b>``                        Transform3D X_WB per tick (static for bodies welded to the
+``<P>/world/<c>/robot/<b>``                        Transform3D X_WB at 100 Hz (static for bodies welded to the
                                                    world); children ``visual_<i>``: static X_BG + the shape
-                                                   (Boxes3D, Cylinders3D, Ellipsoids3D, Capsules3D, Asset3D)
 ``<P>/world/<c>/part``                             Transform3D of the part's centre of mass (grasp pose until
                                                    the grasp, carried until the release) + static shape
-``<P>/world/<c>/tool_path/{desired,actual}``       static LineStrips3D: the whole tool-point path
-``<P>/world/<c>/tool_point/{desired,actual}``      Points3D per tick: the moving tool point
+``<P>/world/<c>/tool_path/{desired,actual}``       static LineStrips3D: the tool-point path (100 Hz points)
+``<P>/world/<c>/tool_point/{desired,actual}``      Points3D at 100 Hz: the moving tool point
 ``<P>/world/fixture``                              static Transform3D + Boxes3D: the block with the hole at the
                                                    place target
-``/summary/<c>/<metric>``                          Scalars on ``speed_percent``: cycle_time_s,
-                                                   fine_max_error_mm, fine_rms_error_mm, place_error_mm
-``/summary/cycle_vs_precision/<c>``                static Points2D (x = cycle time s, y = fine max error mm),
-                                                   one labelled point per speed; ``…/curve`` LineStrips2D
-``/summary/table``                                 static TextDocument: the table of all runs
+``/summary/cycle_vs_precision``                    static EncodedImage: report.md's cycle-time-versus-precision
+                                                   plot (PNG)
+``/summary/table``                                 static TextDocument: report.md's definitions, results,
+                                                   saturation, run conditions and per-step tables
 =================================================  ===========================================================
 
-The 3D scene (``world``) is logged every ``scene_stride`` ticks (default 1: every tick); the time series
-always every tick. The default blueprint (sent into the file with ``send_blueprint`` at close, as the
-application's default and active blueprint) has a tab per run (a sweep: per speed) holding a 3D view per
-controller beside the tool-point error, joint errors, torques with limits, the step log and the table cell,
-and on the right the summary scatter and table.
+On ``aligned_time``, ``tool_error_mm`` and ``effort_ratio`` have one extra NaN row wherever a controller waits
+for a slower one (the plot breaks there); those rows are not on ``sim_time``. The 3D scene is logged at
+``scene_rate_hz`` (default 100 Hz), the time series at every tick. The default blueprint
+(:mod:`.blueprint`, sent into the file with ``send_blueprint`` at close as the application's default and
+active blueprint) shows five views.
 """
 
 from csm_pipeline.recording.reader import RecordingContents, read_recording
-from csm_pipeline.recording.run import SPEED_TIMELINE, TIMELINE, speed_prefix
+from csm_pipeline.recording.run import ALIGNED_TIMELINE, TIMELINE, speed_prefix
 from csm_pipeline.recording.stream import (
     DEFAULT_VIEWER_URL,
     RECORDING_FILE,
@@ -84,7 +90,7 @@ from csm_pipeline.recording.stream import (
 __all__ = [
     "DEFAULT_VIEWER_URL",
     "RECORDING_FILE",
-    "SPEED_TIMELINE",
+    "ALIGNED_TIMELINE",
     "TIMELINE",
     "Recording",
     "RecordingContents",

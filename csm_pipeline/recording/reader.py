@@ -55,14 +55,16 @@ class RecordingContents:
         return stamps, values.to_pylist()
 
     def scalars(self, entity: str, timeline: str = TIMELINE) -> tuple[np.ndarray, np.ndarray]:
-        """A ``Scalars`` series: times and values (one scalar per row)."""
+        """A ``Scalars`` entity on one timeline: times (K,) and values, (K,) for one series, (K, n) for n series
+        (every row a batch of n scalars)."""
         stamps, values = self._rows(entity, "Scalars:scalars", timeline)
         if len(values) == 0:
             return stamps, np.zeros(0)
         lengths = pc.list_value_length(values).to_numpy(zero_copy_only=False)
-        if not np.all(lengths == 1):
-            raise ValueError(f"{entity}: rows with other than one scalar")
-        return stamps, pc.list_flatten(values).to_numpy(zero_copy_only=False).astype(float)
+        if not np.all(lengths == lengths[0]):
+            raise ValueError(f"{entity}: rows with different numbers of scalars")
+        flat = pc.list_flatten(values).to_numpy(zero_copy_only=False).astype(float)
+        return stamps, flat if lengths[0] == 1 else flat.reshape(len(lengths), int(lengths[0]))
 
 
 def read_recording(path: Path | str) -> RecordingContents:

@@ -1,5 +1,5 @@
-"""Log one run (its controllers' :class:`~csm_pipeline.execution.simulate.SimulationLog`) and the sweep
-summary into a Rerun recording stream, column by column (``send_columns``); static things (geometry, paths,
+"""Log one run (its controllers' :class:`~csm_pipeline.execution.simulate.SimulationLog`) and the summary of
+all runs into a Rerun recording stream, column by column (``send_columns``); static things (geometry, paths,
 series styles, metrics) with one ``log(..., static=True)`` each. Entity paths: see the package docstring.
 """
 
@@ -12,6 +12,7 @@ import numpy as np
 import rerun as rr
 
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
+from csm_pipeline.recording.alignment import aligned_step_starts, aligned_time_in_step, aligned_times
 from csm_pipeline.recording.scene import (
     FIXTURE_RGBA,
     RobotScene,
@@ -21,24 +22,19 @@ from csm_pipeline.recording.scene import (
     quaternions_xyzw,
     translation,
 )
+from csm_pipeline.reports.documents import controller_color
 from csm_pipeline.robots import Robot
 from csm_pipeline.tasks import Task
 
 TIMELINE = "sim_time"  # duration timeline: simulation time (s)
-SPEED_TIMELINE = "speed_percent"  # sequence timeline of the summary: round(100 x speed factor)
+ALIGNED_TIMELINE = "aligned_time"  # duration timeline: step-aligned time (s), see .alignment
 MOVE_KINDS = ("gross", "fine")
-SUMMARY_METRICS = ("cycle_time_s", "fine_max_error_mm", "fine_rms_error_mm", "place_error_mm")
+SCENE_RATE_HZ = 100.0  # the 3D scene's rate: enough to watch, a tenth of the control ticks
 
-CONTROLLER_COLORS = {
-    "csm": (31, 119, 180), "csm-1978": (23, 190, 207), "pd": (255, 127, 14), "stanford": (44, 160, 44),
-    "computed-torque": (214, 39, 40), "pd-max": (148, 103, 189),
-}
-_OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)]
 DESIRED_COLOR = (200, 200, 200)
-
-
-def controller_color(name: str) -> tuple[int, int, int]:
-    return CONTROLLER_COLORS.get(name) or _OTHER_COLORS[sum(map(ord, name)) % len(_OTHER_COLORS)]
+TOLERANCE_COLOR = (240, 240, 240)
+PAUSE_STEP_S = 1e-6  # the tolerance line's drop to 0 at a step boundary takes this long on the aligned axis
+LIMIT_COLOR = (220, 30, 30)
 
 
 def speed_prefix(speed: float) -> str:
@@ -57,73 +53,115 @@ class RunLayout:
     table_controllers: tuple[str, ...]
     has_fixture: bool
     metrics: Mapping[str, Mapping]
+    max_tolerance_mm: float  # the largest settle tolerance of the task's moves (the error view's scale)
+    aligned_end_s: float
+    workspace: np.ndarray  # (2, 3): the lower and upper corners of the robot's base and tool paths (m)
 
 
-def _times(t: np.ndarray) -> list[rr.TimeColumn]:
-    nanos = np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64)
-    return [rr.TimeColumn(TIMELINE, duration=nanos.astype("timedelta64[ns]"))]
+def _times(t: np.ndarray, aligned: np.ndarray | None = None) -> list[rr.TimeColumn]:
+    columns = [rr.TimeColumn(TIMELINE, duration=_nanos(t))]
+    if aligned is not None:
+        columns.append(rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(aligned)))
+    return columns
+
+
+def _nanos(t: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
 def _scalars(rec: rr.RecordingStream, path: str, times, values: np.ndarray) -> None:
+    """One row per time; a (K, n) array gives n series (one batch of n scalars per row)."""
     rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
 
 
-def _style(rec: rr.RecordingStream, path: str, name: str, color, width: float = 1.5) -> None:
-    rec.log(path, rr.SeriesLines(names=name, colors=[color], widths=width), static=True)
+def _style(rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5, aggregation: str | None = None) -> None:
+    """Series names, colours, widths; ``aggregation`` where points are denser than pixels: ``MinMax`` keeps each
+    pixel's extremes (a one-tick spike stays visible), ``Off`` draws every point (the tolerance's step edges)."""
+    names = [names] if isinstance(names, str) else list(names)
+    rec.log(path, rr.SeriesLines(names=names, colors=list(colors), widths=[width] * len(names),
+                                 aggregation_policy=aggregation), static=True)
+
+
+def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray) -> None:
+    """A series on both timelines, plus a NaN row (on ``aligned_time`` only) wherever the aligned axis pauses this
+    controller (it finished a step before the slowest one), so the plot breaks there instead of drawing a line
+    across the pause; on ``sim_time`` the rows are exactly the ticks."""
+    _scalars(rec, path, _times(t, aligned), values)
+    dt = np.diff(t)
+    pauses = np.flatnonzero(np.diff(aligned) > dt + 0.5 * np.median(dt)) if t.size > 1 else np.zeros(0, dtype=int)
+    if pauses.size:
+        gaps = np.full((pauses.size,) + np.shape(values)[1:], np.nan)
+        _scalars(rec, path, [rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(aligned[pauses] + 0.5 * dt[pauses]))], gaps)
 
 
 def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: Mapping[str, SimulationLog], robot: Robot,
-            task: Task, scene: RobotScene, metrics: Mapping[str, Mapping] | None, scene_stride: int) -> RunLayout:
+                     task: Task, scene: RobotScene, metrics: Mapping[str, Mapping] | None,
+                     scene_rate_hz: float = SCENE_RATE_HZ) -> RunLayout:
     joints = tuple(j.name for j in robot.spec.joints)
+    starts = aligned_step_starts(logs)
     for name, log in logs.items():
-        _log_controller_series(rec, f"{prefix}/controllers/{name}", name, log, robot, (metrics or {}).get(name))
-        _log_controller_world(rec, f"{prefix}/world/{name}", name, log, task, scene, scene_stride)
+        aligned = aligned_times(log.t, log.steps, starts)
+        _log_controller_series(rec, f"{prefix}/controllers/{name}", name, log, joints, aligned, starts,
+                               (metrics or {}).get(name))
+        _log_controller_world(rec, f"{prefix}/world/{name}", name, log, aligned, task, scene, scene_rate_hz)
+    _log_steps_and_limits(rec, prefix, logs, starts, robot)
     # the first controller that got to the release places the fixture
     has_fixture = any(_log_fixture(rec, f"{prefix}/world/fixture", log, task, scene) for log in logs.values())
+    tolerances = [s.tolerance_mm for log in logs.values() for s in log.steps if s.tolerance_mm is not None]
     return RunLayout(prefix, float(speed), tuple(logs), joints,
-                     tuple(name for name, log in logs.items() if np.any(log.cell >= 0)), has_fixture, dict(metrics or {}))
+                     tuple(name for name, log in logs.items() if np.any(log.cell >= 0)), has_fixture, dict(metrics or {}),
+                     max(tolerances, default=1.0), float(starts[-1]), _workspace(logs, scene))
+
+
+def _workspace(logs: Mapping[str, SimulationLog], scene: RobotScene) -> np.ndarray:
+    points = [X[:, 3][None] for X in scene.fixed_poses().values()]
+    points += [log.tool_points[which] for log in logs.values() for which in ("actual", "desired") if log.t.size]
+    points = np.concatenate(points + [np.zeros((1, 3))])
+    return np.stack([points.min(axis=0), points.max(axis=0)])
 
 
 # --- time series per controller -------------------------------------------------------------------------------
 
 
-def _log_controller_series(rec, base: str, name: str, log: SimulationLog, robot: Robot, metrics: Mapping | None) -> None:
-    times = _times(log.t)
+def _held_rows(values: np.ndarray) -> np.ndarray:
+    """The rows of ``values`` (K, n) to keep so that holding each kept row until the next reproduces every row:
+    the first and last of every run of equal rows (a held setpoint) and every row inside a change."""
+    if values.shape[0] <= 2:
+        return np.arange(values.shape[0])
+    same_as_previous = np.all(values[1:] == values[:-1], axis=1)
+    keep = np.ones(values.shape[0], dtype=bool)
+    keep[1:-1] = ~(same_as_previous[:-1] & same_as_previous[1:])
+    return np.flatnonzero(keep)
+
+
+def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints: Sequence[str], aligned: np.ndarray,
+                           starts: np.ndarray, metrics: Mapping | None) -> None:
     color = controller_color(name)
-    for j, joint in enumerate(robot.spec.joints):
-        unit, torque_unit = ("rad", "N m") if joint.kind == "revolute" else ("m", "N")
-        path = f"{base}/joints/{joint.name}"
-        _scalars(rec, f"{path}/q_desired", times, log.q_d[:, j])
-        _scalars(rec, f"{path}/q_actual", times, log.q[:, j])
-        _scalars(rec, f"{path}/error", times, log.q[:, j] - log.q_d[:, j])
-        _style(rec, f"{path}/q_desired", f"{joint.name} desired ({unit})", DESIRED_COLOR)
-        _style(rec, f"{path}/q_actual", f"{joint.name} actual ({unit})", color)
-        _style(rec, f"{path}/error", f"{joint.name} actual - desired ({unit})", _joint_color(j))
+    # joint positions: one entity per quantity, one series per joint (sim_time only: not in the default views)
+    held = _held_rows(log.q_d)
+    _scalars(rec, f"{base}/q_desired", _times(log.t[held]), log.q_d[held])
+    _style(rec, f"{base}/q_desired", [f"{name} {j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
+    _scalars(rec, f"{base}/q_actual", _times(log.t), log.q)
+    _style(rec, f"{base}/q_actual", [f"{name} {j} actual" for j in joints], [_joint_color(k) for k in range(len(joints))])
+    # commanded torque as a fraction of the effort limit (the applied torque is this clipped to [-1, 1])
+    _aligned_scalars(rec, f"{base}/effort_ratio", log.t, aligned, log.tau_commanded / log.effort_limits)
+    _style(rec, f"{base}/effort_ratio", [f"{name} {j}" for j in joints], [color] * len(joints), 1.0, "MinMax")
 
-        path = f"{base}/torque/{joint.name}"
-        _scalars(rec, f"{path}/applied", times, log.tau[:, j])
-        _scalars(rec, f"{path}/commanded", times, log.tau_commanded[:, j])
-        if log.t.size:  # the limits as horizontal lines over the run: two samples each
-            ends, limit = _times(log.t[[0, -1]]), float(log.effort_limits[j])
-            _scalars(rec, f"{path}/limit_upper", ends, np.full(2, limit))
-            _scalars(rec, f"{path}/limit_lower", ends, np.full(2, -limit))
-        _style(rec, f"{path}/applied", f"{joint.name} applied ({torque_unit})", color)
-        _style(rec, f"{path}/commanded", f"{joint.name} commanded ({torque_unit})", DESIRED_COLOR, 1.0)
-        for side in ("upper", "lower"):
-            _style(rec, f"{path}/limit_{side}", f"{joint.name} limit ({torque_unit})", (90, 90, 90), 1.0)
-
-    actual, desired = log.tool_points["actual"], log.tool_points["desired"]
-    _scalars(rec, f"{base}/tool_error_mm", times, 1e3 * np.linalg.norm(actual - desired, axis=1))
-    _style(rec, f"{base}/tool_error_mm", f"{name} tool-point error (mm)", color)
+    error = 1e3 * np.linalg.norm(log.tool_points["actual"] - log.tool_points["desired"], axis=1)
+    _aligned_scalars(rec, f"{base}/tool_error_mm", log.t, aligned, error)
+    _style(rec, f"{base}/tool_error_mm", f"{name}", [color], 2.0, "MinMax")
     if np.any(log.cell >= 0):
-        _scalars(rec, f"{base}/cell", times, log.cell.astype(float))
-        _style(rec, f"{base}/cell", f"{name} table cell", color, 1.0)
+        held = _held_rows(log.cell[:, None])
+        _scalars(rec, f"{base}/cell", _times(log.t[held]), log.cell[held].astype(float))
+        _style(rec, f"{base}/cell", f"{name} table cell", [color], 1.0)
 
-    texts, levels, at = _step_annotations(log)
+    texts, levels, at, at_aligned = _step_annotations(log, starts)
     if texts:
-        rec.send_columns(f"{base}/steps", indexes=_times(np.asarray(at)), columns=rr.TextLog.columns(text=texts, level=levels))
+        rec.send_columns(f"{base}/steps", indexes=_times(np.asarray(at), np.asarray(at_aligned)),
+                         columns=rr.TextLog.columns(text=texts, level=levels))
     if metrics is not None:
-        rec.log(f"{base}/metrics", rr.TextDocument(_metrics_markdown(name, metrics), media_type="text/markdown"), static=True)
+        rec.log(f"{base}/metrics", rr.TextDocument(controller_markdown(name, metrics), media_type="text/markdown"),
+                static=True)
 
 
 def _joint_color(j: int) -> tuple[int, int, int]:
@@ -131,47 +169,109 @@ def _joint_color(j: int) -> tuple[int, int, int]:
             (227, 119, 194), (127, 127, 127)][j % 8]
 
 
-def _step_annotations(log: SimulationLog) -> tuple[list[str], list[str], list[float]]:
-    rows: list[tuple[float, int, str, str]] = []
+def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str], list[str], list[float], list[float]]:
+    """The step log of one controller: (texts, levels, sim times, aligned times), in time order."""
+    rows: list[tuple[float, int, float, str, str]] = []
     for order, step in enumerate(log.steps):
         label = f"step {step.step_index} {step.kind} '{step.name}'"
+
+        def row(t: float, k: int, text: str, level: str = "INFO", step=step) -> None:
+            rows.append((t, 3 * order + k, aligned_time_in_step(t, step, starts), text, level))
+
         if step.kind in MOVE_KINDS:
-            rows.append((step.t_start_s, 3 * order, f"{label}: start (tolerance {step.tolerance_mm:g} mm)", "INFO"))
-            rows.append((step.t_move_end_s, 3 * order + 1, f"{label}: trajectory done, settling", "INFO"))
-            done = "settled" if step.settled else "NOT settled (timeout)"
-            rows.append((step.t_end_s, 3 * order + 2, f"{label}: {done} after {step.t_end_s - step.t_start_s:.3f} s",
-                         "INFO" if step.settled else "WARN"))
+            row(step.t_start_s, 0, f"{label}: start (tolerance {step.tolerance_mm:g} mm)")
+            row(step.t_move_end_s, 1, f"{label}: trajectory done after {step.t_move_end_s - step.t_start_s:.3f} s, settling")
+            done = (f"settled within {step.tolerance_mm:g} mm" if step.settled
+                    else f"NOT settled within {step.tolerance_mm:g} mm (timeout)")
+            final = "" if step.final_error_mm is None else f", {step.final_error_mm:.3f} mm from the target"
+            row(step.t_end_s, 2, f"{label}: {done} after {step.t_end_s - step.t_move_end_s:.3f} s{final}",
+                "INFO" if step.settled else "WARN")
         else:
-            rows.append((step.t_start_s, 3 * order, f"{label}: {step.t_end_s - step.t_start_s:.3f} s", "INFO"))
+            row(step.t_start_s, 0, f"{label}: {step.t_end_s - step.t_start_s:.3f} s")
     if log.failure is not None:
-        rows.append((float(log.t[-1]) if log.t.size else 0.0, 3 * len(log.steps), f"failure: {log.failure}", "ERROR"))
-    rows.sort()
-    return [r[2] for r in rows], [r[3] for r in rows], [r[0] for r in rows]
+        t_stop = float(log.t[-1]) if log.t.size else 0.0
+        last = log.steps[-1] if log.steps else None
+        at = aligned_time_in_step(t_stop, last, starts) if last is not None else t_stop
+        rows.append((t_stop, 3 * len(log.steps), at, f"failure: {log.failure}", "ERROR"))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    return [r[3] for r in rows], [r[4] for r in rows], [r[0] for r in rows], [r[2] for r in rows]
 
 
-def _fmt(value) -> str:
+def _fmt(value, spec: str = ".4g") -> str:
     if value is None:
-        return "-"
+        return "–"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return f"{value:.4g}"
+        return format(value, spec)
     return str(value)
 
 
-def _metrics_markdown(name: str, metrics: Mapping) -> str:
+def controller_markdown(name: str, metrics: Mapping) -> str:
+    """One controller's metrics (every scalar of its results entry) and its per-step table."""
     lines = [f"# {name}", "", "| metric | value |", "|---|---|"]
-    lines += [f"| {key} | {_fmt(value)} |" for key, value in metrics.items() if key != "steps"]
-    steps = metrics.get("steps") or []
-    if steps:
-        lines += ["", "| step | kind | name | duration (s) | max err (mm) | final err (mm) | ok |", "|---|---|---|---|---|---|---|"]
-        for s in steps:
-            duration = s.get("duration_s", s.get("t_end_s", 0.0) - s.get("t_start_s", 0.0))
-            lines.append(f"| {s.get('step')} | {s.get('kind')} | {s.get('name')} | {_fmt(duration)} | "
-                         f"{_fmt(s.get('max_error_mm'))} | {_fmt(s.get('final_error_mm'))} | {_fmt(s.get('success'))} |")
+    lines += [f"| {key} | {_fmt(value)} |" for key, value in metrics.items()
+              if key not in ("steps", "composition", "bandwidth_rad_s")]
+    if metrics.get("bandwidth_rad_s") is not None:
+        lines.append("| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics["bandwidth_rad_s"]) + " |")
+    lines += ["", *step_table(metrics.get("steps") or [])]
     return "\n".join(lines)
 
 
+def step_table(steps: Sequence[Mapping]) -> list[str]:
+    """Markdown lines: per step its kind, duration, tolerance, max/final error and settle time."""
+    if not steps:
+        return []
+    lines = ["| step | kind | name | duration (s) | tolerance (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
+             "|---:|---|---|---:|---:|---:|---:|---:|:---:|"]
+    for s in steps:
+        duration = s.get("duration_s", s.get("t_end_s", 0.0) - s.get("t_start_s", 0.0))
+        moved = s.get("kind") in MOVE_KINDS
+        lines.append(f"| {s.get('step')} | {s.get('kind')} | {s.get('name')} | {duration:.3f} | "
+                     f"{_fmt(s.get('tolerance_mm'), 'g')} | {_fmt(s.get('max_error_mm'), '.3f')} | "
+                     f"{_fmt(s.get('final_error_mm'), '.3f')} | {_fmt(s.get('settle_time_s'), '.3f')} | "
+                     f"{_fmt(s.get('success')) if moved else ''} |")
+    return lines
+
+
+# --- what every controller of a run shares: the steps on the aligned axis, the torque limits ----------------------
+
+
+def _log_steps_and_limits(rec, prefix: str, logs: Mapping[str, SimulationLog], starts: np.ndarray, robot: Robot) -> None:
+    """``<P>/steps/tolerance_mm``: each move's settle tolerance over its span on the aligned axis, dropping to 0 at
+    every step boundary (so the boundaries show as ticks); ``<P>/steps/names``: a text entry per step start;
+    ``<P>/limits/effort_ratio``: the ±1 lines of the torque view; ``<P>/limits/effort``: the limits (static)."""
+    steps: dict[int, StepRecord] = {}
+    for log in logs.values():
+        for step in log.steps:
+            steps.setdefault(step.step_index, step)
+    if not steps:
+        return
+    t, value, names = [], [], []
+    for index in sorted(steps):
+        step = steps[index]
+        tolerance = step.tolerance_mm if step.tolerance_mm is not None else 0.0
+        t += [starts[index], starts[index] + PAUSE_STEP_S, starts[index + 1] - PAUSE_STEP_S]
+        value += [0.0, tolerance, tolerance]
+        names.append(f"step {index} {step.kind} '{step.name}'"
+                     + (f" (tolerance {step.tolerance_mm:g} mm)" if step.tolerance_mm is not None else ""))
+    t.append(starts[-1])
+    value.append(0.0)
+    aligned = [rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(np.array(t)))]
+    _scalars(rec, f"{prefix}/steps/tolerance_mm", aligned, np.array(value))
+    _style(rec, f"{prefix}/steps/tolerance_mm", "settle tolerance (0 at step boundaries)", [TOLERANCE_COLOR], 1.5, "Off")
+    rec.send_columns(f"{prefix}/steps/names",
+                     indexes=[rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(starts[sorted(steps)]))],
+                     columns=rr.TextLog.columns(text=names, level=["INFO"] * len(names)))
+
+    t_end = max(float(log.t[-1]) for log in logs.values() if log.t.size) if any(l.t.size for l in logs.values()) else 0.0
+    ends = _times(np.array([0.0, t_end]), np.array([0.0, starts[-1]]))
+    _scalars(rec, f"{prefix}/limits/effort_ratio", ends, np.array([[1.0, -1.0], [1.0, -1.0]]))
+    _style(rec, f"{prefix}/limits/effort_ratio", ["effort limit", "-effort limit"], [LIMIT_COLOR] * 2, 2.0)
+    limits = next(iter(logs.values())).effort_limits
+    units = ["N m" if j.kind == "revolute" else "N" for j in robot.spec.joints]
+    rec.log(f"{prefix}/limits/effort", rr.AnyValues(joint=[j.name for j in robot.spec.joints],
+                                                    effort_limit=np.asarray(limits, dtype=float), unit=units), static=True)
 # --- the 3D world per controller ------------------------------------------------------------------------------------
 
 
@@ -183,13 +283,18 @@ def _static_transform(X: np.ndarray, scale: np.ndarray | None = None) -> rr.Tran
     return rr.Transform3D(translation=X[:, 3], quaternion=quaternions_xyzw(X[:, :3]), scale=scale)
 
 
-def _scene_ticks(count: int, stride: int) -> np.ndarray:
-    ticks = np.arange(0, count, max(1, int(stride)))
-    return ticks if count == 0 or ticks[-1] == count - 1 else np.append(ticks, count - 1)
+def scene_ticks(t: np.ndarray, rate_hz: float) -> np.ndarray:
+    """The ticks the 3D scene is logged at: one every 1/rate_hz of simulation time (every tick if the control
+    period is longer), and the last tick."""
+    if t.size < 2:
+        return np.arange(t.size)
+    stride = max(1, int(round(1.0 / (float(rate_hz) * float(np.median(np.diff(t)))))))
+    ticks = np.arange(0, t.size, stride)
+    return ticks if ticks[-1] == t.size - 1 else np.append(ticks, t.size - 1)
 
 
-def _log_controller_world(rec, base: str, name: str, log: SimulationLog, task: Task, scene: RobotScene,
-                          scene_stride: int) -> None:
+def _log_controller_world(rec, base: str, name: str, log: SimulationLog, aligned: np.ndarray, task: Task,
+                          scene: RobotScene, rate_hz: float) -> None:
     color = controller_color(name)
     if log.t.size == 0:
         return
@@ -199,22 +304,21 @@ def _log_controller_world(rec, base: str, name: str, log: SimulationLog, task: T
         path = f"{base}/robot/{visual.body}/visual_{i}"
         rec.log(path, _static_transform(visual.X_BG, visual.scale), visual.archetype, static=True)
 
-    ticks = _scene_ticks(log.t.size, scene_stride)
-    times = _times(log.t[ticks])
+    ticks = scene_ticks(log.t, rate_hz)
+    times = _times(log.t[ticks], aligned[ticks])
     X_WB, X_WF = scene.poses(log.q[ticks], task.tool.frame)
     for body, X in X_WB.items():
         rec.send_columns(f"{base}/robot/{body}", indexes=times, columns=_transform_columns(X))
 
-    actual, desired = log.tool_points["actual"], log.tool_points["desired"]
+    actual, desired = log.tool_points["actual"][ticks], log.tool_points["desired"][ticks]
     rec.log(f"{base}/tool_path/desired", rr.LineStrips3D([desired], colors=[DESIRED_COLOR], radii=[0.0015]), static=True)
     rec.log(f"{base}/tool_path/actual", rr.LineStrips3D([actual], colors=[color], radii=[0.0015]), static=True)
     for which, points, point_color in (("desired", desired, DESIRED_COLOR), ("actual", actual, color)):
-        rec.send_columns(f"{base}/tool_point/{which}", indexes=times,
-                         columns=rr.Points3D.columns(positions=points[ticks]))
+        rec.send_columns(f"{base}/tool_point/{which}", indexes=times, columns=rr.Points3D.columns(positions=points))
         rec.log(f"{base}/tool_point/{which}", rr.Points3D.from_fields(colors=[point_color], radii=[0.006]), static=True)
 
     if task.part is not None:
-        _log_part(rec, f"{base}/part", log, task, X_WF, ticks)
+        _log_part(rec, f"{base}/part", log, aligned, task, X_WF, ticks)
 
 
 def _held_interval(steps: Sequence[StepRecord], t_end: float) -> tuple[float, float] | None:
@@ -225,7 +329,8 @@ def _held_interval(steps: Sequence[StepRecord], t_end: float) -> tuple[float, fl
     return grasp.t_start_s, (release.t_start_s if release is not None else t_end)
 
 
-def _log_part(rec, path: str, log: SimulationLog, task: Task, X_WF: np.ndarray, ticks: np.ndarray) -> None:
+def _log_part(rec, path: str, log: SimulationLog, aligned: np.ndarray, task: Task, X_WF: np.ndarray,
+              ticks: np.ndarray) -> None:
     """The part sits at its grasp pose until the grasp, rides with the tool frame until the release, then stays."""
     held = _held_interval(log.steps, float(log.t[-1]))
     if held is None:
@@ -237,9 +342,9 @@ def _log_part(rec, path: str, log: SimulationLog, task: Task, X_WF: np.ndarray, 
         return
     rows = np.concatenate([[inside[0]], inside])
     X_WP = compose(X_WF[rows], X_FP)
-    times = t[rows].copy()
-    times[0] = t[0]
-    rec.send_columns(path, indexes=_times(times), columns=_transform_columns(X_WP))
+    times, times_aligned = t[rows].copy(), aligned[ticks][rows].copy()
+    times[0], times_aligned[0] = t[0], aligned[ticks][0]
+    rec.send_columns(path, indexes=_times(times, times_aligned), columns=_transform_columns(X_WP))
     rec.log(path, part_shape(task.part).archetype(), static=True)
 
 
@@ -276,42 +381,12 @@ def _log_fixture(rec, path: str, log: SimulationLog, task: Task, scene: RobotSce
     return True
 
 
-# --- sweep summary ------------------------------------------------------------------------------------------------------
+# --- the summary of all runs --------------------------------------------------------------------------------------
 
 
-def log_summary(rec: rr.RecordingStream, runs: Sequence[RunLayout]) -> None:
-    """Cycle time and precision per (speed, controller): scalars on the ``speed_percent`` timeline, a static
-    cycle-time-versus-fine-max-error scatter (Points2D, x = cycle time s, y = error mm) and a markdown table."""
-    by_controller: dict[str, list[tuple[float, Mapping]]] = {}
-    for run in runs:
-        for name in run.controllers:
-            if name in run.metrics:
-                by_controller.setdefault(name, []).append((run.speed, run.metrics[name]))
-    table = ["# cycle time vs precision", "",
-             "| speed | controller | success | cycle time (s) | fine max err (mm) | fine rms err (mm) | place err (mm) |",
-             "|---|---|---|---|---|---|---|"]
-    for name, rows in by_controller.items():
-        rows.sort(key=lambda row: row[0])
-        color = controller_color(name)
-        for metric in SUMMARY_METRICS:
-            kept = [(s, m[metric]) for s, m in rows if m.get(metric) is not None]
-            if not kept:
-                continue
-            path = f"/summary/{name}/{metric}"
-            speeds = np.array([round(100 * s) for s, _ in kept], dtype=np.int64)
-            rec.send_columns(path, indexes=[rr.TimeColumn(SPEED_TIMELINE, sequence=speeds)],
-                             columns=rr.Scalars.columns(scalars=np.array([v for _, v in kept], dtype=float)))
-            rec.log(path, rr.SeriesLines(names=f"{name} {metric}", colors=[color]), static=True)
-        points = [(s, m) for s, m in rows if m.get("cycle_time_s") is not None and m.get("fine_max_error_mm") is not None]
-        if points:
-            xy = np.array([[m["cycle_time_s"], m["fine_max_error_mm"]] for _, m in points])
-            labels = [f"{name} x{s:g}" + ("" if m.get("success") else " (failed)") for s, m in points]
-            rec.log(f"/summary/cycle_vs_precision/{name}",
-                    rr.Points2D(xy, colors=[color], labels=labels, radii=rr.Radius.ui_points(6.0)), static=True)
-            if len(points) > 1:
-                rec.log(f"/summary/cycle_vs_precision/{name}/curve", rr.LineStrips2D([xy], colors=[color]), static=True)
-        for s, m in rows:
-            table.append(f"| {s:g} | {name} | {_fmt(m.get('success'))} | {_fmt(m.get('cycle_time_s'))} | "
-                         f"{_fmt(m.get('fine_max_error_mm'))} | {_fmt(m.get('fine_rms_error_mm'))} | "
-                         f"{_fmt(m.get('place_error_mm'))} |")
-    rec.log("/summary/table", rr.TextDocument("\n".join(table), media_type="text/markdown"), static=True)
+def log_summary(rec: rr.RecordingStream, runs: Sequence[RunLayout], plot_png: bytes | None, table_markdown: str) -> None:
+    """``/summary/cycle_vs_precision``: the report's cycle-time-versus-precision plot (an encoded PNG, real axes);
+    ``/summary/table``: the metrics table of every run (markdown)."""
+    if plot_png is not None:
+        rec.log("/summary/cycle_vs_precision", rr.EncodedImage(contents=plot_png, media_type="image/png"), static=True)
+    rec.log("/summary/table", rr.TextDocument(table_markdown, media_type="text/markdown"), static=True)

@@ -33,7 +33,7 @@ from csm_pipeline.errors import ConfigError, CsmPipelineError, OutputPathError
 from csm_pipeline.io.run_store import RECORDING_FILE
 from csm_pipeline.execution.simulate import SimulationLog
 from csm_pipeline.recording.blueprint import default_blueprint
-from csm_pipeline.recording.run import RunLayout, log_run_entities, log_summary, speed_prefix
+from csm_pipeline.recording.run import SCENE_RATE_HZ, RunLayout, log_run_entities, log_summary, speed_prefix
 from csm_pipeline.recording.scene import RobotScene
 from csm_pipeline.reports.world import world_text
 from csm_pipeline.robots import Robot, load_robot
@@ -110,13 +110,16 @@ class Recording:
     """One ``.rrd`` file being written (see :func:`open_recording`). Use as a context manager."""
 
     def __init__(self, path: Path, *, application_id: str, name: str | None, spawn: bool, connect_url: str | None,
-                 warn: Warn, scene_stride: int, enabled: bool):
+                 warn: Warn, scene_rate_hz: float, enabled: bool):
         self.path = Path(path)
         self.result: Path | None = None
         self.viewer_urls: list[str] = []
         self._warn = warn
-        self._scene_stride = max(1, int(scene_stride))
+        if not scene_rate_hz > 0:
+            raise ConfigError("recording", "scene_rate_hz", scene_rate_hz, "must be a positive number of Hz")
+        self._scene_rate_hz = float(scene_rate_hz)
         self._runs: list[RunLayout] = []
+        self._results: list[Mapping] = []  # the results.json structures logged, for the summary
         self._scenes: dict[tuple[str, str], RobotScene] = {}
         self._robots: dict[str, Robot] = {}
         self._tasks: dict[str, Task] = {}
@@ -187,6 +190,8 @@ class Recording:
         if results.get("world") and self._stream is not None:
             self._stream.log(f"{prefix}/about_world", rr.TextDocument(world_text(results), media_type="text/markdown"),
                              static=True)
+        if self._stream is not None:
+            self._results.append(results)
         self.log_logs(logs, robot=self._robot(task.robot), task=task, speed=speed,
                       metrics=results.get("controllers"), prefix=speed_prefix(speed) if sweep else "")
 
@@ -207,7 +212,7 @@ class Recording:
         if key not in self._scenes:
             self._scenes[key] = RobotScene(robot, self._warn)
         self._runs.append(log_run_entities(self._stream, prefix, speed, logs, robot, task, self._scenes[key], metrics,
-                                  self._scene_stride))
+                                           self._scene_rate_hz))
 
     def _robot(self, name: str) -> Robot:
         if name not in self._robots:
@@ -230,7 +235,8 @@ class Recording:
         stream = self._stream
         try:
             if self._runs:
-                log_summary(stream, self._runs)
+                plot, table = _summary_documents(self._results)
+                log_summary(stream, self._runs, plot, table)
             stream.send_blueprint(default_blueprint(self._runs), make_active=True, make_default=True)
             try:
                 stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
@@ -272,6 +278,18 @@ class Recording:
             self.abort()
 
 
+def _summary_documents(results: Sequence[Mapping]) -> tuple[bytes | None, str]:
+    """The report's cycle-time-versus-precision PNG and metrics tables of the runs logged with their results
+    (the same documents ``report.md`` holds; none for logs recorded without results)."""
+    from csm_pipeline.reports.documents import cycle_time_plot_png, recording_summary_markdown
+    from csm_pipeline.reports.throughput import summary
+
+    if not results:
+        return None, "# Summary\n\nNo results were recorded with these logs."
+    run_summary = summary([dict(r) for r in results])
+    return cycle_time_plot_png(run_summary), recording_summary_markdown(run_summary)
+
+
 def _check_complete(path: Path) -> None:
     from rerun.chunk import RrdReader
 
@@ -286,38 +304,38 @@ def _check_complete(path: Path) -> None:
 
 def open_recording(path: Path | str, *, application_id: str = APPLICATION_ID, name: str | None = None,
                    spawn: bool = False, connect_url: str | None = None, warn: Warn = print_warning,
-                   scene_stride: int = 1, enabled: bool = True) -> Recording:
+                   scene_rate_hz: float = SCENE_RATE_HZ, enabled: bool = True) -> Recording:
     """Start a recording to ``path`` (normally ``<run dir>/recording.rrd``, :data:`RECORDING_FILE`).
 
     ``spawn``: also start a viewer (port 9876) and stream to it; ``connect_url``: also stream to a running
     viewer (``rerun+http://HOST:PORT/proxy``; a malformed URL raises :class:`ConfigError`); a viewer that
     cannot be reached → one ``warn(message)``, the file is still written. ``enabled=False`` gives a recording
-    that does nothing (``--no-record``). ``scene_stride``: log the 3D scene every that many control ticks
-    (1 = every tick; the time series are always every tick). ``name``: the recording's name in the viewer.
+    that does nothing (``--no-record``). ``scene_rate_hz``: the rate the 3D scene is logged at (default
+    100 Hz; the time series are always every control tick). ``name``: the recording's name in the viewer.
     """
     return Recording(Path(path), application_id=application_id, name=name, spawn=spawn, connect_url=connect_url,
-                     warn=warn, scene_stride=scene_stride, enabled=enabled)
+                     warn=warn, scene_rate_hz=scene_rate_hz, enabled=enabled)
 
 
 def record_run(outcome, path: Path | str, *, spawn: bool = False, connect_url: str | None = None,
-               warn: Warn = print_warning, scene_stride: int = 1) -> Path | None:
+               warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
     """``run``: record one :class:`~csm_pipeline.experiment.RunOutcome` to ``path``; the file's path."""
     results = outcome.results
     with open_recording(path, name=f"{results['task']} x{results['speed']:g}", spawn=spawn,
-                        connect_url=connect_url, warn=warn, scene_stride=scene_stride) as recording:
+                        connect_url=connect_url, warn=warn, scene_rate_hz=scene_rate_hz) as recording:
         recording.log_outcome(outcome)
     return recording.result
 
 
 def record_sweep(run_results: Sequence[Mapping], logs: Mapping[tuple[float, str], SimulationLog],
                  path: Path | str, *, spawn: bool = False, connect_url: str | None = None,
-                 warn: Warn = print_warning, scene_stride: int = 1) -> Path | None:
+                 warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
     """``sweep``: record every speed's run under ``/speed_<s>/`` plus the summary; ``run_results`` are the runs'
     ``results.json`` structures (one per speed), ``logs`` the tick logs by (speed, controller) — what
     :func:`csm_pipeline.sweep.collect` and :func:`csm_pipeline.sweep.logs` return. The file's path."""
     name = f"{run_results[0]['task']} sweep" if run_results else "sweep"
     with open_recording(path, name=name, spawn=spawn, connect_url=connect_url, warn=warn,
-                        scene_stride=scene_stride) as recording:
+                        scene_rate_hz=scene_rate_hz) as recording:
         for run in run_results:
             speed = run["speed"]
             recording.log_run(run, {c: logs[(speed, c)] for c in run["controllers"] if (speed, c) in logs}, sweep=True)

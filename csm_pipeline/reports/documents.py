@@ -1,14 +1,25 @@
 """The report documents of a run or sweep, rendered from :func:`~.throughput.summary` (no file I/O here).
 
-* ``report.md`` — task, robot, table accounting; per speed × controller: cycle time, cycles/hour, fine
-  max/RMS error, place error, pass/fail at the task's tolerance; best throughput per controller; CSM's gain
-  over pd and stanford at equal precision; the torque-limited time-optimal bound.
-* ``report.json`` — the summary itself (keys: task, robot, table, servo, speeds, rows, best_throughput,
-  csm_gain_at_equal_precision, throughput_at_precision, csm_gain_at_precision, time_optimal_bound_s,
-  torque_floor_s, tolerances_mm).
-* ``metrics.csv`` — one row per speed × controller (the ``rows`` of the summary).
-* ``cycle_time_vs_precision.png`` — one curve per controller across speeds: fine-move max tracking error
-  (mm) against cycle time (s), the fine moves' tolerances as lines; bold labels mark passing runs.
+One definition of **precision** holds in every document (and in ``tune --precision`` and the recording): a run's
+precision is its ``fine_max_error_mm``, the largest distance between the desired and the actual tool point over
+the trajectories of the task's fine moves (:mod:`csm_pipeline.execution.metrics`). A run **passes** when every
+move settles within its settle tolerance (the task file's ``tolerance_mm``, a bound on where the move ends)
+before the timeout; it **meets precision P** when it passes and its precision is at most P mm. The settle
+tolerances are never compared with the precision.
+
+* ``report.md`` — the definitions; task, robot, the world and the payload knowledge the run used, the table;
+  per speed × controller: cycle time and its motion/settle/dwell split, cycles/hour, precision, RMS and place
+  error, peak effort ratio and saturated share, pass or the failure; the failures in full; the saturation;
+  the shares of the cycle; best throughput; throughput at equal precision; the torque-limited bound; a per-step
+  table per speed and controller; how to open the recording.
+* ``report.json`` — the summary itself (keys: task, robot, table, servo, world, payload, speeds, rows,
+  best_throughput, csm_gain_at_equal_precision — despite its name, the ratio of the best passing runs, each at
+  its own precision —, throughput_at_precision, csm_gain_at_precision, time_optimal_bound_s, torque_floor_s,
+  tolerances_mm).
+* ``metrics.csv`` — one row per speed × controller (the ``rows`` of the summary, without the steps).
+* ``cycle_time_vs_precision.png`` — one curve per controller across speeds: precision (mm, log scale) against
+  cycle time (s); failed runs marked with a red cross; the levels P of the equal-precision table as labelled
+  lines, each in its own style.
 """
 
 from __future__ import annotations
@@ -16,27 +27,139 @@ from __future__ import annotations
 import csv
 import io
 
+from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM
 from csm_pipeline.reports.world import payload_line, world_lines
 
-CSV_COLUMNS = ("speed", "gross_speed", "fine_speed", "controller", "cycle_time_s", "cycles_per_hour", "fine_max_error_mm", "fine_rms_error_mm",
-               "place_error_mm", "success", "meets_tolerance")
+CSV_COLUMNS = ("speed", "gross_speed", "fine_speed", "controller", "cycle_time_s", "cycles_per_hour", "motion_time_s",
+               "settle_time_s", "dwell_time_s", "fine_max_error_mm", "fine_rms_error_mm", "place_error_mm",
+               "peak_effort_ratio", "saturated_fraction", "success", "meets_tolerance", "failure")
+MOVE_KINDS = ("gross", "fine")
+CONTROLLER_COLORS = {  # RGB, the same in the recording's views and the report's plot
+    "csm": (31, 119, 180), "csm-1978": (23, 190, 207), "pd": (255, 127, 14), "stanford": (44, 160, 44),
+    "computed-torque": (214, 39, 40), "pd-max": (148, 103, 189),
+}
+_OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)]
+
+
+def controller_color(name: str) -> tuple[int, int, int]:
+    return CONTROLLER_COLORS.get(name) or _OTHER_COLORS[sum(map(ord, name)) % len(_OTHER_COLORS)]
+
+PRECISION_DEFINITION = (
+    "**Precision** (one definition throughout, the one `tune --precision` bounds): a run's fine-move max "
+    "tool-point tracking error (`fine_max_error_mm`), the largest distance between the desired and the actual "
+    "tool point over the trajectories of the task's fine moves. A run **passes** when every move settles within "
+    "its settle tolerance (the task file's `tolerance_mm`: where the move must end, tool point within that "
+    "distance of its target and slower than 5 mm/s) before the 2 s timeout — the settling counts in the cycle "
+    "time; it **meets precision P** when it passes and its precision is at most P mm. Settle tolerances bound "
+    "where a move ends, not how closely it is tracked, so a passing run's precision may exceed them.")
+RECORDING_LINE = ("Recording: `rerun recording.rrd` in this directory (the Rerun 0.41 viewer, e.g. the `rerun` of "
+                  "the environment csm-pipeline is installed in; a run made with `--no-record` has none). Its default "
+                  "layout shows the tool-point error and torque/limit of every controller on `aligned_time` (each "
+                  "step starts at the same instant for all controllers), the 3D scene, this report's plot and table.")
 
 
 def _num(value, spec: str = ".3f") -> str:
     return "–" if value is None else format(value, spec)
 
 
+def _pct(value) -> str:
+    return "–" if value is None else f"{100 * value:.1f} %"
+
+
+def verdict(row: dict) -> str:
+    """``pass``; ``fail`` when a move timed out (the run went on); ``stopped`` when the run diverged."""
+    if row["meets_tolerance"]:
+        return "pass"
+    if row.get("failure") and "settle" not in row["failure"]:
+        return "stopped"
+    return "fail"
+
+
+def _saturation_lines(rows: list[dict]) -> list[str]:
+    over = [r for r in rows if r.get("peak_effort_ratio") is not None and r["peak_effort_ratio"] > 1.0]
+    if not over:
+        return ["No controller commanded more than its torque limits (peak |τ|/limit ≤ 1 everywhere)."]
+    lines = ["Torque commanded beyond the actuators' limits (clipped to the limit before it is applied):", ""]
+    for r in sorted(over, key=lambda r: -r["peak_effort_ratio"]):
+        lines.append(f"- **{r['controller']}** at speed {r['speed']:g}: up to {r['peak_effort_ratio']:.2f}× the limit; "
+                     f"some actuator saturated on {_pct(r['saturated_fraction'])} of the control ticks")
+    return lines
+
+
+def results_table(rows: list[dict]) -> list[str]:
+    """The per speed × controller table of report.md (and of the recording's summary)."""
+    lines = ["| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
+             "precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result |",
+             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|"]
+    for row in rows:
+        peak = row.get("peak_effort_ratio")
+        lines.append(
+            f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
+            f"{row['cycle_time_s']:.3f} | {_num(row.get('motion_time_s'))} | {_num(row.get('settle_time_s'))} | "
+            f"{_num(row.get('dwell_time_s'))} | {row['cycles_per_hour']:.0f} | {_num(row['fine_max_error_mm'])} | "
+            f"{_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | "
+            f"{_num(peak, '.2f')}{' **saturates**' if peak is not None and peak > 1.0 else ''} | "
+            f"{_pct(row.get('saturated_fraction'))} | {verdict(row)} |")
+    failures = [r for r in rows if not r["meets_tolerance"]]
+    if failures:
+        lines += ["", "Why runs did not pass:", ""]
+        lines += [f"- {r['controller']} at speed {r['speed']:g}: {r.get('failure') or 'no steps were run'}" for r in failures]
+    return lines
+
+
+def step_table(steps) -> list[str]:
+    """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
+    lines = ["| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
+             "|---:|---|---|---:|---:|---:|---:|---:|:---:|"]
+    for s in steps:
+        moved = s.get("kind") in MOVE_KINDS
+        duration = s.get("duration_s", s["t_end_s"] - s["t_start_s"])
+        lines.append(f"| {s['step']} | {s['kind']} | {s['name']} | {duration:.3f} | "
+                     f"{'' if s.get('tolerance_mm') is None else format(s['tolerance_mm'], 'g')} | "
+                     f"{_num(s.get('max_error_mm')) if moved else ''} | {_num(s.get('final_error_mm')) if moved else ''} | "
+                     f"{_num(s.get('settle_time_s')) if moved else ''} | "
+                     f"{('yes' if s.get('success') else '**no**') if moved else ''} |")
+    return lines
+
+
+def recording_summary_markdown(summary: dict) -> str:
+    """The recording's summary document: the definitions, the results table, saturation, per-step tables."""
+    lines = [f"# {summary['task']} on {summary['robot']}", "", PRECISION_DEFINITION, "",
+             *results_table(summary["rows"]), "", *_saturation_lines(summary["rows"]), "",
+             "## Run conditions", "", *world_lines(summary), "", payload_line(summary.get("payload")), "",
+             *_per_step_sections(summary["rows"], "##")]
+    return "\n".join(lines) + "\n"
+
+
+def _per_step_sections(rows: list[dict], level: str) -> list[str]:
+    lines = [f"{level} Per step", "",
+             "Per controller, every step of the task: max tracking is over the move's trajectory, final is the tool "
+             "point's distance from the target when the step ended, settle the hold after the trajectory.", ""]
+    for row in rows:
+        if row.get("steps"):
+            lines += [f"{level}# {row['controller']}, speed {row['speed']:g} ({verdict(row)})", "",
+                      *step_table(row["steps"]), ""]
+    return lines
+
+
 def markdown(summary: dict) -> str:
     table = summary["table"]
     stages = table["coefficients_per_cell"]
+    rows = summary["rows"]
     lines = [
         f"# {summary['task']} on {summary['robot']}",
         "",
-        f"Speeds {', '.join(f'{s:g}' for s in summary['speeds'])}. Fine-move tolerances (mm): "
+        f"Speeds {', '.join(f'{s:g}' for s in summary['speeds'])}. Settle tolerances of the fine moves (mm): "
         + ", ".join(f"{name} {tol:g}" for name, tol in summary["tolerances_mm"].items()) + ".",
-        "A run **passes** when every move settles within the task's tolerance for it before the 2 s timeout (the "
-        "waits count in the cycle time); fine-move tracking precision is compared at fixed levels further down.",
-        payload_line(summary.get("payload")),
+        "",
+        PRECISION_DEFINITION,
+        "",
+        RECORDING_LINE,
+        "",
+        "## Run conditions",
+        "",
+        *world_lines(summary),
+        f"- payload: {payload_line(summary.get('payload')) or 'not recorded'}",
         "",
         "## Configuration-space table",
         "",
@@ -52,40 +175,37 @@ def markdown(summary: dict) -> str:
                      f"{', '.join(table['payload_table_dims'])}; {held['after_symmetry']} coefficients per cell after "
                      f"symmetry, {held['after_pruning']} stored; {table['payload_words']} words, "
                      f"{table['payload_bytes']} bytes")
-    lines += world_lines(summary)
     lines += ["", "## Cycle time and precision", "",
-              "| speed | gross / fine | controller | cycle (s) | cycles/h | fine max (mm) | fine RMS (mm) | place (mm) | pass |",
-              "|---:|---:|---|---:|---:|---:|---:|---:|:---:|"]
-    for row in summary["rows"]:
-        verdict = "pass" if row["meets_tolerance"] else ("fail" if row["success"] else "FAILED RUN")
-        lines.append(f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
-                     f"{row['cycle_time_s']:.3f} | {row['cycles_per_hour']:.0f} | "
-                     f"{_num(row['fine_max_error_mm'])} | {_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | {verdict} |")
+              "Cycle = motion (the planned trajectories, the same for every controller at a speed) + settle (holding "
+              "each move's last setpoint until within its settle tolerance) + dwell (gripper).", "",
+              *results_table(rows), "", "## Saturation", "", *_saturation_lines(rows)]
     lines += ["", "## Where the cycle goes", "",
               "Shares of each cycle: fine motion, gross motion, dwells (gripper), settling after the moves.", "",
               "| speed | controller | fine | gross | dwell | settle |", "|---:|---|---:|---:|---:|---:|"]
-    for row in summary["rows"]:
+    for row in rows:
         share = row.get("composition")
         if share:
             lines.append(f"| {row['speed']:g} | {row['controller']} | {share['fine']:.0%} | {share['gross']:.0%} | "
                          f"{share['dwell']:.0%} | {share['settle']:.0%} |")
-    lines += ["", "## Best throughput within tolerance", "", "| controller | speed | cycles/h | cycle (s) | fine max (mm) |",
-              "|---|---:|---:|---:|---:|"]
+    lines += ["", "## Best throughput of passing runs", "",
+              "Each controller's passing run with the most cycles/h, at whatever precision it reached:", "",
+              "| controller | speed | cycles/h | cycle (s) | precision (mm) |", "|---|---:|---:|---:|---:|"]
     for name, best in summary["best_throughput"].items():
         if best is None:
-            lines.append(f"| {name} | – | never within tolerance | – | – |")
+            lines.append(f"| {name} | – | no passing run | – | – |")
         else:
             lines.append(f"| {name} | {best['speed']:g} | {best['cycles_per_hour']:.0f} | {best['cycle_time_s']:.3f} | "
                          f"{_num(best['fine_max_error_mm'])} |")
-    lines += ["", "CSM throughput gain at equal precision (best passing cycles/h of csm ÷ that of the other):", ""]
+    lines += ["", "CSM throughput over the other's, best passing run of each (each at its own precision; at equal "
+              "precision see the next section):", ""]
     for other, gain in summary["csm_gain_at_equal_precision"].items():
         lines.append(f"- over {other}: " + (f"{gain:.2f}×" if gain is not None else
-                                            "undefined (one of the two never meets the tolerance)"))
+                                            "undefined (one of the two never passes)"))
     at_precision = summary["throughput_at_precision"]
     controllers = list(next(iter(at_precision.values())).keys()) if at_precision else []
     lines += ["", "## Throughput at equal precision", "",
-              "Best cycles/h of each controller's successful runs whose fine-move max error is within P "
-              "(the cycle-time-versus-precision curves read at fixed precisions), and the CSM's gain:", "",
+              "Best cycles/h of each controller's runs that meet precision P (pass, precision ≤ P), and CSM's gain; "
+              "– where none does:", "",
               "| P (mm) | " + " | ".join(controllers) + " | csm ÷ pd | csm ÷ stanford |",
               "|---:|" + "---:|" * (len(controllers) + 2)]
     for level, by_controller in at_precision.items():
@@ -100,7 +220,7 @@ def markdown(summary: dict) -> str:
         lines.append(f"| {float(speed):g} | {bound:.3f} | {3600 / bound:.0f} |")
     floor = summary["torque_floor_s"]
     lines += ["", f"Torque floor (every move, fine ones too, at its torque-limited duration, at any speed): "
-                  f"{floor:.3f} s, {3600 / floor:.0f} cycles/h."]
+                  f"{floor:.3f} s, {3600 / floor:.0f} cycles/h.", "", *_per_step_sections(rows, "##")]
     return "\n".join(lines) + "\n"
 
 
@@ -109,30 +229,31 @@ def metrics_csv(summary: dict) -> str:
     writer = csv.DictWriter(buffer, fieldnames=CSV_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in summary["rows"]:
-        writer.writerow({key: row[key] for key in CSV_COLUMNS})
+        writer.writerow({key: row.get(key) for key in CSV_COLUMNS})
     return buffer.getvalue()
 
 
 def precision_figure():
-    """A figure and axes for cycle time (x) against fine-move error (y), on the non-interactive backend."""
+    """A figure and axes for cycle time (x) against precision (y), on the non-interactive backend."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot
 
-    return pyplot.subplots(figsize=(7.5, 5.0), dpi=120)
+    return pyplot.subplots(figsize=(9.0, 4.2), dpi=120)
 
 
 def precision_plot_png(figure, axes, title: str) -> bytes:
-    """Finish a :func:`precision_figure` (log error axis, labels, grid, legend) and return it as PNG bytes."""
+    """Finish a :func:`precision_figure` (log precision axis, labels, grid, legend) and return it as PNG bytes."""
     from matplotlib import pyplot
 
     axes.set_yscale("log")
+    axes.margins(x=0.08, y=0.12)
     axes.set_xlabel("cycle time (s)")
-    axes.set_ylabel("fine-move max tool-point error (mm)")
-    axes.set_title(title)
+    axes.set_ylabel("precision: fine-move max tool-point tracking error (mm)")
+    axes.set_title(title, fontsize=10)
     axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=8)
+    axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), borderaxespad=0.0)
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
@@ -140,22 +261,37 @@ def precision_plot_png(figure, axes, title: str) -> bytes:
     return buffer.getvalue()
 
 
+LEVEL_STYLES = ((0, (1, 1)), (0, (5, 2)), (0, (6, 2, 1, 2)), (0, (2, 2)), (0, (8, 3, 1, 3, 1, 3)))
+LEVEL_COLORS = ("#1b7837", "#2166ac", "#b2182b", "#762a83", "#8c510a")
+
+
 def cycle_time_plot_png(summary: dict) -> bytes:
+    """Precision against cycle time, one curve per controller across speeds (labels: speed factor); passing runs
+    filled, failed runs a red cross; the precision levels of the equal-precision table as lines, each its own
+    colour and dash, labelled in the legend."""
     figure, axes = precision_figure()
     controllers = list(dict.fromkeys(row["controller"] for row in summary["rows"]))
+    values = []
+    failed_labelled = False
     for name in controllers:
         points = [(r["cycle_time_s"], r["fine_max_error_mm"], r["speed"], r["meets_tolerance"])
                   for r in summary["rows"] if r["controller"] == name and r["fine_max_error_mm"] is not None]
         if not points:
             continue
         x, y, speeds, passed = zip(*points, strict=True)
-        line, = axes.plot(x, y, marker="o", label=name)
+        values += y
+        line, = axes.plot(x, y, marker="o", label=name, color=[c / 255 for c in controller_color(name)])
         for xi, yi, s, ok in zip(x, y, speeds, passed, strict=True):
-            axes.annotate(f"{s:g}", (xi, yi), textcoords="offset points", xytext=(4, 4), fontsize=7,
-                          color=line.get_color(), fontweight="bold" if ok else "normal")
-    for tolerance in sorted(set(summary["tolerances_mm"].values())):
-        steps = ", ".join(name for name, value in summary["tolerances_mm"].items() if value == tolerance)
-        axes.axhline(tolerance, color="black", linestyle="--", linewidth=1, alpha=0.6,
-                     label=f"tolerance {tolerance:g} mm ({steps})")
-    return precision_plot_png(figure, axes,
-                              f"{summary['task']} on {summary['robot']}: cycle time vs precision (labels: speed)")
+            if not ok:
+                axes.plot([xi], [yi], marker="X", markersize=11, color="red", linestyle="none", zorder=5,
+                          label=None if failed_labelled else "did not pass (a move did not settle, or diverged)")
+                failed_labelled = True
+            axes.annotate(f"×{s:g}" + ("" if ok else " failed"), (xi, yi), textcoords="offset points", xytext=(5, 4),
+                          fontsize=7, color=line.get_color())
+    low, high = (min(values), max(values)) if values else (PRECISION_LEVELS_MM[0], PRECISION_LEVELS_MM[-1])
+    for k, level in enumerate(PRECISION_LEVELS_MM):
+        if low / 3 <= level <= high * 3:
+            axes.axhline(level, color=LEVEL_COLORS[k % len(LEVEL_COLORS)], linestyle=LEVEL_STYLES[k % len(LEVEL_STYLES)],
+                         linewidth=1.2, alpha=0.9, label=f"precision level P = {level:g} mm")
+    return precision_plot_png(figure, axes, f"{summary['task']} on {summary['robot']}: cycle time vs precision "
+                                            f"(labels: speed factor)")

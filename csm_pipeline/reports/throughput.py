@@ -42,6 +42,13 @@ class Row:
     success: bool
     meets_tolerance: bool
     composition: dict | None = None  # shares of the cycle: fine, gross, dwell, settle
+    motion_time_s: float | None = None
+    settle_time_s: float | None = None
+    dwell_time_s: float | None = None
+    peak_effort_ratio: float | None = None  # max |commanded torque| / limit
+    saturated_fraction: float | None = None  # share of ticks with some actuator at its limit
+    failure: str | None = None
+    steps: tuple = ()  # the per-step metrics of results.json
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -58,7 +65,10 @@ def rows(run_results: list[dict]) -> list[Row]:
                 cycles_per_hour=3600.0 / cycle if cycle > 0 else 0.0,
                 fine_max_error_mm=m["fine_max_error_mm"], fine_rms_error_mm=m["fine_rms_error_mm"],
                 place_error_mm=m["place_error_mm"], success=m["success"], meets_tolerance=meets_tolerance(m),
-                composition=m.get("composition"),
+                composition=m.get("composition"), motion_time_s=m.get("motion_time_s"),
+                settle_time_s=m.get("settle_time_s"), dwell_time_s=m.get("dwell_time_s"),
+                peak_effort_ratio=m.get("peak_effort_ratio"), saturated_fraction=m.get("saturated_fraction"),
+                failure=m.get("failure"), steps=tuple(m.get("steps") or ()),
             ))
     return out
 
