@@ -74,6 +74,50 @@ def test_plot_is_a_real_png(run_dir):
     assert np.std(image[..., :3]) > 0.05  # not a blank canvas
 
 
+def test_report_states_one_precision_and_the_cycle_split_saturation_failures_and_steps(run_dir):
+    results = json.loads((run_dir / "results.json").read_text())
+    report = json.loads((run_dir / "report.json").read_text())
+    markdown = (run_dir / "report.md").read_text()
+    assert markdown.count("**Precision** (one definition throughout") == 1 and "within tolerance" not in markdown
+    assert "`rerun recording.rrd`" in markdown and "- payload: The part (peg" in markdown and "world: **realistic**" in markdown
+    for name, m in results["controllers"].items():
+        row = (f"| 2 | 2 / 2 | {name} | {m['cycle_time_s']:.3f} | {m['motion_time_s']:.3f} | {m['settle_time_s']:.3f} | "
+               f"{m['dwell_time_s']:.3f} |")
+        assert row in markdown, row
+        assert f"{m['peak_effort_ratio']:.2f}" in markdown.split(row)[1].splitlines()[0]
+        if m["failure"]:
+            assert f"- {name} at speed 2: {m['failure']}" in markdown
+        if m["peak_effort_ratio"] > 1:
+            assert f"- **{name}** at speed 2: up to {m['peak_effort_ratio']:.2f}× the limit" in markdown
+        steps = markdown.split(f"### {name}, speed 2")[1].split("###")[0]
+        for step in m["steps"]:
+            assert f"| {step['step']} | {step['kind']} | {step['name']} |" in steps
+    # the same definition in the equal-precision table: a value exactly where the run passes and is within P
+    for level, by_controller in report["throughput_at_precision"].items():
+        for name, value in by_controller.items():
+            m = results["controllers"][name]
+            assert (value is not None) == (m["success"] and m["fine_max_error_mm"] <= float(level)), (level, name)
+    assert any(not m["success"] for m in results["controllers"].values())  # pd at speed 2: the failure case is tested
+
+
+def test_plot_marks_failed_runs_and_draws_distinguishable_precision_levels(run_dir):
+    from csm_pipeline.reports.documents import FAILED_MARKER, cycle_time_figure
+    from csm_pipeline.reports.throughput import summary
+
+    result = summary([json.loads((run_dir / "results.json").read_text())])
+    figure, axes = cycle_time_figure(result)
+    failed = [line for line in axes.get_lines() if line.get_marker() == FAILED_MARKER]
+    expected = [(r["cycle_time_s"], r["fine_max_error_mm"]) for r in result["rows"] if not r["meets_tolerance"]]
+    assert sorted((float(line.get_xdata()[0]), float(line.get_ydata()[0])) for line in failed) == sorted(expected)
+    levels = [line for line in axes.get_lines() if (line.get_label() or "").startswith("precision level")]
+    assert len(levels) >= 2
+    assert len({line.get_color() for line in levels}) == len(levels)  # no two levels alike
+    assert all(line.get_linestyle() != "-" for line in levels)  # and none drawn like a controller's curve
+    from matplotlib import pyplot
+
+    pyplot.close(figure)
+
+
 def test_report_command_regenerates_identical_files(run_dir):
     before = {name: (run_dir / name).read_bytes() for name in REPORT_FILES if name.endswith((".md", ".json", ".csv"))}
     for name in before:

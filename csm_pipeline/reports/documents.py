@@ -18,7 +18,7 @@ tolerances are never compared with the precision.
   tolerances_mm).
 * ``metrics.csv`` — one row per speed × controller (the ``rows`` of the summary, without the steps).
 * ``cycle_time_vs_precision.png`` — one curve per controller across speeds: precision (mm, log scale) against
-  cycle time (s); failed runs marked with a red cross; the levels P of the equal-precision table as labelled
+  cycle time (s); failed runs marked with a black cross; the levels P of the equal-precision table as labelled
   lines, each in its own style.
 """
 
@@ -73,6 +73,20 @@ def verdict(row: dict) -> str:
     if row.get("failure") and "settle" not in row["failure"]:
         return "stopped"
     return "fail"
+
+
+def _motion_lines(rows: list[dict]) -> list[str]:
+    """Per speed where every controller's motion took the same time, that the cycles differ by settling alone."""
+    lines = []
+    for speed in sorted({r["speed"] for r in rows}):
+        at = [r for r in rows if r["speed"] == speed and r.get("motion_time_s") is not None and verdict(r) != "stopped"]
+        motions = [r["motion_time_s"] for r in at]
+        if len(at) > 1 and max(motions) - min(motions) < 1e-3:
+            fastest, slowest = min(at, key=lambda r: r["settle_time_s"]), max(at, key=lambda r: r["settle_time_s"])
+            lines.append(f"- speed {speed:g}: the motion takes {motions[0]:.3f} s for every controller that ran the whole task, so "
+                         f"the cycles differ by settling alone ({fastest['settle_time_s']:.3f} s for "
+                         f"{fastest['controller']} to {slowest['settle_time_s']:.3f} s for {slowest['controller']})")
+    return ["", *lines] if lines else []
 
 
 def _saturation_lines(rows: list[dict]) -> list[str]:
@@ -178,7 +192,7 @@ def markdown(summary: dict) -> str:
     lines += ["", "## Cycle time and precision", "",
               "Cycle = motion (the planned trajectories, the same for every controller at a speed) + settle (holding "
               "each move's last setpoint until within its settle tolerance) + dwell (gripper).", "",
-              *results_table(rows), "", "## Saturation", "", *_saturation_lines(rows)]
+              *results_table(rows), *_motion_lines(rows), "", "## Saturation", "", *_saturation_lines(rows)]
     lines += ["", "## Where the cycle goes", "",
               "Shares of each cycle: fine motion, gross motion, dwells (gripper), settling after the moves.", "",
               "| speed | controller | fine | gross | dwell | settle |", "|---:|---|---:|---:|---:|---:|"]
@@ -265,10 +279,18 @@ LEVEL_STYLES = ((0, (1, 1)), (0, (5, 2)), (0, (6, 2, 1, 2)), (0, (2, 2)), (0, (8
 LEVEL_COLORS = ("#1b7837", "#2166ac", "#b2182b", "#762a83", "#8c510a")
 
 
+FAILED_MARKER = "X"
+
+
 def cycle_time_plot_png(summary: dict) -> bytes:
-    """Precision against cycle time, one curve per controller across speeds (labels: speed factor); passing runs
-    filled, failed runs a red cross; the precision levels of the equal-precision table as lines, each its own
-    colour and dash, labelled in the legend."""
+    return precision_plot_png(*cycle_time_figure(summary), f"{summary['task']} on {summary['robot']}: cycle time vs "
+                                                            f"precision (labels: speed factor)")
+
+
+def cycle_time_figure(summary: dict):
+    """Precision against cycle time, one curve per controller across speeds (labels: speed factor); failed runs a
+    black cross; the precision levels of the equal-precision table as lines, each its own colour and dash, labelled
+    in the legend. The figure and its axes (:func:`precision_plot_png` finishes them)."""
     figure, axes = precision_figure()
     controllers = list(dict.fromkeys(row["controller"] for row in summary["rows"]))
     values = []
@@ -283,15 +305,14 @@ def cycle_time_plot_png(summary: dict) -> bytes:
         line, = axes.plot(x, y, marker="o", label=name, color=[c / 255 for c in controller_color(name)])
         for xi, yi, s, ok in zip(x, y, speeds, passed, strict=True):
             if not ok:
-                axes.plot([xi], [yi], marker="X", markersize=11, color="red", linestyle="none", zorder=5,
+                axes.plot([xi], [yi], marker=FAILED_MARKER, markersize=11, color="black", linestyle="none", zorder=5,
                           label=None if failed_labelled else "did not pass (a move did not settle, or diverged)")
                 failed_labelled = True
-            axes.annotate(f"×{s:g}" + ("" if ok else " failed"), (xi, yi), textcoords="offset points", xytext=(5, 4),
+            axes.annotate(f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4),
                           fontsize=7, color=line.get_color())
     low, high = (min(values), max(values)) if values else (PRECISION_LEVELS_MM[0], PRECISION_LEVELS_MM[-1])
     for k, level in enumerate(PRECISION_LEVELS_MM):
         if low / 3 <= level <= high * 3:
             axes.axhline(level, color=LEVEL_COLORS[k % len(LEVEL_COLORS)], linestyle=LEVEL_STYLES[k % len(LEVEL_STYLES)],
                          linewidth=1.2, alpha=0.9, label=f"precision level P = {level:g} mm")
-    return precision_plot_png(figure, axes, f"{summary['task']} on {summary['robot']}: cycle time vs precision "
-                                            f"(labels: speed factor)")
+    return figure, axes
