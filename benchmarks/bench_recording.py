@@ -1,26 +1,42 @@
-"""Recording overhead: wall time of writing a run's Rerun recording vs the run itself.
+"""Recording cost: the size of a run's Rerun recording and the time to write it, beside the run itself.
 
-Prints times measured in one process (the machine is shared and noisy, so only same-run ratios mean much):
-the run (``run_experiment``: plan + simulate every controller + metrics, with the configuration-space table
-already in the cache, as on any run after the first) and the recording of its logs (``record_run``: scene
-geometry, forward kinematics, every series, summary, blueprint, flush, atomic rename), and their ratio.
-Target: recording / run <= 0.20.
+Prints, measured in one process (the machine is shared and noisy, so only medians and same-run ratios mean
+much): the run (``run_experiment``: plan + simulate every controller + metrics, with the configuration-space
+table already in the cache, as on any run after the first); the recording of its logs (``record_run``: scene
+geometry, forward kinematics, every series, the summary plot and tables, blueprint, flush, atomic rename),
+written ``--repeats`` times: its size (MB, and bytes per control tick of all controllers), the median write
+time, and the ratio write / run; the bytes per entity group (what the file spends where, read back with
+``rerun.chunk.RrdReader``).
+Targets: recording <= 12 MB for the default run (``assembly_task --speed 2``, every controller), write / run <= 0.20.
 
-Run: python benchmarks/bench_recording.py [--task assembly_task] [--speed 2.0] [--repeats 3]
+Run: python benchmarks/bench_recording.py [--task assembly_task] [--speed 2.0] [--repeats 3] [--scene-rate-hz 100]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 os.environ.setdefault("CI", "true")  # no analytics from Rerun
 
 from csm_pipeline.experiment import ALL_CONTROLLERS, RunRequest, run_experiment  # noqa: E402
-from csm_pipeline.recording import RECORDING_FILE, record_run  # noqa: E402
+from csm_pipeline.recording import RECORDING_FILE, read_recording, record_run  # noqa: E402
+
+TARGET_MB = 12.0
+
+
+def _group(entity: str) -> str:
+    parts = entity.strip("/").split("/")
+    if parts[0] == "world" and len(parts) > 2:
+        return f"world/*/{parts[2]}"
+    if parts[0] == "controllers" and len(parts) > 2:
+        return f"controllers/*/{parts[2]}"
+    return "/".join(parts[:2])
 
 
 def main() -> None:
@@ -28,8 +44,8 @@ def main() -> None:
     parser.add_argument("--task", default="assembly_task")
     parser.add_argument("--speed", type=float, default=2.0)
     parser.add_argument("--controllers", default=",".join(ALL_CONTROLLERS))
-    parser.add_argument("--repeats", type=int, default=3, help="recordings timed (the best is reported)")
-    parser.add_argument("--scene-stride", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3, help="recordings written and timed (the median is reported)")
+    parser.add_argument("--scene-rate-hz", type=float, default=100.0)
     args = parser.parse_args()
     request = RunRequest(args.task, args.speed, controllers=tuple(args.controllers.split(",")))
 
@@ -48,14 +64,23 @@ def main() -> None:
         path = Path(folder) / RECORDING_FILE
         for _ in range(max(1, args.repeats)):
             start = time.perf_counter()
-            record_run(outcome, path, scene_stride=args.scene_stride)
+            record_run(outcome, path, scene_rate_hz=args.scene_rate_hz)
             times.append(time.perf_counter() - start)
         size = path.stat().st_size
-    worst = max(times)
-    print(f"recording: {', '.join(f'{t:.2f}' for t in times)} s ({len(times)} times), {size / 1e6:.1f} MB, "
-          f"{worst / ticks * 1e6:.1f} us per tick (worst)")
-    ratio = worst / run
-    print(f"ratio recording / run = {ratio:.3f} (worst recording; target <= 0.20: {'met' if ratio <= 0.20 else 'NOT met'})")
+        contents = read_recording(path)
+    groups: Counter = Counter()
+    for entity, batches in contents.temporal.items():
+        groups[_group(entity)] += sum(batch.nbytes for batch in batches)
+    median = statistics.median(times)
+    print(f"recording: {size / 1e6:.2f} MB ({size / ticks:.0f} bytes per control tick), target <= {TARGET_MB:g} MB: "
+          f"{'met' if size / 1e6 <= TARGET_MB else 'NOT met'}")
+    print(f"write time: median {median:.2f} s of {', '.join(f'{t:.2f}' for t in times)} s; "
+          f"{median / ticks * 1e6:.1f} us per tick")
+    ratio = median / run
+    print(f"ratio write / run = {ratio:.3f} (median write; target <= 0.20: {'met' if ratio <= 0.20 else 'NOT met'})")
+    print("decoded temporal data per entity group (MB):")
+    for name, nbytes in groups.most_common():
+        print(f"  {name:<32} {nbytes / 1e6:7.2f}")
 
 
 if __name__ == "__main__":

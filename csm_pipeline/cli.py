@@ -348,11 +348,11 @@ def _speeds(text: str) -> tuple[float, ...]:
 
 
 def throughput_rows(summary: dict) -> list[tuple[str, ...]]:
-    """Best throughput within tolerance per controller."""
+    """Best throughput of the passing runs per controller."""
     rows = [("controller", "best speed", "cycles/h", "cycle_s", "fine_max_mm")]
     for name, best in summary["best_throughput"].items():
         if best is None:
-            rows.append((name, "-", "never within tolerance", "-", "-"))
+            rows.append((name, "-", "no passing run", "-", "-"))
         else:
             rows.append((name, f"{best['speed']:g}", f"{best['cycles_per_hour']:.0f}", f"{best['cycle_time_s']:.3f}",
                          f"{best['fine_max_error_mm']:.3f}"))
