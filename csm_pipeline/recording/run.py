@@ -22,7 +22,7 @@ from csm_pipeline.recording.scene import (
     quaternions_xyzw,
     translation,
 )
-from csm_pipeline.reports.documents import controller_color
+from csm_pipeline.reports.documents import controller_color, step_table
 from csm_pipeline.robots import Robot
 from csm_pipeline.tasks import Task
 
@@ -44,18 +44,13 @@ def speed_prefix(speed: float) -> str:
 
 @dataclass(frozen=True)
 class RunLayout:
-    """What one logged run holds, for the blueprint and the summary."""
+    """What the blueprint needs of one logged run."""
 
     prefix: str
     speed: float
     controllers: tuple[str, ...]
-    joints: tuple[str, ...]
-    table_controllers: tuple[str, ...]
-    has_fixture: bool
-    metrics: Mapping[str, Mapping]
     max_tolerance_mm: float  # the largest settle tolerance of the task's moves (the error view's scale)
-    aligned_end_s: float
-    workspace: np.ndarray  # (2, 3): the lower and upper corners of the robot's base and tool paths (m)
+    workspace: np.ndarray  # (2, 3): the lower and upper corners of the robot's fixed bodies and tool paths (m)
 
 
 def _times(t: np.ndarray, aligned: np.ndarray | None = None) -> list[rr.TimeColumn]:
@@ -106,11 +101,9 @@ def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: M
         _log_controller_world(rec, f"{prefix}/world/{name}", name, log, aligned, task, scene, scene_rate_hz)
     _log_steps_and_limits(rec, prefix, logs, starts, robot)
     # the first controller that got to the release places the fixture
-    has_fixture = any(_log_fixture(rec, f"{prefix}/world/fixture", log, task, scene) for log in logs.values())
+    any(_log_fixture(rec, f"{prefix}/world/fixture", log, task, scene) for log in logs.values())
     tolerances = [s.tolerance_mm for log in logs.values() for s in log.steps if s.tolerance_mm is not None]
-    return RunLayout(prefix, float(speed), tuple(logs), joints,
-                     tuple(name for name, log in logs.items() if np.any(log.cell >= 0)), has_fixture, dict(metrics or {}),
-                     max(tolerances, default=1.0), float(starts[-1]), _workspace(logs, scene))
+    return RunLayout(prefix, float(speed), tuple(logs), max(tolerances, default=1.0), _workspace(logs, scene))
 
 
 def _workspace(logs: Mapping[str, SimulationLog], scene: RobotScene) -> np.ndarray:
@@ -197,13 +190,13 @@ def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str]
     return [r[3] for r in rows], [r[4] for r in rows], [r[0] for r in rows], [r[2] for r in rows]
 
 
-def _fmt(value, spec: str = ".4g") -> str:
+def _fmt(value) -> str:
     if value is None:
         return "–"
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, float):
-        return format(value, spec)
+        return f"{value:.4g}"
     return str(value)
 
 
@@ -214,24 +207,9 @@ def controller_markdown(name: str, metrics: Mapping) -> str:
               if key not in ("steps", "composition", "bandwidth_rad_s")]
     if metrics.get("bandwidth_rad_s") is not None:
         lines.append("| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics["bandwidth_rad_s"]) + " |")
-    lines += ["", *step_table(metrics.get("steps") or [])]
+    if metrics.get("steps"):
+        lines += ["", *step_table(metrics["steps"])]
     return "\n".join(lines)
-
-
-def step_table(steps: Sequence[Mapping]) -> list[str]:
-    """Markdown lines: per step its kind, duration, tolerance, max/final error and settle time."""
-    if not steps:
-        return []
-    lines = ["| step | kind | name | duration (s) | tolerance (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
-             "|---:|---|---|---:|---:|---:|---:|---:|:---:|"]
-    for s in steps:
-        duration = s.get("duration_s", s.get("t_end_s", 0.0) - s.get("t_start_s", 0.0))
-        moved = s.get("kind") in MOVE_KINDS
-        lines.append(f"| {s.get('step')} | {s.get('kind')} | {s.get('name')} | {duration:.3f} | "
-                     f"{_fmt(s.get('tolerance_mm'), 'g')} | {_fmt(s.get('max_error_mm'), '.3f')} | "
-                     f"{_fmt(s.get('final_error_mm'), '.3f')} | {_fmt(s.get('settle_time_s'), '.3f')} | "
-                     f"{_fmt(s.get('success')) if moved else ''} |")
-    return lines
 
 
 # --- what every controller of a run shares: the steps on the aligned axis, the torque limits ----------------------
