@@ -505,19 +505,23 @@ def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, hea
     path, contents, _ = recorded
     opened = headless_viewer.open(str(path))
     assert len(opened.store_ids) == 1
+    stored = {(v["kind"], v["name"]) for v in contents.views}
     deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
-    while True:  # wait until loaded: nothing loading, the recording's timelines and the blueprint's views in
+    while True:  # wait until loaded: nothing loading, the recording's timelines in, every stored view shown
         state = headless_viewer.get_state()
         recording = next((r for r in state.recordings if r.store_id == opened.store_ids[0]), None)
-        if not state.loading and recording is not None and recording.timelines and state.views:
+        if (not state.loading and recording is not None and recording.timelines
+                and {(v.view_class, v.name) for v in state.views} == stored):
             break
         assert time.monotonic() < deadline, f"not loaded after {VIEWER_LOAD_TIMEOUT_S:g} s: {state}"
         time.sleep(0.1)
     assert {t.name for t in recording.timelines} == {TIMELINE, ALIGNED_TIMELINE}
     assert recording.current_timeline == ALIGNED_TIMELINE
-    views = {(v.view_class, v.name) for v in state.views}
-    assert views == {(v["kind"], v["name"]) for v in contents.views}  # every view of the stored blueprint
     assert sum(v.visible for v in state.views) <= 8
+    # The whole window first: the call returns once the viewer has painted every view of the layout, which a
+    # screenshot of one view needs (right after loading, a view not painted yet is "not found").
+    headless_viewer.save_screenshot(str(tmp_path / "viewer.png"))
+    assert imread(tmp_path / "viewer.png").shape[:2] == (1080, 1920)
     for view in state.views:
         assert view.visible and view.reports == [], (view.name, view.reports)
         shot = tmp_path / f"{view.view_class}-{view.view_id}.png"
@@ -525,5 +529,3 @@ def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, hea
         pixels = imread(shot)
         assert pixels.shape[0] > 100 and pixels.shape[1] > 100, (view.name, pixels.shape)
         assert pixels[..., :3].std() > 0.02, f"{view.name}: a blank screenshot"
-    headless_viewer.save_screenshot(str(tmp_path / "viewer.png"))
-    assert imread(tmp_path / "viewer.png").shape[:2] == (1080, 1920)
