@@ -335,3 +335,41 @@ def test_declared_parameters_scale_with_the_error():
     assert exact[0] == pytest.approx(task.part.mass_kg)
     np.testing.assert_allclose(PayloadKnowledge("declared", 0.25).declared(robot, task), 1.25 * exact)
     assert PayloadKnowledge("none", 0.25).declared(robot, task) is None
+
+
+@pytest.mark.parametrize("seed", [8, 9])
+def test_turning_polynomial_is_the_rotation_of_the_parameters(robot, table, seed):
+    """PayloadFrame.turning (the control loop's π_F) against rotating π_M by the joint angle directly."""
+    rng = np.random.default_rng(seed)
+    frame = table.payload.frame
+    if frame.joint < 0:
+        pytest.skip("the payload frame is the hand body's: nothing turns")
+    pi_M = frame.in_joint_frame(part_parameters(robot.tool_frame, np.zeros(3), _random_part(rng)))
+    turning = frame.turning(pi_M)
+    for angle in rng.uniform(-np.pi, np.pi, size=5):
+        q = np.zeros(table.n)
+        q[frame.joint] = angle
+        s, c = np.sin(angle), np.cos(angle)
+        np.testing.assert_allclose(np.array([1.0, s, c, s * s, s * c, c * c]) @ turning, frame.turn(pi_M, q),
+                                   rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("mode", ["nearest", "multilinear"])
+def test_fused_single_sample_torque_with_a_part_is_the_sum_of_the_coefficient_terms(robot, table, mode):
+    """torque_with_payload (one pass over the bare and payload terms) and payload_torque against G + J a +
+    [vᵀ C_i v] assembled from the unpacked coefficients (a path that shares no term plan with it), off the grid."""
+    rng = np.random.default_rng(10)
+    pi_B = part_parameters(robot.tool_frame, np.zeros(3), _random_part(rng))
+    q, v, a = random_states(robot, 12, seed=11)
+    lookup, reference = table.lookup(mode), table.lookup(mode)
+    for k in range(q.shape[0]):
+        bare, held = reference.coefficients(q[k]), reference.payload_coefficients(q[k], pi_B)
+        terms = [c.G + c.J @ a[k] + np.einsum("ijk,j,k->i", c.C, v[k], v[k]) for c in (bare, held)]
+        scale = np.max(np.abs(terms[0]))
+        np.testing.assert_allclose(lookup.torque_with_payload(q[k], v[k], a[k], pi_B), terms[0] + terms[1],
+                                   rtol=1e-10, atol=1e-12 * scale)
+        np.testing.assert_allclose(lookup.payload_torque(q[k], v[k], a[k], pi_B), terms[1], rtol=1e-10,
+                                   atol=1e-12 * scale)
+        gravity, diagonal = lookup.payload_gravity_and_diagonal(q[k], pi_B)
+        np.testing.assert_allclose(gravity, held.G, rtol=1e-10, atol=1e-12 * scale)
+        np.testing.assert_allclose(diagonal, np.diagonal(held.J), rtol=1e-10, atol=1e-12 * scale)

@@ -234,3 +234,40 @@ def test_reduction_counts_do_not_depend_on_the_levels(robot):
     counts = {levels: accounting(build_table(robot, TableRequest(levels=levels), jobs=1))["coefficients_per_cell"]
               for levels in (3, 4, 5)}
     assert counts[3] == counts[4] == counts[5], counts
+
+
+@pytest.mark.parametrize("mode", ["nearest", "multilinear"])
+def test_single_sample_path_equals_the_vectorised_path_off_the_grid(robot, coarse_table, mode, rng):
+    """The control loop's single-sample path (stencils in plain floats, one fused pass over the terms, the
+    stencil shared by the evaluations at one θ) against the batched numpy path, off the grid and clamped."""
+    q, v, a = random_states(robot, 30, seed=int(rng.integers(1 << 31)))
+    q[:5] += 0.5 * (robot.spec.position_upper - robot.spec.position_lower)  # some outside: clamped
+    batch_lookup, single = coarse_table.lookup(mode), coarse_table.lookup(mode)
+    expected = batch_lookup.torque_batch(q, v, a)
+    coefficients = batch_lookup.coefficients(q)
+    cell_grid = max(coarse_table.tables, key=lambda part: part.grid.ndim).grid
+    cells, outside = cell_grid.nearest(q)
+    for k in range(q.shape[0]):
+        np.testing.assert_allclose(single.torque(q[k], v[k], a[k]), expected[k], rtol=1e-12,
+                                   atol=1e-12 * np.max(np.abs(expected[k])))
+        gravity, diagonal = single.gravity_and_diagonal(q[k].copy())  # equal values share the stencil
+        np.testing.assert_allclose(gravity, coefficients.G[k], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(diagonal, np.diagonal(coefficients.J[k]), rtol=1e-12, atol=1e-15)
+        assert single.locate(q[k]) == (int(cells[k]), bool(outside[k]))
+    # both counted a torque and a coefficient query per sample
+    assert (single.queries, single.clamped) == (batch_lookup.queries, batch_lookup.clamped)
+    assert single.clamped > 0
+
+
+def test_single_sample_stencil_is_the_batched_stencil(stanford, rng):
+    table = build_table(stanford, TableRequest(levels=5), jobs=1)
+    grid = table.tables[0].grid
+    q, _, _ = random_states(stanford, 50, seed=int(rng.integers(1 << 31)))
+    nodes, weights, outside = grid.corners(q)
+    nearest, _ = grid.nearest(q)
+    for k in range(q.shape[0]):
+        corner_nodes, corner_weights, clamped, cell = grid.stencil_single(q[k].tolist(), "multilinear")
+        np.testing.assert_array_equal(corner_nodes, nodes[k])
+        np.testing.assert_allclose(corner_weights, weights[k], rtol=0, atol=1e-15)
+        assert clamped == outside[k] and cell == nearest[k]
+        assert grid.stencil_single(q[k].tolist(), "nearest") == (nearest[k], None, outside[k], nearest[k])

@@ -57,9 +57,10 @@ class ControlLaw(ABC):
         """τ_model (n,) in N·m or N, and s(θ): the factor each joint's servo gains are scaled by; ``payload``:
         the declared part's inertial parameters (hand body frame), None when none is declared."""
 
-    def locate(self, q: np.ndarray) -> tuple[int, bool]:
+    def locate(self, scratch: object, q: np.ndarray) -> tuple[int, bool]:
         """The table cell (flat node index of the largest table) a nearest lookup at q reads, and whether q
-        lies outside the table's span (clamped); (−1, False) for laws that read no table."""
+        lies outside the table's span (clamped); (−1, False) for laws that read no table. Called after
+        :meth:`evaluate` at the same q, it reuses that lookup's stencil."""
         return -1, False
 
 
@@ -81,13 +82,12 @@ class _TableLaw(ControlLaw):
             raise ValueError(f"{self.name} needs a table with payload terms")
         self.table = table
         self.mode = mode
-        self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
 
     def make_scratch(self):
         return self.table.lookup(self.mode)
 
-    def locate(self, q):
-        return self._cell_grid.nearest_single(q)
+    def locate(self, scratch, q):
+        return scratch.locate(q)
 
 
 class StanfordScheme(_TableLaw):
@@ -98,8 +98,7 @@ class StanfordScheme(_TableLaw):
         self._nominal = np.asarray(nominal_inertia, dtype=float)
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        coefficients = scratch.coefficients(q)
-        gravity, diagonal = coefficients.G, np.diagonal(coefficients.J)
+        gravity, diagonal = scratch.gravity_and_diagonal(q)
         if payload is not None:
             held_gravity, held_diagonal = scratch.payload_gravity_and_diagonal(q, payload)
             gravity, diagonal = gravity + held_gravity, diagonal + held_diagonal
@@ -110,10 +109,9 @@ class ConfigurationSpaceMethod(_TableLaw):
     name = "csm"
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        tau = scratch.torque(q, v_d, a_d)
-        if payload is not None:
-            tau = tau + scratch.payload_torque(q, v_d, a_d, payload)
-        return tau, 1.0
+        if payload is None:
+            return scratch.torque(q, v_d, a_d), 1.0
+        return scratch.torque_with_payload(q, v_d, a_d, payload), 1.0
 
 
 class PaperConfigurationSpaceMethod(ConfigurationSpaceMethod):

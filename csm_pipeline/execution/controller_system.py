@@ -120,7 +120,7 @@ class TorqueController(LeafSystem):
         row[5 * n:6 * n] = applied
         row[6 * n:7 * n] = commanded
         row[7 * n:8 * n] = tau_model
-        row[8 * n], row[8 * n + 1] = self._law.locate(q)
+        row[8 * n], row[8 * n + 1] = self._law.locate(scratch, q)
         row[8 * n + 2] = context.get_time()
         row[8 * n + 3:] = errors[2 * n:]
         discrete_state.get_mutable_vector(self._actuation_state).SetFromVector(applied)

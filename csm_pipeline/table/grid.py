@@ -76,48 +76,35 @@ class Grid:
         outside = np.any(np.abs(clamped - x) > 1e-9, axis=-1)
         return clamped, outside
 
-    def _single_coordinates(self, q: np.ndarray) -> tuple[list[float], bool]:
-        """Clamped node coordinates of one joint vector, in plain floats (the 1 kHz loop's path)."""
-        values = q.tolist()
-        coordinates, outside = [], False
-        for joint, lower, inverse, top in zip(self.joints, self.lower, self._single_constants, self._tops, strict=True):
+    def stencil_single(self, values: list[float], mode: str) -> tuple[int | np.ndarray, np.ndarray | None, bool, int]:
+        """One joint vector (as a list of floats) in one pass over the dimensions, in plain floats (the 1 kHz
+        loop's path): the node (``nearest``) or the corner nodes (2^d) and their weights (``multilinear``;
+        None for nearest), whether it was clamped, and the flat index of its nearest node (its hyper-region).
+        The nodes and weights are those of :meth:`nearest` and :meth:`corners`."""
+        outside = False
+        cell = base_index = 0
+        weights = [1.0]
+        multilinear = mode != "nearest"
+        for joint, lower, inverse, top, stride, last_base in self._single_constants:
             x = (values[joint] - lower) * inverse
             if x < 0.0 or x > top:
                 outside = outside or (x < -1e-9 or x > top + 1e-9)
                 x = 0.0 if x < 0.0 else top
-            coordinates.append(x)
-        return coordinates, outside
+            cell += round(x) * stride
+            if multilinear:
+                base = min(int(x), last_base)
+                base_index += base * stride
+                t = x - base
+                weights = [w * f for w in weights for f in (1.0 - t, t)]  # dimension 0 is the offsets' high bit
+        if not multilinear:
+            return cell, None, outside, cell
+        return base_index + self._corner_steps, np.array(weights), outside, cell
 
     @cached_property
-    def _single_constants(self) -> tuple[float, ...]:
-        return tuple(float(x) for x in 1.0 / self.spacing)
-
-    @cached_property
-    def _tops(self) -> tuple[float, ...]:
-        return tuple(float(m - 1) for m in self.levels)
-
-    @cached_property
-    def _int_strides(self) -> tuple[int, ...]:
-        return tuple(int(s) for s in self.strides)
-
-    def nearest_single(self, q: np.ndarray) -> tuple[int, bool]:
-        """:meth:`nearest` for one joint vector (n,)."""
-        coordinates, outside = self._single_coordinates(q)
-        return sum(round(x) * s for x, s in zip(coordinates, self._int_strides, strict=True)), outside
-
-    def corners_single(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
-        """:meth:`corners` for one joint vector (n,)."""
-        coordinates, outside = self._single_coordinates(q)
-        base_index = 0
-        fractions = []
-        for x, top, stride in zip(coordinates, self._tops, self._int_strides, strict=True):
-            base = min(int(x), int(top) - 1)
-            base_index += base * stride
-            fractions.append(x - base)
-        _, _, _, _, offsets = self._lookup_constants
-        t = np.array(fractions)
-        weights = np.prod(np.where(offsets == 1, t, 1.0 - t), axis=-1)
-        return base_index + self._corner_steps, weights, outside
+    def _single_constants(self) -> tuple[tuple[int, float, float, float, int, int], ...]:
+        """Per dimension, in plain numbers: joint, lower limit, 1/spacing, top node, stride, last cell base."""
+        return tuple((int(j), float(lo), float(inv), float(m - 1), int(st), int(m) - 2) for j, lo, inv, m, st in
+                     zip(self.joints, self.lower, 1.0 / self.spacing, self.levels, self.strides, strict=True))
 
     @cached_property
     def _corner_steps(self) -> np.ndarray:

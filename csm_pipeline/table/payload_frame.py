@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from csm_pipeline.robots.inertial_parameters import rotate, rotation_about, transform
+from csm_pipeline.robots.inertial_parameters import pack, rotate, rotation_about, skew, transform, unpack
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,22 @@ class PayloadFrame:
         if self.joint < 0:
             return pi_M
         return rotate(pi_M, rotation_about(self.axis, float(q[self.joint])))
+
+    def turning(self, pi_M: np.ndarray) -> np.ndarray:
+        """(6, 10) T with :meth:`turn` (π_M, q) = [1, s, c, s², s·c, c²] @ T, s and c the sine and cosine of
+        the joint's angle (a revolute payload joint; the control loop's path: two numpy calls per tick).
+        Exact, not fitted: Rodrigues' R = A₀ + s A₁ + c A₂ (A₀ = 1 + K², A₁ = K, A₂ = −K², K = [axis]×)
+        makes R h affine and R I Rᵀ quadratic in (s, c)."""
+        m, h, inertia = unpack(pi_M)
+        K = skew(self.axis)
+        A = (np.eye(3) + K @ K, K, -K @ K)
+        out = np.zeros((6, len(pi_M)))
+        for row, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+            rotated = A[i] @ inertia @ A[j].T
+            if i != j:
+                rotated = rotated + A[j] @ inertia @ A[i].T
+            out[row] = pack(m if row == 0 else 0.0, A[j] @ h if i == 0 else np.zeros(3), rotated)
+        return out
 
     def to_dict(self) -> dict:
         return {"body": self.body, "joint": self.joint, "axis": self.axis.tolist(), "R_MB": self.R_MB.tolist(),

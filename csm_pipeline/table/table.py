@@ -14,6 +14,7 @@ Queries outside the joint limits are clamped and counted.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -48,32 +49,41 @@ class CoefficientTable:
 
     @cached_property
     def _gather(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per slot: the column of [stored values, 0] to read, and the sign to apply."""
+        """Per slot: the stored column to read and the sign to apply (0 for a zero slot, which reads column 0)."""
         r = self.reduction
-        return np.where(r.slot_source >= 0, r.slot_source, r.num_stored), r.slot_sign
+        live = r.slot_source >= 0
+        return np.where(live, r.slot_source, 0), np.where(live, r.slot_sign, 0.0)
 
     @cached_property
     def _values64(self) -> np.ndarray:
-        """The stored values in float64 with a trailing zero column (read by zero slots)."""
-        out = np.zeros((self.values.shape[0], self.values.shape[1] + 1))  # C order: node rows contiguous
-        out[:, :-1] = self.values
-        return out
+        """The stored values in float64: ``values`` itself when stored in float64 (the table is held once),
+        else one float64 working copy (node rows contiguous)."""
+        if self.values.dtype == np.float64 and self.values.flags.c_contiguous:
+            return self.values
+        return np.ascontiguousarray(self.values, dtype=np.float64)
 
     def stored(self, q: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
-        """(..., num_stored + 1) stored values (and a trailing 0) at joint vectors q (..., n) by ``mode``,
-        and the mask (...) of queries that were clamped onto the grid."""
+        """(..., num_stored) stored values at joint vectors q (..., n) by ``mode``, and the mask (...) of
+        queries that were clamped onto the grid."""
         if q.ndim == 1:
-            if mode == "nearest":
-                node, outside = self.grid.nearest_single(q)
-                return self._values64[node], outside
-            nodes, weights, outside = self.grid.corners_single(q)
-            return weights @ self._values64[nodes], outside
+            return self.stored_single(self.grid.stencil_single(q.tolist(), mode))
         if mode == "nearest":
             nodes, outside = self.grid.nearest(q)
             return self._values64[nodes], outside
         nodes, weights, outside = self.grid.corners(q)
         corner_values = np.take(self._values64, nodes.ravel(), axis=0).reshape(*nodes.shape, -1)
         return np.matmul(weights[..., None, :], corner_values)[..., 0, :], outside
+
+    def stored_single(self, stencil: tuple) -> tuple[np.ndarray, bool]:
+        """(num_stored,) stored values at one joint vector given its stencil (:meth:`Grid.stencil_single`), and
+        whether it was clamped. A nearest lookup returns a read-only view of the node's row."""
+        node, weights, outside, _ = stencil
+        values = self._values64
+        if weights is None:
+            row = values[node]
+            row.flags.writeable = False
+            return row, outside
+        return np.dot(weights, values.take(node, axis=0)), outside
 
     def node_values(self, slots: np.ndarray) -> np.ndarray:
         """(num_nodes, len(slots)) the values of the given global slots at every node."""
@@ -119,6 +129,10 @@ class CoefficientTable:
             self.reduction.slot_sign[local] * np.tile(factor, NUM_PARAMETERS)[mine])[live]
         return (columns, k[mine][live], np.tile(u, NUM_PARAMETERS)[mine][live], np.tile(w, NUM_PARAMETERS)[mine][live],
                 summing)
+
+
+def _joined(stored: list[np.ndarray]) -> np.ndarray:
+    return stored[0] if len(stored) == 1 else np.concatenate(stored)
 
 
 def payload_slot_map(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -197,6 +211,12 @@ class TableLookup:
 
     The torque is evaluated term by term over the live coefficients only: each table contributes
     (stored[columns] · z[u] · z[w]) @ summing, with z = [1, θ̈, θ̇] (see ``SlotLayout.torque_terms``).
+
+    One sample (the control loop's call) takes a path of its own, with as few numpy calls as possible: the
+    grid stencil of a joint vector and each table's stored values there are computed once and shared by
+    every single-sample evaluation at that same vector (a tick reads the torque, the payload's torque and
+    the cell at one measured θ); the terms of all tables are then one gather, one product with the
+    monomials of [1, π] ⊗ z ⊗ z and one sum (:meth:`_single_plan`).
     """
 
     def __init__(self, table: ConfigurationSpaceTable, mode: str):
@@ -207,9 +227,20 @@ class TableLookup:
         self._layout = table.layout
         self._plans = [(part, *part.torque_plan(table.layout)) for part in table.tables]
         self._payload_plans = None  # made on the first payload torque
-        self._diagonal_plan = None  # made on the first payload gravity and diagonal
-        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part, in the joint frame
-        self._one = np.ones(1)
+        self._single_plans: dict[tuple[bool, bool], tuple] = {}  # (bare, payload) → fused single-sample plan
+        self._diagonal_plans: dict[bool, tuple] = {}  # single-sample G and J-diagonal readers (bare, payload)
+        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part: π_M or its turning
+        self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
+        # one stencil per distinct grid: equal grids (the bare arm's and the payload's tables) share it
+        distinct: list[Grid] = []
+        self._grid_number: dict[int, int] = {}  # id(grid) → the number of its distinct grid
+        for part in (*table.tables, *(() if table.payload is None else table.payload.tables)):
+            if part.grid not in distinct:
+                distinct.append(part.grid)
+            self._grid_number[id(part.grid)] = distinct.index(part.grid)
+        self._at: list[float] | None = None  # the joint vector of the memo below
+        self._stencils: dict[int, tuple] = {}  # at self._at: grid number → its stencil
+        self._stored: dict[int, tuple] = {}  # at self._at: id(table) → (stored values, clamped)
 
     def __deepcopy__(self, memo) -> TableLookup:
         """A fresh lookup (its own counters) on the same table: the table is shared, never copied."""
@@ -218,6 +249,40 @@ class TableLookup:
     def _count(self, outside: np.ndarray) -> None:
         self.queries += int(outside.size)
         self.clamped += int(np.count_nonzero(outside))
+
+    def _move_to(self, q: np.ndarray) -> None:
+        """Keep the memo if q is (by value) the joint vector it was made at, else start a new one."""
+        values = q.tolist()
+        if values != self._at:
+            self._at, self._stencils, self._stored = values, {}, {}
+
+    def _stencil(self, grid: Grid) -> tuple:
+        key = self._grid_number[id(grid)]
+        stencil = self._stencils.get(key)
+        if stencil is None:
+            stencil = self._stencils[key] = grid.stencil_single(self._at, self.mode)
+        return stencil
+
+    def _stored_at(self, q: np.ndarray, parts: tuple[CoefficientTable, ...]) -> tuple[list[np.ndarray], bool]:
+        """Each table's stored values at one joint vector q, and whether q was clamped on any of them;
+        memoised for the last q (by value)."""
+        self._move_to(q)
+        memo = self._stored
+        out, clamped = [], False
+        for part in parts:
+            hit = memo.get(id(part))
+            if hit is None:
+                hit = memo[id(part)] = part.stored_single(self._stencil(part.grid))
+            out.append(hit[0])
+            clamped = clamped or hit[1]
+        return out, clamped
+
+    def locate(self, q: np.ndarray) -> tuple[int, bool]:
+        """The cell (flat node index of the largest table) a nearest lookup at one joint vector q reads, and
+        whether q lies outside that table's span (shares the stencil of an evaluation at the same q)."""
+        self._move_to(q)
+        _, _, outside, cell = self._stencil(self._cell_grid)
+        return cell, outside
 
     def coefficients(self, q: np.ndarray) -> Coefficients:
         """G, J, C at one joint vector (n,) or a batch (N, n)."""
@@ -230,11 +295,22 @@ class TableLookup:
         self._count(clamped)
         return self._unpack(slots)
 
+    def gravity_and_diagonal(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """G (n,) and the diagonal of J (n,) at one joint vector q (the Stanford scheme's terms), reading only
+        those slots."""
+        parts, index, sign = self._diagonal_plan(payload=False)
+        stored, clamped = self._stored_at(np.asarray(q, dtype=float), parts)
+        self.queries += 1
+        self.clamped += clamped
+        values = _joined(stored)[index] * sign
+        n = self.table.n
+        return values[:n], values[n:]
+
     def torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (N, n) each."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return self._torque_single(q, v, a)
+            return self._torque_single(q, v, a, None)
         z = self._layout.augmented_state(np.asarray(v, dtype=float), np.asarray(a, dtype=float))
         tau = 0.0
         clamped = False
@@ -248,22 +324,89 @@ class TableLookup:
         self._count(clamped)
         return tau
 
-    def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """:meth:`torque` for one sample, with as few numpy calls as possible (the control-loop path)."""
-        z = np.concatenate((self._one, a, v))
-        tau = None
-        clamped = False
-        for part, columns, u, w, summing in self._plans:
-            stored, outside = part.stored(q, self.mode)
-            terms = stored[columns]
-            terms *= z[u]
-            terms *= z[w]
-            contribution = terms @ summing
-            tau = contribution if tau is None else tau + contribution
-            clamped = clamped or bool(outside)
-        self.queries += 1
-        self.clamped += clamped
-        return tau
+    def torque_with_payload(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """:meth:`torque` plus :meth:`payload_torque` at one sample, in one pass over both tables' terms
+        (counted as the two queries they are)."""
+        return self._torque_single(np.asarray(q, dtype=float), v, a, pi_B, bare=True)
+
+    def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None,
+                       bare: bool = True) -> np.ndarray:
+        """The torque of one sample over the bare arm's terms (``bare``) and, with a part ``pi_B``, its
+        payload terms: Σ stored[column] · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened."""
+        payload = pi_B is not None
+        bare_parts, payload_parts, columns, monomials, summing = self._single_plan(bare, payload)
+        stored = []
+        for parts in (bare_parts, payload_parts):
+            if parts:
+                values, clamped = self._stored_at(q, parts)
+                stored += values
+                self.queries += 1
+                self.clamped += clamped
+        z = np.concatenate(((1.0,), a, v))
+        m = np.multiply.outer(z, z).ravel()
+        if payload:
+            m = np.multiply.outer(np.concatenate(((1.0,), self._payload_parameters(q, pi_B))), m).ravel()
+        return (_joined(stored)[columns] * m[monomials]) @ summing
+
+    def _single_plan(self, bare: bool, payload: bool) -> tuple:
+        """The bare arm's and the payload's tables a single-sample torque reads, and its terms over their
+        joined stored values: the
+        column of each, its monomial (index into [1, π] ⊗ z ⊗ z flattened: parameter k + 1 for a payload
+        term, 0 for the bare arm's) and the (terms, n) matrix that signs, scales and sums them into joint
+        torques."""
+        plan = self._single_plans.get((bare, payload))
+        if plan is not None:
+            return plan
+        size = 1 + 2 * self.table.n  # len(z)
+        parts, columns, monomials, summings = [], [], [], []
+        offset = 0
+        pieces = []
+        bare_count = len(self._plans) if bare else 0
+        if bare:
+            pieces += [(part, columns_, np.zeros_like(u), u, w, summing) for part, columns_, u, w, summing in self._plans]
+        if payload:
+            pieces += [(part, columns_, 1 + k, u, w, summing)
+                       for part, (columns_, k, u, w, summing) in zip(self.table.payload.tables, self._payload_torque_plans(),
+                                                                   strict=True)]
+        for part, columns_, k, u, w, summing in pieces:
+            parts.append(part)
+            columns.append(columns_ + offset)
+            monomials.append((k * size + u) * size + w)
+            summings.append(summing)
+            offset += part.num_stored
+        plan = (tuple(parts[:bare_count]), tuple(parts[bare_count:]), np.concatenate(columns),
+                np.concatenate(monomials), np.vstack(summings))
+        self._single_plans[(bare, payload)] = plan
+        return plan
+
+    def _diagonal_plan(self, payload: bool) -> tuple:
+        """A single-sample reader of the G and J-diagonal slots (with ``payload``: the payload tables', of
+        every parameter, parameter-major): the tables, and per wanted slot its index into their joined
+        stored values and its sign (0 for a zero slot)."""
+        plan = self._diagonal_plans.get(payload)
+        if plan is not None:
+            return plan
+        n, p = self.table.n, self._layout.num_pairs
+        joints = np.arange(n)
+        if payload:
+            parts = self.table.payload.tables
+            k, joint = np.divmod(np.arange(NUM_PARAMETERS * n), n)
+            wanted = np.concatenate([k * n + joint, NUM_PARAMETERS * n + k * p + self._layout.pair_of[joint, joint]])
+        else:
+            parts = self.table.tables
+            wanted = np.concatenate([joints, n + self._layout.pair_of[joints, joints]])
+        index = np.zeros(wanted.size, dtype=np.int64)
+        sign = np.zeros(wanted.size)
+        offset = 0
+        for part in parts:
+            mine = np.flatnonzero((wanted >= part.slot_start) & (wanted < part.slot_stop))
+            part_index, part_sign = part._gather
+            index[mine] = offset + part_index[wanted[mine] - part.slot_start]
+            sign[mine] = part_sign[wanted[mine] - part.slot_start]
+            offset += part.num_stored
+        plan = (tuple(parts), index, sign)
+        self._diagonal_plans[payload] = plan
+        return plan
 
     def torque_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ for N samples: q, v, a (N, n) → (N, n), vectorised in chunks."""
@@ -274,28 +417,37 @@ class TableLookup:
             out[chunk] = self.torque(q[chunk], v[chunk], a[chunk])
         return out
 
-    def _payload_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
-        """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q; the
-        fixed hand-to-joint transform is computed once per declared part."""
+    def _payload_terms(self) -> PayloadTerms:
         payload = self.table.payload
         if payload is None:
             raise ConfigError("table", "payload", "none", "this table holds no payload terms (build it with them)")
+        return payload
+
+    def _payload_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q; the
+        fixed hand-to-joint transform and the turning polynomial (:meth:`PayloadFrame.turning`) are computed
+        once per declared part."""
+        frame = self._payload_terms().frame
         key = pi_B.tobytes()
         if self._declared[0] != key:
-            self._declared = (key, payload.frame.in_joint_frame(pi_B))
-        return payload.frame.turn(self._declared[1], q)
+            pi_M = frame.in_joint_frame(pi_B)
+            self._declared = (key, pi_M if frame.joint < 0 else frame.turning(pi_M))
+        if frame.joint < 0:
+            return self._declared[1]
+        s, c = math.sin(q[frame.joint]), math.cos(q[frame.joint])
+        return np.array((1.0, s, c, s * s, s * c, c * c)) @ self._declared[1]
 
-    def _payload_stored(self, q: np.ndarray):
-        """Per payload table, its stored values (and a trailing 0) at q; counts the query."""
-        clamped = False
-        out = []
-        for part in self.table.payload.tables:
-            stored, outside = part.stored(q, self.mode)
-            out.append(stored)
-            clamped = clamped or bool(outside)
+    def _payload_torque_plans(self) -> list[tuple[np.ndarray, ...]]:
+        if self._payload_plans is None:
+            self._payload_plans = [part.payload_torque_plan(self._layout) for part in self._payload_terms().tables]
+        return self._payload_plans
+
+    def _payload_stored(self, q: np.ndarray) -> list[np.ndarray]:
+        """Per payload table, its stored values at q; counts the query."""
+        stored, clamped = self._stored_at(q, self._payload_terms().tables)
         self.queries += 1
         self.clamped += clamped
-        return out
+        return stored
 
     def payload_slots(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
         """(num_slots,) the G, J, C slots (the bare arm's layout) a part of inertial parameters ``pi_B`` (in the
@@ -317,20 +469,8 @@ class TableLookup:
         reading only those slots."""
         q = np.asarray(q, dtype=float)
         pi = self._payload_parameters(q, pi_B)
-        if self._diagonal_plan is None:
-            n, p = self.table.n, self._layout.num_pairs
-            k, joint = np.divmod(np.arange(NUM_PARAMETERS * n), n)
-            wanted = np.concatenate([k * n + joint, NUM_PARAMETERS * n + k * p + self._layout.pair_of[joint, joint]])
-            plan = []
-            for part in self.table.payload.tables:
-                mine = np.flatnonzero((wanted >= part.slot_start) & (wanted < part.slot_stop))
-                index, sign = part._gather
-                local = wanted[mine] - part.slot_start
-                plan.append((mine, index[local], sign[local]))
-            self._diagonal_plan = plan
-        values = np.empty(2 * NUM_PARAMETERS * self.table.n)
-        for stored, (mine, index, sign) in zip(self._payload_stored(q), self._diagonal_plan, strict=True):
-            values[mine] = stored[index] * sign
+        _, index, sign = self._diagonal_plan(payload=True)
+        values = _joined(self._payload_stored(q))[index] * sign
         both = pi @ values.reshape(2, NUM_PARAMETERS, self.table.n)
         return both[0], both[1]
 
@@ -341,19 +481,8 @@ class TableLookup:
     def payload_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
         """τ_p = G_p + J_p a + [vᵀ C_p,i v] the part adds at one sample, term by term over the live payload
         coefficients: (stored[columns] · π[k] · z[u] · z[w]) @ summing (see :meth:`CoefficientTable.payload_torque_plan`)."""
-        q = np.asarray(q, dtype=float)
-        pi = self._payload_parameters(q, pi_B)
-        if self._payload_plans is None:
-            self._payload_plans = [part.payload_torque_plan(self._layout) for part in self.table.payload.tables]
-        z = np.concatenate((self._one, a, v))
-        tau = 0.0
-        for stored, (columns, k, u, w, summing) in zip(self._payload_stored(q), self._payload_plans, strict=True):
-            terms = stored[columns]
-            terms *= pi[k]
-            terms *= z[u]
-            terms *= z[w]
-            tau = tau + terms @ summing
-        return tau
+        self._payload_terms()
+        return self._torque_single(np.asarray(q, dtype=float), v, a, pi_B, bare=False)
 
     def _unpack(self, slots: np.ndarray) -> Coefficients:
         n, p = self.table.n, self._layout.num_pairs
