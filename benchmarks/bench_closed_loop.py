@@ -1,16 +1,19 @@
 """Closed loop on both worlds: real-time factor per controller, per-tick costs, step convergence, whole run.
 
-Prints figures measured in one run, each a median of ``--repeat`` (default 3) repetitions, controllers
-interleaved so that a noisy slice of the shared machine does not decide one controller's figure:
+Prints figures measured in one run, each a median of ``--repeat`` (default 3, at least 3) repetitions,
+controllers interleaved so that a noisy slice of the shared machine does not decide one controller's figure;
+a ratio is formed within each repetition (side by side), then its median taken, with the spread of the runs:
 
 * real-time factor (simulated s per wall s) of each controller on ``assembly_task`` at speed 2.0, 1 kHz, on the
   ideal and the realistic world; targets >= 20x (csm, ideal) and >= 10x (csm, realistic);
 * per-tick cost of the controller update alone (the LeafSystem callback) csm / computed-torque, target <= 1.2x;
 * convergence of the realistic world's integration: the same run (csm) at half the world's step; the fine-move
   max error must differ by < 1 %;
-* wall time and peak memory of the whole default ``run`` (all controllers, realistic world, cached table), run
-  as the CLI in a process of its own;
-  targets <= 60 s and <= 1.5 GB.
+* the run's table held once in memory (no float64 working copy beside the stored values);
+* wall time and peak memory of the whole default ``run`` (all controllers, cached table, ``--no-record``) on
+  each world, run as the CLI in a process of its own, the worlds interleaved; targets <= 4 s (ideal),
+  <= 30 s (realistic), <= 1.5 GB; and the time that process spends importing modules (``-X importtime``,
+  top-level imports, lazy ones included), target <= 0.5 s.
 
 Run: python benchmarks/bench_closed_loop.py [--task assembly_task] [--speed 2.0] [--repeat 3]
 """
@@ -110,9 +113,16 @@ def main() -> None:
                   f"{statistics.median(update[name]) * 1e6:5.1f} us/tick")
         target = 20.0 if profile == "ideal" else 10.0
         csm = statistics.median(rtf["csm"])
-        ratio = statistics.median(update["csm"]) / statistics.median(update["computed-torque"])
+        ratios = [c / t for c, t in zip(update["csm"], update["computed-torque"], strict=True)]
+        ratio = statistics.median(ratios)
         print(f"  csm real-time factor {csm:.1f}x (target >= {target:g}x: {'met' if csm >= target else 'NOT met'}); "
-              f"update csm / computed-torque {ratio:.2f}x (target <= 1.2x: {'met' if ratio <= 1.2 else 'NOT met'})")
+              f"update csm / computed-torque {ratio:.2f}x (runs {', '.join(f'{r:.2f}' for r in ratios)}; "
+              f"target <= 1.2x: {'met' if ratio <= 1.2 else 'NOT met'})")
+        held = sum(part.values.nbytes + (0 if part._values64 is part.values else part._values64.nbytes)
+                   for part in (*table.tables, *(table.payload.tables if table.payload else ())))
+        stored = sum(part.values.nbytes for part in (*table.tables, *(table.payload.tables if table.payload else ())))
+        print(f"  the run's table: {stored / 2**20:.1f} MB stored, {held / 2**20:.1f} MB held while evaluating "
+              f"({'held once' if held == stored else 'NOT held once'})")
         if profile == "realistic":
             law = make_law("csm", robot, table, request.lookup, nominal)
             gains = servo_gains("csm", request, robot, nominal, servo)
@@ -125,18 +135,41 @@ def main() -> None:
 
     # The whole run as a user starts it, in a process of its own, so that its peak memory is its own.
     cli = Path(sys.executable).with_name("csm-pipeline")
-    walls = []
+    walls: dict[str, list[float]] = {"ideal": [], "realistic": []}
+    imports: list[float] = []
     for _ in range(args.repeat):
-        with tempfile.TemporaryDirectory() as scratch:
-            start = time.perf_counter()
-            subprocess.run([str(cli), "run", args.task, "--speed", str(args.speed), "--no-record", "--out",
-                            str(Path(scratch) / "run")], check=True, capture_output=True)
-            walls.append(time.perf_counter() - start)
-    wall = statistics.median(walls)
+        for profile in walls:
+            with tempfile.TemporaryDirectory() as scratch:
+                command = [sys.executable, "-X", "importtime", str(cli), "run", args.task, "--speed", str(args.speed),
+                           "--world", profile, "--no-record", "--out", str(Path(scratch) / "run")]
+                start = time.perf_counter()
+                done = subprocess.run(command, check=True, capture_output=True, text=True)
+                walls[profile].append(time.perf_counter() - start)
+                if profile == "ideal":
+                    imports.append(import_seconds(done.stderr))
+    for profile, bound in (("ideal", 4.0), ("realistic", 30.0)):
+        wall = statistics.median(walls[profile])
+        print(f"whole default run, {profile} world ({len(ALL_CONTROLLERS)} controllers, cached table, --no-record): "
+              f"median {wall:.1f} s wall (runs {', '.join(f'{w:.1f}' for w in walls[profile])}; target <= {bound:g} s: "
+              f"{'met' if wall <= bound else 'NOT met'})")
     peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
-    print(f"whole default run ({len(ALL_CONTROLLERS)} controllers, realistic world, cached table): median {wall:.1f} s "
-          f"wall (target <= 60 s: {'met' if wall <= 60 else 'NOT met'}); peak memory of the run's process "
-          f"{peak_gb:.2f} GB (target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})")
+    print(f"peak memory of a run's process {peak_gb:.2f} GB (target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})")
+    spent = statistics.median(imports)
+    print(f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
+          f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})")
+
+
+def import_seconds(importtime: str) -> float:
+    """The time a process spent importing: the sum of the cumulative times (µs) of its top-level imports in
+    ``python -X importtime`` output (a nested import is indented under the one that caused it)."""
+    total = 0
+    for line in importtime.splitlines():
+        if line.startswith("import time:") and "|" in line:
+            _, cumulative, name = line.split("|", 2)
+            if cumulative.strip().isdigit() and not name[1:].startswith(" "):
+                total += int(cumulative)
+    return total / 1e6
+
 
 if __name__ == "__main__":
     main()

@@ -210,7 +210,6 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
     (max, RMS) and place error of the tool point in mm, peak |τ|/limit and the fraction of saturated ticks.
     """
     from csm_pipeline.experiment import RunRequest, execute_run
-    from csm_pipeline.recording import RECORDING_FILE, check_viewer_url, record_run
 
     request = RunRequest.from_options(
         task=task, speed=speed, controllers=controllers, levels=levels, lookup=lookup, bandwidth_rad_s=bandwidth,
@@ -219,11 +218,15 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
         fine_speed=fine_speed, payload_knowledge=payload_knowledge, payload_error=payload_error,
     )
     if connect_url is not None:
+        from csm_pipeline.recording import check_viewer_url
+
         check_viewer_url(connect_url)
     outcome, run_dir = execute_run(request, out_dir, progress=_say)
     click.echo(format_table(run_rows(outcome.results)))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
-    if not no_record:
+    if not no_record:  # Rerun (and pyarrow) are imported only for a recording
+        from csm_pipeline.recording import RECORDING_FILE, record_run
+
         path = record_run(outcome, run_dir / RECORDING_FILE, spawn=spawn, connect_url=connect_url, warn=_warn)
         click.echo(f"recording: {path}")
 

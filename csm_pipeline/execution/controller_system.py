@@ -52,6 +52,8 @@ class TorqueController(LeafSystem):
         self._encoder = encoder
         with np.errstate(divide="ignore"):
             self._integral_bound = np.where(gains.ki > 0, gains.integral_limit / gains.ki, np.inf)
+        self._integral_lower = -self._integral_bound
+        self._lower_limits = -self._limits
         self.set_name(f"{law.name}_controller")
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
@@ -96,32 +98,24 @@ class TorqueController(LeafSystem):
         n = self._n
         x = self._estimated_state.Eval(context)
         desired = self._desired.Eval(context)
-        previous = context.get_discrete_state(self._telemetry_state).get_value()
-        q = x[:n]
-        if self._encoder is not None:
-            q = self._encoder.measure(q, int(round(context.get_time() / self._period_s)))
-        row = np.empty(9 * n + 3)
-        row[:2 * n] = x
-        row[2 * n:5 * n] = desired
-        errors = np.empty(3 * n)  # [e, ė, ∫e]
-        np.subtract(desired[:2 * n], x, out=errors[:2 * n])
-        if self._encoder is not None:
-            np.subtract(desired[:n], q, out=errors[:n])
-            row[:n] = q  # what the controller read
-        integral = previous[9 * n + 3 - n:] + self._period_s * errors[:n]
-        np.minimum(np.maximum(integral, -self._integral_bound), self._integral_bound, out=errors[2 * n:])
+        t = context.get_time()
+        if self._encoder is None:
+            q = x[:n]
+            error = desired[:2 * n] - x  # [e, ė]
+        else:
+            q = self._encoder.measure(x[:n], int(round(t / self._period_s)))  # what the controller reads
+            error = np.concatenate((desired[:n] - q, desired[n:2 * n] - x[n:]))
+        # ∫e: the last tick's (the telemetry state's last n entries), advanced one period and clamped
+        integral = context.get_discrete_state(self._telemetry_state).get_value()[-n:] + self._period_s * error[:n]
+        integral = np.minimum(np.maximum(integral, self._integral_lower), self._integral_bound)
         scratch = self._scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
         payload = self._payload.Eval(context) if self._payload.HasValue(context) else None
         if payload is not None and not payload[0] > 0.0:
             payload = None
         tau_model, schedule = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
-        commanded = tau_model + schedule * (self._servo_matrix @ errors)
-        applied = np.minimum(np.maximum(commanded, -self._limits), self._limits)
-        row[5 * n:6 * n] = applied
-        row[6 * n:7 * n] = commanded
-        row[7 * n:8 * n] = tau_model
-        row[8 * n], row[8 * n + 1] = self._law.locate(scratch, q)
-        row[8 * n + 2] = context.get_time()
-        row[8 * n + 3:] = errors[2 * n:]
-        discrete_state.get_mutable_vector(self._actuation_state).SetFromVector(applied)
-        discrete_state.get_mutable_vector(self._telemetry_state).SetFromVector(row)
+        commanded = tau_model + schedule * (self._servo_matrix @ np.concatenate((error, integral)))
+        applied = np.minimum(np.maximum(commanded, self._lower_limits), self._limits)
+        cell, clamped = self._law.locate(scratch, q)
+        discrete_state.set_value(self._actuation_state, applied)
+        discrete_state.set_value(self._telemetry_state, np.concatenate(
+            (q, x[n:], desired, applied, commanded, tau_model, (cell, clamped, t), integral)))

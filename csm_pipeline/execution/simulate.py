@@ -286,14 +286,18 @@ class _Executive:
         return p_WT, float(np.linalg.norm(v_WT))
 
     def tool_points(self, q: np.ndarray, q_d: np.ndarray) -> dict[str, np.ndarray]:
-        """Tool points (K, 3) for logged actual and desired joint positions (restores the plant's state)."""
+        """Tool points (K, 3) for logged actual and desired joint positions (restores the plant's state). A
+        row equal to the one before it (a held setpoint) reuses its point."""
         saved = self._plant.GetPositions(self._plant_context).copy()
         out = {}
         for name, rows in (("actual", q), ("desired", q_d)):
-            points = np.empty((rows.shape[0], 3))
-            for k, row in enumerate(rows):
+            changed = np.ones(rows.shape[0], dtype=bool)
+            changed[1:] = np.any(rows[1:] != rows[:-1], axis=1)
+            distinct = np.flatnonzero(changed)
+            points = np.empty((distinct.size, 3))
+            for k, row in enumerate(rows[distinct]):
                 self._plant.SetPositions(self._plant_context, row)
                 points[k] = self._plant.CalcPointsPositions(self._plant_context, self._tool, self._p_FT, self._world_frame)[:, 0]
-            out[name] = points
+            out[name] = points[np.cumsum(changed) - 1]
         self._plant.SetPositions(self._plant_context, saved)
         return out

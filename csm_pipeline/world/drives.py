@@ -35,7 +35,7 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from csm_pipeline.robots.drive import DriveParameters
-from csm_pipeline.world.friction import friction_step
+from csm_pipeline.world.friction import FrictionStep
 
 
 class FlexibleDrives(LeafSystem):
@@ -45,6 +45,7 @@ class FlexibleDrives(LeafSystem):
         self._n = n
         self._drive = drive
         self._limits = np.asarray(effort_limits, dtype=float)
+        self._lower_limits = -self._limits
         self._corner = 2.0 * np.pi * drive.current_loop_bandwidth_hz
         self._period_s = float(period_s)
         self._step_s = float(step_s)
@@ -54,6 +55,7 @@ class FlexibleDrives(LeafSystem):
         # Mean of e^{-ω_c s} over one step, for the exact average motor torque of a step.
         x = self._corner * self._step_s
         self._mean_decay = -np.expm1(-x) / x
+        self._friction = FrictionStep(drive.motor_inertia, self._step_s, drive.viscous_friction, drive.coulomb_friction)
         self.set_name("drives")
         self._command = self.DeclareVectorInputPort("command", n)
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
@@ -101,30 +103,23 @@ class FlexibleDrives(LeafSystem):
     def _step(self, context: Context, discrete_state: DiscreteValues) -> None:
         """The step that ends now (its impulses into the motor speed), then the next step's position and, on
         a tick from T on, the amplifier's new sample."""
-        n, drive, h = self._n, self._drive, self._step_s
+        n, h = self._n, self._step_s
         t = context.get_time()
-        motor = context.get_discrete_state(self._motor).get_value()
-        position, speed, impulse_before = motor[:n], motor[n:2 * n], motor[2 * n:]
+        motor = context.get_discrete_state(self._motor).get_value()  # [θ_m, θ̇_m, ∫τ_s dt at the last step]
         impulse_now = self._impulse.Eval(context)
         step_index = int(round(t / h))
         amplifier = context.get_discrete_state(self._amplifier).get_value()
+        speed = motor[n:2 * n]
         if step_index > 0:
+            held = amplifier[:n]
             start = self._torque_at(amplifier, t - h)  # the current loop over the step that ends now
-            mean_torque = amplifier[:n] + (start - amplifier[:n]) * self._mean_decay
-            transmitted = (impulse_now - impulse_before) / h
-            speed = friction_step(speed, mean_torque - transmitted, drive.motor_inertia, h,
-                                  drive.viscous_friction, drive.coulomb_friction)
-        next_state = np.empty(3 * n)
-        next_state[:n] = position + h * speed
-        next_state[n:2 * n] = speed
-        next_state[2 * n:] = impulse_now
-        discrete_state.get_mutable_vector(self._motor).SetFromVector(next_state)
+            mean_torque = held + (start - held) * self._mean_decay
+            transmitted = (impulse_now - motor[2 * n:]) / h
+            speed = self._friction(speed, mean_torque - transmitted)
+        discrete_state.set_value(self._motor, np.concatenate((motor[:n] + h * speed, speed, impulse_now)))
         if step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0:  # a tick from T on
-            sampled = np.empty(2 * n + 1)
-            sampled[:n] = np.clip(self._command.Eval(context), -self._limits, self._limits)
-            sampled[n:2 * n] = self._torque_at(amplifier, t)
-            sampled[2 * n] = t
-            discrete_state.get_mutable_vector(self._amplifier).SetFromVector(sampled)
+            command = np.minimum(np.maximum(self._command.Eval(context), self._lower_limits), self._limits)
+            discrete_state.set_value(self._amplifier, np.concatenate((command, self._torque_at(amplifier, t), (t,))))
 
     def _torque_at(self, amplifier: np.ndarray, t: float) -> np.ndarray:
         n = self._n
