@@ -69,7 +69,7 @@ class CoefficientTable:
             return self.stored_single(self.grid.stencil_single(q.tolist(), mode))
         if mode == "nearest":
             nodes, outside = self.grid.nearest(q)
-            return self._values64[nodes], outside
+            return np.take(self._values64, nodes, axis=0), outside
         nodes, weights, outside = self.grid.corners(q)
         corner_values = np.take(self._values64, nodes.ravel(), axis=0).reshape(*nodes.shape, -1)
         return np.matmul(weights[..., None, :], corner_values)[..., 0, :], outside
