@@ -1,8 +1,9 @@
 """Configuration-space table: evaluation cost per sample against exact dynamics, and build rate.
 
 Prints figures measured in one run, each a median of ``--repeat`` (default 3) repetitions, the timed
-candidates interleaved within each repetition so that a noisy slice of the shared machine hits them alike;
-every ratio is formed within one repetition, then its median taken:
+candidates interleaved within each repetition (in slices of their samples, each candidate's fastest slice
+kept) so that a noisy moment of the shared machine hits them alike; every ratio is formed within one
+repetition, then its median taken:
 
 * single-sample torque (the control loop's call), nearest and multilinear on the run's table (M = 16),
   against one ``pinocchio.rnea`` call and one Drake ``CalcInverseDynamics`` on the same samples; targets:
@@ -78,7 +79,8 @@ def main() -> None:
     lookups = {mode: table.lookup(mode) for mode in ("nearest", "multilinear")}
 
     # Each repetition runs every candidate in ROUNDS interleaved slices of its samples, so that the machine's
-    # load, which changes over seconds, weighs on all candidates alike; a candidate's time is its slices' sum.
+    # load, which changes over seconds, weighs on all candidates alike; a candidate's time in a repetition is
+    # its fastest slice per sample (the slice least disturbed by other processes).
     rounds = 20
     slices = [slice(start, start + args.samples // rounds) for start in range(0, args.samples, args.samples // rounds)]
     single_slices = [slice(start, start + k // rounds) for start in range(0, k, k // rounds)]
@@ -97,14 +99,14 @@ def main() -> None:
         candidates |= {f"{mode} single": single(lookup.torque), f"{mode} batched": batched(lookup.torque_batch)}
     times: dict[str, list[float]] = {name: [] for name in candidates}
     for _ in range(repeat):
-        spent = dict.fromkeys(candidates, 0.0)
+        fastest = dict.fromkeys(candidates, float("inf"))
         for r in range(rounds):
             for name, (function, parts) in candidates.items():
                 start = time.perf_counter()
                 function(parts[r])
-                spent[name] += time.perf_counter() - start
-        for name, (_, parts) in candidates.items():
-            times[name].append(spent[name] / sum(part.stop - part.start for part in parts))
+                fastest[name] = min(fastest[name], (time.perf_counter() - start) / (parts[r].stop - parts[r].start))
+        for name in candidates:
+            times[name].append(fastest[name])
 
     def ratio(numerator: str, denominator: str) -> tuple[float, list[float]]:
         runs = [n / d for n, d in zip(times[numerator], times[denominator], strict=True)]
