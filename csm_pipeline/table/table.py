@@ -76,13 +76,11 @@ class CoefficientTable:
 
     def stored_single(self, stencil: tuple) -> tuple[np.ndarray, bool]:
         """(num_stored,) stored values at one joint vector given its stencil (:meth:`Grid.stencil_single`), and
-        whether it was clamped. A nearest lookup returns a read-only view of the node's row."""
+        whether it was clamped. A nearest lookup returns a view of the node's row: not to be written to."""
         node, weights, outside, _ = stencil
         values = self._values64
         if weights is None:
-            row = values[node]
-            row.flags.writeable = False
-            return row, outside
+            return values[node], outside
         return np.dot(weights, values.take(node, axis=0)), outside
 
     def node_values(self, slots: np.ndarray) -> np.ndarray:
