@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import prepare_tables
+from csm_pipeline.jobs import prepare_context
 from csm_pipeline.tune import TuneRequest, run_tune
 
 CONTROLLERS = ("csm", "csm-1978", "pd", "stanford", "computed-torque")
@@ -38,7 +38,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     request = TuneRequest(RunRequest(args.task, controllers=CONTROLLERS), args.precision, jobs=args.jobs)
-    prepare_tables(request.run)
+    prepare_context(request.run)
     walls, busy = [], []
     for k in range(args.repeat):
         with tempfile.TemporaryDirectory() as directory:

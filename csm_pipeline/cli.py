@@ -141,6 +141,19 @@ _world_options = _option_group(
 )
 
 
+_cluster_options = _option_group(
+    click.option("--scheduler", default=None, metavar="ADDRESS",
+                 help="Run the jobs on the workers of the running Dask scheduler at ADDRESS (e.g. "
+                      "tcp://scheduler-host:8786; needs the cluster extra) instead of local worker processes. "
+                      "An unreachable scheduler is an error after at most 10 s, a scheduler without workers after "
+                      "10 s more. Results are the same as local ones, job for job."),
+    click.option("--model-error-samples", type=int, default=None, metavar="K",
+                 help="Monte Carlo over model error: every point on K seeded worlds, seeds --seed ... --seed+K-1 "
+                      "(0 ... K-1 by default); success rate, median and 95th percentile (nearest rank) per "
+                      "controller and speed."),
+)
+
+
 _payload_options = _option_group(
     click.option("--payload-knowledge", type=click.Choice(["none", "declared"]), default="declared", show_default=True,
                  help="What the controllers are told of the part at grasp: its declared inertial parameters (csm "
@@ -237,21 +250,25 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table (csm-1978 always reads the paper's table nearest).")
 @click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s [default: 20].")
-@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Worker processes [default: cores].")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Local worker processes [default: cores; not with --scheduler].")
 @click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
               help="Sweep directory; name an existing one to resume it [default: a new runs/<task>-sweep-<timestamp>/].")
 @click.option("--torque-model", type=click.Choice(["exact", "table"]), default="exact", show_default=True,
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
 @_split_speed_options
 @_world_options
+@_cluster_options
 @_payload_options
 @_recording_options
 def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, torque_model, gross_speed, fine_speed,
-          world, model_error, seed, payload_knowledge, payload_error, spawn, connect_url, no_record) -> None:
+          world, model_error, seed, scheduler, model_error_samples, payload_knowledge, payload_error, spawn,
+          connect_url, no_record) -> None:
     """Run TASK at each speed under each controller in parallel; resumable; throughput reports.
 
     Each (speed, controller) result is saved as it finishes; re-running the same command with the same --out
-    skips the finished ones.
+    skips the finished ones. With --model-error-samples K every point runs on K seeded worlds and
+    monte_carlo.md gives the statistics over them (report.md and the recording: the first seed's world).
     """
     from csm_pipeline import sweep as sweeps
     from csm_pipeline.experiment import RunRequest
@@ -263,7 +280,7 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
                                     model_error=model_error, seed=seed, gross_speed=gross_speed,
                                     fine_speed=fine_speed, payload_knowledge=payload_knowledge,
                                     payload_error=payload_error),
-        speeds=_speeds(speeds), jobs=jobs,
+        speeds=_speeds(speeds), jobs=jobs, model_error_samples=model_error_samples, scheduler=scheduler,
     )
     if connect_url is not None:
         check_viewer_url(connect_url)
@@ -272,6 +289,12 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
     click.echo(f"{outcome.ran} runs done, {outcome.skipped} already saved, in {outcome.directory}")
     click.echo(format_table(throughput_rows(report)))
     click.echo(f"reports: {outcome.directory / 'report.md'}")
+    if outcome.samples is not None:
+        from csm_pipeline.reports.monte_carlo import statistics
+
+        click.echo(f"\nover {len(outcome.samples)} seeded worlds (95th percentile: nearest rank; - : fails on more than 5 %):")
+        click.echo(format_table(monte_carlo_rows(statistics(outcome.samples))))
+        click.echo(f"statistics: {outcome.directory / 'monte_carlo.md'}")
     if not no_record:
         runs = outcome.run_results
         path = record_sweep(runs, sweeps.logs(outcome.directory, runs), outcome.directory / RECORDING_FILE,
@@ -302,16 +325,20 @@ def report(directory: Path) -> None:
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table.")
 @click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s [default: 20].")
-@click.option("--jobs", type=click.IntRange(min=1), default=None, help="Worker processes [default: cores].")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Local worker processes [default: cores; not with --scheduler].")
 @click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
               help="Tune directory; name an existing one to resume it [default: a new runs/<task>-tune-<timestamp>/].")
 @click.option("--json", "as_json", is_flag=True, help="Print tune.json instead of a table.")
 @_world_options
+@_cluster_options
 @_payload_options
 def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidth, jobs, out_dir, as_json, world,
-         model_error, seed, payload_knowledge, payload_error) -> None:
+         model_error, seed, scheduler, model_error_samples, payload_knowledge, payload_error) -> None:
     """For each controller, the gross and fine speed factors of the shortest cycle of TASK that passes with
-    the fine moves within --precision; resumable, verified by a fresh run.
+    the fine moves within --precision; resumable, verified by a fresh run. With --model-error-samples K each
+    point runs on K seeded worlds and is judged by its 95th percentile: it must pass within --precision on at
+    least 95 % of them, and the cycle time compared is the 95th percentile.
 
     Writes tune.json, tune.md and tune_runs.png (every run: cycle time against fine-move error, the frontier
     per controller).
@@ -324,7 +351,8 @@ def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidth, 
         run=RunRequest.from_options(task=task, controllers=controllers, levels=levels, lookup=lookup,
                                     bandwidth_rad_s=bandwidth, world=world, model_error=model_error, seed=seed,
                                     payload_knowledge=payload_knowledge, payload_error=payload_error),
-        precision_mm=precision_mm, max_speed=max_speed, jobs=jobs,
+        precision_mm=precision_mm, max_speed=max_speed, jobs=jobs, model_error_samples=model_error_samples,
+        scheduler=scheduler,
     )
     with _ProgressBar("tune") as bar:
         outcome = execute_tune(request, out_dir, progress=bar)
@@ -356,6 +384,19 @@ def throughput_rows(summary: dict) -> list[tuple[str, ...]]:
         else:
             rows.append((name, f"{best['speed']:g}", f"{best['cycles_per_hour']:.0f}", f"{best['cycle_time_s']:.3f}",
                          f"{best['fine_max_error_mm']:.3f}"))
+    return rows
+
+
+def monte_carlo_rows(stats: dict) -> list[tuple[str, ...]]:
+    """Per controller and speed: passes over the seeds, median and 95th percentile of cycle time and fine error."""
+    def fmt(value):
+        return "-" if value is None else f"{value:.3f}"
+
+    rows = [("controller", "speed", "passed", "cycle_p50_s", "cycle_p95_s", "fine_p50_mm", "fine_p95_mm")]
+    for p in stats["points"]:
+        rows.append((p["controller"], f"{p['speed']:g}", f"{p['passed']}/{p['samples']}",
+                     fmt(p["cycle_time_s"]["median"]), fmt(p["cycle_time_s"]["p95"]),
+                     fmt(p["fine_max_error_mm"]["median"]), fmt(p["fine_max_error_mm"]["p95"])))
     return rows
 
 

@@ -168,3 +168,28 @@ class TableModelMismatchError(CsmPipelineError):
 
 class OutputPathError(FileProblemError):
     """An output file or directory that cannot be written (or a saved result that cannot be read back)."""
+
+
+class ClusterError(CsmPipelineError):
+    """A Dask scheduler that cannot be reached or used (``address``, ``reason``), or a job the cluster lost."""
+
+    def __init__(self, address: str, reason: str):
+        self.address = address
+        self.reason = reason
+        super().__init__(f"scheduler {shorten(one_line(address), 200)}: {reason}")
+
+    def __reduce__(self):
+        return type(self), (self.address, self.reason)
+
+
+class JobError(CsmPipelineError):
+    """One job of a sweep or tune that failed where it ran (a worker process or a cluster's worker): the job's
+    name and the one-line message of the error it raised. Picklable, so it crosses back from any worker."""
+
+    def __init__(self, job: str, message: str):
+        self.job = job
+        self.message = message
+        super().__init__(f"{job}: {message}")
+
+    def __reduce__(self):
+        return type(self), (self.job, self.message)

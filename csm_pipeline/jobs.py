@@ -1,16 +1,34 @@
-"""One controller's run as a job of a larger command (``sweep``, ``tune``): what a worker process computes.
+"""The jobs of the larger commands (``sweep``, ``tune``): what a worker computes, and where it runs.
 
-Each worker keeps the task, robot and tables it loaded (``lru_cache``), so a worker running many jobs of the
-same task reads the table once. The tables must already be in the cache (the command builds them first, in
-its own process).
+**What every job shares** (:class:`JobContext`): the task, the run's configuration-space table and, when
+``csm-1978`` runs, the paper's table. The command builds or reads the tables once, in its own process
+(:func:`prepare_context`), and the context is handed to each worker once — inherited by (or pickled into) a
+local worker process when it starts, scattered to every worker of a Dask cluster — never rebuilt or re-read
+per job. A worker loads the robot model itself, once (a Drake plant does not travel), and checks it is the
+model the table was built from.
+
+**Where jobs run** (:func:`job_workers`): by default a local process pool (one process per core, or
+``--jobs``; inline with one); with a scheduler address, the workers of that Dask cluster
+(:mod:`csm_pipeline.cluster`, imported only then). Either way a :class:`JobRunner` takes jobs
+``function(context, argument)`` and hands back ``(key, result)`` as each finishes; the caller saves each
+result the moment it comes back, in its own process, so workers need no access to the output directory. A job
+is a pure function of its argument and the context (seeded), so where it ran never changes a number.
 """
 
 from __future__ import annotations
 
+import collections
+import multiprocessing
+import os
+import queue
 import signal
-from dataclasses import replace
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Hashable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
+from csm_pipeline.errors import CsmPipelineError, JobError, TableModelMismatchError
 from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
 from csm_pipeline.execution.simulate import SimulationLog, simulate
 from csm_pipeline.experiment import (
@@ -27,50 +45,21 @@ from csm_pipeline.experiment import (
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import Robot, load_robot
-from csm_pipeline.table import TableRequest
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
 from csm_pipeline.table.build import check_build_size
-from csm_pipeline.tasks import load_task
+from csm_pipeline.tasks import Task, load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
 
 
-@lru_cache(maxsize=None)
-def paper_table(robot_name: str):
-    return load_or_build(load_robot(robot_name), PAPER_TABLE, use_cache=True)
+@dataclass(frozen=True, eq=False)
+class JobContext:
+    """What the jobs of one command share; ``key`` names it (the task file, the table's model and levels) for
+    the caches a worker keeps between jobs."""
 
-
-@lru_cache(maxsize=None)
-def job_context(task_name: str, levels: int):
-    task = load_task(task_name)
-    robot = load_robot(task.robot)
-    table = load_or_build(robot, TableRequest(levels=levels), use_cache=True)
-    return task, robot, table
-
-
-@lru_cache(maxsize=8)
-def job_plan(run_request: RunRequest):
-    """The plan at the request's gross and fine speeds, the world it meets and the servo settings (shared by the
-    jobs of one speed)."""
-    task, robot, table = job_context(run_request.task, run_request.levels)
-    gross, fine = run_request.speeds
-    plan = plan_task(task, gross, planning_dynamics(run_request.torque_model, table), fine_speed=fine)
-    world = analyse_task_world(robot, run_request.world_config(robot), plan, task, run_request.period_s)
-    servo = servo_settings(run_request, robot, table, nominal_inertia(robot), world)
-    return plan, world, servo
-
-
-def simulate_job(run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
-    """Controller ``name`` on the request's task at its speeds (``levels`` set): the tick log and the run's
-    ``results.json`` structure without its ``controllers``."""
-    task, robot, table = job_context(run_request.task, run_request.levels)
-    plan, world, servo = job_plan(run_request)
-    nominal = nominal_inertia(robot)
-    gains = servo_gains(name, run_request, robot, nominal, servo)
-    paper = paper_table(task.robot) if CSM_1978 in run_request.controllers else None
-    log = simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, paper), gains,
-                   simulation_config(run_request, robot, world))
-    run = run_summary(run_request, task, robot, table, plan, servo, world, {}, paper)
-    del run["controllers"]
-    return log, run
+    key: str
+    task: Task
+    table: ConfigurationSpaceTable
+    paper: ConfigurationSpaceTable | None  # csm-1978's table, if it runs
 
 
 def check_table_size(run_request: RunRequest, robot: Robot) -> None:
@@ -79,20 +68,223 @@ def check_table_size(run_request: RunRequest, robot: Robot) -> None:
     check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
 
 
-def prepare_tables(run_request: RunRequest) -> RunRequest:
-    """Build (or read) the tables the jobs need, in this process, and return the request with its levels set,
-    so that every worker reads the same cached table."""
+def prepare_context(run_request: RunRequest) -> tuple[RunRequest, JobContext]:
+    """Build (or read) the tables the jobs need, in this process: the request with its levels set, and the
+    context every worker is given."""
     task = load_task(run_request.task)
     robot = load_robot(task.robot)
     levels = table_levels(run_request, robot)
-    load_or_build(robot, TableRequest(levels=levels), use_cache=True)
-    if CSM_1978 in run_request.controllers:
-        load_or_build(robot, PAPER_TABLE, use_cache=True)
+    table = load_or_build(robot, TableRequest(levels=levels), use_cache=True)
+    paper = load_or_build(robot, PAPER_TABLE, use_cache=True) if CSM_1978 in run_request.controllers else None
     run_request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused here
-    return replace(run_request, levels=levels)
+    key = f"{task.source}|{robot.spec.content_sha256}|{levels}|{paper is not None}"
+    return replace(run_request, levels=levels), JobContext(key, task, table, paper)
+
+
+@lru_cache(maxsize=4)
+def _robot(source: str, model_sha256: str) -> Robot:
+    """The robot model, loaded once per worker process; it must be the model the shipped table was built from
+    (on a cluster, the same files must be at the same path on every worker)."""
+    robot = load_robot(source)
+    if robot.spec.content_sha256 != model_sha256:
+        raise TableModelMismatchError(source, robot.spec.name, model_sha256, robot.spec.content_sha256)
+    return robot
+
+
+class _Recent:
+    """A small least-recently-used cache of what consecutive jobs share (plans, worlds)."""
+
+    def __init__(self, size: int):
+        self._size = size
+        self._items: collections.OrderedDict = collections.OrderedDict()
+
+    def get(self, key: Hashable, make: Callable[[], object]):
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        value = self._items[key] = make()
+        if len(self._items) > self._size:
+            self._items.popitem(last=False)
+        return value
+
+
+_PLANS = _Recent(8)  # by speeds: the plan does not depend on the seeded world
+_WORLDS = _Recent(16)  # by the whole request (seed included)
+
+
+def job_plan(context: JobContext, run_request: RunRequest):
+    """The plan at the request's gross and fine speeds, the world it meets and the servo settings (shared by the
+    jobs of one speed and seed)."""
+    robot = _robot(context.task.robot, context.table.metadata.model_sha256)
+    gross, fine = run_request.speeds
+    plan = _PLANS.get((context.key, gross, fine, run_request.torque_model), lambda: plan_task(
+        context.task, gross, planning_dynamics(run_request.torque_model, context.table), fine_speed=fine))
+
+    def world_and_servo():
+        world = analyse_task_world(robot, run_request.world_config(robot), plan, context.task, run_request.period_s)
+        return world, servo_settings(run_request, robot, context.table, nominal_inertia(robot), world)
+
+    world, servo = _WORLDS.get((context.key, run_request), world_and_servo)
+    return plan, world, servo
+
+
+def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
+    """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log and the
+    run's ``results.json`` structure without its ``controllers``."""
+    task, table = context.task, context.table
+    robot = _robot(task.robot, table.metadata.model_sha256)
+    plan, world, servo = job_plan(context, run_request)
+    nominal = nominal_inertia(robot)
+    gains = servo_gains(name, run_request, robot, nominal, servo)
+    log = simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, context.paper), gains,
+                   simulation_config(run_request, robot, world))
+    run = run_summary(run_request, task, robot, table, plan, servo, world, {}, context.paper)
+    del run["controllers"]
+    return log, run
 
 
 def ignore_interrupts() -> None:
-    """A worker process's initializer: Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it
-    stops the workers, so they print no traceback of their own."""
+    """Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it stops the workers, so they
+    print no traceback of their own."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+Job = Callable[[JobContext, object], object]  # a module-level function: it travels by name
+
+
+def run_job(function: Job, context: JobContext, argument: object, label: str) -> object:
+    """``function(context, argument)`` where a worker runs it; an error of ours comes back as one picklable
+    :class:`JobError` naming the job (our errors' constructors take their data, which pickling would lose)."""
+    try:
+        return function(context, argument)
+    except JobError:
+        raise
+    except CsmPipelineError as exc:
+        raise JobError(label, str(exc)) from None
+
+
+class JobRunner(ABC):
+    """Runs jobs and hands back their results as they finish. Used as a context manager: leaving it normally
+    waits for nothing (every submitted job was collected) and frees the workers; leaving it by an exception
+    (Ctrl-C, a failed job) stops what is still running at once."""
+
+    def __init__(self) -> None:
+        self.running = 0
+
+    @abstractmethod
+    def submit(self, key: Hashable, function: Job, argument: object, label: str) -> None:
+        """Start ``function(context, argument)``; ``label`` names the job in an error."""
+
+    @abstractmethod
+    def _next(self) -> tuple[Hashable, object]:
+        """The key and result of a job that finished (blocking); raises the job's error."""
+
+    def next_finished(self) -> tuple[Hashable, object]:
+        if self.running <= 0:
+            raise RuntimeError("no job is running")
+        key, result = self._next()
+        self.running -= 1
+        return key, result
+
+    @abstractmethod
+    def close(self, completed: bool) -> None:
+        """Free the workers (``completed``) or stop them at once."""
+
+    def __enter__(self) -> JobRunner:
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        self.close(kind is None)
+
+
+class InlineRunner(JobRunner):
+    """One job at a time, in this process, at submission (``--jobs 1``)."""
+
+    def __init__(self, context: JobContext):
+        super().__init__()
+        self._context = context
+        self._done: collections.deque = collections.deque()
+
+    def submit(self, key, function, argument, label) -> None:
+        self._done.append((key, run_job(function, self._context, argument, label)))
+        self.running += 1
+
+    def _next(self):
+        return self._done.popleft()
+
+    def close(self, completed: bool) -> None:
+        self._done.clear()
+
+
+_WORKER_CONTEXT: JobContext | None = None  # a pool worker's context, set once when it starts
+
+
+def _start_pool_worker(context: JobContext) -> None:
+    global _WORKER_CONTEXT
+    ignore_interrupts()
+    _WORKER_CONTEXT = context
+
+
+def _pool_job(function: Job, argument: object, label: str) -> object:
+    return run_job(function, _WORKER_CONTEXT, argument, label)
+
+
+class PoolRunner(JobRunner):
+    """``workers`` local processes (forked where the platform allows: the context is then inherited, not
+    copied), given the context once each as they start."""
+
+    def __init__(self, context: JobContext, workers: int):
+        super().__init__()
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        self._pool = multiprocessing.get_context(method).Pool(workers, initializer=_start_pool_worker,
+                                                              initargs=(context,))
+        self._finished: queue.SimpleQueue = queue.SimpleQueue()  # (key, result, error) of each finished job
+
+    def submit(self, key, function, argument, label) -> None:
+        self._pool.apply_async(_pool_job, (function, argument, label),
+                               callback=lambda result: self._finished.put((key, result, None)),
+                               error_callback=lambda error: self._finished.put((key, None, error)))
+        self.running += 1
+
+    def _next(self):
+        key, result, error = self._finished.get()
+        if error is not None:
+            raise error
+        return key, result
+
+    def close(self, completed: bool) -> None:
+        if completed:
+            self._pool.close()
+            self._pool.join()
+        else:
+            self._pool.terminate()
+
+
+class Workers(ABC):
+    """Where a command's jobs run: :meth:`runner` starts a :class:`JobRunner` for one context."""
+
+    @abstractmethod
+    def runner(self, context: JobContext, jobs: int) -> JobRunner:
+        """A runner for about ``jobs`` jobs sharing ``context``."""
+
+
+@dataclass(frozen=True)
+class LocalWorkers(Workers):
+    processes: int | None = None  # None: one per core
+
+    def runner(self, context: JobContext, jobs: int) -> JobRunner:
+        workers = min(self.processes or os.cpu_count() or 1, max(jobs, 1))
+        return InlineRunner(context) if workers == 1 else PoolRunner(context, workers)
+
+
+@contextmanager
+def job_workers(processes: int | None, scheduler: str | None) -> Iterator[Workers]:
+    """The local pool, or the Dask cluster at ``scheduler`` (connected here: an unreachable one is a
+    :class:`~csm_pipeline.errors.ClusterError` within :data:`~csm_pipeline.cluster.CONNECT_TIMEOUT_S`)."""
+    if scheduler is None:
+        yield LocalWorkers(processes)
+        return
+    from csm_pipeline.cluster import connect
+
+    with connect(scheduler) as workers:
+        yield workers

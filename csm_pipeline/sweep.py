@@ -1,18 +1,24 @@
 """``csm-pipeline sweep``: the same task at several speeds under each controller, resumable.
 
-The table is built (or read from the cache) once, in this process, before any worker starts. Each
-(speed, controller) pair is one job run by a worker process (default: one per core); its result is saved
-as ``results/speed_<s>/<controller>.json`` (and its tick log as ``logs/speed_<s>/<controller>.npz`` for the
-recording) the moment it finishes. Running the same command on the same directory again skips the pairs
-already saved, so an interrupted sweep (Ctrl-C, a crash) resumes without losing or redoing work. The
-directory remembers what it was started with (``sweep.json``); a re-run with other settings is refused.
+The table is built (or read from the cache) once, in this process, before any worker starts, and given to
+each worker once (:mod:`csm_pipeline.jobs`). Each (speed, controller) pair is one job, run by a local worker
+process (default: one per core) or, with ``scheduler``, by the workers of a Dask cluster; its result is saved
+by this process as ``results/speed_<s>/<controller>.json`` (and its tick log as
+``logs/speed_<s>/<controller>.npz`` for the recording) the moment it comes back. Running the same command on
+the same directory again skips the pairs already saved, so an interrupted sweep (Ctrl-C, a crash) resumes
+without losing or redoing work, wherever its jobs ran. The directory remembers what it was started with
+(``sweep.json``); a re-run with other settings is refused.
+
+**Monte Carlo over model error** (``model_error_samples`` K): every (speed, controller) pair runs on K seeded
+worlds, seeds ``seed`` … ``seed`` + K − 1 (0 … K − 1 by default), each a job of its own saved under
+``seed_<n>/``. Tick logs are kept for the first seed only (the recording and ``report.md`` show that world, as
+``sweep --seed <first>`` would; any other seed's run is reproduced exactly by ``run --seed N``); the
+statistics over the seeds are :mod:`csm_pipeline.reports.monte_carlo`.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -20,7 +26,6 @@ from pathlib import Path
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_tables, simulate_job
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     SWEEP_FILE,
@@ -31,12 +36,33 @@ from csm_pipeline.io.run_store import (
     read_record,
     write_json,
 )
-from csm_pipeline.io.sweep_store import job_paths, load_log, save_log
+from csm_pipeline.io.sweep_store import job_paths, load_log, log_bytes, save_log_bytes
+from csm_pipeline.jobs import JobContext, Workers, check_table_size, job_workers, prepare_context, simulate_job
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
 
 DEFAULT_SPEEDS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+MAX_SAMPLES = 10_000  # model-error samples per point
+
+
+def check_samples(samples: int | None, run: RunRequest, source: str) -> None:
+    """``--model-error-samples``: None, or an integer in [1, MAX_SAMPLES] on a world the seed changes."""
+    if samples is None:
+        return
+    if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= MAX_SAMPLES:
+        raise ConfigError(source, "model_error_samples", samples, f"must be an integer in [1, {MAX_SAMPLES}]")
+    if samples > 1 and run.model_error == 0.0 and run.encoder_noise == 0.0:
+        raise ConfigError(source, "--model-error-samples", samples,
+                          "with --model-error 0 every seed is the same world; give a model error F > 0")
+
+
+def check_scheduler(scheduler: str | None, jobs: int | None, source: str) -> None:
+    if scheduler is not None and not scheduler.strip():
+        raise ConfigError(source, "--scheduler", scheduler, "give the scheduler's address, e.g. tcp://host:8786")
+    if scheduler is not None and jobs is not None:
+        raise ConfigError(source, "--jobs", jobs, "sets local worker processes; with --scheduler the cluster's "
+                                                  "workers run the jobs: give one of the two")
 
 
 @dataclass(frozen=True)
@@ -44,6 +70,8 @@ class SweepRequest:
     run: RunRequest  # its ``speed`` is ignored: ``speeds`` are swept
     speeds: tuple[float, ...] = DEFAULT_SPEEDS
     jobs: int | None = None
+    model_error_samples: int | None = None  # K: every point on seeds run.seed ... run.seed + K - 1
+    scheduler: str | None = None  # a Dask scheduler's address; None: the local process pool
 
     def validated(self) -> SweepRequest:
         self.run.validated()
@@ -61,101 +89,153 @@ class SweepRequest:
             raise ConfigError("sweep", "speeds", list(speeds), "each speed once")
         if self.jobs is not None and self.jobs < 1:
             raise ConfigError("sweep", "jobs", self.jobs, "must be >= 1")
+        check_samples(self.model_error_samples, self.run, "sweep")
+        check_scheduler(self.scheduler, self.jobs, "sweep")
         return replace(self, speeds=tuple(sorted(speeds)))
 
+    @property
+    def seeds(self) -> tuple[int, ...] | None:
+        """The Monte Carlo seeds (None: one world, ``run.seed``, in the plain layout)."""
+        if self.model_error_samples is None:
+            return None
+        return tuple(range(self.run.seed, self.run.seed + self.model_error_samples))
+
     def identity(self) -> dict:
-        """What makes two sweeps the same (resume is only allowed onto the same); controllers as a set."""
+        """What makes two sweeps the same (resume is only allowed onto the same); controllers as a set. Where
+        the jobs run is not part of it: a sweep started on a cluster may resume locally."""
         run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items() if k not in ("speed", "use_cache")}
         run["controllers"] = sorted(run["controllers"])
-        return {"run": run, "speeds": list(self.speeds)}
+        identity = {"run": run, "speeds": list(self.speeds)}
+        if self.model_error_samples is not None:
+            identity["model_error_samples"] = self.model_error_samples
+        return identity
 
 
 @dataclass(frozen=True)
 class SweepOutcome:
     directory: Path
-    run_results: list[dict]  # one run result (the results.json structure) per speed
+    run_results: list[dict]  # one run result (the results.json structure) per speed (Monte Carlo: the first seed's)
     ran: int
     skipped: int
+    samples: dict[int, list[dict]] | None = None  # Monte Carlo: the run results of every seed
 
 
 Progress = Callable[[int, int, str], None]  # (runs done, runs in all, the job that just finished or "")
 
 
-def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | None = None) -> SweepOutcome:
+def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | None = None,
+              workers: Workers | None = None) -> SweepOutcome:
+    """Run (or resume) the sweep in ``directory`` on ``workers`` (default: the request's: a local pool, or the
+    cluster at its scheduler)."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
-    directory = prepare_run_dir(directory)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
+    if workers is None:
+        with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
+            return run_sweep(request, directory, progress=progress, workers=workers)
+    directory = prepare_run_dir(directory)
     with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)):
-        return _run_claimed(request, directory, progress)
+        return _run_claimed(request, directory, progress, workers)
 
 
-def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None) -> SweepOutcome:
-    request = replace(request, run=prepare_tables(request.run))  # once, before the workers: all read one table
-    jobs = [(speed, name) for speed in request.speeds for name in request.run.controllers]
-    pending = [job for job in jobs if not job_paths(directory, *job).result.exists()]
+def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None, workers: Workers) -> SweepOutcome:
+    run_request, context = prepare_context(request.run)  # once, before the workers: all get one table
+    seeds = request.seeds
+    jobs = [(speed, seed, name) for speed in request.speeds for seed in (seeds or (None,))
+            for name in request.run.controllers]
+    pending = [job for job in jobs if not job_paths(directory, job[0], job[2], job[1]).result.exists()]
     done = len(jobs) - len(pending)
     if progress is not None:
         progress(done, len(jobs), "")
-    workers = min(request.jobs or os.cpu_count() or 1, max(len(pending), 1))
-    arguments = [(request.run, speed, name, str(directory)) for speed, name in pending]
-    if workers == 1:
-        for argument in arguments:
-            finished = _job(argument)
+    with workers.runner(context, len(pending)) as runner:
+        for speed, seed, name in pending:
+            keep_log = seed is None or seed == seeds[0]
+            runner.submit((speed, seed, name), _job, (run_request, speed, seed, name, keep_log),
+                          _label(speed, seed, name))
+        while runner.running:
+            (speed, seed, name), (record, log) = runner.next_finished()
+            _save(directory, speed, seed, name, record, log)
             done += 1
             if progress is not None:
-                progress(done, len(jobs), finished)
-    else:
-        context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        with context.Pool(workers, initializer=ignore_interrupts) as pool:  # leaving it terminates the workers
-            for finished in pool.imap_unordered(_job, arguments):
-                done += 1
-                if progress is not None:
-                    progress(done, len(jobs), finished)
-    return SweepOutcome(directory, collect(directory), ran=len(pending), skipped=len(jobs) - len(pending))
+                progress(done, len(jobs), _label(speed, seed, name))
+    samples = None if seeds is None else {seed: collect(directory, seed) for seed in seeds}
+    return SweepOutcome(directory, collect(directory, None if seeds is None else seeds[0]), ran=len(pending),
+                        skipped=len(jobs) - len(pending), samples=samples)
 
 
 def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Progress | None = None) -> tuple[SweepOutcome, dict]:
     """The ``sweep`` command: run (or resume) the sweep, then write the combined ``results.json`` and the
-    reports."""
+    reports (and, for a Monte Carlo sweep, the statistics over the seeds)."""
     from csm_pipeline.reports.directory import report_directory
 
     request = request.validated()
-    directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
-    with directory_lock(prepare_run_dir(directory), "sweep"):
-        outcome = run_sweep(request, directory, progress=progress)
-        write_json(outcome.directory / "results.json",
-                   {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
-                    "speeds": list(request.speeds), "runs": outcome.run_results})
-        summary, _ = report_directory(outcome.directory, outcome.run_results)
+    with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
+        directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
+        with directory_lock(prepare_run_dir(directory), "sweep"):
+            outcome = run_sweep(request, directory, progress=progress, workers=workers)
+            results = {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
+                       "speeds": list(request.speeds), "runs": outcome.run_results}
+            if outcome.samples is not None:
+                results["samples"] = [{"seed": seed, "runs": runs} for seed, runs in outcome.samples.items()]
+            write_json(outcome.directory / "results.json", results)
+            summary, _ = report_directory(outcome.directory, outcome.run_results, outcome.samples)
     return outcome, summary
 
 
-def collect(directory: Path) -> list[dict]:
-    """The saved job results grouped into one run result per speed (the ``results.json`` structure)."""
+def sample_seeds(directory: Path) -> list[int]:
+    """The seeds a Monte Carlo sweep directory holds results of (none: a plain sweep)."""
+    return sorted({int(path.name.removeprefix("seed_")) for path in (directory / "results").glob("speed_*/seed_*")
+                   if path.is_dir() and path.name.removeprefix("seed_").isdigit()})
+
+
+def collect(directory: Path, seed: int | None = None) -> list[dict]:
+    """The saved job results grouped into one run result per speed (the ``results.json`` structure); in a
+    Monte Carlo sweep directory, those of ``seed`` (default: its first seed)."""
+    if seed is None:
+        seeds = sample_seeds(directory)
+        seed = seeds[0] if seeds else None
     by_speed: dict[float, dict] = {}
-    for path in sorted((directory / "results").glob("speed_*/*.json")):
+    pattern = "speed_*/*.json" if seed is None else f"speed_*/seed_{int(seed)}/*.json"
+    for path in sorted((directory / "results").glob(pattern)):
         job = read_record(path)
         run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
         run["controllers"][job["controller"]] = job["metrics"]
     return [by_speed[s] for s in sorted(by_speed)]
 
 
+def collect_samples(directory: Path) -> dict[int, list[dict]] | None:
+    """Every seed's run results of a Monte Carlo sweep directory (None: a plain sweep)."""
+    seeds = sample_seeds(directory)
+    return {seed: collect(directory, seed) for seed in seeds} if seeds else None
+
+
 def logs(directory: Path, run_results: list[dict]) -> dict[tuple[float, str], object]:
-    """The saved tick logs of every (speed, controller) job, for the recording."""
-    return {(run["speed"], name): load_log(job_paths(directory, run["speed"], name).log)
+    """The saved tick logs of every (speed, controller) job, for the recording (in a Monte Carlo sweep, the
+    runs' own seed: the first, the only one whose logs are kept)."""
+    seed = (lambda run: run["request"]["seed"]) if sample_seeds(directory) else (lambda run: None)
+    return {(run["speed"], name): load_log(job_paths(directory, run["speed"], name, seed(run)).log)
             for run in run_results for name in run["controllers"]}
 
 
-def _job(argument: tuple[RunRequest, float, str, str]) -> str:
-    """One (speed, controller) run in a worker: simulate, save the log, then the result (the marker). Returns
-    the job's name for the progress display."""
-    run_request, speed, name, directory = argument
-    log, run = simulate_job(replace(run_request, speed=speed), name)
-    paths = job_paths(Path(directory), speed, name)
-    save_log(paths.log, log)
-    write_json(paths.result, {"format_version": FORMAT_VERSION, "controller": name, "run": run,
-                              "metrics": run_metrics(log)})
-    return f"speed {speed:g} {name}"
+def _label(speed: float, seed: int | None, name: str) -> str:
+    return f"speed {speed:g} {name}" + ("" if seed is None else f" seed {seed}")
+
+
+def _job(context: JobContext, argument: tuple[RunRequest, float, int | None, str, bool]) -> tuple[dict, bytes | None]:
+    """One (speed, seed, controller) run where a worker runs it: the result record and (if kept) the tick log
+    as the bytes of its file."""
+    run_request, speed, seed, name, keep_log = argument
+    request = replace(run_request, speed=speed) if seed is None else replace(run_request, speed=speed, seed=seed)
+    log, run = simulate_job(context, request, name)
+    record = {"format_version": FORMAT_VERSION, "controller": name, "run": run, "metrics": run_metrics(log)}
+    return record, log_bytes(log) if keep_log else None
+
+
+def _save(directory: Path, speed: float, seed: int | None, name: str, record: dict, log: bytes | None) -> None:
+    """A job's files, the log first and the result (the marker of a finished job) last."""
+    paths = job_paths(directory, speed, name, seed)
+    if log is not None:
+        save_log_bytes(paths.log, log)
+    write_json(paths.result, record)

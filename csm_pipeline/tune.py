@@ -7,15 +7,20 @@ cores stay busy while one search bisects. Every run is saved as it finishes
 (``tune_runs/<controller>/gross_<g>_fine_<f>.json``); the same command on the same directory reuses them, so an
 interrupted tune resumes without redoing work (the searches are deterministic and ask for the same points).
 The chosen point of each controller is then verified by a fresh run (``verify.json``), whose figures are the
-answer. The directory remembers what it was started with (``tune_request.json``).
+answer. The directory remembers what it was started with (``tune_request.json``). The runs go to local worker
+processes or, with ``scheduler``, to the workers of a Dask cluster (:mod:`csm_pipeline.jobs`); this process
+saves each as it comes back.
+
+**Monte Carlo over model error** (``model_error_samples`` K): each point the search asks for runs on K seeded
+worlds (seeds ``seed`` … ``seed`` + K − 1; ``.../gross_<g>_fine_<f>/seed_<n>.json``), and the search sees the
+point through its 95th percentiles (:mod:`csm_pipeline.reports.monte_carlo`, nearest rank, a run that did not
+pass counting as +∞): a point is ok when at least 95 % of the seeds pass with their fine-move error within the
+precision, and its cycle time is the 95th-percentile one — the tune answers for 95 % of the arms.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
-import os
-import queue
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -36,9 +41,11 @@ from csm_pipeline.io.run_store import (
     read_record,
     write_json,
 )
-from csm_pipeline.jobs import check_table_size, ignore_interrupts, prepare_tables, simulate_job
+from csm_pipeline.jobs import JobContext, JobRunner, Workers, check_table_size, job_workers, prepare_context, simulate_job
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
+from csm_pipeline.reports.monte_carlo import METHOD, PERCENTILE, point_statistics, ranked
 from csm_pipeline.robots import load_robot
+from csm_pipeline.sweep import check_samples, check_scheduler
 from csm_pipeline.tasks import load_task
 from csm_pipeline.tuning.search import MIN_SPEED as SEARCH_MIN_SPEED
 from csm_pipeline.tuning.search import Outcome, Point, SearchResult, max_runs, speed_search
@@ -55,6 +62,8 @@ class TuneRequest:
     precision_mm: float
     max_speed: float = DEFAULT_MAX_SPEED
     jobs: int | None = None
+    model_error_samples: int | None = None  # K: every point on seeds run.seed ... run.seed + K - 1
+    scheduler: str | None = None  # a Dask scheduler's address; None: the local process pool
 
     def validated(self) -> TuneRequest:
         self.run.validated()
@@ -68,14 +77,26 @@ class TuneRequest:
             raise ConfigError("tune", "max_speed", self.max_speed, f"must be a speed factor in [{low:g}, {MAX_SPEED:g}]")
         if self.jobs is not None and self.jobs < 1:
             raise ConfigError("tune", "jobs", self.jobs, "must be >= 1")
+        check_samples(self.model_error_samples, self.run, "tune")
+        check_scheduler(self.scheduler, self.jobs, "tune")
         return self
+
+    @property
+    def seeds(self) -> tuple[int | None, ...]:
+        """The seeds each point runs on: (None,) for one world (``run.seed``, the plain layout)."""
+        if self.model_error_samples is None:
+            return (None,)
+        return tuple(range(self.run.seed, self.run.seed + self.model_error_samples))
 
     def identity(self) -> dict:
         """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
         run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items()
                if k not in ("speed", "use_cache", "controllers")}
-        return {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
-                "max_speed": self.max_speed}
+        identity = {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
+                    "max_speed": self.max_speed}
+        if self.model_error_samples is not None:
+            identity["model_error_samples"] = self.model_error_samples
+        return identity
 
 
 @dataclass(frozen=True)
@@ -85,38 +106,44 @@ class TuneOutcome:
     ran: int  # runs simulated by this call (the rest were read back)
 
 
-def run_path(directory: Path, controller: str, point: Point) -> Path:
-    return directory / TUNE_RUNS_FOLDER / controller / f"gross_{point.gross_speed!r}_fine_{point.fine_speed!r}.json"
+def run_path(directory: Path, controller: str, point: Point, seed: int | None = None) -> Path:
+    name = f"gross_{point.gross_speed!r}_fine_{point.fine_speed!r}"
+    folder = directory / TUNE_RUNS_FOLDER / controller
+    return folder / f"{name}.json" if seed is None else folder / name / f"seed_{seed}.json"
 
 
-def verify_path(directory: Path, controller: str) -> Path:
-    return directory / TUNE_RUNS_FOLDER / controller / "verify.json"
+def verify_path(directory: Path, controller: str, seed: int | None = None) -> Path:
+    folder = directory / TUNE_RUNS_FOLDER / controller
+    return folder / "verify.json" if seed is None else folder / "verify" / f"seed_{seed}.json"
 
 
-def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None = None) -> TuneOutcome:
+def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None = None,
+             workers: Workers | None = None) -> TuneOutcome:
+    """Run (or resume) the tune in ``directory`` on ``workers`` (default: the request's: a local pool, or the
+    cluster at its scheduler)."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
     request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
-    directory = prepare_run_dir(directory)
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
+    if workers is None:
+        with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
+            return run_tune(request, directory, progress=progress, workers=workers)
+    directory = prepare_run_dir(directory)
     with claimed_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)):
-        return _tune_claimed(request, directory, task.name, robot.spec.name, progress)
+        return _tune_claimed(request, directory, task.name, robot.spec.name, progress, workers)
 
 
-def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None) -> TuneOutcome:
-    run_request = prepare_tables(request.run)  # once, before the workers
+def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None,
+                  workers: Workers) -> TuneOutcome:
+    run_request, context = prepare_context(request.run)  # once, before the workers
     names = request.run.controllers
     searches = {name: speed_search(request.precision_mm, max_speed=request.max_speed) for name in names}
-    total = len(names) * (max_runs(SEARCH_MIN_SPEED, request.max_speed) + 1)
-    state = _Scheduler(run_request, directory, request.jobs, progress, total)
-    completed = False
-    try:
+    total = len(names) * (max_runs(SEARCH_MIN_SPEED, request.max_speed) + 1) * len(request.seeds)
+    with workers.runner(context, total) as runner:
+        state = _Scheduler(run_request, request.seeds, directory, runner, progress, total)
         results = state.run_searches(searches)
         verified = state.verify({name: result.best for name, result in results.items() if result.met})
-        completed = True
-    finally:
-        state.close(completed)
     summary = tune_summary(request, task, robot, results, verified)
     write_json(directory / TUNE_FILE, summary)
     if progress is not None:
@@ -129,74 +156,55 @@ def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progre
     from csm_pipeline.io.report_files import write_tune_reports
 
     request = request.validated()
-    directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
-    with directory_lock(prepare_run_dir(directory), "tune"):
-        outcome = run_tune(request, directory, progress=progress)
-        write_tune_reports(outcome.directory, outcome.summary)
+    with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
+        directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
+        with directory_lock(prepare_run_dir(directory), "tune"):
+            outcome = run_tune(request, directory, progress=progress, workers=workers)
+            write_tune_reports(outcome.directory, outcome.summary)
     return outcome
 
 
 class _Scheduler:
-    """Runs the points the searches ask for, in worker processes (or inline with one job), reading back the
-    points a previous call already saved. Leaving it by an exception (Ctrl-C) stops the workers at once."""
+    """Runs the points the searches ask for (each on every seed) on a :class:`JobRunner`, reading back the runs
+    a previous call already saved and saving each new one as it comes back."""
 
-    def __init__(self, run_request: RunRequest, directory: Path, jobs: int | None, progress: Progress | None, total: int):
+    def __init__(self, run_request: RunRequest, seeds: tuple[int | None, ...], directory: Path, runner: JobRunner,
+                 progress: Progress | None, total: int):
         self._run = run_request
+        self._seeds = seeds
         self._directory = directory
+        self._runner = runner
         self._progress = progress
         self._total = total
         self._done = 0
         self.ran = 0
-        self._finished: queue.SimpleQueue = queue.SimpleQueue()  # (key, record, error) of each finished job
-        workers = jobs or os.cpu_count() or 1
-        self._pool = None
-        if workers > 1:
-            context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-            self._pool = context.Pool(workers, initializer=ignore_interrupts)
-
-    def close(self, completed: bool) -> None:
-        if self._pool is not None:
-            if completed:
-                self._pool.close()
-                self._pool.join()
-            else:
-                self._pool.terminate()
 
     def _tick(self, finished: str) -> None:
         self._done += 1
         if self._progress is not None:
             self._progress(min(self._done, self._total), self._total, finished)
 
-    def _submit(self, key: tuple[str, Point], path: Path, fresh: bool) -> dict | None:
-        """The saved record at ``path`` (unless ``fresh``), or None: a job now runs that will write it."""
-        if not fresh and path.exists():
-            return read_record(path)
-        argument = (self._run, *key, str(path))
-        self.ran += 1
-        if self._pool is None:
-            return _point_job(argument)
-        self._pool.apply_async(_point_job, (argument,), callback=lambda record: self._finished.put((key, record, None)),
-                               error_callback=lambda error: self._finished.put((key, None, error)))
-        return None
-
     def _gather(self, paths: dict[tuple, tuple[Path, bool]]) -> dict[tuple, dict]:
-        """Run or read back every job; tick the progress as each finishes."""
+        """Run (or read back, unless fresh) every (controller, point, seed) job; tick the progress as each
+        finishes; save each new record as it comes back."""
         done: dict[tuple, dict] = {}
-        running = 0
         for key, (path, fresh) in paths.items():
-            record = self._submit(key, path, fresh)
-            if record is None:
-                running += 1
-            else:
-                done[key] = record
+            if not fresh and path.exists():
+                done[key] = read_record(path)
                 self._tick(_label(*key))
-        for _ in range(running):
-            key, record, error = self._finished.get()
-            if error is not None:
-                raise error
+            else:
+                self.ran += 1
+                self._runner.submit(key, _point_job, (self._run, *key), _label(*key))
+        while self._runner.running:
+            key, record = self._runner.next_finished()
+            write_json(paths[key][0], record)
             done[key] = record
             self._tick(_label(*key))
         return done
+
+    def _outcomes(self, records: dict[tuple, dict], points: list[tuple[str, Point]]) -> dict[tuple[str, Point], Outcome]:
+        return {(name, point): outcome_over_seeds({seed: records[name, point, seed]["metrics"] for seed in self._seeds})
+                for name, point in points}
 
     def run_searches(self, searches: dict) -> dict[str, SearchResult]:
         """Drive every search to its end, one round of batches at a time (all controllers' batches together)."""
@@ -205,36 +213,58 @@ class _Scheduler:
         for name, search in searches.items():
             asking[name] = next(search)
         while asking:
-            records = self._gather({(name, point): (run_path(self._directory, name, point), False)
-                                    for name, batch in asking.items() for point in batch})
+            points = [(name, point) for name, batch in asking.items() for point in batch]
+            records = self._gather({(name, point, seed): (run_path(self._directory, name, point, seed), False)
+                                    for name, point in points for seed in self._seeds})
+            outcomes = self._outcomes(records, points)
             following = {}
             for name, batch in asking.items():
-                outcomes = [_outcome(records[name, point]["metrics"]) for point in batch]
                 try:
-                    following[name] = searches[name].send(outcomes)
+                    following[name] = searches[name].send([outcomes[name, point] for point in batch])
                 except StopIteration as stop:
                     results[name] = stop.value
             asking = following
         return {name: results[name] for name in searches}
 
-    def verify(self, best: dict[str, Point]) -> dict[str, dict]:
-        """A fresh run at each controller's chosen point (read back only if this tune already verified it)."""
+    def verify(self, best: dict[str, Point]) -> dict[str, Outcome]:
+        """Fresh runs at each controller's chosen point (read back only if this tune already verified it)."""
         jobs = {}
         for name, point in best.items():
-            path = verify_path(self._directory, name)
-            saved = read_record(path) if path.exists() else None
-            fresh = saved is None or (saved["gross_speed"], saved["fine_speed"]) != (point.gross_speed, point.fine_speed)
-            jobs[name, point] = (path, fresh)
-        return {name: record for (name, _), record in self._gather(jobs).items()}
+            for seed in self._seeds:
+                path = verify_path(self._directory, name, seed)
+                saved = read_record(path) if path.exists() else None
+                fresh = saved is None or (saved["gross_speed"], saved["fine_speed"]) != (point.gross_speed, point.fine_speed)
+                jobs[name, point, seed] = (path, fresh)
+        return {name: outcome for (name, _), outcome in self._outcomes(self._gather(jobs), list(best.items())).items()}
 
 
-def _label(name: str, point: Point) -> str:
-    return f"{name} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}"
+def _label(name: str, point: Point, seed: int | None) -> str:
+    return f"{name} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}" + ("" if seed is None else f" seed {seed}")
 
 
 def _outcome(metrics: dict) -> Outcome:
     return Outcome(passed=bool(metrics["success"]), fine_max_error_mm=metrics["fine_max_error_mm"],
                    cycle_time_s=float(metrics["cycle_time_s"]), limiting_step=limiting_step(metrics))
+
+
+def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
+    """What the search sees of a point: its one run, or over its seeds the 95th percentiles (nearest rank, a run
+    that did not pass as +∞), so that the point is ok exactly when at least 95 % of the seeds pass within the
+    precision. A point that does not pass on 95 % shows the seeds' nearest-rank 95th percentiles of their own
+    figures (as one failed run shows its own); ``samples`` and ``success_rate`` say how many passed."""
+    if list(metrics_by_seed) == [None]:
+        return _outcome(metrics_by_seed[None])
+    stats = point_statistics(metrics_by_seed)
+    cycle, error = stats["cycle_time_s"], stats["fine_max_error_mm"]
+    counted = dict(samples=stats["samples"], success_rate=stats["success_rate"])
+    if cycle["p95"] is not None:
+        return Outcome(passed=True, fine_max_error_mm=error["p95"], cycle_time_s=cycle["p95"],
+                       limiting_step=limiting_step(metrics_by_seed[error["p95_seed"]]), **counted)
+    error95, seed = ranked({seed: math.inf if m["fine_max_error_mm"] is None else m["fine_max_error_mm"]
+                            for seed, m in metrics_by_seed.items()}, PERCENTILE)
+    cycle95, _ = ranked({seed: float(m["cycle_time_s"]) for seed, m in metrics_by_seed.items()}, PERCENTILE)
+    return Outcome(passed=False, fine_max_error_mm=error95, cycle_time_s=cycle95,
+                   limiting_step=None if error95 is None else limiting_step(metrics_by_seed[seed]), **counted)
 
 
 def limiting_step(metrics: dict) -> str | None:
@@ -243,15 +273,17 @@ def limiting_step(metrics: dict) -> str | None:
     return max(fine, key=lambda s: s["max_error_mm"])["name"] if fine else None
 
 
-def _point_job(argument: tuple[RunRequest, str, Point, str]) -> dict:
-    """One run in a worker: controller ``name`` at the point's speeds; saves and returns its record."""
-    run_request, name, point, path = argument
+def _point_job(context: JobContext, argument: tuple[RunRequest, str, Point, int | None]) -> dict:
+    """One run where a worker runs it: controller ``name`` at the point's speeds (on ``seed``'s world); its
+    record."""
+    run_request, name, point, seed = argument
     request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,))
-    log, _ = simulate_job(request, name)
+    if seed is not None:
+        request = replace(request, seed=seed)
+    log, _ = simulate_job(context, request, name)
     record = {"format_version": FORMAT_VERSION, "controller": name, "gross_speed": point.gross_speed,
               "fine_speed": point.fine_speed, "metrics": run_metrics(log)}
-    write_json(Path(path), record)
-    return record
+    return record if seed is None else {**record, "seed": seed}
 
 
 def _floor(result: SearchResult, request: TuneRequest) -> dict:
@@ -280,29 +312,31 @@ def _floor(result: SearchResult, request: TuneRequest) -> dict:
 
 
 def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, SearchResult],
-                 verified: dict[str, dict]) -> dict:
+                 verified: dict[str, Outcome]) -> dict:
     """``tune.json``: per controller its answer (from the verification run) and every run the search made; the
-    CSM's throughput gain over every other controller that met the precision."""
+    CSM's throughput gain over every other controller that met the precision. Monte Carlo: every figure is the
+    point's 95th percentile over its seeds, with the fraction of seeds that passed (``success_rate``)."""
+    samples = len(request.seeds)
     controllers = {}
     for name, result in results.items():
         runs = [{"gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
                  "fine_max_error_mm": o.fine_max_error_mm, "cycle_time_s": o.cycle_time_s,
-                 "limiting_step": o.limiting_step, "ok": o.ok(request.precision_mm)} for p, o in result.history]
-        entry = {"met": result.met, "runs": result.runs + (1 if result.met else 0), "search_runs": runs,
+                 "limiting_step": o.limiting_step, "ok": o.ok(request.precision_mm)}
+                | ({} if o.success_rate is None else {"success_rate": o.success_rate}) for p, o in result.history]
+        entry = {"met": result.met, "runs": (result.runs + (1 if result.met else 0)) * samples, "search_runs": runs,
                  "hit_max_speed": result.hit_max_speed}
         if result.met:
-            metrics = verified[name]["metrics"]
+            check = verified[name]
             entry |= {
                 "gross_speed": result.best.gross_speed,
                 "fine_speed": result.best.fine_speed,
-                "cycle_time_s": metrics["cycle_time_s"],
-                "cycles_per_hour": 3600.0 / metrics["cycle_time_s"],
-                "fine_max_error_mm": metrics["fine_max_error_mm"],
-                "limiting_step": limiting_step(metrics),
-                "verified": bool(metrics["success"]) and metrics["fine_max_error_mm"] is not None
-                and metrics["fine_max_error_mm"] <= request.precision_mm,
+                "cycle_time_s": check.cycle_time_s,
+                "cycles_per_hour": 3600.0 / check.cycle_time_s,
+                "fine_max_error_mm": check.fine_max_error_mm,
+                "limiting_step": check.limiting_step,
+                "verified": check.ok(request.precision_mm),
                 "search_cycle_time_s": result.best_outcome.cycle_time_s,
-            }
+            } | ({} if check.success_rate is None else {"success_rate": check.success_rate})
         else:
             entry |= _floor(result, request)
         controllers[name] = entry
@@ -322,7 +356,12 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
                    f"{SEARCH_MIN_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
                    "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
                    "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
-                   "speed; the answer is the ok run with the shortest cycle, verified by a fresh run"),
+                   "speed; the answer is the ok run with the shortest cycle, verified by a fresh run"
+                   + ("" if request.model_error_samples is None else
+                      f"; every point on {samples} seeded worlds (seeds {request.seeds[0]}-{request.seeds[-1]}, model "
+                      f"error {request.run.model_error:g}), judged by its 95th percentiles ({METHOD}): ok when at "
+                      "least 95 % of the seeds pass within the precision, its cycle time the 95th-percentile one")),
+        "model_error_samples": request.model_error_samples,
         "controllers": controllers,
         "csm_throughput_gain": gains,
     }

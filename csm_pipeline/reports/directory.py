@@ -1,7 +1,8 @@
 """Reports of a run or sweep directory, from what it saved: ``csm-pipeline report DIR``.
 
 A run directory holds ``results.json`` (one speed); a sweep directory holds one result file per
-(speed, controller) under ``results/``. Either way the reports are rebuilt from those files alone.
+(speed, controller) under ``results/`` (a Monte Carlo sweep: per seed too, and its reports include the
+statistics over the seeds). Either way the reports are rebuilt from those files alone.
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ from pathlib import Path
 
 from csm_pipeline.errors import OutputPathError, excerpt
 from csm_pipeline.io.report_files import write_reports
+from csm_pipeline.io.sweep_store import write_monte_carlo_reports
 from csm_pipeline.io.run_store import directory_lock, read_record
 from csm_pipeline.reports.throughput import summary
-from csm_pipeline.sweep import collect
+from csm_pipeline.sweep import collect, collect_samples
 
 RESULTS_FILE = "results.json"
 
@@ -40,16 +42,36 @@ def saved_run_results(directory: Path) -> list[dict]:
     return runs
 
 
-def report_directory(directory: Path, run_results: list[dict] | None = None) -> tuple[dict, list[Path]]:
-    """Write report.md, report.json, metrics.csv and the plot into ``directory``; return the summary."""
+def saved_samples(directory: Path) -> dict[int, list[dict]] | None:
+    """A Monte Carlo sweep's run results per seed, from its folders or its ``results.json`` (None: not one)."""
+    if (directory / "results").is_dir():
+        return collect_samples(directory)
+    saved = read_record(directory / RESULTS_FILE)
+    if "samples" not in saved:
+        return None
+    try:
+        return {int(sample["seed"]): sample["runs"] for sample in saved["samples"]}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise OutputPathError(directory / RESULTS_FILE, f"not a csm-pipeline results file ('samples': "
+                                                        f"{type(exc).__name__})") from None
+
+
+def report_directory(directory: Path, run_results: list[dict] | None = None,
+                     samples: dict[int, list[dict]] | None = None) -> tuple[dict, list[Path]]:
+    """Write report.md, report.json, metrics.csv and the plot into ``directory`` (and a Monte Carlo sweep's
+    statistics over ``samples``); return the summary."""
     with directory_lock(directory, "report"):
-        if run_results is not None:
+        saved = run_results is None
+        if saved:
+            run_results, samples = saved_run_results(directory), saved_samples(directory)
+        try:
             result = summary(run_results)
-        else:
-            runs = saved_run_results(directory)
-            try:
-                result = summary(runs)
-            except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:  # a field of the wrong shape
-                raise OutputPathError(directory, f"its saved results are not what this csm-pipeline writes "
-                                                 f"({type(exc).__name__}: {excerpt(str(exc))})") from None
-        return result, write_reports(directory, result)
+            paths = write_reports(directory, result)
+            if samples is not None:
+                paths += write_monte_carlo_reports(directory, samples)
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:  # a field of the wrong shape
+            if not saved:
+                raise
+            raise OutputPathError(directory, f"its saved results are not what this csm-pipeline writes "
+                                             f"({type(exc).__name__}: {excerpt(str(exc))})") from None
+        return result, paths

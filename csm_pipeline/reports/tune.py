@@ -34,6 +34,9 @@ def tune_markdown(summary: dict) -> str:
         "",
         f"Method: {summary['method']}.",
         "",
+        *([f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
+           "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must pass "
+           "within the precision on at least 95 % of them.", ""] if summary.get("model_error_samples") else []),
         "| controller | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
         "|---|---:|---:|---:|---:|---:|---|---:|:---:|",
     ]

@@ -42,6 +42,8 @@ class Outcome:
     fine_max_error_mm: float | None
     cycle_time_s: float
     limiting_step: str | None = None  # the fine move where the fine-move max error occurred
+    samples: int = 1  # seeded worlds the figures are over (Monte Carlo: their 95th percentiles)
+    success_rate: float | None = None  # the fraction of those that passed (None: one run)
 
     def ok(self, precision_mm: float) -> bool:
         return self.passed and self.fine_max_error_mm is not None and self.fine_max_error_mm <= precision_mm

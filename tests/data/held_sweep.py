@@ -2,8 +2,8 @@
 known exactly (one result saved, the other jobs running), whatever the machine's load.
 
 Usage: python held_sweep.py FD SPEED CONTROLLER <csm-pipeline arguments...>; the job (SPEED, CONTROLLER) runs
-and, once its result is saved, writes one byte to the inherited file descriptor FD; the others block until
-their worker is stopped.
+and, once the sweep has saved its result, the sweep writes one byte to the inherited file descriptor FD; the
+other jobs block until their worker is stopped.
 """
 
 import os
@@ -16,17 +16,22 @@ from csm_pipeline.cli import main
 SAVED_FD = int(sys.argv[1])
 FREE = (float(sys.argv[2]), sys.argv[3])
 _run_job = sweep._job
+_save = sweep._save
 
 
-def held_job(argument):
-    _, speed, name, _ = argument
+def held_job(context, argument):
+    _, speed, _, name, _ = argument
     if (speed, name) != FREE:
         threading.Event().wait()  # until the worker process is stopped
-    finished = _run_job(argument)
+    return _run_job(context, argument)
+
+
+def saved(directory, speed, seed, name, record, log):
+    _save(directory, speed, seed, name, record, log)
     os.write(SAVED_FD, b"s")
-    return finished
 
 
 sweep._job = held_job  # forked workers inherit it
+sweep._save = saved  # the sweep's own process saves each result
 sys.argv = ["csm-pipeline", *sys.argv[4:]]
 main()

@@ -1,0 +1,122 @@
+"""Jobs on a Dask distributed cluster (``sweep``/``tune --scheduler ADDRESS``); imported only then.
+
+:func:`connect` reaches the scheduler within :data:`CONNECT_TIMEOUT_S` (an unreachable one, one without
+workers, or workers without this version of csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError`
+line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.jobs.JobContext` (task and tables) to every
+worker once (``broadcast``), and each job refers to it; a worker that joins later fetches it from a peer.
+Jobs are submitted impure (each runs, none is deduplicated) and collected as they complete. A worker lost
+mid-job is the scheduler's to handle: it reschedules the job on another worker (up to its
+``distributed.scheduler.allowed-failures``, after which the job is a ``KilledWorker``: one error line). Jobs
+are not retried on an exception: a job is deterministic, so it would fail the same way again.
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+from csm_pipeline import __version__
+from csm_pipeline.errors import ClusterError, one_line, shorten
+from csm_pipeline.jobs import JobContext, JobRunner, Workers, run_job
+
+CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler, then for its first worker
+
+
+def _worker_version() -> str:
+    """Run on each worker: the csm-pipeline version it imports (it fails there if it has none)."""
+    return __version__
+
+
+@contextmanager
+def connect(address: str) -> Iterator[DaskWorkers]:
+    """A client of the scheduler at ``address``, checked to have at least one worker running this version."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ClusterError(address, "--scheduler needs Dask: pip install 'csm-pipeline[cluster]'") from None
+    from distributed.comm.addressing import parse_address
+    from distributed.comm.registry import backends
+
+    scheme, location = parse_address(address.strip(), strict=False)
+    if scheme not in backends or not location:  # checked first: a client that fails to start this way hangs on exit
+        raise ClusterError(address, f"not a scheduler address: give SCHEME://HOST:PORT with a scheme of "
+                                    f"{', '.join(sorted(backends))} (e.g. tcp://scheduler-host:8786)")
+    try:
+        client = Client(address.strip(), timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise ClusterError(address, f"cannot connect ({shorten(one_line(str(exc)), 160)}); is `dask scheduler` "
+                                    "running there?") from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+        except TimeoutError:
+            raise ClusterError(address, f"no worker joined within {CONNECT_TIMEOUT_S:g} s; start some with "
+                                        f"`dask worker {address}`") from None
+        try:
+            versions = client.run(_worker_version)
+        except Exception as exc:  # a worker that cannot import csm_pipeline fails to unpickle the check
+            raise ClusterError(address, f"a worker cannot run csm-pipeline ({type(exc).__name__}: "
+                                        f"{shorten(one_line(str(exc)), 120)}); install it on every worker") from None
+        other = {worker: v for worker, v in versions.items() if v != __version__}
+        if other:
+            worker, version = sorted(other.items())[0]
+            raise ClusterError(address, f"worker {worker} runs csm-pipeline {version}, this is {__version__}; "
+                                        "install the same version everywhere (results must not depend on where "
+                                        "a job ran)")
+        yield DaskWorkers(client, address)
+    finally:
+        client.close()
+
+
+class DaskWorkers(Workers):
+    def __init__(self, client, address: str):
+        self.client = client
+        self.address = address
+
+    def runner(self, context: JobContext, jobs: int) -> JobRunner:
+        return DaskRunner(self.client, self.address, context)
+
+
+class DaskRunner(JobRunner):
+    """Jobs on the cluster's workers, each result handed back as it completes."""
+
+    def __init__(self, client, address: str, context: JobContext):
+        from distributed import as_completed
+
+        super().__init__()
+        self._client = client
+        self._address = address
+        self._context = client.scatter(context, broadcast=True, hash=False)  # once per worker
+        self._completed = as_completed(loop=client.loop)
+        self._jobs: dict[str, tuple[object, str]] = {}  # Dask key -> (our key, label), of the running jobs
+        self._futures: dict[str, object] = {}
+
+    def submit(self, key, function, argument, label) -> None:
+        future = self._client.submit(run_job, function, self._context, argument, label, pure=False,
+                                     key=f"csm-pipeline {label} {uuid.uuid4().hex[:8]}")
+        self._jobs[future.key] = (key, label)
+        self._futures[future.key] = future
+        self._completed.add(future)
+        self.running += 1
+
+    def _next(self):
+        from distributed import KilledWorker
+
+        future = next(self._completed)
+        key, label = self._jobs.pop(future.key)
+        del self._futures[future.key]
+        try:
+            result = future.result()
+        except KilledWorker:
+            raise ClusterError(self._address, f"{label}: the workers running it died too often (the scheduler's "
+                                              "distributed.scheduler.allowed-failures); gave up") from None
+        finally:
+            future.release()
+        return key, result
+
+    def close(self, completed: bool) -> None:
+        if self._futures:
+            self._client.cancel(list(self._futures.values()))
+        self._futures.clear()
+        self._context.release()
