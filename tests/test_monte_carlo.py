@@ -1,0 +1,86 @@
+"""Monte Carlo statistics (nearest-rank percentiles, failures as +inf) and what tune's search sees of a point
+over its seeds, against hand computations on synthetic per-seed metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from csm_pipeline.reports.monte_carlo import frontier, point_statistics, rank, statistics
+from csm_pipeline.tune import outcome_over_seeds
+
+
+def _metrics(cycle: float, error: float, success: bool = True, step: str = "lift") -> dict:
+    return {"success": success, "cycle_time_s": cycle, "fine_max_error_mm": error,
+            "steps": [{"kind": "fine", "name": step, "max_error_mm": error}]}
+
+
+@pytest.mark.parametrize("count, percent, expected", [
+    (20, 95, 19), (10, 95, 10), (100, 95, 95), (101, 95, 96), (3, 95, 3), (1, 95, 1),
+    (20, 50, 10), (21, 50, 11), (2, 50, 1),
+])
+def test_nearest_rank_is_the_smallest_rank_at_or_below_which_p_percent_lie(count, percent, expected):
+    assert rank(count, percent) == expected
+    assert expected / count >= percent / 100 > (expected - 1) / count  # at least p %, and the smallest such
+
+
+def test_twenty_seeds_with_one_failure_reach_the_95th_percentile_and_two_do_not(rng):
+    errors = rng.uniform(0.2, 2.0, size=20)
+    cycles = rng.uniform(8.0, 12.0, size=20)
+    runs = {seed: _metrics(float(cycles[seed]), float(errors[seed]), success=seed != 7) for seed in range(20)}
+    stats = point_statistics(runs)
+    passing = sorted(float(errors[s]) for s in range(20) if s != 7)  # 19 values, the failure is the 20th (+inf)
+    assert stats["success_rate"] == 0.95 and stats["passed"] == 19
+    assert stats["fine_max_error_mm"]["p95"] == passing[18]  # the 19th smallest of 20: the largest passing one
+    assert stats["fine_max_error_mm"]["median"] == passing[9]  # the 10th smallest
+    assert stats["fine_max_error_mm"]["p95_seed"] == next(s for s in range(20) if errors[s] == passing[18])
+    assert stats["cycle_time_s"]["p95"] == sorted(float(cycles[s]) for s in range(20) if s != 7)[18]
+    # numpy's default (linear interpolation) would report a value below what 95 % of the arms meet
+    finite = np.array(passing + [passing[-1]])
+    assert np.percentile(finite, 95) <= passing[18]
+    runs[3] = _metrics(float(cycles[3]), float(errors[3]), success=False)
+    stats = point_statistics(runs)
+    assert stats["success_rate"] == 0.9 and stats["fine_max_error_mm"]["p95"] is None
+    assert stats["cycle_time_s"]["p95"] is None and stats["fine_max_error_mm"]["p95_seed"] is None
+
+
+def test_the_frontier_keeps_the_speeds_no_other_beats_in_both():
+    points = [{"speed": s, "cycle_time_s": {"p95": c}, "fine_max_error_mm": {"p95": e}}
+              for s, c, e in ((1.0, 12.0, 0.5), (2.0, 10.0, 0.9), (3.0, 10.5, 1.2), (4.0, 9.0, None))]
+    assert frontier(points) == [{"speed": 2.0, "cycle_time_s": 10.0, "fine_max_error_mm": 0.9},
+                                {"speed": 1.0, "cycle_time_s": 12.0, "fine_max_error_mm": 0.5}]
+
+
+def test_statistics_group_the_seeds_per_controller_and_speed():
+    def run(speed, seed):
+        return {"task": "t", "robot": "r", "speed": speed, "world": {"profile": "ideal", "model_error": 0.1},
+                "controllers": {"csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
+                                "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3)}}
+
+    samples = {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
+    stats = statistics(samples)
+    assert stats["seeds"] == [0, 1, 2, 3] and len(stats["points"]) == 4
+    csm = next(p for p in stats["points"] if p["controller"] == "csm" and p["speed"] == 2.0)
+    assert csm["cycle_time_s"] == {"median": 6.0, "p95": 8.0, "p95_seed": 3}  # 5, 6, 7, 8: ranks 2 and 4
+    pd = next(p for p in stats["points"] if p["controller"] == "pd" and p["speed"] == 1.0)
+    assert pd["success_rate"] == 0.75 and pd["fine_max_error_mm"] == {"median": 2.0, "p95": None, "p95_seed": None}
+    assert stats["frontier_p95"]["pd"] == []
+    assert [f["speed"] for f in stats["frontier_p95"]["csm"]] == [2.0, 1.0]
+
+
+def test_tune_sees_a_point_as_ok_exactly_when_95_percent_of_the_seeds_pass_within_the_precision():
+    runs = {seed: _metrics(10.0 + seed, 0.5 + 0.01 * seed, step="lift" if seed < 19 else "touch")
+            for seed in range(20)}
+    outcome = outcome_over_seeds(runs)
+    assert outcome.passed and outcome.samples == 20 and outcome.success_rate == 1.0
+    assert outcome.fine_max_error_mm == pytest.approx(0.68) and outcome.cycle_time_s == 28.0  # the 19th of 20
+    assert outcome.limiting_step == "lift" and outcome.ok(0.68) and not outcome.ok(0.67)
+    runs[0] = _metrics(5.0, 5.0)  # one seed far off: the 95th percentile ignores one arm in twenty
+    assert outcome_over_seeds(runs).ok(0.69)
+    runs[1] = _metrics(5.0, 0.1, success=False)  # a failure is +inf: the far seed is now at the 95th percentile
+    one_failure = outcome_over_seeds(runs)
+    assert one_failure.passed and one_failure.success_rate == 0.95 and one_failure.fine_max_error_mm == 5.0
+    runs[2] = _metrics(5.0, 0.1, success=False)  # two failures: only 90 % pass
+    failed = outcome_over_seeds(runs)
+    assert not failed.passed and not failed.ok(100.0) and failed.success_rate == 0.9
+    assert outcome_over_seeds({None: _metrics(9.0, 0.3)}).samples == 1  # one world: the run itself
