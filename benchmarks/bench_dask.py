@@ -1,0 +1,124 @@
+"""The cost of running a sweep on Dask: the same 8 jobs on a 2-worker local Dask cluster vs the local pool.
+
+Starts a scheduler and two one-thread workers on 127.0.0.1 (the ``dask scheduler`` / ``dask worker`` commands,
+as subprocesses in this process's session; stopped by their pid at the end), then per repetition (default 3) runs one sweep of 8 jobs
+(``assembly_task``, speeds 1, 2, 3, 4 × csm, pd; default world) into a fresh directory on the local pool of 2
+processes and on the cluster. Both start cold each time: the pool forks new workers, the cluster's workers are
+restarted (``Client.restart``, not timed), so neither keeps a loaded robot or plan between repetitions; the
+tables are built once before the first. Timed: the whole ``run_sweep`` (the cluster's includes scattering the
+task and tables to the workers, each job's round trip and the results' return; connecting is not: a user
+connects once per command).
+
+Prints per repetition and as medians: the wall times, the overhead (Dask − local) as a % of the local wall
+time (the target: ≤ 10 %), the per-job scheduling overhead (the extra worker time per job: (Dask − local) ×
+2 workers / 8 jobs) and the round trip of a job that does nothing (submit to result, one at a time).
+
+Run: python benchmarks/bench_dask.py [--repeat 3] [--world ideal|realistic]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from csm_pipeline.cluster import connect
+from csm_pipeline.experiment import RunRequest
+from csm_pipeline.jobs import LocalWorkers, prepare_context
+from csm_pipeline.sweep import SweepRequest, run_sweep
+
+DASK = Path(sys.executable).with_name("dask")
+WORKERS = 2
+
+
+def _nothing(context, argument):
+    return argument
+
+
+def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
+    from distributed import Client
+
+    scheduler_file = folder / "scheduler.json"
+    # In this process's session, as the pool's workers are: with the kernel's autogroup scheduling a session is
+    # one share of a loaded machine, and servers in sessions of their own would get more CPU than the pool.
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    servers = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                 "--scheduler-file", str(scheduler_file)], **quiet)]
+    with Client(scheduler_file=str(scheduler_file), timeout=120) as client:
+        servers += [subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host",
+                                      "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"], **quiet)
+                    for _ in range(WORKERS)]
+        client.wait_for_workers(WORKERS, timeout=120)
+        return client.scheduler.address, servers
+
+
+def stop(servers: list[subprocess.Popen]) -> None:
+    for process in reversed(servers):
+        process.terminate()  # a worker's nanny stops its worker process
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def timed_sweep(request: SweepRequest, workers) -> float:
+    with tempfile.TemporaryDirectory() as directory:
+        start = time.perf_counter()
+        outcome = run_sweep(request, Path(directory) / "sweep", workers=workers)
+        wall = time.perf_counter() - start
+    assert outcome.ran == 8, outcome.ran
+    return wall
+
+
+def round_trip_s(workers, context) -> float:
+    """Median submit-to-result time of a job that does nothing, one at a time."""
+    times = []
+    with workers.runner(context, 1) as runner:
+        for k in range(20):
+            start = time.perf_counter()
+            runner.submit(k, _nothing, k, f"nothing {k}")
+            runner.next_finished()
+            times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--world", choices=("ideal", "realistic"), default=None)
+    args = parser.parse_args()
+    request = SweepRequest(RunRequest("assembly_task", controllers=("csm", "pd"), world=args.world),
+                           speeds=(1.0, 2.0, 3.0, 4.0))
+    _, context = prepare_context(request.run)  # the tables, once (into the cache)
+    local = LocalWorkers(WORKERS)
+    with tempfile.TemporaryDirectory() as folder:
+        address, servers = start_cluster(Path(folder))
+        try:
+            with connect(address) as cluster:
+                trip = round_trip_s(cluster, context)
+                walls = []
+                for k in range(args.repeat):
+                    cluster.client.restart()  # cold workers, as the pool's are
+                    dask_wall = timed_sweep(request, cluster)
+                    local_wall = timed_sweep(request, local)
+                    walls.append((local_wall, dask_wall))
+                    print(f"repetition {k + 1}: local pool {local_wall:.2f} s, Dask {dask_wall:.2f} s, overhead "
+                          f"{100 * (dask_wall - local_wall) / local_wall:+.1f} %", flush=True)
+        finally:
+            stop(servers)
+    local_median = statistics.median(w for w, _ in walls)
+    dask_median = statistics.median(w for _, w in walls)
+    overhead = (dask_median - local_median) / local_median
+    print(f"median of {args.repeat}: local pool {local_median:.2f} s, Dask {dask_median:.2f} s for 8 jobs on "
+          f"{WORKERS} workers: overhead {100 * overhead:+.1f} % of wall time (target <= 10 %: "
+          f"{'met' if overhead <= 0.10 else 'NOT met'}); per-job scheduling overhead "
+          f"{1000 * (dask_median - local_median) * WORKERS / 8:+.0f} ms; a no-op job's round trip {1000 * trip:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
