@@ -11,7 +11,9 @@ connects once per command).
 
 Prints per repetition and as medians: the wall times, the overhead (Dask − local) as a % of the local wall
 time (the target: ≤ 10 %), the per-job scheduling overhead (the extra worker time per job: (Dask − local) ×
-2 workers / 8 jobs) and the round trip of a job that does nothing (submit to result, one at a time).
+2 workers / 8 jobs), the round trip of a job that does nothing (submit to result, one at a time) and the time
+to scatter the task and tables to the workers. On a shared machine the wall times swing by tens of per cent
+between repetitions; the last two figures are the overhead itself, without the jobs' noise.
 
 Run: python benchmarks/bench_dask.py [--repeat 3] [--world ideal|realistic]
 """
@@ -75,16 +77,19 @@ def timed_sweep(request: SweepRequest, workers) -> float:
     return wall
 
 
-def round_trip_s(workers, context) -> float:
-    """Median submit-to-result time of a job that does nothing, one at a time."""
+def round_trip_s(workers, context) -> tuple[float, float]:
+    """The time to give every worker the context (the scatter a sweep starts with) and the median
+    submit-to-result time of a job that does nothing, one at a time."""
     times = []
+    start = time.perf_counter()
     with workers.runner(context, 1) as runner:
+        scatter = time.perf_counter() - start
         for k in range(20):
             start = time.perf_counter()
             runner.submit(k, _nothing, k, f"nothing {k}")
             runner.next_finished()
             times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return scatter, statistics.median(times)
 
 
 def main() -> None:
@@ -100,12 +105,14 @@ def main() -> None:
         address, servers = start_cluster(Path(folder))
         try:
             with connect(address) as cluster:
-                trip = round_trip_s(cluster, context)
+                scatter, trip = round_trip_s(cluster, context)
                 walls = []
                 for k in range(args.repeat):
                     cluster.client.restart()  # cold workers, as the pool's are
-                    dask_wall = timed_sweep(request, cluster)
-                    local_wall = timed_sweep(request, local)
+                    if k % 2:  # alternate which goes first: a drifting load falls on both alike
+                        local_wall, dask_wall = timed_sweep(request, local), timed_sweep(request, cluster)
+                    else:
+                        dask_wall, local_wall = timed_sweep(request, cluster), timed_sweep(request, local)
                     walls.append((local_wall, dask_wall))
                     print(f"repetition {k + 1}: local pool {local_wall:.2f} s, Dask {dask_wall:.2f} s, overhead "
                           f"{100 * (dask_wall - local_wall) / local_wall:+.1f} %", flush=True)
@@ -113,12 +120,13 @@ def main() -> None:
             stop(servers)
     local_median = statistics.median(w for w, _ in walls)
     dask_median = statistics.median(w for _, w in walls)
-    overhead = (dask_median - local_median) / local_median
+    overhead = statistics.median((dask - local) / local for local, dask in walls)  # paired, per repetition
+    per_job = statistics.median((dask - local) * WORKERS / 8 for local, dask in walls)
     print(f"median of {args.repeat}: local pool {local_median:.2f} s, Dask {dask_median:.2f} s for 8 jobs on "
-          f"{WORKERS} workers: overhead {100 * overhead:+.1f} % of wall time (target <= 10 %: "
-          f"{'met' if overhead <= 0.10 else 'NOT met'}); per-job scheduling overhead "
-          f"{1000 * (dask_median - local_median) * WORKERS / 8:+.0f} ms; a no-op job's round trip {1000 * trip:.1f} ms")
-
+          f"{WORKERS} workers; overhead (median of the repetitions' ratios) {100 * overhead:+.1f} % of wall time "
+          f"(target <= 10 %: {'met' if overhead <= 0.10 else 'NOT met'}); per-job scheduling overhead "
+          f"{1000 * per_job:+.0f} ms (worker time: (Dask - local) x {WORKERS} / 8); a no-op job's round trip "
+          f"{1000 * trip:.1f} ms; giving the workers the task and tables {1000 * scatter:.0f} ms")
 
 if __name__ == "__main__":
     main()
