@@ -198,22 +198,24 @@ class JobRunner(ABC):
 
 
 class InlineRunner(JobRunner):
-    """One job at a time, in this process, at submission (``--jobs 1``)."""
+    """One job at a time, in this process (``--jobs 1``), in the order submitted: each runs when its result is
+    asked for, so the caller saves every result before the next job starts."""
 
     def __init__(self, context: JobContext):
         super().__init__()
         self._context = context
-        self._done: collections.deque = collections.deque()
+        self._waiting: collections.deque = collections.deque()
 
     def submit(self, key, function, argument, label) -> None:
-        self._done.append((key, run_job(function, self._context, argument, label)))
+        self._waiting.append((key, function, argument, label))
         self.running += 1
 
     def _next(self):
-        return self._done.popleft()
+        key, function, argument, label = self._waiting.popleft()
+        return key, run_job(function, self._context, argument, label)
 
     def close(self, completed: bool) -> None:
-        self._done.clear()
+        self._waiting.clear()
 
 
 _WORKER_CONTEXT: JobContext | None = None  # a pool worker's context, set once when it starts

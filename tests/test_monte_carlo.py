@@ -84,3 +84,16 @@ def test_tune_sees_a_point_as_ok_exactly_when_95_percent_of_the_seeds_pass_withi
     failed = outcome_over_seeds(runs)
     assert not failed.passed and not failed.ok(100.0) and failed.success_rate == 0.9
     assert outcome_over_seeds({None: _metrics(9.0, 0.3)}).samples == 1  # one world: the run itself
+
+
+def test_one_job_at_a_time_runs_each_when_its_result_is_asked_for():
+    from csm_pipeline.jobs import InlineRunner
+
+    ran = []
+    with InlineRunner(context=None) as runner:
+        for k in range(3):
+            runner.submit(k, lambda context, argument: ran.append(argument) or argument * 10, k, f"job {k}")
+        assert ran == []  # nothing runs at submission: the caller saves each result before the next job
+        assert runner.next_finished() == (0, 0) and ran == [0]
+        assert runner.next_finished() == (1, 10) and ran == [0, 1]
+        assert runner.next_finished() == (2, 20) and runner.running == 0
