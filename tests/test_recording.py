@@ -10,11 +10,13 @@ start, unless ``CSM_PIPELINE_REQUIRE_VIEWER=1`` (``.ci/run``) makes that a failu
 from __future__ import annotations
 
 import os
+import re
 import socket
 import sys
 import threading
 import time
 import uuid
+from dataclasses import replace
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -41,7 +43,7 @@ from csm_pipeline.recording import (
     speed_prefix,
 )
 from csm_pipeline.recording.alignment import aligned_step_starts, aligned_time_in_step, aligned_times
-from csm_pipeline.recording.run import scene_ticks
+from csm_pipeline.recording.run import PATH_RATE_HZ, PLAN_TOLERANCE, SCENE_RATE_HZ, held_values, scene_ticks
 from csm_pipeline.recording.scene import KinematicChain, RobotScene, quaternions_xyzw
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -97,22 +99,31 @@ def test_blueprint_has_few_large_views_and_collapsed_panels(recorded):
     assert by_kind["3D"]["origin"] == "/world" and by_kind["2D"]["origin"] == "/summary/cycle_vs_precision"
 
 
-def _held(times: np.ndarray, kept_t: np.ndarray, kept: np.ndarray) -> np.ndarray:
-    """The value held at each time: the last kept row at or before it."""
-    return kept[np.searchsorted(kept_t, times + 1e-12, side="right") - 1]
+def _ticks(contents, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """A 1 kHz series on aligned_time without its NaN rows (the breaks where a controller waits)."""
+    t, values = contents.scalars(entity, timeline=ALIGNED_TIMELINE)
+    real = ~np.isnan(values) if values.ndim == 1 else ~np.all(np.isnan(values), axis=1)
+    return t[real], values[real]
+
+
+def _aligned(outcome, name: str) -> np.ndarray:
+    log = outcome.logs[name]
+    return aligned_times(log.t, log.steps, aligned_step_starts(outcome.logs))
 
 
 def test_joint_series_are_one_entity_per_quantity_with_a_series_per_joint(recorded, outcome):
     _, contents, _ = recorded
+    t_d, q_d = contents.scalars("/plan/q_desired", timeline=ALIGNED_TIMELINE)  # the setpoints, once per run
+    assert q_d.shape[1] == 6 and t_d.size < 0.9 * max(log.t.size for log in outcome.logs.values())  # at changes
     for name in CONTROLLERS:
         log = outcome.logs[name]
         base = f"/controllers/{name}"
-        t, q = contents.scalars(f"{base}/q_actual")
-        np.testing.assert_allclose(t, log.t, rtol=0, atol=1e-9)
+        t, q = _ticks(contents, f"{base}/q_actual")
+        np.testing.assert_allclose(t, _aligned(outcome, name), rtol=0, atol=1e-9)
         np.testing.assert_array_equal(q, log.q)  # (ticks, 6): one series per joint
-        t_d, q_d = contents.scalars(f"{base}/q_desired")
-        assert q_d.shape[1] == 6 and t_d.size < 0.9 * log.t.size  # held setpoints are stored once
-        np.testing.assert_array_equal(_held(log.t, t_d, q_d), log.q_d)  # holding each row gives every tick
+        # holding each plan row gives this controller's setpoint at every tick
+        np.testing.assert_allclose(held_values(t_d, q_d, t), log.q_d, rtol=0, atol=PLAN_TOLERANCE)
+        assert f"{base}/q_desired" not in contents.entities and f"/world/{name}/tool_point/desired" not in contents.entities
         assert contents.static[f"{base}/q_actual"]["SeriesLines:names"] == [f"{name} {j} actual" for j in JOINTS]
     per_joint = [e for e in contents.entities if "/joint" in e.split("/controllers/")[-1]]
     assert per_joint == [] and not any(e.endswith("/error") for e in contents.entities)  # no derived duplicate
@@ -125,19 +136,18 @@ def test_tool_error_and_torque_ratio(recorded, outcome):
     for name in CONTROLLERS:
         log = outcome.logs[name]
         base = f"/controllers/{name}"
-        t, error = contents.scalars(f"{base}/tool_error_mm")
-        np.testing.assert_allclose(t, log.t, atol=1e-9)
+        t, error = _ticks(contents, f"{base}/tool_error_mm")
+        np.testing.assert_allclose(t, _aligned(outcome, name), atol=1e-9)
         expected = 1e3 * np.linalg.norm(log.tool_points["actual"] - log.tool_points["desired"], axis=1)
         np.testing.assert_allclose(error, expected, rtol=1e-12, atol=1e-12)
-        t, ratio = contents.scalars(f"{base}/effort_ratio")
+        t, ratio = _ticks(contents, f"{base}/effort_ratio")
         assert ratio.shape == log.tau.shape
         np.testing.assert_allclose(ratio * np.array(limits["effort_limit"]), log.tau_commanded, rtol=1e-13, atol=1e-12)
         np.testing.assert_allclose(np.clip(ratio, -1, 1) * log.effort_limits, log.tau, rtol=1e-13, atol=1e-12)
-        # on the aligned axis the same rows, plus NaN rows where this controller waits for a slower one
+        # the ticks, plus NaN rows where this controller waits for a slower one
         t_aligned, aligned_error = contents.scalars(f"{base}/tool_error_mm", timeline=ALIGNED_TIMELINE)
-        real = ~np.isnan(aligned_error)
-        np.testing.assert_allclose(np.sort(aligned_error[real]), np.sort(expected), rtol=1e-12)
-        assert np.all(np.diff(t_aligned) > 0)
+        assert np.all(np.diff(t_aligned) > 0) and np.isnan(aligned_error).sum() > 0
+        assert contents.scalars(f"{base}/tool_error_mm", timeline=TIMELINE)[0].size == 0  # on aligned_time only
         assert f"{base}/cell" not in contents.entities  # neither controller uses the table
     _, bounds = contents.scalars("/limits/effort_ratio", timeline=ALIGNED_TIMELINE)
     np.testing.assert_array_equal(bounds, [[1.0, -1.0], [1.0, -1.0]])
@@ -159,21 +169,58 @@ def test_aligned_time_starts_every_step_together_and_the_band_follows_the_steps(
     assert band[np.argmin(np.abs(t_band - at))] == 0.0  # the drop that marks the boundary
 
 
-def test_scene_is_logged_at_100_hz(recorded, outcome):
+def test_scene_is_logged_at_the_scene_rate(recorded, outcome):
     _, contents, _ = recorded
     log = outcome.logs["pd"]
-    t, _ = contents.component("/world/pd/robot/link2", "Transform3D:translation")
-    np.testing.assert_allclose(np.diff(t)[:-1], 0.01, atol=1e-9)
-    assert t[0] == 0.0 and t[-1] == pytest.approx(log.t[-1])
+    t, _ = contents.component("/world/pd/robot/link2", "Transform3D:translation", timeline=ALIGNED_TIMELINE)
+    ticks = scene_ticks(log.t, SCENE_RATE_HZ)
+    np.testing.assert_allclose(np.diff(log.t[ticks])[:-1], round(1e3 / SCENE_RATE_HZ) * 1e-3, atol=1e-9)
+    np.testing.assert_allclose(t, _aligned(outcome, "pd")[ticks], atol=1e-9)
     t_point, _ = contents.component("/world/pd/tool_point/actual", "Points3D:positions", timeline=ALIGNED_TIMELINE)
     assert t_point.size == t.size
+    t_plan, points = contents.component("/world/plan/tool_point", "Points3D:positions", timeline=ALIGNED_TIMELINE)
+    k = np.searchsorted(_aligned(outcome, "pd"), t_plan[len(t_plan) // 2] - 1e-9)  # pd's tick at that instant
+    np.testing.assert_allclose(points[len(t_plan) // 2][0], log.tool_points["desired"][k], atol=1e-6)
+    strip = contents.static["/world/plan/tool_path"]["LineStrips3D:strips"][0]
+    assert len(strip) > 0.9 * log.t[-1] * PATH_RATE_HZ  # the static paths keep 100 Hz points
+
+
+def test_sim_time_of_every_row_follows_from_the_step_log(recorded, outcome):
+    """The 1 kHz series are on aligned_time only; the step log (on both timelines) gives their simulation time."""
+    _, contents, _ = recorded
+    for name in CONTROLLERS:
+        t_sim, texts = contents.component(f"/controllers/{name}/steps", "TextLog:text", timeline=TIMELINE)
+        t_aligned, texts_aligned = contents.component(f"/controllers/{name}/steps", "TextLog:text",
+                                                      timeline=ALIGNED_TIMELINE)
+        assert texts == texts_aligned
+        start = np.array([re.match(r"step \d+ \S+ '[^']*': (start |\d+\.\d+ s$)", text[0]) is not None
+                          for text in texts])  # each step's first entry, at its start
+        assert start.sum() == len(outcome.logs[name].steps)
+        a, offset = t_aligned[start], t_aligned[start] - t_sim[start]
+        rows, _ = _ticks(contents, f"/controllers/{name}/q_actual")
+        step = np.clip(np.searchsorted(a, rows + 1e-9, side="right") - 1, 0, None)
+        np.testing.assert_allclose(rows - offset[step], outcome.logs[name].t, atol=1e-9)
+
+
+def test_a_controller_told_something_else_keeps_its_own_setpoints(outcome, tmp_path):
+    logs = dict(outcome.logs)
+    logs["pd"] = replace(logs["pd"], q_d=logs["pd"].q_d + np.array([0, 0, 1e-6, 0, 0, 0]))
+    with open_recording(tmp_path / RECORDING_FILE, warn=pytest.fail) as recording:
+        recording.log_logs(logs, robot=load_robot("stanford_arm"), task=load_task("assembly_task"), speed=2.0)
+    contents = read_recording(tmp_path / RECORDING_FILE)
+    assert "/controllers/pd/q_desired" in contents.entities and "/world/pd/tool_point/desired" in contents.entities
+    for name in CONTROLLERS:  # whichever way each is stored, every controller's setpoints are in the file
+        own = f"/controllers/{name}/q_desired"
+        t, q_d = contents.scalars(own if own in contents.entities else "/plan/q_desired", timeline=ALIGNED_TIMELINE)
+        np.testing.assert_allclose(held_values(t, q_d, _aligned(outcome, name)), logs[name].q_d, rtol=0,
+                                   atol=PLAN_TOLERANCE)
 
 
 def test_steps_and_metrics(recorded, outcome):
     _, contents, _ = recorded
     for name in CONTROLLERS:
         log = outcome.logs[name]
-        t, texts = contents.component(f"/controllers/{name}/steps", "TextLog:text")
+        t, texts = contents.component(f"/controllers/{name}/steps", "TextLog:text", timeline=TIMELINE)
         moves = sum(step.kind in ("gross", "fine") for step in log.steps)
         assert len(texts) == 3 * moves + (len(log.steps) - moves) + (log.failure is not None)
         assert texts[0][0].startswith("step 0 gross 'to pre-grasp': start")
@@ -194,10 +241,10 @@ def test_robot_transforms_are_the_forward_kinematics(recorded, outcome):
     log = outcome.logs["pd"]
     for body in ("link1", "link3", "link6"):
         entity = f"/world/pd/robot/{body}"
-        t, translations = contents.component(entity, "Transform3D:translation")
-        _, quaternions = contents.component(entity, "Transform3D:quaternion")
-        ticks = scene_ticks(log.t, 100.0)
-        np.testing.assert_allclose(t, log.t[ticks], atol=1e-9)
+        t, translations = contents.component(entity, "Transform3D:translation", timeline=ALIGNED_TIMELINE)
+        _, quaternions = contents.component(entity, "Transform3D:quaternion", timeline=ALIGNED_TIMELINE)
+        ticks = scene_ticks(log.t, SCENE_RATE_HZ)
+        np.testing.assert_allclose(t, _aligned(outcome, "pd")[ticks], atol=1e-9)
         for k in (0, ticks.size // 3, ticks.size - 1):
             plant.SetPositions(context, log.q[ticks[k]])
             X = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(body))
@@ -209,20 +256,23 @@ def test_robot_transforms_are_the_forward_kinematics(recorded, outcome):
     assert len(visuals) == 17  # the Stanford arm's boxes and cylinders
     assert "Boxes3D:half_sizes" in contents.static["/world/pd/robot/base_link/visual_0"]
     strip = contents.static["/world/pd/tool_path/actual"]["LineStrips3D:strips"][0]
-    np.testing.assert_allclose(np.array(strip), log.tool_points["actual"][scene_ticks(log.t, 100.0)], atol=1e-6)
+    np.testing.assert_allclose(np.array(strip), log.tool_points["actual"][scene_ticks(log.t, PATH_RATE_HZ)], atol=1e-6)
 
 
 def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, outcome):
     _, contents, _ = recorded
     task = load_task("assembly_task")
     log = outcome.logs["computed-torque"]
-    t, translations = contents.component("/world/computed-torque/part", "Transform3D:translation")
+    t, translations = contents.component("/world/computed-torque/part", "Transform3D:translation",
+                                         timeline=ALIGNED_TIMELINE)
     grasp = next(s for s in log.steps if s.kind == "grasp")
     release = next(s for s in log.steps if s.kind == "release")
-    assert t[0] == 0.0 and grasp.t_start_s - 1e-9 <= t[1] <= grasp.t_start_s + 0.01  # the scene's first tick in it
-    assert release.t_start_s - 0.01 <= t[-1] <= release.t_start_s + 1e-9
+    period = 1.0 / SCENE_RATE_HZ
+    tick = np.searchsorted(_aligned(outcome, "computed-torque"), t - 1e-9)  # the rows' ticks
+    assert t[0] == 0.0 and grasp.t_start_s - 1e-9 <= log.t[tick[1]] <= grasp.t_start_s + period  # first in it
+    assert release.t_start_s - period <= log.t[tick[-1]] <= release.t_start_s + 1e-9
     # Tool axis points down (rpy 180, 0, 180): the part's centre is p_TP[2] = 40 mm below the tool point.
-    k = int(np.searchsorted(log.t, t[len(t) // 2] - 1e-9))
+    k = tick[len(t) // 2]
     expected = log.tool_points["actual"][k] + np.array([0.0, 0.0, -task.part.p_TP[2]])
     np.testing.assert_allclose(translations[len(t) // 2][0], expected, atol=2e-3)
     assert "Cylinders3D:radii" in contents.static["/world/computed-torque/part"]
@@ -255,8 +305,9 @@ def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
     contents = read_recording(path)
     log = outcome.logs["pd"]
     for speed in ("2", "3"):
-        _, q = contents.scalars(f"/speed_{speed}/controllers/pd/q_actual")
+        _, q = _ticks(contents, f"/speed_{speed}/controllers/pd/q_actual")
         np.testing.assert_array_equal(q, log.q)
+        assert f"/speed_{speed}/plan/q_desired" in contents.entities
         assert f"/speed_{speed}/world/pd/robot/link2" in contents.entities
     assert not any(e.startswith("/controllers") for e in contents.entities)
     table = contents.static["/summary/table"]["TextDocument:text"][0]

@@ -4,7 +4,8 @@ Five views, the side panels collapsed, the time panel on ``aligned_time`` (each 
 for every controller, see :mod:`.alignment`):
 
 * **3D scene** (left): the workspace framed from the front; the first controller's arm drawn, the others' arms
-  hidden (toggle them in the blueprint panel), every controller's tool path and moving tool point shown;
+  hidden (toggle them in the blueprint panel), every controller's tool path and moving tool point shown, and
+  the desired ones (the plan's, stored once) in grey;
 * **tool-point error** (top right): every controller's |actual − desired| tool point (mm) with the settle
   tolerance of each step (dropping to 0 at the step boundaries), the y axis on the tolerance band;
 * **torque / limit** (middle right): every joint's commanded torque over its limit, coloured by controller,

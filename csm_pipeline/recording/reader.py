@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from csm_pipeline.recording.run import TIMELINE
+from csm_pipeline.recording.run import ALIGNED_TIMELINE
 from csm_pipeline.recording.stream import RecordingError
 
 
@@ -48,13 +48,14 @@ class RecordingContents:
         order = np.argsort(stamps, kind="stable")
         return stamps[order], values.take(pa.array(order))
 
-    def component(self, entity: str, component: str, timeline: str = TIMELINE) -> tuple[np.ndarray, list]:
-        """The rows of one component on one timeline, sorted by time: times (s for duration timelines, the
+    def component(self, entity: str, component: str, timeline: str = ALIGNED_TIMELINE) -> tuple[np.ndarray, list]:
+        """The rows of one component on one timeline (by default ``aligned_time``, which every temporal entity is
+        on), sorted by time: times (s for duration timelines, the
         integers of sequence timelines) and one value (a list of instances) per row."""
         stamps, values = self._rows(entity, component, timeline)
         return stamps, values.to_pylist()
 
-    def scalars(self, entity: str, timeline: str = TIMELINE) -> tuple[np.ndarray, np.ndarray]:
+    def scalars(self, entity: str, timeline: str = ALIGNED_TIMELINE) -> tuple[np.ndarray, np.ndarray]:
         """A ``Scalars`` entity on one timeline: times (K,) and values, (K,) for one series, (K, n) for n series
         (every row a batch of n scalars)."""
         stamps, values = self._rows(entity, "Scalars:scalars", timeline)

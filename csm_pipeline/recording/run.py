@@ -29,12 +29,16 @@ from csm_pipeline.tasks import Task
 TIMELINE = "sim_time"  # duration timeline: simulation time (s)
 ALIGNED_TIMELINE = "aligned_time"  # duration timeline: step-aligned time (s), see .alignment
 MOVE_KINDS = ("gross", "fine")
-SCENE_RATE_HZ = 100.0  # the 3D scene's rate: enough to watch, a tenth of the control ticks
+SCENE_RATE_HZ = 30.0  # the moving 3D scene's rate: video rate (the poses are the forward kinematics of q_actual,
+# stored at every tick, so nothing is lost)
+PATH_RATE_HZ = 100.0  # the static tool paths' points (no per-row cost: a fast gross move stays smooth)
 
 DESIRED_COLOR = (200, 200, 200)
 TOLERANCE_COLOR = (240, 240, 240)
 PAUSE_STEP_S = 1e-6  # the tolerance line's drop to 0 at a step boundary takes this long on the aligned axis
 LIMIT_COLOR = (220, 30, 30)
+PLAN_TOLERANCE = 1e-9  # rad or m: a controller's setpoints within this of the plan's at every tick are the plan's
+PLAN_TIME_EPS_S = 5e-7  # an aligned time within this of a plan row's is that row's instant
 
 
 def speed_prefix(speed: float) -> str:
@@ -60,6 +64,10 @@ def _times(t: np.ndarray, aligned: np.ndarray | None = None) -> list[rr.TimeColu
     return columns
 
 
+def _aligned(aligned: np.ndarray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(aligned))]
+
+
 def _nanos(t: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
@@ -78,15 +86,15 @@ def _style(rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5
 
 
 def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray) -> None:
-    """A series on both timelines, plus a NaN row (on ``aligned_time`` only) wherever the aligned axis pauses this
-    controller (it finished a step before the slowest one), so the plot breaks there instead of drawing a line
-    across the pause; on ``sim_time`` the rows are exactly the ticks."""
-    _scalars(rec, path, _times(t, aligned), values)
+    """A 1 kHz series on ``aligned_time``, plus a NaN row wherever the aligned axis pauses this controller (it
+    finished a step before the slowest one), so the plot breaks there instead of drawing a line across the pause.
+    The rows are the ticks, in order; their simulation time is their step's start (the step log) plus the offset."""
+    _scalars(rec, path, _aligned(aligned), values)
     dt = np.diff(t)
     pauses = np.flatnonzero(np.diff(aligned) > dt + 0.5 * np.median(dt)) if t.size > 1 else np.zeros(0, dtype=int)
     if pauses.size:
         gaps = np.full((pauses.size,) + np.shape(values)[1:], np.nan)
-        _scalars(rec, path, [rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(aligned[pauses] + 0.5 * dt[pauses]))], gaps)
+        _scalars(rec, path, _aligned(aligned[pauses] + 0.5 * dt[pauses]), gaps)
 
 
 def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: Mapping[str, SimulationLog], robot: Robot,
@@ -94,11 +102,13 @@ def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: M
                      scene_rate_hz: float = SCENE_RATE_HZ) -> RunLayout:
     joints = tuple(j.name for j in robot.spec.joints)
     starts = aligned_step_starts(logs)
+    aligned = {name: aligned_times(log.t, log.steps, starts) for name, log in logs.items()}
+    own_plan = _log_plan(rec, prefix, logs, aligned, joints, scene_rate_hz)
     for name, log in logs.items():
-        aligned = aligned_times(log.t, log.steps, starts)
-        _log_controller_series(rec, f"{prefix}/controllers/{name}", name, log, joints, aligned, starts,
-                               (metrics or {}).get(name))
-        _log_controller_world(rec, f"{prefix}/world/{name}", name, log, aligned, task, scene, scene_rate_hz)
+        _log_controller_series(rec, f"{prefix}/controllers/{name}", name, log, joints, aligned[name], starts,
+                               (metrics or {}).get(name), name in own_plan)
+        _log_controller_world(rec, f"{prefix}/world/{name}", name, log, aligned[name], task, scene, scene_rate_hz,
+                              name in own_plan)
     _log_steps_and_limits(rec, prefix, logs, starts, robot)
     # the first controller that got to the release places the fixture
     any(_log_fixture(rec, f"{prefix}/world/fixture", log, task, scene) for log in logs.values())
@@ -127,14 +137,66 @@ def _held_rows(values: np.ndarray) -> np.ndarray:
     return np.flatnonzero(keep)
 
 
+def held_values(kept_t: np.ndarray, kept: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The value held at each time of ``t``: the last row of ``kept`` (at ``kept_t``, sorted) at or before it
+    (within half a microsecond, the rounding of a recorded time)."""
+    return kept[np.clip(np.searchsorted(kept_t, np.asarray(t) + PLAN_TIME_EPS_S, side="right") - 1, 0, None)]
+
+
+def _log_plan(rec, prefix: str, logs: Mapping[str, SimulationLog], aligned: Mapping[str, np.ndarray],
+              joints: Sequence[str], rate_hz: float) -> set[str]:
+    """What every controller of the run was told to do, stored once on ``aligned_time``: ``<P>/plan/q_desired``
+    (the setpoints at their changes) and, for the 3D scene, ``<P>/world/plan/tool_point`` (the desired tool point
+    at the scene rate) and ``<P>/world/plan/tool_path`` (static). Each step's rows come from the controller that
+    took longest over it (the one whose ticks span the step on the aligned axis).
+
+    Returns the controllers whose setpoints differ from the plan (by more than :data:`PLAN_TOLERANCE` at any
+    tick): those keep their own ``q_desired`` and desired tool point (none today: the executive plays the same
+    planned trajectory to every controller, step by step)."""
+    logs = {name: log for name, log in logs.items() if log.t.size}
+    longest: dict[int, tuple[float, str, int]] = {}  # step index -> (duration, controller, position in its steps)
+    for name, log in logs.items():
+        for order, step in enumerate(log.steps):
+            end = float(log.t[-1]) if order == len(log.steps) - 1 else step.t_end_s
+            if step.step_index not in longest or end - step.t_start_s > longest[step.step_index][0]:
+                longest[step.step_index] = (end - step.t_start_s, name, order)
+    rows_t, rows_q, rows_p = [], [], []
+    for index in sorted(longest):
+        _, name, order = longest[index]
+        log = logs[name]
+        step_starts = np.array([s.t_start_s for s in log.steps])
+        owner = np.clip(np.searchsorted(step_starts, log.t + 1e-9, side="right") - 1, 0, None)
+        ticks = np.flatnonzero(owner == order)
+        rows_t.append(aligned[name][ticks])
+        rows_q.append(log.q_d[ticks])
+        rows_p.append(log.tool_points["desired"][ticks])
+    if not rows_t:
+        return set(logs)
+    t, q_d, p_d = np.concatenate(rows_t), np.concatenate(rows_q), np.concatenate(rows_p)
+    held = _held_rows(q_d)
+    _scalars(rec, f"{prefix}/plan/q_desired", _aligned(t[held]), q_d[held])
+    _style(rec, f"{prefix}/plan/q_desired", [f"{j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
+    path = scene_ticks(t, max(rate_hz, PATH_RATE_HZ))
+    rec.log(f"{prefix}/world/plan/tool_path", rr.LineStrips3D([p_d[path]], colors=[DESIRED_COLOR], radii=[0.0015]),
+            static=True)
+    ticks = scene_ticks(t, rate_hz)
+    rec.send_columns(f"{prefix}/world/plan/tool_point", indexes=_aligned(t[ticks]),
+                     columns=rr.Points3D.columns(positions=p_d[ticks]))
+    rec.log(f"{prefix}/world/plan/tool_point", rr.Points3D.from_fields(colors=[DESIRED_COLOR], radii=[0.006]),
+            static=True)
+    return {name for name, log in logs.items()
+            if not np.allclose(held_values(t[held], q_d[held], aligned[name]), log.q_d, rtol=0, atol=PLAN_TOLERANCE)}
+
+
 def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints: Sequence[str], aligned: np.ndarray,
-                           starts: np.ndarray, metrics: Mapping | None) -> None:
+                           starts: np.ndarray, metrics: Mapping | None, own_plan: bool) -> None:
     color = controller_color(name)
-    # joint positions: one entity per quantity, one series per joint (sim_time only: not in the default views)
-    held = _held_rows(log.q_d)
-    _scalars(rec, f"{base}/q_desired", _times(log.t[held]), log.q_d[held])
-    _style(rec, f"{base}/q_desired", [f"{name} {j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
-    _scalars(rec, f"{base}/q_actual", _times(log.t), log.q)
+    # joint positions: one entity per quantity, one series per joint (not in the default views)
+    if own_plan:  # setpoints that differ from the run's plan
+        held = _held_rows(log.q_d)
+        _scalars(rec, f"{base}/q_desired", _aligned(aligned[held]), log.q_d[held])
+        _style(rec, f"{base}/q_desired", [f"{name} {j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
+    _aligned_scalars(rec, f"{base}/q_actual", log.t, aligned, log.q)
     _style(rec, f"{base}/q_actual", [f"{name} {j} actual" for j in joints], [_joint_color(k) for k in range(len(joints))])
     # commanded torque as a fraction of the effort limit (the applied torque is this clipped to [-1, 1])
     _aligned_scalars(rec, f"{base}/effort_ratio", log.t, aligned, log.tau_commanded / log.effort_limits)
@@ -145,7 +207,7 @@ def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints
     _style(rec, f"{base}/tool_error_mm", f"{name}", [color], 2.0, "MinMax")
     if np.any(log.cell >= 0):
         held = _held_rows(log.cell[:, None])
-        _scalars(rec, f"{base}/cell", _times(log.t[held]), log.cell[held].astype(float))
+        _scalars(rec, f"{base}/cell", _aligned(aligned[held]), log.cell[held].astype(float))
         _style(rec, f"{base}/cell", f"{name} table cell", [color], 1.0)
 
     texts, levels, at, at_aligned = _step_annotations(log, starts)
@@ -272,7 +334,7 @@ def scene_ticks(t: np.ndarray, rate_hz: float) -> np.ndarray:
 
 
 def _log_controller_world(rec, base: str, name: str, log: SimulationLog, aligned: np.ndarray, task: Task,
-                          scene: RobotScene, rate_hz: float) -> None:
+                          scene: RobotScene, rate_hz: float, own_plan: bool) -> None:
     color = controller_color(name)
     if log.t.size == 0:
         return
@@ -283,16 +345,20 @@ def _log_controller_world(rec, base: str, name: str, log: SimulationLog, aligned
         rec.log(path, _static_transform(visual.X_BG, visual.scale), visual.archetype, static=True)
 
     ticks = scene_ticks(log.t, rate_hz)
-    times = _times(log.t[ticks], aligned[ticks])
+    times = _aligned(aligned[ticks])
     X_WB, X_WF = scene.poses(log.q[ticks], task.tool.frame)
     for body, X in X_WB.items():
         rec.send_columns(f"{base}/robot/{body}", indexes=times, columns=_transform_columns(X))
 
-    actual, desired = log.tool_points["actual"][ticks], log.tool_points["desired"][ticks]
-    rec.log(f"{base}/tool_path/desired", rr.LineStrips3D([desired], colors=[DESIRED_COLOR], radii=[0.0015]), static=True)
-    rec.log(f"{base}/tool_path/actual", rr.LineStrips3D([actual], colors=[color], radii=[0.0015]), static=True)
-    for which, points, point_color in (("desired", desired, DESIRED_COLOR), ("actual", actual, color)):
-        rec.send_columns(f"{base}/tool_point/{which}", indexes=times, columns=rr.Points3D.columns(positions=points))
+    path = scene_ticks(log.t, max(rate_hz, PATH_RATE_HZ))
+    paths = [("actual", log.tool_points["actual"], color)]
+    if own_plan:  # a desired path that differs from the run's plan
+        paths.append(("desired", log.tool_points["desired"], DESIRED_COLOR))
+    for which, points, point_color in paths:
+        rec.log(f"{base}/tool_path/{which}", rr.LineStrips3D([points[path]], colors=[point_color], radii=[0.0015]),
+                static=True)
+        rec.send_columns(f"{base}/tool_point/{which}", indexes=times,
+                         columns=rr.Points3D.columns(positions=points[ticks]))
         rec.log(f"{base}/tool_point/{which}", rr.Points3D.from_fields(colors=[point_color], radii=[0.006]), static=True)
 
     if task.part is not None:
@@ -320,9 +386,9 @@ def _log_part(rec, path: str, log: SimulationLog, aligned: np.ndarray, task: Tas
         return
     rows = np.concatenate([[inside[0]], inside])
     X_WP = compose(X_WF[rows], X_FP)
-    times, times_aligned = t[rows].copy(), aligned[ticks][rows].copy()
-    times[0], times_aligned[0] = t[0], aligned[ticks][0]
-    rec.send_columns(path, indexes=_times(times, times_aligned), columns=_transform_columns(X_WP))
+    times_aligned = aligned[ticks][rows].copy()
+    times_aligned[0] = aligned[ticks][0]
+    rec.send_columns(path, indexes=_aligned(times_aligned), columns=_transform_columns(X_WP))
     rec.log(path, part_shape(task.part).archetype(), static=True)
 
 

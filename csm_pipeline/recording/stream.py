@@ -311,7 +311,7 @@ def open_recording(path: Path | str, *, application_id: str = APPLICATION_ID, na
     viewer (``rerun+http://HOST:PORT/proxy``; a malformed URL raises :class:`ConfigError`); a viewer that
     cannot be reached → one ``warn(message)``, the file is still written. ``enabled=False`` gives a recording
     that does nothing (``--no-record``). ``scene_rate_hz``: the rate the 3D scene is logged at (default
-    100 Hz; the time series are always every control tick). ``name``: the recording's name in the viewer.
+    30 Hz; the time series are always every control tick). ``name``: the recording's name in the viewer.
     """
     return Recording(Path(path), application_id=application_id, name=name, spawn=spawn, connect_url=connect_url,
                      warn=warn, scene_rate_hz=scene_rate_hz, enabled=enabled)
