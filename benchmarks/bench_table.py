@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from csm_pipeline.robots import ExactInverseDynamics, load_robot
+from csm_pipeline.robots.pinocchio_reference import pinocchio_model
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, paper_ops_per_eval, random_states
 
@@ -38,14 +39,7 @@ def pinocchio_rnea(robot):
         import pinocchio as pin
     except ImportError:
         return None
-    model = pin.buildModelFromUrdf(str(robot.spec.model_path))
-    model.gravity.linear = np.asarray(robot.spec.gravity_mps2)
-    order = np.array([model.joints[model.getJointId(name)].idx_q for name in robot.spec.joint_names])
-    stated = robot.description.armature
-    if stated is None and robot.description.drive is not None:
-        stated = robot.description.drive.motor_inertia
-    if stated is not None:
-        model.armature[order] = np.asarray(stated)
+    model, order = pinocchio_model(pin, robot)
     data = model.createData()
     inverse = np.argsort(order)
 

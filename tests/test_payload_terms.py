@@ -26,6 +26,7 @@ from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, load_robot, shipped_robot_names
 from csm_pipeline.robots.dynamics import spatial_inertia
 from csm_pipeline.robots.inertial_parameters import from_central, transform, unpack
+from csm_pipeline.robots.pinocchio_reference import pinocchio_model
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy, random_states, torque_error
 from csm_pipeline.tasks import Part, load_task
@@ -128,14 +129,7 @@ def test_payload_torque_at_nodes_equals_drake_with_the_part_welded(robot, table,
 
 def _pinocchio_with_part(robot, part: Part):
     """Pinocchio's model from the URDF, and the same model with the part added to the last joint's body."""
-    model = pin.buildModelFromUrdf(str(robot.spec.model_path))
-    model.gravity.linear = np.asarray(robot.spec.gravity_mps2)
-    order = np.array([model.joints[model.getJointId(name)].idx_q for name in robot.spec.joint_names])
-    stated = robot.description.armature
-    if stated is None and robot.description.drive is not None:
-        stated = robot.description.drive.motor_inertia
-    if stated is not None:
-        model.armature[order] = np.asarray(stated)
+    model, order = pinocchio_model(pin, robot)
     held = model.copy()
     frame = held.frames[held.getFrameId(robot.spec.tool_frame)]
     X_JT = frame.placement  # tool frame in the frame of its parent joint
