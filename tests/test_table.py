@@ -271,3 +271,41 @@ def test_single_sample_stencil_is_the_batched_stencil(stanford, rng):
         np.testing.assert_allclose(corner_weights, weights[k], rtol=0, atol=1e-15)
         assert clamped == outside[k] and cell == nearest[k]
         assert grid.stencil_single(q[k].tolist(), "nearest") == (nearest[k], None, outside[k], nearest[k])
+
+
+def _unaligned(values: np.ndarray) -> np.ndarray:
+    """The same float64 values in a buffer one byte off alignment, as an array rebuilt from a network frame
+    (a table scattered to Dask workers) can be."""
+    raw = np.empty(values.nbytes + 1, dtype=np.uint8)
+    copy = np.frombuffer(raw.data[1:], dtype=np.float64).reshape(values.shape)
+    copy[...] = values
+    return copy
+
+
+@pytest.mark.parametrize("mode", ["nearest", "multilinear"])
+def test_a_table_whose_values_arrive_unaligned_is_evaluated_from_an_aligned_copy(stanford, mode, rng):
+    from dataclasses import replace
+
+    table = build_table(stanford, TableRequest(levels=3), jobs=1)
+    moved = replace(table, tables=tuple(replace(part, values=_unaligned(part.values)) for part in table.tables))
+    assert not any(part.values.flags.aligned for part in moved.tables)
+    assert all(part._values64.flags.aligned for part in moved.tables)
+    q, v, a = random_states(stanford, 5, seed=int(rng.integers(1 << 31)))
+    single, expected = moved.lookup(mode), table.lookup(mode)
+    for k in range(q.shape[0]):
+        np.testing.assert_array_equal(single.torque(q[k], v[k], a[k]), expected.torque(q[k], v[k], a[k]))
+
+
+def test_a_pickled_table_carries_values_not_its_working_arrays(stanford):
+    """A table sent to a worker leaves its working arrays behind: the receiver rebuilds them from the values
+    it got (aligned there), rather than using a copy that may have arrived unaligned."""
+    import pickle
+
+    table = build_table(stanford, TableRequest(levels=3), jobs=1)
+    lookup = table.lookup("multilinear")
+    q = 0.5 * (stanford.spec.position_lower + stanford.spec.position_upper)
+    before = lookup.torque(q, np.zeros(q.size), np.zeros(q.size))
+    assert all("_values64" in vars(part) for part in table.tables)  # the evaluation made them here
+    sent = pickle.loads(pickle.dumps(table))
+    assert not any({"_values64", "_gather"} & set(vars(part)) for part in sent.tables)
+    np.testing.assert_array_equal(sent.lookup("multilinear").torque(q, np.zeros(q.size), np.zeros(q.size)), before)

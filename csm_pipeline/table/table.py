@@ -47,6 +47,12 @@ class CoefficientTable:
     def num_stored(self) -> int:
         return self.reduction.num_stored
 
+    def __getstate__(self) -> dict:
+        """Pickled (to a worker process, a Dask cluster) without its working arrays (the cached properties):
+        they are rebuilt where the table is unpickled, from values that may arrive there unaligned."""
+        cached = {name for name, attribute in vars(type(self)).items() if isinstance(attribute, cached_property)}
+        return {key: value for key, value in self.__dict__.items() if key not in cached}
+
     @cached_property
     def _gather(self) -> tuple[np.ndarray, np.ndarray]:
         """Per slot: the stored column to read and the sign to apply (0 for a zero slot, which reads column 0)."""
@@ -56,11 +62,14 @@ class CoefficientTable:
 
     @cached_property
     def _values64(self) -> np.ndarray:
-        """The stored values in float64: ``values`` itself when stored in float64 (the table is held once),
-        else one float64 working copy (node rows contiguous)."""
-        if self.values.dtype == np.float64 and self.values.flags.c_contiguous:
-            return self.values
-        return np.ascontiguousarray(self.values, dtype=np.float64)
+        """The stored values in float64: ``values`` itself when stored in float64, C-contiguous and aligned (the
+        table is held once), else one float64 working copy (node rows contiguous, aligned). Alignment matters:
+        an array rebuilt from a network buffer (a table scattered to Dask workers) can arrive unaligned, and
+        numpy then copies the whole array to gather a single row (3.5 ms a lookup instead of 1 µs)."""
+        values = self.values
+        if values.dtype == np.float64 and values.flags.c_contiguous and values.flags.aligned:
+            return values
+        return np.array(values, dtype=np.float64, order="C", copy=True)
 
     def stored(self, q: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
         """(..., num_stored) stored values at joint vectors q (..., n) by ``mode``, and the mask (...) of
