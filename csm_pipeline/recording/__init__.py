@@ -87,11 +87,11 @@ rate: they are the forward kinematics of ``q_actual``, which is stored at every 
 ``send_blueprint`` at close as the application's default and active blueprint) shows five views.
 """
 
+from csm_pipeline.io.run_store import RECORDING_FILE
 from csm_pipeline.recording.reader import RecordingContents, read_recording
 from csm_pipeline.recording.run import ALIGNED_TIMELINE, TIMELINE, speed_prefix
 from csm_pipeline.recording.stream import (
     DEFAULT_VIEWER_URL,
-    RECORDING_FILE,
     Recording,
     RecordingError,
     check_viewer_url,

@@ -30,7 +30,6 @@ from urllib.parse import urlsplit
 import rerun as rr
 
 from csm_pipeline.errors import ConfigError, CsmPipelineError, OutputPathError
-from csm_pipeline.io.run_store import RECORDING_FILE
 from csm_pipeline.execution.simulate import SimulationLog
 from csm_pipeline.recording.blueprint import default_blueprint
 from csm_pipeline.recording.run import SCENE_RATE_HZ, RunLayout, log_run_entities, log_summary, speed_prefix
