@@ -7,7 +7,7 @@ geometry, forward kinematics, every series, the summary plot and tables, bluepri
 written ``--repeats`` times: its size (MB, and bytes per control tick of all controllers), the median write
 time, and the ratio write / run; the bytes per entity group (what the file spends where, read back with
 ``rerun.chunk.RrdReader``: decoded Arrow bytes of the temporal data, including each row's RowId and time column;
-the file holds them LZ4-compressed, which leaves float64 samples as they are, plus the static data and each
+the file holds them LZ4-compressed, which leaves floating-point samples as they are, plus the static data and each
 chunk's schema).
 Targets: recording <= 12 MB for the default run (``assembly_task --speed 2``, every controller), write / run <= 0.20.
 
@@ -80,8 +80,8 @@ def main() -> None:
     median = statistics.median(times)
     print(f"recording: {size / 1e6:.2f} MB ({size / ticks:.0f} bytes per control tick), target <= {TARGET_MB:g} MB: "
           f"{'met' if size / 1e6 <= TARGET_MB else 'NOT met'}")
-    samples = sum(log.t.size * (log.q.shape[1] + log.tau_commanded.shape[1] + 1) * 8 for log in outcome.logs.values())
-    print(f"  of which the float64 values of q_actual, effort_ratio and tool_error_mm at every tick: "
+    samples = sum(log.t.size * ((log.q.shape[1] + log.tau_commanded.shape[1]) * 4 + 8) for log in outcome.logs.values())
+    print(f"  of which the values at every tick (q_actual and effort_ratio in float32, tool_error_mm in float64): "
           f"{samples / 1e6:.2f} MB ({samples / ticks:.0f} bytes per tick; LZ4 leaves them as they are)")
     print(f"write time: median {median:.2f} s of {', '.join(f'{t:.2f}' for t in times)} s; "
           f"{median / ticks * 1e6:.1f} us per tick")

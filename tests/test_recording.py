@@ -23,6 +23,7 @@ from types import SimpleNamespace
 os.environ.setdefault("CI", "true")  # no analytics from Rerun
 
 import numpy as np
+import pyarrow as pa
 import pytest
 import rerun as rr
 from pydrake.common.eigen_geometry import AngleAxis
@@ -88,6 +89,7 @@ def test_file_is_complete_and_alone(recorded):
 
 
 JOINTS = ("joint1", "joint2", "joint3", "joint4", "joint5", "joint6")
+FLOAT32_EPS = float(np.finfo(np.float32).eps)  # the joint positions and torque ratios are stored in single precision
 
 
 def test_blueprint_has_few_large_views_and_collapsed_panels(recorded):
@@ -120,11 +122,14 @@ def test_joint_series_are_one_entity_per_quantity_with_a_series_per_joint(record
         base = f"/controllers/{name}"
         t, q = _ticks(contents, f"{base}/q_actual")
         np.testing.assert_allclose(t, _aligned(outcome, name), rtol=0, atol=1e-9)
-        np.testing.assert_array_equal(q, log.q)  # (ticks, 6): one series per joint
+        np.testing.assert_array_equal(q, log.q.astype(np.float32))  # (ticks, 6): one series per joint, float32
         # holding each plan row gives this controller's setpoint at every tick
         np.testing.assert_allclose(held_values(t_d, q_d, t), log.q_d, rtol=0, atol=PLAN_TOLERANCE)
         assert f"{base}/q_desired" not in contents.entities and f"/world/{name}/tool_point/desired" not in contents.entities
         assert contents.static[f"{base}/q_actual"]["SeriesLines:names"] == [f"{name} {j} actual" for j in JOINTS]
+    for quantity, width in (("q_actual", pa.float32()), ("effort_ratio", pa.float32()), ("tool_error_mm", pa.float64())):
+        for batch in contents.temporal[f"/controllers/pd/{quantity}"]:  # the study's precision in double
+            assert batch.schema.field("Scalars:scalars").type == pa.list_(width), (quantity, batch.schema)
     per_joint = [e for e in contents.entities if "/joint" in e.split("/controllers/")[-1]]
     assert per_joint == [] and not any(e.endswith("/error") for e in contents.entities)  # no derived duplicate
 
@@ -142,8 +147,8 @@ def test_tool_error_and_torque_ratio(recorded, outcome):
         np.testing.assert_allclose(error, expected, rtol=1e-12, atol=1e-12)
         t, ratio = _ticks(contents, f"{base}/effort_ratio")
         assert ratio.shape == log.tau.shape
-        np.testing.assert_allclose(ratio * np.array(limits["effort_limit"]), log.tau_commanded, rtol=1e-13, atol=1e-12)
-        np.testing.assert_allclose(np.clip(ratio, -1, 1) * log.effort_limits, log.tau, rtol=1e-13, atol=1e-12)
+        np.testing.assert_array_equal(ratio, (log.tau_commanded / np.array(limits["effort_limit"])).astype(np.float32))
+        np.testing.assert_allclose(np.clip(ratio, -1, 1) * log.effort_limits, log.tau, rtol=FLOAT32_EPS, atol=1e-12)
         # the ticks, plus NaN rows where this controller waits for a slower one
         t_aligned, aligned_error = contents.scalars(f"{base}/tool_error_mm", timeline=ALIGNED_TIMELINE)
         assert np.all(np.diff(t_aligned) > 0) and np.isnan(aligned_error).sum() > 0
@@ -306,7 +311,7 @@ def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
     log = outcome.logs["pd"]
     for speed in ("2", "3"):
         _, q = _ticks(contents, f"/speed_{speed}/controllers/pd/q_actual")
-        np.testing.assert_array_equal(q, log.q)
+        np.testing.assert_array_equal(q, log.q.astype(np.float32))
         assert f"/speed_{speed}/plan/q_desired" in contents.entities
         assert f"/speed_{speed}/world/pd/robot/link2" in contents.entities
     assert not any(e.startswith("/controllers") for e in contents.entities)

@@ -42,12 +42,16 @@ otherwise; nothing derived from another entity, and nothing every controller sha
                                                    at their changes (a held setpoint at the first and last
                                                    tick it is held: hold each row until the next to get a
                                                    controller's setpoint at any of its ticks, within 1e-9)
-``<P>/controllers/<c>/q_actual``                   Scalars (n series): the true joint positions (rad or m)
+``<P>/controllers/<c>/q_actual``                   Scalars (n series): the true joint positions (rad or m),
+                                                   in single precision (float32: within 2.4e-7 rad of the
+                                                   simulation's for |q| < π, a 240th of the Stanford arm's
+                                                   finest encoder count, 0.2 µm at a 1 m reach)
 ``<P>/controllers/<c>/q_desired``                  only for a controller whose setpoints differ from the plan
                                                    by more than 1e-9 at some tick (none today): its own, as
                                                    above (and its own ``world/<c>/tool_{path,point}/desired``)
-``<P>/controllers/<c>/effort_ratio``               Scalars (n series): commanded torque / effort limit; the
-                                                   applied torque is this clipped to [-1, 1] times the limit
+``<P>/controllers/<c>/effort_ratio``               Scalars (n series): commanded torque / effort limit, in
+                                                   single precision (relative 6e-8); the applied torque is
+                                                   this clipped to [-1, 1] times the limit
 ``<P>/controllers/<c>/tool_error_mm``              Scalars: |p_actual − p_desired| of the tool point (mm)
 ``<P>/controllers/<c>/cell``                       Scalars: table cell index, its changes only (controllers
                                                    with a table)

@@ -9,6 +9,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
@@ -38,6 +39,7 @@ TOLERANCE_COLOR = (240, 240, 240)
 PAUSE_STEP_S = 1e-6  # the tolerance line's drop to 0 at a step boundary takes this long on the aligned axis
 LIMIT_COLOR = (220, 30, 30)
 PLAN_TOLERANCE = 1e-9  # rad or m: a controller's setpoints within this of the plan's at every tick are the plan's
+_SCALARS = next(iter(rr.Scalars.columns(scalars=np.zeros(1)))).descriptor  # the Scalars:scalars component
 PLAN_TIME_EPS_S = 5e-7  # an aligned time within this of a plan row's is that row's instant
 
 
@@ -72,9 +74,17 @@ def _nanos(t: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(t, dtype=float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
-def _scalars(rec: rr.RecordingStream, path: str, times, values: np.ndarray) -> None:
-    """One row per time; a (K, n) array gives n series (one batch of n scalars per row)."""
-    rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=float)))
+def _scalars(rec: rr.RecordingStream, path: str, times, values: np.ndarray, single: bool = False) -> None:
+    """One row per time; a (K, n) array gives n series (one batch of n scalars per row). ``single``: stored in
+    single precision (float32, a relative resolution of 6e-8; the viewer plots it as it does float64)."""
+    values = np.asarray(values, dtype=float)
+    if not single:
+        rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=values))
+        return
+    rows, width = values.shape[0], (values.shape[1] if values.ndim == 2 else 1)
+    array = pa.array(values.astype(np.float32).ravel(), type=pa.float32())
+    rec.send_columns(path, indexes=times, columns=[
+        rr.ComponentColumn(_SCALARS, rr.AnyBatchValue(_SCALARS, array), lengths=np.full(rows, width))])
 
 
 def _style(rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5, aggregation: str | None = None) -> None:
@@ -85,16 +95,17 @@ def _style(rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5
                                  aggregation_policy=aggregation), static=True)
 
 
-def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray) -> None:
+def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray,
+                     single: bool = False) -> None:
     """A 1 kHz series on ``aligned_time``, plus a NaN row wherever the aligned axis pauses this controller (it
     finished a step before the slowest one), so the plot breaks there instead of drawing a line across the pause.
     The rows are the ticks, in order; their simulation time is their step's start (the step log) plus the offset."""
-    _scalars(rec, path, _aligned(aligned), values)
+    _scalars(rec, path, _aligned(aligned), values, single)
     dt = np.diff(t)
     pauses = np.flatnonzero(np.diff(aligned) > dt + 0.5 * np.median(dt)) if t.size > 1 else np.zeros(0, dtype=int)
     if pauses.size:
         gaps = np.full((pauses.size,) + np.shape(values)[1:], np.nan)
-        _scalars(rec, path, _aligned(aligned[pauses] + 0.5 * dt[pauses]), gaps)
+        _scalars(rec, path, _aligned(aligned[pauses] + 0.5 * dt[pauses]), gaps, single)
 
 
 def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: Mapping[str, SimulationLog], robot: Robot,
@@ -196,10 +207,10 @@ def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints
         held = _held_rows(log.q_d)
         _scalars(rec, f"{base}/q_desired", _aligned(aligned[held]), log.q_d[held])
         _style(rec, f"{base}/q_desired", [f"{name} {j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
-    _aligned_scalars(rec, f"{base}/q_actual", log.t, aligned, log.q)
+    _aligned_scalars(rec, f"{base}/q_actual", log.t, aligned, log.q, single=True)
     _style(rec, f"{base}/q_actual", [f"{name} {j} actual" for j in joints], [_joint_color(k) for k in range(len(joints))])
     # commanded torque as a fraction of the effort limit (the applied torque is this clipped to [-1, 1])
-    _aligned_scalars(rec, f"{base}/effort_ratio", log.t, aligned, log.tau_commanded / log.effort_limits)
+    _aligned_scalars(rec, f"{base}/effort_ratio", log.t, aligned, log.tau_commanded / log.effort_limits, single=True)
     _style(rec, f"{base}/effort_ratio", [f"{name} {j}" for j in joints], [color] * len(joints), 1.0, "MinMax")
 
     error = 1e3 * np.linalg.norm(log.tool_points["actual"] - log.tool_points["desired"], axis=1)
