@@ -8,6 +8,12 @@ Jobs are submitted impure (each runs, none is deduplicated) and collected as the
 mid-job is the scheduler's to handle: it reschedules the job on another worker (up to its
 ``distributed.scheduler.allowed-failures``, after which the job is a ``KilledWorker``: one error line). Jobs
 are not retried on an exception: a job is deterministic, so it would fail the same way again.
+
+**Preloading.** Start workers with ``dask worker ADDRESS --preload csm_pipeline.cluster``. Importing this
+module imports the job code (Drake, the planner, the simulator and the table: about 1.4 s on this machine),
+so each worker process pays that when it starts (or is restarted by its nanny), not when a command's first job
+reaches it; and :func:`dask_setup` stops the worker's statistical profiler (see there). Without the preload a
+sweep runs the same, only slower.
 """
 
 from __future__ import annotations
@@ -21,6 +27,21 @@ from csm_pipeline.errors import ClusterError, one_line, shorten
 from csm_pipeline.jobs import JobContext, JobRunner, Workers, run_job
 
 CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler, then for its first worker
+
+
+PROFILER_CALLBACKS = ("profile", "profile-cycle")  # a Dask worker's periodic callbacks of its profiler
+
+
+def dask_setup(worker) -> None:
+    """Called by Dask on a worker started with ``--preload csm_pipeline.cluster``: stop its statistical
+    profiler. Every 10 ms it walks the running job's Python stack, which costs a simulation (deep Python calls
+    from Drake's simulator into our systems) about 10 % of its CPU time (measured on a pure-Python job: 1.09 and
+    1.12 times the CPU time of the same job outside Dask with the profiler, 1.00 and 1.01 without); it serves
+    only the dashboard's profile page."""
+    for name in PROFILER_CALLBACKS:
+        callback = worker.periodic_callbacks.pop(name, None)
+        if callback is not None:
+            callback.stop()
 
 
 def _worker_version() -> str:

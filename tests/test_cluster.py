@@ -26,6 +26,9 @@ SWEEP = (SHORT_TASK, "--speeds", "2", "--controller", "csm,computed-torque", "--
          "--model-error-samples", "3", "--no-record")
 
 
+PRELOAD = (("--preload", "csm_pipeline.cluster"), ())  # as the README starts workers; the second without
+
+
 def _stop(process: subprocess.Popen) -> None:
     """Stop a server started here by its own pid (its process group: a worker's nanny and its child)."""
     if process.poll() is None:
@@ -51,7 +54,7 @@ def cluster(tmp_path_factory):
         for k in range(2):
             servers.append(subprocess.Popen(
                 [str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host", "127.0.0.1", "--nthreads",
-                 "1", "--nworkers", "1", "--no-dashboard", "--name", f"w{k}"], cwd=folder, env=env,
+                 "1", "--nworkers", "1", "--no-dashboard", "--name", f"w{k}", *PRELOAD[k]], cwd=folder, env=env,
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
         client.wait_for_workers(2, timeout=120)
         yield client.scheduler.address, client
@@ -71,6 +74,24 @@ def local_sweep(tmp_path_factory):
 
 def _results(directory: Path) -> dict[str, bytes]:
     return {str(p.relative_to(directory)): p.read_bytes() for p in sorted((directory / "results").rglob("*.json"))}
+
+
+def test_a_preloaded_worker_has_the_job_code_and_no_profiler_before_its_first_job(cluster):
+    _, client = cluster
+
+    def job_code_imported() -> bool:  # nested: it travels by value (this test module is not on the workers)
+        import sys
+
+        return "csm_pipeline.jobs" in sys.modules and "pydrake.multibody.plant" in sys.modules
+
+    def profiled(dask_worker) -> bool:
+        return any(name in dask_worker.periodic_callbacks for name in ("profile", "profile-cycle"))
+
+    imported = client.run(job_code_imported)  # before any job of this module: the fixture's first use
+    names = {address: info["name"] for address, info in client.scheduler_info()["workers"].items()}
+    assert {names[address]: value for address, value in imported.items()} == {"w0": True, "w1": False}
+    profilers = client.run(profiled)  # the preload stops the worker's statistical profiler
+    assert {names[address]: value for address, value in profilers.items()} == {"w0": False, "w1": True}
 
 
 def test_a_sweep_on_the_cluster_saves_the_local_pools_results_file_for_file(cluster, local_sweep, tmp_path):
