@@ -47,9 +47,8 @@ from csm_pipeline.io.run_store import (
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
-    directory_lock,
+    job_directory,
     new_run_dir,
-    prepare_run_dir,
     refuse_existing,
     write_json,
 )
@@ -365,20 +364,14 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
     results yet), run, write ``results.json``."""
     request = request.validated()
     task = load_task(request.task)
-    created = out_dir is None or not out_dir.exists()
-    run_dir = new_run_dir(task.name) if out_dir is None else prepare_run_dir(out_dir)
-    try:
-        with directory_lock(run_dir, "run"):
-            # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
-            refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
-                                      TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
-            outcome = run_experiment(request, progress=progress)
-            write_results(outcome, run_dir)
-            from csm_pipeline.reports.directory import report_directory
+    with job_directory(new_run_dir(task.name) if out_dir is None else out_dir, "run",
+                       created=out_dir is None) as run_dir:
+        # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
+        refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
+                                  TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
+        outcome = run_experiment(request, progress=progress)
+        write_results(outcome, run_dir)
+        from csm_pipeline.reports.directory import report_directory
 
-            report_directory(run_dir, [outcome.results])
-    except BaseException:
-        if created and not any(run_dir.iterdir()):  # the lock is released by now
-            run_dir.rmdir()  # leave no empty run directory behind
-        raise
+        report_directory(run_dir, [outcome.results])
     return outcome, run_dir

@@ -30,9 +30,8 @@ from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     SWEEP_FILE,
     claimed_directory,
-    directory_lock,
+    job_directory,
     new_run_dir,
-    prepare_run_dir,
     read_record,
     write_json,
 )
@@ -135,8 +134,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
             return run_sweep(request, directory, progress=progress, workers=workers)
-    directory = prepare_run_dir(directory)
-    with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)):
+    with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)) as directory:
         return _run_claimed(request, directory, progress, workers)
 
 
@@ -173,7 +171,7 @@ def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Prog
     request = request.validated()
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
-        with directory_lock(prepare_run_dir(directory), "sweep"):
+        with job_directory(directory, "sweep", created=out_dir is None):
             outcome = run_sweep(request, directory, progress=progress, workers=workers)
             results = {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
                        "speeds": list(request.speeds), "runs": outcome.run_results}

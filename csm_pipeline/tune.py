@@ -35,9 +35,8 @@ from csm_pipeline.io.run_store import (
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
     claimed_directory,
-    directory_lock,
+    job_directory,
     new_run_dir,
-    prepare_run_dir,
     read_record,
     write_json,
 )
@@ -129,8 +128,7 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
             return run_tune(request, directory, progress=progress, workers=workers)
-    directory = prepare_run_dir(directory)
-    with claimed_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)):
+    with claimed_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)) as directory:
         return _tune_claimed(request, directory, task.name, robot.spec.name, progress, workers)
 
 
@@ -158,7 +156,7 @@ def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progre
     request = request.validated()
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
-        with directory_lock(prepare_run_dir(directory), "tune"):
+        with job_directory(directory, "tune", created=out_dir is None):
             outcome = run_tune(request, directory, progress=progress, workers=workers)
             write_tune_reports(outcome.directory, outcome.summary)
     return outcome

@@ -4,6 +4,7 @@ resolution, and an interrupted tune resumes."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -96,3 +97,32 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
 ])
 def test_bad_tune_options_are_one_line_errors(args, fragment):
     assert_usage_error(run_cli("tune", "assembly_task", *args), fragment)
+
+
+SHORT_TASK = Path(__file__).parent / "data" / "short_pick_task.yaml"
+
+
+@pytest.mark.parametrize("command", [
+    ("sweep", "--speeds", "2", "--no-record"),
+    ("tune", "--precision", "1"),
+])
+@pytest.mark.parametrize("existing", [None, "empty", "the user's file"])
+def test_a_refusal_found_after_the_claim_leaves_the_directory_as_it_was(tmp_path, command, existing):
+    """A target no configuration reaches is found when the first job plans, after the command claimed its
+    directory: it takes the claim back, and removes the directory only if it made it."""
+    task = tmp_path / "far.yaml"
+    text = SHORT_TASK.read_text()
+    assert "p_WT: [0.6, 0.25, 0.02]" in text
+    task.write_text(text.replace("p_WT: [0.6, 0.25, 0.02]", "p_WT: [3.6, 0.25, 0.02]"))  # beyond the arm's reach
+    out = tmp_path / "out"
+    if existing is not None:
+        out.mkdir()
+    if existing == "the user's file":
+        (out / "notes.txt").write_text("mine")
+    result = run_cli(command[0], str(task), *command[1:], "--controller", "csm", "--levels", "3", "--world", "ideal",
+                     "--jobs", "1", "--out", str(out))
+    assert_usage_error(result, "steps[1]", "no configuration within the joint limits reaches it")
+    if existing is None:
+        assert not out.exists()
+    else:
+        assert sorted(p.name for p in out.iterdir()) == ([] if existing == "empty" else ["notes.txt"])

@@ -177,16 +177,45 @@ def _same_file(handle: int, path: Path) -> bool:
 
 
 @contextmanager
-def claimed_directory(directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]) -> Iterator[None]:
-    """Hold ``directory`` for a resumable job (a sweep, a tune): lock it (:func:`directory_lock`), claim it
+def job_directory(directory: Path, job: str, *, created: bool = False) -> Iterator[Path]:
+    """Hold ``directory`` (created if missing, :func:`prepare_run_dir`) for one ``job`` (:func:`directory_lock`);
+    yields it. A directory this made (or that the caller just made: ``created``) and that is empty when the job
+    fails is removed: a refused command leaves no empty directory behind."""
+    created = created or not directory.exists()
+    directory = prepare_run_dir(directory)
+    try:
+        with directory_lock(directory, job):
+            yield directory
+    except BaseException:
+        if created and directory.is_dir() and not any(directory.iterdir()):  # the lock file is gone by now
+            directory.rmdir()
+        raise
+
+
+@contextmanager
+def claimed_directory(directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]) -> Iterator[Path]:
+    """Hold ``directory`` for a resumable job (a sweep, a tune; :func:`job_directory`), claim it
     (:func:`claim_directory`), and delete the hidden temporary files (``.<name>.<random>.tmp``) an interrupted
-    run of the same job left anywhere under it."""
-    with directory_lock(directory, kind):
+    run of the same job left anywhere under it. Yields the directory.
+
+    A job that fails before it saved anything (a refusal found late, e.g. a target no configuration reaches)
+    leaves the directory as it found it: the claim it made is taken back (and a directory it made removed)."""
+    with job_directory(directory, kind) as directory:
+        claimed = not (directory / marker).exists()
         claim_directory(directory, marker, identity, kind, foreign)
         for path in directory.rglob(".*.tmp"):
             if path.is_file():
                 path.unlink(missing_ok=True)
-        yield
+        before = set(directory.rglob("*"))  # the claim, the lock and what was there
+        try:
+            yield directory
+        except BaseException:
+            made = set(directory.rglob("*")) - before
+            if claimed and not any(path.is_file() for path in made):  # it saved nothing
+                for folder in sorted(made, key=lambda path: len(path.parts), reverse=True):
+                    folder.rmdir()
+                (directory / marker).unlink()
+            raise
 
 
 def read_json(path: Path) -> object:
