@@ -241,3 +241,66 @@ def test_commands_without_a_scheduler_never_import_dask():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def test_workers_on_another_version_are_refused_naming_both(cluster, monkeypatch):
+    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.errors import ClusterError
+
+    address, _ = cluster
+    monkeypatch.setattr(dask_jobs, "__version__", "0.0.0+other")  # this side; the workers import the real one
+    with pytest.raises(ClusterError, match=r"runs csm-pipeline .*, this is 0\.0\.0\+other"), dask_jobs.connect(address):
+        pass
+
+
+@pytest.fixture
+def lone_scheduler(tmp_path):
+    """A scheduler of this test only, with no worker yet, that gives up on a job at the first worker death;
+    yields (address, a function that starts a one-thread worker on it)."""
+    scheduler_file = tmp_path / "scheduler.json"
+    env = dict(os.environ, CI="true", DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
+    quiet = {"cwd": tmp_path, "env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL,
+             "start_new_session": True}
+    servers = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+                                 "--scheduler-file", str(scheduler_file)], **quiet)]
+
+    def start_worker():
+        servers.append(subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host",
+                                         "127.0.0.1", "--nthreads", "1", "--no-dashboard"], **quiet))
+
+    try:
+        with distributed.Client(scheduler_file=str(scheduler_file), timeout=120) as client:
+            yield client.scheduler.address, start_worker, client
+    finally:
+        for process in reversed(servers):
+            _stop(process)
+
+
+def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_scheduler, monkeypatch):
+    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.errors import ClusterError
+
+    address, _, _ = lone_scheduler
+    monkeypatch.setattr(dask_jobs, "CONNECT_TIMEOUT_S", 0.5)
+    with pytest.raises(ClusterError, match=r"no worker joined within 0\.5 s; start some with `dask worker"):
+        with dask_jobs.connect(address):
+            pass
+
+
+def test_a_job_whose_workers_keep_dying_stops_with_one_error_naming_it(lone_scheduler):
+    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.errors import ClusterError
+
+    address, start_worker, client = lone_scheduler
+    start_worker()
+    client.wait_for_workers(1, timeout=120)
+
+    def dies(context, argument):  # nested: it travels by value
+        import os
+
+        os._exit(1)
+
+    with dask_jobs.connect(address) as workers, workers.runner("the context", 1) as runner:
+        runner.submit("k", dies, None, "speed 2 csm")
+        with pytest.raises(ClusterError, match="speed 2 csm: the workers running it died too often"):
+            runner.next_finished()
