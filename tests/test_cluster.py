@@ -166,7 +166,7 @@ def test_report_regenerates_the_monte_carlo_statistics(local_sweep, tmp_path):
     (copy / "results.json").write_text((local_sweep / "results.json").read_text())  # without its folders
     result = run_cli("report", str(copy))
     assert result.returncode == 0, result.stderr
-    for name in ("report.json", "monte_carlo.json", "monte_carlo.md", "monte_carlo_runs.csv"):
+    for name in ("report.json", "monte_carlo.json", "monte_carlo.md", "monte_carlo_runs.csv", "monte_carlo.png"):
         assert (copy / name).read_bytes() == (local_sweep / name).read_bytes(), name
 
 

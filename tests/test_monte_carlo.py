@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from csm_pipeline.reports.monte_carlo import frontier, point_statistics, rank, statistics
+from csm_pipeline.reports.monte_carlo import frontier, plot_figure, plot_png, point_statistics, rank, statistics
 from csm_pipeline.tune import outcome_over_seeds
 
 
@@ -97,3 +97,29 @@ def test_one_job_at_a_time_runs_each_when_its_result_is_asked_for():
         assert runner.next_finished() == (0, 0) and ran == [0]
         assert runner.next_finished() == (1, 10) and ran == [0, 1]
         assert runner.next_finished() == (2, 20) and runner.running == 0
+
+
+def test_the_plot_draws_every_seed_and_both_percentiles_per_controller():
+    from matplotlib import pyplot
+
+    def run(speed, seed):
+        return {"task": "t", "robot": "r", "speed": speed, "world": {"profile": "ideal", "model_error": 0.1},
+                "controllers": {"csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
+                                "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3)}}
+
+    samples = {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
+    stats = statistics(samples)
+    figure, axes = plot_figure(stats, samples)
+    lines = {line.get_label(): line for line in axes.get_lines()}
+    csm = [p for p in stats["points"] if p["controller"] == "csm"]
+    for label, statistic in (("csm: median", "median"), ("csm: 95th percentile", "p95")):
+        assert list(lines[label].get_xdata()) == [p["cycle_time_s"][statistic] for p in csm]
+        assert list(lines[label].get_ydata()) == [p["fine_max_error_mm"][statistic] for p in csm]
+    assert "pd: 95th percentile" not in lines  # pd fails on seed 3 at both speeds: not reached on 95 % of arms
+    assert list(lines["pd: median"].get_ydata()) == [2.0, 2.0]
+    crosses = lines["a seed's run that did not pass"]
+    assert sorted(zip(crosses.get_xdata(), crosses.get_ydata())) == [(6.0, 4.0), (12.0, 4.0)]  # pd, seed 3
+    dots = [line for line in axes.get_lines() if line.get_marker() == "." and not line.get_label().startswith("csm:")]
+    assert sorted(len(line.get_xdata()) for line in dots) == [6, 8]  # pd's passing runs, and all of csm's
+    pyplot.close(figure)
+    assert plot_png(stats, samples)[:8] == b"\x89PNG\r\n\x1a\n"

@@ -75,16 +75,18 @@ def load_log(path: Path) -> SimulationLog:
     return log
 
 
-MONTE_CARLO_FILES = ("monte_carlo.md", "monte_carlo.json", "monte_carlo_runs.csv")
+MONTE_CARLO_FILES = ("monte_carlo.md", "monte_carlo.json", "monte_carlo_runs.csv", "monte_carlo.png")
 
 
 def write_monte_carlo_reports(directory: Path, samples: dict[int, list[dict]]) -> list[Path]:
     """The statistics over a Monte Carlo sweep's seeds (:mod:`csm_pipeline.reports.monte_carlo`):
-    ``monte_carlo.md``, ``monte_carlo.json`` and every seed's figures, ``monte_carlo_runs.csv``."""
-    from csm_pipeline.reports.monte_carlo import markdown, runs_csv, statistics
+    ``monte_carlo.md``, ``monte_carlo.json``, every seed's figures, ``monte_carlo_runs.csv``, and their plot,
+    ``monte_carlo.png``."""
+    from csm_pipeline.reports.monte_carlo import markdown, plot_png, runs_csv, statistics
 
     stats = statistics(samples)
     write_json(directory / "monte_carlo.json", {"format_version": FORMAT_VERSION, **stats})
-    for name, text in (("monte_carlo.md", markdown(stats)), ("monte_carlo_runs.csv", runs_csv(samples))):
-        write_atomically(directory / name, lambda stream, text=text: stream.write(text.encode()))
+    for name, data in (("monte_carlo.md", markdown(stats).encode()), ("monte_carlo_runs.csv", runs_csv(samples).encode()),
+                       ("monte_carlo.png", plot_png(stats, samples))):
+        write_atomically(directory / name, lambda stream, data=data: stream.write(data))
     return [directory / name for name in MONTE_CARLO_FILES]
