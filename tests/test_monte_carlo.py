@@ -51,14 +51,18 @@ def test_the_frontier_keeps_the_speeds_no_other_beats_in_both():
                                 {"speed": 1.0, "cycle_time_s": 12.0, "fine_max_error_mm": 0.5}]
 
 
-def test_statistics_group_the_seeds_per_controller_and_speed():
+def _two_controllers_four_seeds() -> dict[int, list[dict]]:
+    """Speeds 1 and 2 on seeds 0-3: csm passes everywhere; pd fails on seed 3."""
     def run(speed, seed):
         return {"task": "t", "robot": "r", "speed": speed, "world": {"profile": "ideal", "model_error": 0.1},
                 "controllers": {"csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
                                 "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3)}}
 
-    samples = {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
-    stats = statistics(samples)
+    return {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
+
+
+def test_statistics_group_the_seeds_per_controller_and_speed():
+    stats = statistics(_two_controllers_four_seeds())
     assert stats["seeds"] == [0, 1, 2, 3] and len(stats["points"]) == 4
     csm = next(p for p in stats["points"] if p["controller"] == "csm" and p["speed"] == 2.0)
     assert csm["cycle_time_s"] == {"median": 6.0, "p95": 8.0, "p95_seed": 3}  # 5, 6, 7, 8: ranks 2 and 4
@@ -102,12 +106,7 @@ def test_one_job_at_a_time_runs_each_when_its_result_is_asked_for():
 def test_the_plot_draws_every_seed_and_both_percentiles_per_controller():
     from matplotlib import pyplot
 
-    def run(speed, seed):
-        return {"task": "t", "robot": "r", "speed": speed, "world": {"profile": "ideal", "model_error": 0.1},
-                "controllers": {"csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
-                                "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3)}}
-
-    samples = {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
+    samples = _two_controllers_four_seeds()
     stats = statistics(samples)
     figure, axes = plot_figure(stats, samples)
     lines = {line.get_label(): line for line in axes.get_lines()}

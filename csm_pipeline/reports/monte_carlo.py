@@ -207,7 +207,7 @@ def plot_figure(stats: dict, samples: dict[int, list[dict]]):
                        if p["cycle_time_s"][statistic] is not None and p["fine_max_error_mm"][statistic] is not None]
             if not reached:
                 continue
-            x, y, speeds = zip(*reached, strict=True)
+            x, y, _ = zip(*reached, strict=True)
             axes.plot(x, y, linestyle=style, marker="o", markerfacecolor=fill, color=color, label=label)
             if statistic == "p95":
                 for xi, yi, s in reached:
