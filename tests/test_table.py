@@ -238,13 +238,17 @@ def test_reduction_counts_do_not_depend_on_the_levels(robot):
 
 @pytest.mark.parametrize("mode", ["nearest", "multilinear"])
 def test_single_sample_path_equals_the_vectorised_path_off_the_grid(robot, coarse_table, mode, rng):
-    """The control loop's single-sample path (stencils in plain floats, one fused pass over the terms, the
-    stencil shared by the evaluations at one θ) against the batched numpy path, off the grid and clamped."""
+    """The control loop's single-sample path (the compiled kernel's stencil and fused pass over the terms) and
+    the batched one (the kernel over rows) against G + J a + [vᵀ C_i v] assembled from the coefficients the
+    numpy path unpacks (which shares no term plan with the kernel), off the grid and clamped."""
     q, v, a = random_states(robot, 30, seed=int(rng.integers(1 << 31)))
     q[:5] += 0.5 * (robot.spec.position_upper - robot.spec.position_lower)  # some outside: clamped
     batch_lookup, single = coarse_table.lookup(mode), coarse_table.lookup(mode)
-    expected = batch_lookup.torque_batch(q, v, a)
     coefficients = batch_lookup.coefficients(q)
+    expected = (coefficients.G + np.einsum("nij,nj->ni", coefficients.J, a)
+                + np.einsum("nijk,nj,nk->ni", coefficients.C, v, v))
+    np.testing.assert_allclose(batch_lookup.torque_batch(q, v, a), expected, rtol=1e-12,
+                               atol=1e-12 * np.max(np.abs(expected)))
     cell_grid = max(coarse_table.tables, key=lambda part: part.grid.ndim).grid
     cells, outside = cell_grid.nearest(q)
     for k in range(q.shape[0]):
@@ -309,3 +313,23 @@ def test_a_pickled_table_carries_values_not_its_working_arrays(stanford):
     sent = pickle.loads(pickle.dumps(table))
     assert not any({"_values64", "_gather"} & set(vars(part)) for part in sent.tables)
     np.testing.assert_array_equal(sent.lookup("multilinear").torque(q, np.zeros(q.size), np.zeros(q.size)), before)
+
+
+def test_the_compiled_kernel_refuses_vectors_of_the_wrong_size_or_type(coarse_table, robot):
+    from csm_pipeline.table import _kernel
+
+    lookup = coarse_table.lookup("multilinear")
+    q, v, a = random_states(robot, 4, seed=3)
+    plan, _ = lookup._kernel_plan(True, False)
+    good = (q[0], v[0], a[0], np.ones(1), np.empty(6))
+    for position, bad, name in ((1, v[0][:3], "v"), (0, q[0].astype(np.float32), "q"), (4, np.empty(5), "out"),
+                                (4, np.empty(6)[::-1], None), (3, np.ones(2), "p")):  # None: not contiguous
+        arguments = list(good)
+        arguments[position] = bad
+        with pytest.raises((ValueError, BufferError), match=name and f"^{name} must be"):
+            _kernel.torque(plan, *arguments)
+    with pytest.raises(ValueError, match="one sample"):
+        _kernel.torque(plan, q[:2].ravel(), v[:2].ravel(), a[:2].ravel(), np.ones(1), np.empty(12))
+    # batches of any leading shape: the rows of the flat batch
+    shaped = lookup.torque(q.reshape(2, 2, 6), v.reshape(2, 2, 6), a.reshape(2, 2, 6))
+    np.testing.assert_array_equal(shaped.reshape(4, 6), lookup.torque_batch(q, v, a))

@@ -21,6 +21,7 @@ from functools import cached_property
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.table import _kernel
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
@@ -29,7 +30,6 @@ from csm_pipeline.table.reduction import Reduction
 
 STORAGE_DTYPES = ("float64", "float32", "float16")
 TABLE_NAMES = ("GJC", "G", "JC")
-_BATCH_CHUNK = 512  # samples per vectorised step: keeps the working set in cache
 
 
 @dataclass(frozen=True)
@@ -138,6 +138,9 @@ class CoefficientTable:
                 summing)
 
 
+_NO_PART = np.ones(1)  # the parameters [1] of a torque without payload terms
+
+
 def _joined(stored: list[np.ndarray]) -> np.ndarray:
     return stored[0] if len(stored) == 1 else np.concatenate(stored)
 
@@ -219,11 +222,11 @@ class TableLookup:
     The torque is evaluated term by term over the live coefficients only: each table contributes
     (stored[columns] · z[u] · z[w]) @ summing, with z = [1, θ̈, θ̇] (see ``SlotLayout.torque_terms``).
 
-    One sample (the control loop's call) takes a path of its own, with as few numpy calls as possible: the
-    grid stencil of a joint vector and each table's stored values there are computed once and shared by
-    every single-sample evaluation at that same vector (a tick reads the torque, the payload's torque and
-    the cell at one measured θ); the terms of all tables are then one gather, one product with the
-    monomials of [1, π] ⊗ z ⊗ z and one sum (:meth:`_single_plan`).
+    One sample (the control loop's call) takes a path of its own. Its torque, bare or with the payload's
+    terms, is one call of a compiled kernel (:mod:`csm_pipeline.table._kernel`) over a fused plan of all the
+    tables' terms (:meth:`_single_plan`: one gather, one product with the monomials of [1, π] ⊗ z ⊗ z, one
+    sum), which also gives the cell the tick's :meth:`locate` reads. The other single-sample readers (the G
+    and J diagonal of the Stanford scheme) share one grid stencil and stored row per table at a joint vector.
     """
 
     def __init__(self, table: ConfigurationSpaceTable, mode: str):
@@ -248,6 +251,8 @@ class TableLookup:
         self._at: list[float] | None = None  # the joint vector of the memo below
         self._stencils: dict[int, tuple] = {}  # at self._at: grid number → its stencil
         self._stored: dict[int, tuple] = {}  # at self._at: id(table) → (stored values, clamped)
+        self._cell: tuple[int, bool] | None = None  # at self._at: the cell and its clamping, from the kernel
+        self._kernels: dict[tuple[bool, bool], object] = {}  # (bare, payload) → the compiled single-sample plan
 
     def __deepcopy__(self, memo) -> TableLookup:
         """A fresh lookup (its own counters) on the same table: the table is shared, never copied."""
@@ -261,7 +266,7 @@ class TableLookup:
         """Keep the memo if q is (by value) the joint vector it was made at, else start a new one."""
         values = q.tolist()
         if values != self._at:
-            self._at, self._stencils, self._stored = values, {}, {}
+            self._at, self._stencils, self._stored, self._cell = values, {}, {}, None
 
     def _stencil(self, grid: Grid) -> tuple:
         key = self._grid_number[id(grid)]
@@ -288,8 +293,10 @@ class TableLookup:
         """The cell (flat node index of the largest table) a nearest lookup at one joint vector q reads, and
         whether q lies outside that table's span (shares the stencil of an evaluation at the same q)."""
         self._move_to(q)
-        _, _, outside, cell = self._stencil(self._cell_grid)
-        return cell, outside
+        if self._cell is None:
+            _, _, outside, cell = self._stencil(self._cell_grid)
+            self._cell = cell, outside
+        return self._cell
 
     def coefficients(self, q: np.ndarray) -> Coefficients:
         """G, J, C at one joint vector (n,) or a batch (N, n)."""
@@ -314,22 +321,19 @@ class TableLookup:
         return values[:n], values[n:]
 
     def torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (N, n) each."""
+        """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (..., n) each (one compiled pass over
+        the samples, :mod:`csm_pipeline.table._kernel`)."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
             return self._torque_single(q, v, a, None)
-        z = self._layout.augmented_state(np.asarray(v, dtype=float), np.asarray(a, dtype=float))
-        tau = 0.0
-        clamped = False
-        for part, columns, u, w, summing in self._plans:
-            stored, outside = part.stored(q, self.mode)
-            terms = stored[..., columns]
-            terms *= z[..., u]
-            terms *= z[..., w]
-            tau = tau + terms @ summing
-            clamped = clamped | outside
-        self._count(clamped)
-        return tau
+        plan, _ = self._kernel_plan(True, False)
+        rows = [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), q.shape)).reshape(-1, q.shape[-1])
+                for x in (q, v, a)]
+        out = np.empty(rows[0].shape)
+        clamped, _ = _kernel.torque_rows(plan, *rows, _NO_PART, out)
+        self.queries += rows[0].shape[0]
+        self.clamped += clamped
+        return out.reshape(q.shape)
 
     def torque_with_payload(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
         """:meth:`torque` plus :meth:`payload_torque` at one sample, in one pass over both tables' terms
@@ -339,21 +343,46 @@ class TableLookup:
     def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None,
                        bare: bool = True) -> np.ndarray:
         """The torque of one sample over the bare arm's terms (``bare``) and, with a part ``pi_B``, its
-        payload terms: Σ stored[column] · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened."""
+        payload terms: Σ stored[column] · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by
+        the compiled kernel (:mod:`csm_pipeline.table._kernel`) over the plan of :meth:`_single_plan`."""
         payload = pi_B is not None
-        bare_parts, payload_parts, columns, monomials, summing = self._single_plan(bare, payload)
-        stored = []
-        for parts in (bare_parts, payload_parts):
-            if parts:
-                values, clamped = self._stored_at(q, parts)
-                stored += values
+        plan, has_cell = self._kernel_plan(bare, payload)
+        p = _NO_PART if not payload else np.concatenate(((1.0,), self._payload_parameters(q, pi_B)))
+        tau = np.empty(self.table.n)
+        flags, cell = _kernel.torque(plan, q, np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
+                                     p, tau)
+        for group, asked in ((1, bare), (2, payload)):
+            if asked:
                 self.queries += 1
-                self.clamped += clamped
-        z = np.concatenate(((1.0,), a, v))
-        m = np.multiply.outer(z, z).ravel()
-        if payload:
-            m = np.multiply.outer(np.concatenate(((1.0,), self._payload_parameters(q, pi_B))), m).ravel()
-        return (_joined(stored)[columns] * m[monomials]) @ summing
+                self.clamped += bool(flags & group)
+        self._move_to(q)
+        if has_cell:
+            self._cell = cell, bool(flags & 4)  # the cell this tick's locate() reads
+        return tau
+
+    def _kernel_plan(self, bare: bool, payload: bool) -> tuple[object, bool]:
+        """The compiled form of :meth:`_single_plan` (made once), and whether it reads the cell's table."""
+        made = self._kernels.get((bare, payload))
+        if made is not None:
+            return made
+        bare_parts, payload_parts, columns, monomials, summing = self._single_plan(bare, payload)
+        size = 1 + 2 * self.table.n  # len(z)
+        parameter, state = np.divmod(monomials, size * size)
+        u, w = np.divmod(state, size)
+        rows = np.argmax(summing != 0, axis=1)  # each term feeds one joint
+        coefficients = summing[np.arange(summing.shape[0]), rows]
+        parts = (*bare_parts, *payload_parts)
+        specs = []
+        for number, part in enumerate(parts):
+            joint, lower, inverse, top, stride, last_base = list(zip(*part.grid._single_constants)) or [()] * 6
+            specs.append((part._values64, joint, lower, inverse, top, stride, last_base,
+                          part.grid._corner_steps.tolist(), 0 if number < len(bare_parts) else 1))
+        cell_part = next((k for k, part in enumerate(parts) if part.grid == self._cell_grid), -1)
+        plan = _kernel.make(self.table.n, int(self.mode != "nearest"), specs,
+                            (columns.tolist(), parameter.tolist(), u.tolist(), w.tolist(), rows.tolist(),
+                             coefficients.tolist()), cell_part, 1 + NUM_PARAMETERS if payload else 1)
+        made = self._kernels[(bare, payload)] = (plan, cell_part >= 0)
+        return made
 
     def _single_plan(self, bare: bool, payload: bool) -> tuple:
         """The bare arm's and the payload's tables a single-sample torque reads, and its terms over their
@@ -416,13 +445,8 @@ class TableLookup:
         return plan
 
     def torque_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        """τ for N samples: q, v, a (N, n) → (N, n), vectorised in chunks."""
-        q, v, a = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a))
-        out = np.empty_like(q)
-        for start in range(0, q.shape[0], _BATCH_CHUNK):
-            chunk = slice(start, start + _BATCH_CHUNK)
-            out[chunk] = self.torque(q[chunk], v[chunk], a[chunk])
-        return out
+        """τ for N samples: q, v, a (N, n) → (N, n) (a single sample counts as one row)."""
+        return self.torque(*(np.atleast_2d(np.asarray(x, dtype=float)) for x in (q, v, a)))
 
     def _payload_terms(self) -> PayloadTerms:
         payload = self.table.payload
