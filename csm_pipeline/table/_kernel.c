@@ -21,6 +21,7 @@
 #define MAX_DIMS 8
 #define OUTSIDE_TOLERANCE 1e-9
 #define MAX_JOINTS 64
+#define MAX_PARTS 16
 
 typedef struct {
     Py_buffer values;  /* (nodes, stored) float64 */
@@ -150,6 +151,10 @@ static PyObject *make(PyObject *self, PyObject *args) {
     if (nparts < 0) goto fail;
     plan->parts = calloc(nparts > 0 ? nparts : 1, sizeof(Part));
     if (plan->parts == NULL) { PyErr_NoMemory(); goto fail; }
+    if (nparts > MAX_PARTS) {
+        PyErr_Format(PyExc_ValueError, "%zd tables (at most %d)", nparts, MAX_PARTS);
+        goto fail;
+    }
     plan->nparts = (int)nparts;
     for (Py_ssize_t i = 0; i < nparts; i++) {
         PyObject *spec = PySequence_GetItem(parts, i);
@@ -203,18 +208,19 @@ fail:
     return NULL;
 }
 
-/* tau (n) of one sample into tau; the flags and the cell as torque() returns them. */
-static int evaluate(const Plan *plan, const double *q, const double *v, const double *a, const double *p,
-                    double *tau, Py_ssize_t *cell) {
-    const int n = plan->n;
-    double z[1 + 2 * MAX_JOINTS];
-    int flags = 0;
-    *cell = 0;
-    z[0] = 1.0;
-    for (int j = 0; j < n; j++) { z[1 + j] = a[j]; z[1 + n + j] = v[j]; }
+/* Where one sample reads each table: its nearest node, or its cell's base node and the corners' weights. */
+typedef struct {
+    Py_ssize_t nearest[MAX_PARTS], base[MAX_PARTS], cell;
+    double weight[MAX_PARTS][1 << MAX_DIMS];
+    int flags;
+} Stencil;
+
+static void locate(const Plan *plan, const double *q, Stencil *stencil) {
+    stencil->flags = 0;
+    stencil->cell = 0;
     for (int i = 0; i < plan->nparts; i++) {
         const Part *part = &plan->parts[i];
-        double weight[1 << MAX_DIMS];
+        double *weight = stencil->weight[i];
         Py_ssize_t nearest = 0, base_index = 0, count = 1;
         int outside = 0;
         weight[0] = 1.0;
@@ -237,29 +243,64 @@ static int evaluate(const Plan *plan, const double *q, const double *v, const do
                 count *= 2;
             }
         }
-        if (outside) flags |= part->group == 0 ? 1 : 2;
+        stencil->nearest[i] = nearest;
+        stencil->base[i] = base_index;
+        if (outside) stencil->flags |= part->group == 0 ? 1 : 2;
         if (i == plan->cell_part) {
-            *cell = nearest;
-            if (outside) flags |= 4;
+            stencil->cell = nearest;
+            if (outside) stencil->flags |= 4;
         }
+    }
+}
+
+/* Ask the memory for the rows a stencil reads (a batch does it one sample ahead: the rows of random samples
+   are rarely in cache, and their fetches then overlap the arithmetic of the sample before). */
+static void prefetch(const Plan *plan, const Stencil *stencil) {
+    for (int i = 0; i < plan->nparts; i++) {
+        const Part *part = &plan->parts[i];
+        const double *values = part->values.buf;
+        Py_ssize_t corners = plan->multilinear ? (Py_ssize_t)1 << part->ndim : 1;
+        for (Py_ssize_t c = 0; c < corners; c++) {
+            const double *row = values + (plan->multilinear ? stencil->base[i] + part->corner_step[c]
+                                                            : stencil->nearest[i]) * part->stored;
+            for (Py_ssize_t s = 0; s < part->stored; s += 8) __builtin_prefetch(row + s);
+        }
+    }
+}
+
+/* stored = Σ_c weight[c] · values[base + corner_step[c]], corner by corner (the order of numpy's path). */
+static void interpolate(double *restrict stored, const double *restrict values, const Part *part, Py_ssize_t base,
+                        const double *weight) {
+    const Py_ssize_t width = part->stored;
+    for (Py_ssize_t s = 0; s < width; s++) stored[s] = 0.0;
+    for (Py_ssize_t c = 0; c < (Py_ssize_t)1 << part->ndim; c++) {
+        const double *restrict node = values + (base + part->corner_step[c]) * width;
+        const double f = weight[c];
+        for (Py_ssize_t s = 0; s < width; s++) stored[s] += f * node[s];
+    }
+}
+
+/* tau (n) of one sample at its stencil into tau. */
+static void accumulate(const Plan *plan, const Stencil *stencil, const double *v, const double *a, const double *p,
+                       double *tau) {
+    const int n = plan->n;
+    double z[1 + 2 * MAX_JOINTS];
+    z[0] = 1.0;
+    for (int j = 0; j < n; j++) { z[1 + j] = a[j]; z[1 + n + j] = v[j]; }
+    for (int i = 0; i < plan->nparts; i++) {
+        const Part *part = &plan->parts[i];
         double *stored = plan->scratch + part->offset;
         const double *values = part->values.buf;
         if (!plan->multilinear) {
-            memcpy(stored, values + nearest * part->stored, part->stored * sizeof(double));
+            memcpy(stored, values + stencil->nearest[i] * part->stored, part->stored * sizeof(double));
             continue;
         }
-        for (Py_ssize_t s = 0; s < part->stored; s++) stored[s] = 0.0;
-        for (Py_ssize_t c = 0; c < count; c++) {
-            const double *node = values + (base_index + part->corner_step[c]) * part->stored;
-            const double f = weight[c];
-            for (Py_ssize_t s = 0; s < part->stored; s++) stored[s] += f * node[s];
-        }
+        interpolate(stored, values, part, stencil->base[i], stencil->weight[i]);
     }
     for (int j = 0; j < n; j++) tau[j] = 0.0;
     for (Py_ssize_t t = 0; t < plan->nterms; t++)
         tau[plan->row[t]] += plan->scratch[plan->column[t]] * (p[plan->k[t]] * (z[plan->u[t]] * z[plan->w[t]]))
                              * plan->coefficient[t];
-    return flags;
 }
 
 /* The plan and the five float64 buffers of torque() and torque_rows(): rows samples of q, v, a (rows × n),
@@ -302,8 +343,13 @@ static PyObject *torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     int flags = -1;
     if (rows != 1)
         PyErr_SetString(PyExc_ValueError, "torque() takes one sample; torque_rows() several");
-    else
-        flags = evaluate(plan, views[0].buf, views[1].buf, views[2].buf, views[3].buf, views[4].buf, &cell);
+    else {
+        Stencil stencil;
+        locate(plan, views[0].buf, &stencil);
+        accumulate(plan, &stencil, views[1].buf, views[2].buf, views[3].buf, views[4].buf);
+        flags = stencil.flags;
+        cell = stencil.cell;
+    }
     for (int i = 0; i < 5; i++) PyBuffer_Release(&views[i]);
     return flags < 0 ? NULL : Py_BuildValue("(in)", flags, cell);
 }
@@ -312,15 +358,22 @@ static PyObject *torque_rows(PyObject *self, PyObject *const *args, Py_ssize_t n
     (void)self;
     Plan *plan;
     Py_buffer views[5];
-    Py_ssize_t rows, cell, clamped[2] = {0, 0};
+    Py_ssize_t rows, clamped[2] = {0, 0};
     if (arguments(args, nargs, "torque_rows(plan, q, v, a, p, out): rows × n each", &plan, views, &rows)) return NULL;
     const int n = plan->n;
     const double *q = views[0].buf, *v = views[1].buf, *a = views[2].buf, *p = views[3].buf;
     double *out = views[4].buf;
+    Stencil stencils[2];
+    if (rows > 0) locate(plan, q, &stencils[0]);
     for (Py_ssize_t r = 0; r < rows; r++) {
-        int flags = evaluate(plan, q + r * n, v + r * n, a + r * n, p, out + r * n, &cell);
-        clamped[0] += flags & 1;
-        clamped[1] += (flags >> 1) & 1;
+        const Stencil *now = &stencils[r % 2];
+        if (r + 1 < rows) {
+            locate(plan, q + (r + 1) * n, &stencils[(r + 1) % 2]);
+            prefetch(plan, &stencils[(r + 1) % 2]);
+        }
+        accumulate(plan, now, v + r * n, a + r * n, p, out + r * n);
+        clamped[0] += now->flags & 1;
+        clamped[1] += (now->flags >> 1) & 1;
     }
     for (int i = 0; i < 5; i++) PyBuffer_Release(&views[i]);
     return Py_BuildValue("(nn)", clamped[0], clamped[1]);
