@@ -270,5 +270,11 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     assert results["servo"]["pd_max_bandwidth_rad_s"] == [reference["pd_max_bandwidth_rad_s"]] * 6
     for name, expected in reference["controllers"].items():
         got = results["controllers"][name]
-        assert {key: got[key] for key in expected} == expected, name
+        # the discrete outcomes exactly (success, every tick the cycle took, the saturated ticks); the continuous
+        # figures to round-off: the compiled table kernel sums csm's terms in another order than numpy did
+        # when the reference was stored, which moves their last bits (1e-15)
+        exact = ("success", "cycle_time_s", "motion_time_s", "settle_time_s", "dwell_time_s", "saturated_fraction")
+        assert {key: got[key] for key in exact} == {key: expected[key] for key in exact}, name
+        for key in set(expected) - set(exact):
+            assert got[key] == pytest.approx(expected[key], rel=1e-12, abs=0.0), (name, key)
 
