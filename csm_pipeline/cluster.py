@@ -1,8 +1,8 @@
 """Jobs on a Dask distributed cluster (``sweep``/``tune --scheduler ADDRESS``); imported only then.
 
-:func:`connect` reaches the scheduler within :data:`CONNECT_TIMEOUT_S` (an unreachable one, one without
-workers, or workers without this version of csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError`
-line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.jobs.JobContext` (task and tables) to every
+:func:`connect` reaches the scheduler within :data:`CONNECT_TIMEOUT_S` and its first worker within
+:data:`WORKER_WAIT_S` (an unreachable one, one without workers, or workers without this version of
+csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError` line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.jobs.JobContext` (task and tables) to every
 worker once (``broadcast``), and each job refers to it; a worker that joins later fetches it from a peer.
 Jobs are submitted impure (each runs, none is deduplicated) and collected as they complete. A worker lost
 mid-job is the scheduler's to handle: it reschedules the job on another worker (up to its
@@ -26,7 +26,8 @@ from csm_pipeline import __version__
 from csm_pipeline.errors import ClusterError, one_line, shorten
 from csm_pipeline.jobs import JobContext, JobRunner, Workers, run_job
 
-CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler, then for its first worker
+CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler
+WORKER_WAIT_S = 10.0  # then the longest wait for its first worker
 
 
 PROFILER_CALLBACKS = ("profile", "profile-cycle")  # a Dask worker's periodic callbacks of its profiler
@@ -70,9 +71,9 @@ def connect(address: str) -> Iterator[DaskWorkers]:
                                     "running there?") from None
     try:
         try:
-            client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+            client.wait_for_workers(1, timeout=WORKER_WAIT_S)
         except TimeoutError:
-            raise ClusterError(address, f"no worker joined within {CONNECT_TIMEOUT_S:g} s; start some with "
+            raise ClusterError(address, f"no worker joined within {WORKER_WAIT_S:g} s; start some with "
                                         f"`dask worker {address}`") from None
         try:
             versions = client.run(_worker_version)

@@ -282,7 +282,8 @@ class LocalWorkers(Workers):
 @contextmanager
 def job_workers(processes: int | None, scheduler: str | None) -> Iterator[Workers]:
     """The local pool, or the Dask cluster at ``scheduler`` (connected here: an unreachable one is a
-    :class:`~csm_pipeline.errors.ClusterError` within :data:`~csm_pipeline.cluster.CONNECT_TIMEOUT_S`)."""
+    :class:`~csm_pipeline.errors.ClusterError` within :data:`~csm_pipeline.cluster.CONNECT_TIMEOUT_S` and
+    :data:`~csm_pipeline.cluster.WORKER_WAIT_S`)."""
     if scheduler is None:
         yield LocalWorkers(processes)
         return

@@ -236,10 +236,12 @@ def test_bad_cluster_and_monte_carlo_options_are_refused(options, fragment):
             request.validated()
 
 
-def test_commands_without_a_scheduler_never_import_dask():
+def test_commands_without_a_scheduler_never_import_dask(tmp_path):
     code = ("import sys; from csm_pipeline import cli, sweep, tune, jobs; from csm_pipeline.reports import directory; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # not from the source tree (python -c puts the working directory first on the path): the installed package,
+    # whose compiled kernel a plain install builds only there
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
     assert done.stdout.strip() == "[]"
 
 
@@ -281,7 +283,8 @@ def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_sch
     from csm_pipeline.errors import ClusterError
 
     address, _, _ = lone_scheduler
-    monkeypatch.setattr(dask_jobs, "CONNECT_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(dask_jobs, "WORKER_WAIT_S", 0.5)  # no worker ever joins: the wait runs out; connecting
+    # keeps its own (10 s) bound, which a loaded machine needs
     with pytest.raises(ClusterError, match=r"no worker joined within 0\.5 s; start some with `dask worker"):
         with dask_jobs.connect(address):
             pass

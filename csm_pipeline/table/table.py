@@ -21,7 +21,12 @@ from functools import cached_property
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
-from csm_pipeline.table import _kernel
+try:
+    from csm_pipeline.table import _kernel
+except ImportError as exc:  # a source tree whose extension was never built
+    raise ImportError(f"csm_pipeline.table._kernel, the table's compiled lookup, is not built ({exc}): install the "
+                      "package (pip install .) or build it in place (pip install -e .); it needs a C compiler and "
+                      "the Python headers") from None
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
