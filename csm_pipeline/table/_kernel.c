@@ -61,8 +61,9 @@ static void capsule_free(PyObject *capsule) {
     plan_free((Plan *)PyCapsule_GetPointer(capsule, CAPSULE));
 }
 
-/* A sequence of numbers as C values (-1 and a Python error on failure). */
-static int read_doubles(PyObject *seq, double *out, Py_ssize_t count, const char *what) {
+/* A sequence of count numbers as C doubles (sizes == 0) or Py_ssize_t (sizes == 1); -1 and a Python error on
+   failure. */
+static int read_numbers(PyObject *seq, void *out, int sizes, Py_ssize_t count, const char *what) {
     PyObject *fast = PySequence_Fast(seq, what);
     if (fast == NULL) return -1;
     if (PySequence_Fast_GET_SIZE(fast) != count) {
@@ -71,27 +72,23 @@ static int read_doubles(PyObject *seq, double *out, Py_ssize_t count, const char
         return -1;
     }
     for (Py_ssize_t i = 0; i < count; i++) {
-        out[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(fast, i));
-        if (out[i] == -1.0 && PyErr_Occurred()) { Py_DECREF(fast); return -1; }
+        PyObject *item = PySequence_Fast_GET_ITEM(fast, i);
+        if (sizes)
+            ((Py_ssize_t *)out)[i] = PyLong_AsSsize_t(item);
+        else
+            ((double *)out)[i] = PyFloat_AsDouble(item);
+        if (PyErr_Occurred()) { Py_DECREF(fast); return -1; }
     }
     Py_DECREF(fast);
     return 0;
 }
 
+static int read_doubles(PyObject *seq, double *out, Py_ssize_t count, const char *what) {
+    return read_numbers(seq, out, 0, count, what);
+}
+
 static int read_sizes(PyObject *seq, Py_ssize_t *out, Py_ssize_t count, const char *what) {
-    PyObject *fast = PySequence_Fast(seq, what);
-    if (fast == NULL) return -1;
-    if (PySequence_Fast_GET_SIZE(fast) != count) {
-        PyErr_Format(PyExc_ValueError, "%s: %zd values, expected %zd", what, PySequence_Fast_GET_SIZE(fast), count);
-        Py_DECREF(fast);
-        return -1;
-    }
-    for (Py_ssize_t i = 0; i < count; i++) {
-        out[i] = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(fast, i));
-        if (out[i] == -1 && PyErr_Occurred()) { Py_DECREF(fast); return -1; }
-    }
-    Py_DECREF(fast);
-    return 0;
+    return read_numbers(seq, out, 1, count, what);
 }
 
 static int read_part(PyObject *spec, Part *part, int n) {
