@@ -7,7 +7,8 @@ no part declared); outputs ``actuation``
 [θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n), table cell, clamped
 flag, tick time, ∫e (n)] (9n + 3), so one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the system reads its inputs, evaluates its
 :class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the shared PID servo and saturates at the
-actuators' effort limits. Its per-simulation working memory (a table lookup or a plant context for the
+actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
+:mod:`csm_pipeline.execution._servo`). Its per-simulation working memory (a table lookup or a plant context for the
 exact inverse dynamics) lives in a cache entry, not in the system.
 """
 
@@ -17,6 +18,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem, ValueProducer
 
+from csm_pipeline.execution import _servo
 from csm_pipeline.execution.control_laws import ControlLaw
 from csm_pipeline.execution.encoder import Encoder
 from csm_pipeline.execution.servo import ServoGains
@@ -52,8 +54,6 @@ class TorqueController(LeafSystem):
         self._encoder = encoder
         with np.errstate(divide="ignore"):
             self._integral_bound = np.where(gains.ki > 0, gains.integral_limit / gains.ki, np.inf)
-        self._integral_lower = -self._integral_bound
-        self._lower_limits = -self._limits
         self.set_name(f"{law.name}_controller")
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
@@ -64,8 +64,8 @@ class TorqueController(LeafSystem):
         initial[layout["t"]] = -1.0  # no tick yet
         self._actuation_state = self.DeclareDiscreteState(n)
         self._telemetry_state = self.DeclareDiscreteState(BasicVector(initial))
-        # The servo as one product: [kp | kd | ki] (n × 3n, block diagonal) @ [e, ė, ∫e].
-        self._servo_matrix = np.hstack([np.diag(gains.kp), np.diag(gains.kd), np.diag(gains.ki)])
+        self._servo = _servo.make(*(np.ascontiguousarray(values, dtype=float) for values in (
+            gains.kp, gains.kd, gains.ki, self._integral_bound, self._limits)), self._period_s)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self._actuation = self.DeclareStateOutputPort("actuation", self._actuation_state)
         self._telemetry = self.DeclareStateOutputPort("telemetry", self._telemetry_state)
@@ -99,23 +99,16 @@ class TorqueController(LeafSystem):
         x = self._estimated_state.Eval(context)
         desired = self._desired.Eval(context)
         t = context.get_time()
-        if self._encoder is None:
-            q = x[:n]
-            error = desired[:2 * n] - x  # [e, ė]
-        else:
-            q = self._encoder.measure(x[:n], int(round(t / self._period_s)))  # what the controller reads
-            error = np.concatenate((desired[:n] - q, desired[n:2 * n] - x[n:]))
-        # ∫e: the last tick's (the telemetry state's last n entries), advanced one period and clamped
-        integral = context.get_discrete_state(self._telemetry_state).get_value()[-n:] + self._period_s * error[:n]
-        integral = np.minimum(np.maximum(integral, self._integral_lower), self._integral_bound)
+        # what the controller reads as its position
+        q = x[:n] if self._encoder is None else self._encoder.measure(x[:n], int(round(t / self._period_s)))
         scratch = self._scratch.get_mutable_cache_entry_value(context).GetMutableValueOrThrow()
         payload = self._payload.Eval(context) if self._payload.HasValue(context) else None
         if payload is not None and not payload[0] > 0.0:
             payload = None
         tau_model, schedule = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
-        commanded = tau_model + schedule * (self._servo_matrix @ np.concatenate((error, integral)))
-        applied = np.minimum(np.maximum(commanded, self._lower_limits), self._limits)
         cell, clamped = self._law.locate(scratch, q)
-        discrete_state.set_value(self._actuation_state, applied)
-        discrete_state.set_value(self._telemetry_state, np.concatenate(
-            (q, x[n:], desired, applied, commanded, tau_model, (cell, clamped, t), integral)))
+        # the servo, the saturation and the telemetry in one compiled step; the telemetry it writes into starts
+        # as this state's copy, whose last n values are the last tick's ∫e
+        _servo.tick(self._servo, q, x, desired, tau_model, schedule, cell, clamped, t,
+                    discrete_state.get_mutable_vector(self._actuation_state).get_mutable_value(),
+                    discrete_state.get_mutable_vector(self._telemetry_state).get_mutable_value())

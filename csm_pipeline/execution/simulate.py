@@ -158,7 +158,7 @@ def simulate(
     unsettled: str | None = None  # the first move that timed out (the run goes on)
     segments = {id(segment): k for k, segment in enumerate(plan.segments)}
     for item in plan.items:
-        t0 = root.get_time()
+        t0, tick0 = root.get_time(), executive.tick
         if isinstance(item, Event):
             if item.kind == "grasp" and payload is not None:
                 payload.attach(plant_context)
@@ -168,19 +168,20 @@ def simulate(
                 payload.detach(plant_context)
                 declared_value.SetFromVector(np.zeros(NUM_PARAMETERS))
             source.UpdateTrajectory(phases.hold(item.q))
-            if not executive.advance(t0 + item.duration_s):
+            if not executive.advance(int(np.ceil(item.duration_s / period - 1e-9))):
                 break
             t1 = root.get_time()
             steps.append(StepRecord(item.step_index, item.name, item.kind, t0, t1, t1, True, None, None))
             continue
         index = segments[id(item)]
-        source.UpdateTrajectory(phases.move(index, t0))
-        if not executive.advance(t0 + phases.ticks(index) * period):
+        source.UpdateTrajectory(phases.move(index, tick0))
+        if not executive.advance(phases.ticks(index)):
             break
         t_move_end = root.get_time()
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
-        settled = executive.settle(p_target, item.tolerance_mm, config.settle_speed_mm_s, config.settle_timeout_s)
+        settled = executive.settle(p_target, item.tolerance_mm, config.settle_speed_mm_s,
+                                   int(np.ceil(config.settle_timeout_s / period - 1e-9)))
         if executive.failure is not None:
             break
         p_final, _ = executive.tool_point_and_speed()
@@ -226,9 +227,12 @@ def _at_ticks(state_log, tick_times: np.ndarray) -> np.ndarray:
 
 
 class _Executive:
-    """Advances the simulator in chunks, checking between them for divergence (every
+    """Advances the simulator tick by tick in chunks, checking between them for divergence (every
     ``DIVERGENCE_CHECK_S``) and, while settling, for the tool point at rest within tolerance (every
-    ``settle_check_ticks`` control ticks: the resolution of the measured settle times)."""
+    ``settle_check_ticks`` control ticks: the resolution of the measured settle times). It counts time in
+    control ticks and stops the simulator only at tick times k·T, the very times of the controller's periodic
+    events, so the integrator never takes a sliver of a step to meet a stop that floating-point sums of
+    durations would have put a rounding error away from a tick."""
 
     def __init__(self, simulator, world: World, plant_context, tool, p_FT, limit_speed, period_s, settle_check_ticks):
         self._simulator = simulator
@@ -240,11 +244,15 @@ class _Executive:
         self._p_FT = p_FT.reshape(3, 1)
         self._limit_speed = limit_speed
         self._world_frame = plant.world_frame()
-        self._settle_step_s = settle_check_ticks * period_s
+        self._period_s = period_s
+        self._settle_ticks = settle_check_ticks
+        self._check_ticks = max(1, round(DIVERGENCE_CHECK_S / period_s))
+        self.tick = round(simulator.get_context().get_time() / period_s)
         self.failure: str | None = None
 
-    def _advance_to(self, t: float) -> bool:
-        self._simulator.AdvanceTo(t)
+    def _advance_to(self, tick: int) -> bool:
+        self._simulator.AdvanceTo(tick * self._period_s)
+        self.tick = tick
         v = self._plant.GetVelocities(self._plant_context)
         motor = self._world.motor_velocities(self._simulator.get_context())
         for what, speeds in (("joint", v), ("motor", motor)):
@@ -255,25 +263,25 @@ class _Executive:
                 break
         return self.failure is None
 
-    def advance(self, t_end: float) -> bool:
-        """Run to ``t_end``; False if the loop diverged on the way."""
-        context = self._simulator.get_context()
-        while context.get_time() < t_end - 1e-12:
-            if not self._advance_to(min(t_end, context.get_time() + DIVERGENCE_CHECK_S)):
+    def advance(self, ticks: int) -> bool:
+        """Run ``ticks`` control ticks on; False if the loop diverged on the way."""
+        end = self.tick + ticks
+        while self.tick < end:
+            if not self._advance_to(min(end, self.tick + self._check_ticks)):
                 return False
         return True
 
-    def settle(self, p_target: np.ndarray, tolerance_mm: float, speed_mm_s: float, timeout_s: float) -> bool:
-        """Hold until within tolerance and slow (True), or until the timeout or a divergence (False)."""
-        context = self._simulator.get_context()
-        deadline = context.get_time() + timeout_s
+    def settle(self, p_target: np.ndarray, tolerance_mm: float, speed_mm_s: float, timeout_ticks: int) -> bool:
+        """Hold until within tolerance and slow (True), or until ``timeout_ticks`` have passed or the loop
+        diverged (False)."""
+        deadline = self.tick + timeout_ticks
         while True:
             p, speed = self.tool_point_and_speed()
             if 1e3 * np.linalg.norm(p - p_target) <= tolerance_mm and 1e3 * speed <= speed_mm_s:
                 return True
-            if context.get_time() >= deadline - 1e-12:
+            if self.tick >= deadline:
                 return False
-            if not self._advance_to(min(deadline, context.get_time() + self._settle_step_s)):
+            if not self._advance_to(min(deadline, self.tick + self._settle_ticks)):
                 return False
 
     def tool_point_and_speed(self) -> tuple[np.ndarray, float]:

@@ -2,9 +2,9 @@
 
 The source outputs [θ_d, θ̇_d, θ̈_d] (3n). The executive gives it one trajectory per phase (with
 ``TrajectorySource.UpdateTrajectory`` between simulation advances): a plan segment shifted to start at
-the phase's simulation time t0, or a hold (a configuration at rest). Each segment is sampled once at the
+the phase's control tick, or a hold (a configuration at rest). Each segment is sampled once at the
 control period and followed by first-order hold between samples, so at every control tick
-t0 + k·T the source returns the plan's exact sample at plan time ``t_start_s + k·T`` (the last sample is
+(k0 + k)·T the source returns the plan's exact sample at plan time ``t_start_s + k·T`` (the last sample is
 the segment's end).
 """
 
@@ -30,9 +30,10 @@ class PlanPhases:
         """Control ticks segment ``index`` takes (its duration rounded up to the period)."""
         return self._samples[index].shape[1] - 1
 
-    def move(self, index: int, t0: float) -> PiecewisePolynomial:
+    def move(self, index: int, tick0: int) -> PiecewisePolynomial:
+        """Segment ``index`` starting at control tick ``tick0`` (its breaks the tick times k·T themselves)."""
         samples = self._samples[index]
-        breaks = t0 + self._period_s * np.arange(samples.shape[1])
+        breaks = self._period_s * (tick0 + np.arange(samples.shape[1]))
         return PiecewisePolynomial.FirstOrderHold(breaks, samples)
 
     def hold(self, q: np.ndarray) -> PiecewisePolynomial:
