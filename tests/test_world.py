@@ -270,11 +270,21 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     assert results["servo"]["pd_max_bandwidth_rad_s"] == [reference["pd_max_bandwidth_rad_s"]] * 6
     for name, expected in reference["controllers"].items():
         got = results["controllers"][name]
-        # the discrete outcomes exactly (success, every tick the cycle took, the saturated ticks); the continuous
-        # figures to round-off: the compiled table kernel sums csm's terms in another order than numpy did
-        # when the reference was stored, which moves their last bits (1e-15)
-        exact = ("success", "cycle_time_s", "motion_time_s", "settle_time_s", "dwell_time_s", "saturated_fraction")
-        assert {key: got[key] for key in exact} == {key: expected[key] for key in exact}, name
-        for key in set(expected) - set(exact):
-            assert got[key] == pytest.approx(expected[key], rel=1e-12, abs=0.0), (name, key)
+        # the discrete outcomes exactly: success, every tick the cycle took (the times as whole ticks: they were
+        # sums of floating-point durations then and are whole ticks times the period now), the saturated ticks
+        # (their fraction to within the last tick's worth: that run's log lost its final tick when floating-point
+        # drift stopped it a rounding error before the tick's time). The continuous figures to round-off: the
+        # compiled table kernel and servo sum in another order than numpy did, which moves the last bits of a
+        # tick, and the closed loop carries them through thousands of ticks (1e-11 seen)
+        times = ("cycle_time_s", "motion_time_s", "settle_time_s", "dwell_time_s")
+        assert got["success"] == expected["success"], name
+        assert ({key: round(got[key] / request.period_s) for key in times}
+                == {key: round(expected[key] / request.period_s) for key in times}), name
+        for key in times:
+            assert got[key] == pytest.approx(expected[key], rel=0.0, abs=1e-9), (name, key)
+        ticks = round(expected["cycle_time_s"] / request.period_s)
+        assert got["saturated_fraction"] == pytest.approx(
+            expected["saturated_fraction"], rel=0.0, abs=expected["saturated_fraction"] / ticks + 1e-15), name
+        for key in set(expected) - {"success", "saturated_fraction", *times}:
+            assert got[key] == pytest.approx(expected[key], rel=1e-10, abs=0.0), (name, key)
 

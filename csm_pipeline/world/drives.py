@@ -7,8 +7,7 @@ Per joint, everything expressed at the joint (reflected through the gear), the t
 
 τ_s acting on the link (the plant's actuation, whose rigid model then carries no rotor inertia; the world
 computes it with a Drake gain from the plant's state and this system's ``motor_state``, and integrates it into
-the ``transmitted_impulse``) and τ_f the motor-side friction with stiction
-(:func:`~csm_pipeline.world.friction.friction_step`).
+the ``transmitted_impulse``) and τ_f the motor-side friction with stiction.
 
 The motor is stepped by this system every ``step_s`` (a whole fraction of the control period T), symplectic
 Euler: at the end of each step its speed takes the step's impulses — the motor torque averaged exactly over
@@ -18,6 +17,13 @@ step while the simulator integrates the link side continuously, advances by that
 set-valued and stiff, which a continuous integrator resolves only with a regularisation (and then creeps under
 any torque below τ_c) or with tiny steps; a time-stepping update sticks exactly.
 
+Friction, viscous plus Coulomb with stiction, τ_f = b θ̇_m + τ_c s with s = sign(θ̇_m) when moving and any
+s ∈ [−1, 1] at rest (b in N·m·s/rad or N·s/m, τ_c in N·m or N; Drake ignores URDF friction, so the drive
+applies it itself), is stepped by backward Euler, the classic time-stepping treatment of this set-valued law:
+with the free speed ω = θ̇_m + h τ_net / J_m after the step's other impulses, the motor sticks (θ̇_m = 0)
+when |ω| ≤ h τ_c / J_m and otherwise slides, θ̇_m = (ω − sign(ω) h τ_c / J_m) / (1 + h b / J_m): no
+regularisation velocity, no creep under a torque below τ_c, no stiffness limit on the step.
+
 Timing: every control tick the amplifier samples the controller's command, saturates it at the effort limits
 and holds it until the next tick. The controller's own output at tick k is computed from that tick's
 measurements, so the command sampled at tick k + 1 is the one computed at tick k: one period of computation
@@ -26,7 +32,7 @@ command u and the motor torque, τ_m(t) = u + (τ_m(t_k) − u) e^{−ω_c (t �
 
 Ports: inputs ``command`` (n, N·m or N) and ``transmitted_impulse`` ∫τ_s dt (n); output ``motor_state``
 [θ_m, θ̇_m] (2n). Discrete state: the motor [θ_m, θ̇_m, ∫τ_s dt at the last step] (3n) and the amplifier
-[u (n), τ_m(t_k) (n), t_k].
+[u (n), τ_m(t_k) (n), t_k]. The step's arithmetic is compiled (:mod:`csm_pipeline.world._kernel`).
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ import numpy as np
 from pydrake.systems.framework import Context, DiscreteValues, LeafSystem
 
 from csm_pipeline.robots.drive import DriveParameters
-from csm_pipeline.world.friction import FrictionStep
+from csm_pipeline.world import _kernel
 
 
 class FlexibleDrives(LeafSystem):
@@ -45,7 +51,6 @@ class FlexibleDrives(LeafSystem):
         self._n = n
         self._drive = drive
         self._limits = np.asarray(effort_limits, dtype=float)
-        self._lower_limits = -self._limits
         self._corner = 2.0 * np.pi * drive.current_loop_bandwidth_hz
         self._period_s = float(period_s)
         self._step_s = float(step_s)
@@ -54,8 +59,10 @@ class FlexibleDrives(LeafSystem):
             raise ValueError(f"drive step {step_s} s must divide the control period {period_s} s")
         # Mean of e^{-ω_c s} over one step, for the exact average motor torque of a step.
         x = self._corner * self._step_s
-        self._mean_decay = -np.expm1(-x) / x
-        self._friction = FrictionStep(drive.motor_inertia, self._step_s, drive.viscous_friction, drive.coulomb_friction)
+        per_joint = lambda values: np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
+        self._kernel = _kernel.drives(
+            per_joint(self._limits), per_joint(self._corner), per_joint(-np.expm1(-x) / x), per_joint(drive.motor_inertia),
+            self._step_s, per_joint(drive.viscous_friction), per_joint(drive.coulomb_friction), self._steps_per_tick)
         self.set_name("drives")
         self._command = self.DeclareVectorInputPort("command", n)
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
@@ -102,24 +109,15 @@ class FlexibleDrives(LeafSystem):
 
     def _step(self, context: Context, discrete_state: DiscreteValues) -> None:
         """The step that ends now (its impulses into the motor speed), then the next step's position and, on
-        a tick from T on, the amplifier's new sample."""
-        n, h = self._n, self._step_s
+        a tick from T on, the amplifier's new sample: one compiled step (:mod:`csm_pipeline.world._kernel`) on
+        the update's copies of the two state groups."""
         t = context.get_time()
-        motor = context.get_discrete_state(self._motor).get_value()  # [θ_m, θ̇_m, ∫τ_s dt at the last step]
-        impulse_now = self._impulse.Eval(context)
-        step_index = int(round(t / h))
-        amplifier = context.get_discrete_state(self._amplifier).get_value()
-        speed = motor[n:2 * n]
-        if step_index > 0:
-            held = amplifier[:n]
-            start = self._torque_at(amplifier, t - h)  # the current loop over the step that ends now
-            mean_torque = held + (start - held) * self._mean_decay
-            transmitted = (impulse_now - motor[2 * n:]) / h
-            speed = self._friction(speed, mean_torque - transmitted)
-        discrete_state.set_value(self._motor, np.concatenate((motor[:n] + h * speed, speed, impulse_now)))
-        if step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0:  # a tick from T on
-            command = np.minimum(np.maximum(self._command.Eval(context), self._lower_limits), self._limits)
-            discrete_state.set_value(self._amplifier, np.concatenate((command, self._torque_at(amplifier, t), (t,))))
+        step_index = round(t / self._step_s)
+        on_tick = step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0  # a tick from T on
+        _kernel.step(self._kernel, step_index, t, self._impulse.Eval(context),
+                     self._command.Eval(context) if on_tick else None,
+                     discrete_state.get_mutable_vector(self._motor).get_mutable_value(),
+                     discrete_state.get_mutable_vector(self._amplifier).get_mutable_value())
 
     def _torque_at(self, amplifier: np.ndarray, t: float) -> np.ndarray:
         n = self._n

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, Context, DiscreteValues, LeafSystem
 
+from csm_pipeline.world import _kernel
+
 VELOCITY_FILTER_HZ = 200.0
 
 
@@ -37,7 +39,7 @@ class MotorEncoders(LeafSystem):
         super().__init__()
         n = len(resolution)
         self._n = n
-        self._resolution = np.asarray(resolution, dtype=float)
+        self._resolution = np.ascontiguousarray(resolution, dtype=float)
         self._period_s = float(period_s)
         self._alpha = velocity_filter_alpha(period_s, filter_hz)
         self.filter_hz = float(filter_hz)
@@ -64,15 +66,12 @@ class MotorEncoders(LeafSystem):
         reading = quantise(np.asarray(motor_position, dtype=float), self._resolution)
         context.SetDiscreteState(self._previous, np.concatenate([reading, np.zeros(self._n)]))
 
-    def _measure(self, context: Context) -> np.ndarray:
-        n = self._n
-        previous = context.get_discrete_state(self._previous).get_value()
-        reading = quantise(self._motor_state.Eval(context)[:n], self._resolution)
-        difference = (reading - previous[:n]) / self._period_s
-        return np.concatenate([reading, self._alpha * previous[n:] + (1.0 - self._alpha) * difference])
-
     def _calc_measured(self, context: Context, output: BasicVector) -> None:
-        output.SetFromVector(self._measure(context))
+        """The reading and the velocity estimate at the context's motor position (compiled,
+        :mod:`csm_pipeline.world._kernel`)."""
+        _kernel.encoders(self._resolution, self._alpha, self._period_s,
+                         context.get_discrete_state(self._previous).get_value(), self._motor_state.Eval(context),
+                         output.get_mutable_value())
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # The tick's measurement, from the output port's cache (the controller ticking now has evaluated it).

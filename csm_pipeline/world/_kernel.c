@@ -1,0 +1,187 @@
+/* The realistic world's per-step arithmetic, compiled: one step of the drives (csm_pipeline.world.drives) and
+   one reading of the motor encoders (csm_pipeline.world.sensors). The models are those modules' docstrings';
+   these functions only do their arithmetic on the Drake systems' state vectors in place.
+
+   drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb, steps_per_tick) -> a drive set (a
+   capsule) of n joints: effort limits (N·m), the current loop's corner ω_c (rad/s) and the mean of e^{−ω_c s}
+   over one step, the motors' inertia, the step h (s), viscous b and Coulomb τ_c friction, steps per control
+   tick.
+
+   step(drives, step_index, t, impulse, command, motor, amplifier): the drive step that ends at t = step_index·h.
+   impulse: ∫τ_s dt now (n); command: the controller's torque (n; read only on a tick from T on, else None);
+   motor [θ_m, θ̇_m, ∫τ_s dt at the last step] (3n) and amplifier [u, τ_m(t_k), t_k] (2n + 1) are read as the
+   state before the step and overwritten with the state after it. The motor speed takes the step's impulses
+   (mean motor torque minus the transmitted torque, friction implicit: it sticks when |free speed| <= h τ_c /
+   J_m), the position advances by the new speed, and on a tick the amplifier samples the saturated command.
+
+   encoders(resolution, alpha, period_s, previous, motor_state, out): out = [θ̂, v̂] (2n), θ̂ = r round(θ_m / r),
+   v̂ = α v̂_prev + (1 − α)(θ̂ − θ̂_prev) / T from previous = [θ̂_prev, v̂_prev]. */
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define MAX_JOINTS 64
+
+typedef struct {
+    int n, steps_per_tick;
+    double step;
+    double limit[MAX_JOINTS], corner[MAX_JOINTS], mean_decay[MAX_JOINTS], inertia[MAX_JOINTS];
+    double friction_impulse[MAX_JOINTS], damping[MAX_JOINTS];
+} Drives;
+
+static const char *CAPSULE = "csm_pipeline.world._kernel.drives";
+
+static void capsule_free(PyObject *capsule) { PyMem_Free(PyCapsule_GetPointer(capsule, CAPSULE)); }
+
+/* A float64 buffer of count values (writable when asked); 0, or -1 with a Python error and nothing held. */
+static int float_buffer(PyObject *object, Py_buffer *view, Py_ssize_t count, int writable, const char *what) {
+    if (PyObject_GetBuffer(object, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+        return -1;
+    if (view->itemsize != 8 || strcmp(view->format, "d") != 0 || view->len != count * 8) {
+        PyErr_Format(PyExc_ValueError, "%s must be a contiguous float64 array of %zd values", what, count);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static void release(Py_buffer *views, int count) {
+    for (int i = 0; i < count; i++)
+        if (views[i].obj != NULL) PyBuffer_Release(&views[i]);
+}
+
+static PyObject *drives(PyObject *self, PyObject *args) {
+    (void)self;
+    PyObject *arrays[7];
+    double step;
+    int steps_per_tick;
+    if (!PyArg_ParseTuple(args, "OOOOdOOi", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &step, &arrays[4],
+                          &arrays[5], &steps_per_tick))
+        return NULL;
+    Py_ssize_t n = PyObject_Length(arrays[0]);
+    if (n < 1 || n > MAX_JOINTS) {
+        if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "limits: 1 to %d joints", MAX_JOINTS);
+        return NULL;
+    }
+    if (!(step > 0.0) || steps_per_tick < 1) {
+        PyErr_Format(PyExc_ValueError, "step_s must be > 0 and steps_per_tick >= 1, not %g and %d", step, steps_per_tick);
+        return NULL;
+    }
+    Drives *d = PyMem_Calloc(1, sizeof(Drives));
+    if (d == NULL) return PyErr_NoMemory();
+    d->n = (int)n;
+    d->step = step;
+    d->steps_per_tick = steps_per_tick;
+    double viscous[MAX_JOINTS], coulomb[MAX_JOINTS];
+    double *targets[6] = {d->limit, d->corner, d->mean_decay, d->inertia, viscous, coulomb};
+    const char *names[6] = {"limits", "corner", "mean_decay", "inertia", "viscous", "coulomb"};
+    for (int i = 0; i < 6; i++) {
+        Py_buffer view;
+        if (float_buffer(arrays[i], &view, n, 0, names[i])) { PyMem_Free(d); return NULL; }
+        memcpy(targets[i], view.buf, (size_t)n * sizeof(double));
+        PyBuffer_Release(&view);
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        d->friction_impulse[i] = step * coulomb[i] / d->inertia[i];
+        d->damping[i] = 1.0 + step * viscous[i] / d->inertia[i];
+    }
+    PyObject *capsule = PyCapsule_New(d, CAPSULE, capsule_free);
+    if (capsule == NULL) PyMem_Free(d);
+    return capsule;
+}
+
+static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "step(drives, step_index, t, impulse, command, motor, amplifier)");
+        return NULL;
+    }
+    const Drives *d = PyCapsule_GetPointer(args[0], CAPSULE);
+    if (d == NULL) return NULL;
+    const int n = d->n;
+    const Py_ssize_t index = PyLong_AsSsize_t(args[1]);
+    const double t = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred()) return NULL;
+    const int on_tick = index >= d->steps_per_tick && index % d->steps_per_tick == 0;
+    Py_buffer views[4] = {{0}};  /* impulse, command, motor, amplifier */
+    if (float_buffer(args[3], &views[0], n, 0, "impulse")
+        || (on_tick && float_buffer(args[4], &views[1], n, 0, "command"))
+        || float_buffer(args[5], &views[2], 3 * n, 1, "motor")
+        || float_buffer(args[6], &views[3], 2 * n + 1, 1, "amplifier")) {
+        release(views, 4);
+        return NULL;
+    }
+    const double *impulse = views[0].buf, *command = views[1].buf;
+    double *motor = views[2].buf, *amplifier = views[3].buf;
+    const double h = d->step, t_k = amplifier[2 * n];
+    for (int i = 0; i < n; i++) {
+        const double held = amplifier[i], start_k = amplifier[n + i];
+        double speed = motor[n + i];
+        if (index > 0) {
+            /* the current loop over the step that ends now: its torque at the step's start, then its mean */
+            const double start = held + (start_k - held) * exp(-d->corner[i] * (t - h - t_k));
+            const double mean_torque = held + (start - held) * d->mean_decay[i];
+            const double transmitted = (impulse[i] - motor[2 * n + i]) / h;
+            const double free = speed + h * (mean_torque - transmitted) / d->inertia[i];
+            const double sliding = (free - (free > 0.0 ? 1.0 : (free < 0.0 ? -1.0 : 0.0)) * d->friction_impulse[i])
+                                   / d->damping[i];
+            speed = fabs(free) <= d->friction_impulse[i] ? 0.0 : sliding;
+        }
+        motor[i] += h * speed;
+        motor[n + i] = speed;
+        motor[2 * n + i] = impulse[i];
+        if (on_tick) {
+            const double limit = d->limit[i], u = command[i];
+            amplifier[n + i] = held + (start_k - held) * exp(-d->corner[i] * (t - t_k));
+            amplifier[i] = u > limit ? limit : (u < -limit ? -limit : u);
+        }
+    }
+    if (on_tick) amplifier[2 * n] = t;
+    release(views, 4);
+    Py_RETURN_NONE;
+}
+
+static PyObject *encoders(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
+    (void)self;
+    if (nargs != 6) {
+        PyErr_SetString(PyExc_TypeError, "encoders(resolution, alpha, period_s, previous, motor_state, out)");
+        return NULL;
+    }
+    const double alpha = PyFloat_AsDouble(args[1]), period = PyFloat_AsDouble(args[2]);
+    if (PyErr_Occurred()) return NULL;
+    Py_buffer views[4] = {{0}};  /* resolution, previous, motor_state, out */
+    if (PyObject_GetBuffer(args[0], &views[0], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
+    const Py_ssize_t n = views[0].len / 8;
+    PyBuffer_Release(&views[0]);
+    if (float_buffer(args[0], &views[0], n, 0, "resolution") || float_buffer(args[3], &views[1], 2 * n, 0, "previous")
+        || float_buffer(args[4], &views[2], 2 * n, 0, "motor_state") || float_buffer(args[5], &views[3], 2 * n, 1, "out")) {
+        release(views, 4);
+        return NULL;
+    }
+    const double *resolution = views[0].buf, *previous = views[1].buf, *motor = views[2].buf;
+    double *out = views[3].buf;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        const double reading = resolution[i] * nearbyint(motor[i] / resolution[i]);
+        out[n + i] = alpha * previous[n + i] + (1.0 - alpha) * ((reading - previous[i]) / period);
+        out[i] = reading;
+    }
+    release(views, 4);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef METHODS[] = {
+    {"drives", drives, METH_VARARGS,
+     "drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb, steps_per_tick) -> a drive set"},
+    {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
+     "step(drives, step_index, t, impulse, command, motor, amplifier): one drive step, state in place"},
+    {"encoders", (PyCFunction)(void (*)(void))encoders, METH_FASTCALL,
+     "encoders(resolution, alpha, period_s, previous, motor_state, out): one encoder reading into out"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_kernel", "The realistic world's steps, compiled.", -1,
+                                    METHODS, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__kernel(void) { return PyModule_Create(&MODULE); }
