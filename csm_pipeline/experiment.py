@@ -170,33 +170,37 @@ class RunOutcome:
 Progress = Callable[[str], None]
 
 
-def run_experiment(request: RunRequest, *, progress: Progress | None = None) -> RunOutcome:
+def run_experiment(request: RunRequest, *, progress: Progress | None = None, jobs: int | None = None) -> RunOutcome:
+    """The whole run: the tables, the plan, its world and servo settings in this process, then every controller's
+    simulation, side by side in ``jobs`` local worker processes (default one per core; 1: here, one after
+    another). The workers are forked after the plan is made and inherit it; each simulation is a pure function of
+    the request, so where it ran changes no number."""
+    from csm_pipeline.jobs import LocalWorkers, controller_job, job_plan, prepare_context  # jobs builds on this module
+
     request = request.validated()
     task = load_task(request.task)
     robot = load_robot(task.robot)
     request = replace(request, world=request.world_config(robot).profile)
     say = progress or (lambda message: None)
-    levels = table_levels(request, robot)
-    say(f"table: {robot.spec.name}, {levels} levels")
-    table = load_or_build(robot, TableRequest(levels=levels), use_cache=request.use_cache)
-    paper = load_or_build(robot, PAPER_TABLE, use_cache=request.use_cache) if CSM_1978 in request.controllers else None
-    request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused before any run
+    say(f"table: {robot.spec.name}, {table_levels(request, robot)} levels")
+    job_request, context = prepare_context(request, use_cache=request.use_cache)  # the request with its levels set
+    table, paper = context.table, context.paper
     gross, fine = request.speeds
     say(f"plan: {task.name} at speed {gross:g} (gross), {fine:g} (fine)")
-    plan = plan_task(task, gross, planning_dynamics(request.torque_model, table), fine_speed=fine)
-    world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
+    plan, world, servo = job_plan(context, job_request)
     say(f"world: {world.config.profile}, model error {world.config.model_error:g} (seed {world.config.seed})")
     nominal = nominal_inertia(robot)
-    servo = servo_settings(request, robot, table, nominal, world)
-    config = simulation_config(request, robot, world)
     logs: dict[str, SimulationLog] = {}
-    metrics: dict[str, dict] = {}
-    for name in request.controllers:
-        gains = servo_gains(name, request, robot, nominal, servo)
-        say(f"simulate: {name} at {np.min(gains.bandwidth_rad_s):.4g}-{np.max(gains.bandwidth_rad_s):.4g} rad/s")
-        log = simulate(plan, robot, task, make_law(name, robot, table, request.lookup, nominal, paper), gains, config)
-        logs[name] = log
-        metrics[name] = run_metrics(log)
+    with LocalWorkers(jobs).runner(context, len(request.controllers)) as runner:
+        for name in request.controllers:
+            gains = servo_gains(name, request, robot, nominal, servo)
+            say(f"simulate: {name} at {np.min(gains.bandwidth_rad_s):.4g}-{np.max(gains.bandwidth_rad_s):.4g} rad/s")
+            runner.submit(name, controller_job, (job_request, name), name)
+        while runner.running:
+            name, log = runner.next_finished()
+            logs[name] = log
+    logs = {name: logs[name] for name in request.controllers}
+    metrics = {name: run_metrics(log) for name, log in logs.items()}
     return RunOutcome(results=run_summary(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs,
                       table=table)
 

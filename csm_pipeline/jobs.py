@@ -18,6 +18,7 @@ is a pure function of its argument and the context (seeded), so where it ran nev
 from __future__ import annotations
 
 import collections
+import hashlib
 import multiprocessing
 import os
 import queue
@@ -68,16 +69,18 @@ def check_table_size(run_request: RunRequest, robot: Robot) -> None:
     check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
 
 
-def prepare_context(run_request: RunRequest) -> tuple[RunRequest, JobContext]:
+def prepare_context(run_request: RunRequest, *, use_cache: bool = True) -> tuple[RunRequest, JobContext]:
     """Build (or read) the tables the jobs need, in this process: the request with its levels set, and the
-    context every worker is given."""
+    context every worker is given. Its key holds a digest of the task's content, so a process that runs a task
+    file again after it changed plans it again."""
     task = load_task(run_request.task)
     robot = load_robot(task.robot)
     levels = table_levels(run_request, robot)
-    table = load_or_build(robot, TableRequest(levels=levels), use_cache=True)
-    paper = load_or_build(robot, PAPER_TABLE, use_cache=True) if CSM_1978 in run_request.controllers else None
+    table = load_or_build(robot, TableRequest(levels=levels), use_cache=use_cache)
+    paper = load_or_build(robot, PAPER_TABLE, use_cache=use_cache) if CSM_1978 in run_request.controllers else None
     run_request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused here
-    key = f"{task.source}|{robot.spec.content_sha256}|{levels}|{paper is not None}"
+    digest = hashlib.sha256(repr(task).encode()).hexdigest()[:16]
+    key = f"{task.source}|{digest}|{robot.spec.content_sha256}|{levels}|{paper is not None}"
     return replace(run_request, levels=levels), JobContext(key, task, table, paper)
 
 
@@ -128,19 +131,31 @@ def job_plan(context: JobContext, run_request: RunRequest):
     return plan, world, servo
 
 
-def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
-    """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log and the
-    run's ``results.json`` structure without its ``controllers``."""
+def simulate_controller(context: JobContext, run_request: RunRequest, name: str) -> SimulationLog:
+    """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log."""
     task, table = context.task, context.table
     robot = _robot(task.robot, table.metadata.model_sha256)
     plan, world, servo = job_plan(context, run_request)
     nominal = nominal_inertia(robot)
     gains = servo_gains(name, run_request, robot, nominal, servo)
-    log = simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, context.paper), gains,
-                   simulation_config(run_request, robot, world))
-    run = run_summary(run_request, task, robot, table, plan, servo, world, {}, context.paper)
+    return simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, context.paper), gains,
+                    simulation_config(run_request, robot, world))
+
+
+def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
+    """:func:`simulate_controller`'s log and the run's ``results.json`` structure without its ``controllers``."""
+    log = simulate_controller(context, run_request, name)
+    plan, world, servo = job_plan(context, run_request)
+    task, table = context.task, context.table
+    run = run_summary(run_request, task, _robot(task.robot, table.metadata.model_sha256), table, plan, servo, world, {},
+                      context.paper)
     del run["controllers"]
     return log, run
+
+
+def controller_job(context: JobContext, argument: tuple[RunRequest, str]) -> SimulationLog:
+    """One controller of a ``run`` where a worker runs it: :func:`simulate_controller` of (request, name)."""
+    return simulate_controller(context, *argument)
 
 
 def ignore_interrupts() -> None:

@@ -7,9 +7,9 @@
    over one step, the motors' inertia, the step h (s), viscous b and Coulomb τ_c friction, steps per control
    tick.
 
-   step(drives, step_index, t, impulse, command, motor, amplifier): the drive step that ends at t = step_index·h.
+   step(drives, step_index, t, impulse, command, motor, memory): the drive step that ends at t = step_index·h.
    impulse: ∫τ_s dt now (n); command: the controller's torque (n; read only on a tick from T on, else None);
-   motor [θ_m, θ̇_m, ∫τ_s dt at the last step] (3n) and amplifier [u, τ_m(t_k), t_k] (2n + 1) are read as the
+   motor [θ_m, θ̇_m] (2n) and memory [∫τ_s dt at the last step, u, τ_m(t_k), t_k] (3n + 1) are read as the
    state before the step and overwritten with the state after it. The motor speed takes the step's impulses
    (mean motor torque minus the transmitted torque, friction implicit: it sticks when |free speed| <= h τ_c /
    J_m), the position advances by the new speed, and on a tick the amplifier samples the saturated command.
@@ -95,7 +95,7 @@ static PyObject *drives(PyObject *self, PyObject *args) {
 static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
     if (nargs != 7) {
-        PyErr_SetString(PyExc_TypeError, "step(drives, step_index, t, impulse, command, motor, amplifier)");
+        PyErr_SetString(PyExc_TypeError, "step(drives, step_index, t, impulse, command, motor, memory)");
         return NULL;
     }
     const Drives *d = PyCapsule_GetPointer(args[0], CAPSULE);
@@ -105,16 +105,16 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     const double t = PyFloat_AsDouble(args[2]);
     if (PyErr_Occurred()) return NULL;
     const int on_tick = index >= d->steps_per_tick && index % d->steps_per_tick == 0;
-    Py_buffer views[4] = {{0}};  /* impulse, command, motor, amplifier */
+    Py_buffer views[4] = {{0}};  /* impulse, command, motor, memory */
     if (float_buffer(args[3], &views[0], n, 0, "impulse")
         || (on_tick && float_buffer(args[4], &views[1], n, 0, "command"))
-        || float_buffer(args[5], &views[2], 3 * n, 1, "motor")
-        || float_buffer(args[6], &views[3], 2 * n + 1, 1, "amplifier")) {
+        || float_buffer(args[5], &views[2], 2 * n, 1, "motor")
+        || float_buffer(args[6], &views[3], 3 * n + 1, 1, "memory")) {
         release(views, 4);
         return NULL;
     }
     const double *impulse = views[0].buf, *command = views[1].buf;
-    double *motor = views[2].buf, *amplifier = views[3].buf;
+    double *motor = views[2].buf, *last_impulse = views[3].buf, *amplifier = last_impulse + n;
     const double h = d->step, t_k = amplifier[2 * n];
     for (int i = 0; i < n; i++) {
         const double held = amplifier[i], start_k = amplifier[n + i];
@@ -123,7 +123,7 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
             /* the current loop over the step that ends now: its torque at the step's start, then its mean */
             const double start = held + (start_k - held) * exp(-d->corner[i] * (t - h - t_k));
             const double mean_torque = held + (start - held) * d->mean_decay[i];
-            const double transmitted = (impulse[i] - motor[2 * n + i]) / h;
+            const double transmitted = (impulse[i] - last_impulse[i]) / h;
             const double free = speed + h * (mean_torque - transmitted) / d->inertia[i];
             const double sliding = (free - (free > 0.0 ? 1.0 : (free < 0.0 ? -1.0 : 0.0)) * d->friction_impulse[i])
                                    / d->damping[i];
@@ -131,7 +131,7 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
         }
         motor[i] += h * speed;
         motor[n + i] = speed;
-        motor[2 * n + i] = impulse[i];
+        last_impulse[i] = impulse[i];
         if (on_tick) {
             const double limit = d->limit[i], u = command[i];
             amplifier[n + i] = held + (start_k - held) * exp(-d->corner[i] * (t - t_k));

@@ -31,8 +31,8 @@ delay, zero-order hold. The current loop is a first-order lag of corner ω_c = 2
 command u and the motor torque, τ_m(t) = u + (τ_m(t_k) − u) e^{−ω_c (t − t_k)}: exact for a held command.
 
 Ports: inputs ``command`` (n, N·m or N) and ``transmitted_impulse`` ∫τ_s dt (n); output ``motor_state``
-[θ_m, θ̇_m] (2n). Discrete state: the motor [θ_m, θ̇_m, ∫τ_s dt at the last step] (3n) and the amplifier
-[u (n), τ_m(t_k) (n), t_k]. The step's arithmetic is compiled (:mod:`csm_pipeline.world._kernel`).
+[θ_m, θ̇_m] (2n). Discrete state: the motor [θ_m, θ̇_m] (2n) and the drive's memory [∫τ_s dt at the last
+step (n), the amplifier's held u (n), τ_m(t_k) (n), t_k]. The step's arithmetic is compiled (:mod:`csm_pipeline.world._kernel`).
 """
 
 from __future__ import annotations
@@ -66,14 +66,10 @@ class FlexibleDrives(LeafSystem):
         self.set_name("drives")
         self._command = self.DeclareVectorInputPort("command", n)
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
-        self._motor = self.DeclareDiscreteState(3 * n)
-        self._amplifier = self.DeclareDiscreteState(2 * n + 1)
+        self._motor = self.DeclareDiscreteState(2 * n)
+        self._memory = self.DeclareDiscreteState(3 * n + 1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._step_s, 0.0, self._step)
-        self._motor_state = self.DeclareVectorOutputPort(
-            "motor_state", 2 * n,
-            lambda context, out: out.SetFromVector(context.get_discrete_state(self._motor).get_value()[:2 * n]),
-            {self.xd_ticket()},
-        )
+        self._motor_state = self.DeclareStateOutputPort("motor_state", self._motor)
 
     def get_command_input_port(self):
         return self._command
@@ -99,25 +95,25 @@ class FlexibleDrives(LeafSystem):
         ``impulse``: the transmitted-impulse integrator's value now (default 0)."""
         held = np.clip(np.asarray(torque, dtype=float), -self._limits, self._limits)
         impulse = np.zeros(self._n) if impulse is None else np.asarray(impulse, dtype=float)
-        context.SetDiscreteState(self._motor, np.concatenate(
-            [np.asarray(motor_position, dtype=float), np.zeros(self._n), impulse]))
-        context.SetDiscreteState(self._amplifier, np.concatenate([held, held, [context.get_time()]]))
+        context.SetDiscreteState(self._motor, np.concatenate([np.asarray(motor_position, dtype=float), np.zeros(self._n)]))
+        context.SetDiscreteState(self._memory, np.concatenate([impulse, held, held, [context.get_time()]]))
 
     def motor_torque(self, context: Context) -> np.ndarray:
         """τ_m at the context's time: the current loop's response to the held command."""
-        return self._torque_at(context.get_discrete_state(self._amplifier).get_value(), context.get_time())
+        return self._torque_at(context.get_discrete_state(self._memory).get_value()[self._n:], context.get_time())
 
     def _step(self, context: Context, discrete_state: DiscreteValues) -> None:
         """The step that ends now (its impulses into the motor speed), then the next step's position and, on
         a tick from T on, the amplifier's new sample: one compiled step (:mod:`csm_pipeline.world._kernel`) on
-        the update's copies of the two state groups."""
+        the update's copies of the two state groups (the motor's own, so that ``motor_state`` is Drake's copy of
+        it, and the drive's memory)."""
         t = context.get_time()
         step_index = round(t / self._step_s)
         on_tick = step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0  # a tick from T on
         _kernel.step(self._kernel, step_index, t, self._impulse.Eval(context),
                      self._command.Eval(context) if on_tick else None,
                      discrete_state.get_mutable_vector(self._motor).get_mutable_value(),
-                     discrete_state.get_mutable_vector(self._amplifier).get_mutable_value())
+                     discrete_state.get_mutable_vector(self._memory).get_mutable_value())
 
     def _torque_at(self, amplifier: np.ndarray, t: float) -> np.ndarray:
         n = self._n
