@@ -5,7 +5,8 @@ controllers interleaved so that a noisy slice of the shared machine does not dec
 a ratio is formed within each repetition (side by side), then its median taken, with the spread of the runs:
 
 * real-time factor (simulated s per wall s) of each controller on ``assembly_task`` at speed 2.0, 1 kHz, on the
-  ideal and the realistic world; targets >= 20x (csm, ideal) and >= 10x (csm, realistic);
+  ideal and the realistic world; targets >= 20x (csm, ideal) and >= 10x (csm, realistic); next to it the floor,
+  what the rigid plant alone costs integrated at the world's step;
 * per-tick cost of the controller update alone (the LeafSystem callback) csm / computed-torque, target <= 1.2x;
 * convergence of the realistic world's integration: csm's fine-move max error at the world's step and at half
   of it, each on an ensemble of five worlds whose motors' Coulomb friction differs by 0, ±1e-4, ±1e-3 (the error
@@ -32,6 +33,11 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
 from csm_pipeline.execution import controller_system
 from csm_pipeline.execution.control_laws import PAPER_TABLE
 from csm_pipeline.execution.metrics import run_metrics
@@ -51,6 +57,7 @@ from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
+from csm_pipeline.world import WorldConfig, build_world
 from csm_pipeline.world.task_analysis import analyse_task_world
 
 
@@ -114,6 +121,11 @@ def main() -> None:
                   f"(runs {', '.join(f'{r:.1f}' for r in rtf[name])}); controller update "
                   f"{statistics.median(update[name]) * 1e6:5.1f} us/tick")
         target = 20.0 if profile == "ideal" else 10.0
+        floors = [plant_floor(robot, request.period_s, world.time_step_s) for _ in range(args.repeat)]
+        floor = statistics.median(floors)
+        print(f"  the floor: the plant alone (held torque, Drake's fixed-step RK2 at {world.time_step_s * 1e6:.0f} us) "
+              f"costs {floor * 1e6:.1f} us per simulated ms (runs {', '.join(f'{f * 1e6:.1f}' for f in floors)}): at "
+              f"most {1e-3 / floor:.1f}x real time with a controller that cost nothing")
         csm = statistics.median(rtf["csm"])
         ratios = [c / t for c, t in zip(update["csm"], update["computed-torque"], strict=True)]
         ratio = statistics.median(ratios)
@@ -153,6 +165,24 @@ def main() -> None:
     spent = statistics.median(imports)
     print(f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
           f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})")
+
+
+def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
+    """Wall seconds per simulated ms of the robot's rigid plant alone under a held zero torque, integrated as the
+    worlds integrate it (fixed-step RK2 at ``step_s``, state logged every ``period_s``): what Drake's dynamics
+    cost a closed loop before any controller, drive or sensor."""
+    builder = DiagramBuilder()
+    world = build_world(builder, robot, WorldConfig(profile="ideal", model_error=0.0), period_s)
+    command = builder.AddSystem(ConstantVectorSource(np.zeros(robot.spec.num_joints)))
+    builder.Connect(command.get_output_port(), world.command_input)
+    LogVectorOutput(world.plant.get_state_output_port(world.instance), builder, period_s)
+    simulator = Simulator(builder.Build())
+    ResetIntegratorFromFlags(simulator, "runge_kutta2", step_s)
+    world.initialise(simulator.get_mutable_context(), np.asarray(robot.spec.home_q, dtype=float))
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration_s)
+    return (time.perf_counter() - start) / (duration_s * 1e3)
 
 
 FRICTION_PERTURBATIONS = (0.0, 1e-4, -1e-4, 1e-3, -1e-3)  # relative changes of the motors' Coulomb friction

@@ -210,13 +210,15 @@ def _say(message: str) -> None:
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the table cache.")
 @click.option("--torque-model", type=click.Choice(["exact", "table"]), default="exact", show_default=True,
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
+@click.option("--jobs", type=click.IntRange(min=1), default=None,
+              help="Worker processes the controllers' simulations share [default: cores; 1: one after another here].")
 @_split_speed_options
 @_world_options
 @_payload_options
 @_recording_options
 def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_noise, encoder_resolution,
-        no_cache, torque_model, gross_speed, fine_speed, world, model_error, seed, payload_knowledge, payload_error,
-        spawn, connect_url, no_record) -> None:
+        no_cache, torque_model, jobs, gross_speed, fine_speed, world, model_error, seed, payload_knowledge,
+        payload_error, spawn, connect_url, no_record) -> None:
     """Plan TASK at --speed and execute it in Drake under each controller; write results.json.
 
     Prints, per controller: success, cycle time (motion + settle waits + dwells), fine-move tracking error
@@ -234,7 +236,7 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
         from csm_pipeline.recording import check_viewer_url
 
         check_viewer_url(connect_url)
-    outcome, run_dir = execute_run(request, out_dir, progress=_say)
+    outcome, run_dir = execute_run(request, out_dir, progress=_say, jobs=jobs)
     click.echo(format_table(run_rows(outcome.results)))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
     if not no_record:  # Rerun (and pyarrow) are imported only for a recording

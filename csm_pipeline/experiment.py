@@ -26,7 +26,6 @@ from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.control_laws import (
     CONTROLLER_NAMES,
     CSM_1978,
-    PAPER_TABLE,
     ComputedTorque,
     ConfigurationSpaceMethod,
     ControlLaw,
@@ -37,7 +36,7 @@ from csm_pipeline.execution.control_laws import (
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.flexible_loop import PD_MAX_RULE, JointDrive, gain_margin, pd_max_bandwidth
 from csm_pipeline.execution.servo import DEFAULT_BANDWIDTH_RAD_S, DEFAULT_DAMPING, ServoGains, max_stable_bandwidth
-from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, simulate
+from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
@@ -63,7 +62,7 @@ from csm_pipeline.table.accounting import accounting
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES, WorldConfig
 from csm_pipeline.world.sensors import velocity_filter_alpha
-from csm_pipeline.world.task_analysis import TaskWorld, analyse_task_world
+from csm_pipeline.world.task_analysis import TaskWorld
 
 PD_MAX = "pd-max"
 PAYLOAD_AWARE = ("csm", "stanford", "computed-torque")  # the laws that use a declared part
@@ -363,9 +362,10 @@ def write_results(outcome: RunOutcome, run_dir: Path) -> Path:
     return path
 
 
-def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress | None = None) -> tuple[RunOutcome, Path]:
+def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress | None = None,
+                jobs: int | None = None) -> tuple[RunOutcome, Path]:
     """The ``run`` command: check the output directory first (a named one must be writable and hold no
-    results yet), run, write ``results.json``."""
+    results yet), run (``jobs``: :func:`run_experiment`'s), write ``results.json``."""
     request = request.validated()
     task = load_task(request.task)
     with job_directory(new_run_dir(task.name) if out_dir is None else out_dir, "run",
@@ -373,7 +373,7 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
         # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
         refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
                                   TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
-        outcome = run_experiment(request, progress=progress)
+        outcome = run_experiment(request, progress=progress, jobs=jobs)
         write_results(outcome, run_dir)
         from csm_pipeline.reports.directory import report_directory
 

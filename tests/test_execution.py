@@ -302,6 +302,18 @@ def test_runs_are_deterministic():
     assert first.results["controllers"] == second.results["controllers"]
 
 
+def test_controllers_side_by_side_give_the_numbers_of_one_after_another():
+    """``run`` simulates its controllers in worker processes forked after the plan; in this process one after
+    another (jobs=1) the results and every logged tick are the same to the bit."""
+    request = RunRequest("assembly_task", 2.0, controllers=("csm", "pd", "computed-torque"), levels=4, world="ideal")
+    apart, together = run_experiment(request, jobs=1), run_experiment(request, jobs=2)
+    assert apart.results == together.results
+    assert list(together.logs) == list(request.controllers)
+    for name in request.controllers:
+        for field in ("t", "q", "v", "tau", "tau_model", "cell"):
+            assert np.array_equal(getattr(apart.logs[name], field), getattr(together.logs[name], field)), (name, field)
+
+
 def test_a_heavier_part_raises_pd_errors_and_place_error(tmp_path):
     """The controllers do not know the part. pd's errors in the moves that carry it grow with its mass; the place
     error is held to the insert's tolerance by the settle wait until pd can no longer settle, then it grows too."""
