@@ -10,6 +10,11 @@ import pytest
 import scipy.linalg
 import yaml
 
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from csm_pipeline.execution import _servo
 from csm_pipeline.execution.control_laws import (
     ComputedTorque,
     ConfigurationSpaceMethod,
@@ -100,6 +105,61 @@ def test_pd_is_the_shared_servo_and_saturates_at_the_effort_limit(robot, gains):
     layout = telemetry_layout(6)
     np.testing.assert_allclose(huge, robot.spec.effort_limits)
     assert np.all(telemetry[layout["tau_commanded"]] > robot.spec.effort_limits)
+
+
+@pytest.mark.parametrize("ticks", [1, 7, 400])
+def test_the_servo_integral_accumulates_tick_by_tick_and_is_clamped(robot, gains, ticks):
+    """Under a constant error the controller's ∫e grows by T e a tick (each tick's update starts from the last
+    one's telemetry) until K_i ∫e reaches the anti-windup clamp, half the effort limit; the applied torque is
+    K_p e + K_i ∫e."""
+    q = np.asarray(robot.spec.home_q, dtype=float)
+    error = np.array([0.5, -0.8, 0.02, 0.4, -0.6, 0.3])
+    builder = DiagramBuilder()
+    controller = builder.AddSystem(TorqueController(IndependentJointPD(6), gains, robot.spec.effort_limits, PERIOD_S))
+    for port, value in ((controller.get_estimated_state_input_port(), np.r_[q, np.zeros(6)]),
+                        (controller.get_desired_input_port(), np.r_[q + error, np.zeros(12)]),
+                        (controller.get_payload_input_port(), np.zeros(10))):
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(), port)
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(ticks * PERIOD_S)  # the updates at ticks 0 .. ticks - 1
+    telemetry = controller.get_telemetry_output_port().Eval(controller.GetMyContextFromRoot(simulator.get_context()))
+    layout = telemetry_layout(6)
+    bound = gains.integral_limit / gains.ki
+    expected_integral = np.minimum(ticks * PERIOD_S * np.abs(error), bound) * np.sign(error)
+    np.testing.assert_allclose(telemetry[layout["integral"]], expected_integral, rtol=1e-12)
+    commanded = gains.kp * error + gains.ki * expected_integral
+    np.testing.assert_allclose(telemetry[layout["tau_commanded"]], commanded, rtol=1e-12)
+    np.testing.assert_allclose(telemetry[layout["tau"]], np.clip(commanded, -robot.spec.effort_limits,
+                                                                  robot.spec.effort_limits), rtol=1e-12)
+    assert telemetry[layout["t"]][0] == pytest.approx((ticks - 1) * PERIOD_S, abs=1e-15)
+    clamped = ticks * PERIOD_S * np.abs(error) > bound
+    assert np.any(clamped) == (ticks == 400)  # the longest run reaches the clamp, the others do not
+    np.testing.assert_allclose(np.abs(telemetry[layout["integral"]])[clamped], bound[clamped], rtol=1e-12)
+
+
+def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
+    servo = _servo.make(*(np.ascontiguousarray(x, dtype=float) for x in (gains.kp, gains.kd, gains.ki, gains.kp,
+                                                                         gains.kp)), PERIOD_S)
+    n = 6
+    good = dict(q=np.zeros(n), x=np.zeros(2 * n), desired=np.zeros(3 * n), tau_model=np.zeros(n),
+                actuation=np.zeros(n), telemetry=np.zeros(9 * n + 3))
+
+    def tick(**change):
+        values = good | change
+        _servo.tick(servo, values["q"], values["x"], values["desired"], values["tau_model"], 1.0, -1, False, 0.0,
+                    values["actuation"], values["telemetry"])
+
+    tick()
+    for name, wrong in (("q", np.zeros(n + 1)), ("x", np.zeros(n)), ("desired", np.zeros(3 * n, dtype=np.float32)),
+                        ("tau_model", np.zeros(2 * n)[::2]), ("telemetry", np.zeros(9 * n))):
+        with pytest.raises((ValueError, BufferError), match=f"^{name} must be" if name != "tau_model" else None):
+            tick(**{name: wrong})
+    with pytest.raises(ValueError, match="read-only"):
+        readonly = np.zeros(n)
+        readonly.flags.writeable = False
+        tick(actuation=readonly)
+    with pytest.raises(ValueError, match="kp: 1 to"):
+        _servo.make(*(np.zeros(0) for _ in range(5)), PERIOD_S)
 
 
 def test_stanford_scheme_uses_gravity_diagonal_inertia_and_scheduled_gains(robot, table, gains):

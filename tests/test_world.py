@@ -13,7 +13,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.robots import load_robot
-from csm_pipeline.world import WorldConfig, build_world
+from csm_pipeline.world import WorldConfig, _kernel, build_world
 from csm_pipeline.world.model_error import draw_perturbations, link_extents, perturbed
 from csm_pipeline.world.sensors import MotorEncoders
 from csm_pipeline.world.truth import truth_plant
@@ -207,6 +207,28 @@ def test_encoder_reads_whole_counts_and_estimates_velocity_from_them(seed):
     alpha = math.exp(-2 * math.pi * encoders.filter_hz * PERIOD_S)
     reading0 = resolution * np.round(previous / resolution)
     np.testing.assert_allclose(measured[3:], (1 - alpha) * (measured[:3] - reading0) / PERIOD_S, rtol=1e-12)
+
+
+def test_the_compiled_world_steps_refuse_arrays_of_the_wrong_size():
+    n = 3
+    ones = np.ones(n)
+    drives = _kernel.drives(ones, ones, ones, ones, 1e-4, ones, ones, 4)
+    motor, memory = np.zeros(2 * n), np.zeros(3 * n + 1)
+    _kernel.step(drives, 4, 4e-4, np.zeros(n), np.zeros(n), motor, memory)  # a tick: the command is read
+    _kernel.step(drives, 5, 5e-4, np.zeros(n), None, motor, memory)  # between ticks it is not
+    for name, arguments in (("impulse", (np.zeros(n + 1), None, motor, memory)),
+                            ("command", (np.zeros(n), np.zeros(n - 1), motor, memory)),
+                            ("motor", (np.zeros(n), None, np.zeros(3 * n), memory)),
+                            ("memory", (np.zeros(n), None, motor, np.zeros(2 * n + 1)))):
+        index = 8 if name == "command" else 5
+        with pytest.raises(ValueError, match=f"^{name} must be a contiguous float64 array of"):
+            _kernel.step(drives, index, index * 1e-4, *arguments)
+    with pytest.raises(ValueError, match="step_s must be > 0"):
+        _kernel.drives(ones, ones, ones, ones, 0.0, ones, ones, 4)
+    with pytest.raises(ValueError, match="^viscous must be"):
+        _kernel.drives(ones, ones, ones, ones, 1e-4, np.ones(n + 1), ones, 4)
+    with pytest.raises(ValueError, match="^out must be"):
+        _kernel.encoders(ones, 0.5, 1e-3, np.zeros(2 * n), np.zeros(2 * n), np.zeros(n))
 
 
 def test_model_error_draw_is_seeded_bounded_and_physically_valid():

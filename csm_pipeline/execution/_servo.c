@@ -20,6 +20,8 @@
 #include <Python.h>
 #include <string.h>
 
+#include "../_arrays.h"
+
 #define MAX_JOINTS 64
 
 typedef struct {
@@ -32,25 +34,13 @@ static const char *CAPSULE = "csm_pipeline.execution._servo.servo";
 
 static void capsule_free(PyObject *capsule) { PyMem_Free(PyCapsule_GetPointer(capsule, CAPSULE)); }
 
-/* A float64 buffer of count values (writable when asked); 0, or -1 with a Python error and nothing held. */
-static int float_buffer(PyObject *object, Py_buffer *view, Py_ssize_t count, int writable, const char *what) {
-    if (PyObject_GetBuffer(object, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
-        return -1;
-    if (view->itemsize != 8 || strcmp(view->format, "d") != 0 || view->len != count * 8) {
-        PyErr_Format(PyExc_ValueError, "%s must be a contiguous float64 array of %zd values", what, count);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
 static PyObject *make(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *arrays[5];
     double period;
     if (!PyArg_ParseTuple(args, "OOOOOd", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &arrays[4], &period))
         return NULL;
-    const char *names[5] = {"kp", "kd", "ki", "integral_bound", "effort_limits"};
+    const char *const names[5] = {"kp", "kd", "ki", "integral_bound", "effort_limits"};
     Py_ssize_t n = PyObject_Length(arrays[0]);
     if (n < 1 || n > MAX_JOINTS) {
         if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "kp: 1 to %d joints", MAX_JOINTS);
@@ -64,13 +54,8 @@ static PyObject *make(PyObject *self, PyObject *args) {
     if (servo == NULL) return PyErr_NoMemory();
     servo->n = (int)n;
     servo->period = period;
-    double *targets[5] = {servo->kp, servo->kd, servo->ki, servo->bound, servo->limit};
-    for (int i = 0; i < 5; i++) {
-        Py_buffer view;
-        if (float_buffer(arrays[i], &view, n, 0, names[i])) { PyMem_Free(servo); return NULL; }
-        memcpy(targets[i], view.buf, (size_t)n * sizeof(double));
-        PyBuffer_Release(&view);
-    }
+    double *const targets[5] = {servo->kp, servo->kd, servo->ki, servo->bound, servo->limit};
+    if (copy_arrays(arrays, targets, names, 5, n)) { PyMem_Free(servo); return NULL; }
     PyObject *capsule = PyCapsule_New(servo, CAPSULE, capsule_free);
     if (capsule == NULL) PyMem_Free(servo);
     return capsule;

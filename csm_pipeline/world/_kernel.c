@@ -22,6 +22,8 @@
 #include <math.h>
 #include <string.h>
 
+#include "../_arrays.h"
+
 #define MAX_JOINTS 64
 
 typedef struct {
@@ -35,18 +37,6 @@ static const char *CAPSULE = "csm_pipeline.world._kernel.drives";
 
 static void capsule_free(PyObject *capsule) { PyMem_Free(PyCapsule_GetPointer(capsule, CAPSULE)); }
 
-/* A float64 buffer of count values (writable when asked); 0, or -1 with a Python error and nothing held. */
-static int float_buffer(PyObject *object, Py_buffer *view, Py_ssize_t count, int writable, const char *what) {
-    if (PyObject_GetBuffer(object, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
-        return -1;
-    if (view->itemsize != 8 || strcmp(view->format, "d") != 0 || view->len != count * 8) {
-        PyErr_Format(PyExc_ValueError, "%s must be a contiguous float64 array of %zd values", what, count);
-        PyBuffer_Release(view);
-        return -1;
-    }
-    return 0;
-}
-
 static void release(Py_buffer *views, int count) {
     for (int i = 0; i < count; i++)
         if (views[i].obj != NULL) PyBuffer_Release(&views[i]);
@@ -54,7 +44,7 @@ static void release(Py_buffer *views, int count) {
 
 static PyObject *drives(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *arrays[7];
+    PyObject *arrays[6];
     double step;
     int steps_per_tick;
     if (!PyArg_ParseTuple(args, "OOOOdOOi", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &step, &arrays[4],
@@ -75,14 +65,9 @@ static PyObject *drives(PyObject *self, PyObject *args) {
     d->step = step;
     d->steps_per_tick = steps_per_tick;
     double viscous[MAX_JOINTS], coulomb[MAX_JOINTS];
-    double *targets[6] = {d->limit, d->corner, d->mean_decay, d->inertia, viscous, coulomb};
-    const char *names[6] = {"limits", "corner", "mean_decay", "inertia", "viscous", "coulomb"};
-    for (int i = 0; i < 6; i++) {
-        Py_buffer view;
-        if (float_buffer(arrays[i], &view, n, 0, names[i])) { PyMem_Free(d); return NULL; }
-        memcpy(targets[i], view.buf, (size_t)n * sizeof(double));
-        PyBuffer_Release(&view);
-    }
+    double *const targets[6] = {d->limit, d->corner, d->mean_decay, d->inertia, viscous, coulomb};
+    const char *const names[6] = {"limits", "corner", "mean_decay", "inertia", "viscous", "coulomb"};
+    if (copy_arrays(arrays, targets, names, 6, n)) { PyMem_Free(d); return NULL; }
     for (Py_ssize_t i = 0; i < n; i++) {
         d->friction_impulse[i] = step * coulomb[i] / d->inertia[i];
         d->damping[i] = 1.0 + step * viscous[i] / d->inertia[i];
