@@ -4,7 +4,9 @@
    several tables (the bare arm's and, with a part, the payload's): per table its stored values (float64,
    C-contiguous, (nodes, stored)) and its grid (per dimension: joint, lower limit, 1/spacing, top node, stride,
    last cell base; the 2^d corner steps); per term of the torque its column in the tables' joined stored
-   values, its monomial p[k] z[u] z[w] (z = [1, a, v], p = [1, pi]) and its joint row and coefficient.
+   values, its monomial p[k] z[u] z[w] (z = [1, a, v], p = [1, pi]) and its joint row and coefficient. The plan
+   groups the terms by joint and numbers their distinct monomials, so an evaluation computes each monomial
+   once and sums each joint's terms in a register, in the order given.
 
    torque(plan, q, v, a, p, out) -> (flags, cell): writes tau (n) of one sample into out; flags bit 0: the bare tables'
    query was clamped onto their grid, bit 1: the payload tables', bit 2: the cell table's; cell: the flat
@@ -36,11 +38,14 @@ typedef struct {
 typedef struct {
     int n, multilinear, nparts, cell_part, nparams;
     Part *parts;
-    Py_ssize_t nterms, joined;
-    Py_ssize_t *column;
-    int *k, *u, *w, *row;
+    Py_ssize_t nterms, joined, nmonomials;
+    /* the terms ordered by joint (joint j's are [row_start[j], row_start[j + 1]), in the order given) */
+    Py_ssize_t row_start[MAX_JOINTS + 1];
+    Py_ssize_t *column, *monomial;  /* per term: its stored value, the number of its monomial */
     double *coefficient;
+    int *k, *u, *w;  /* per distinct monomial p[k] z[u] z[w] */
     double *scratch;  /* the joined stored values of one query */
+    double *values;  /* the monomials' values at one query */
 } Plan;
 
 static const char *CAPSULE = "csm_pipeline.table._kernel.plan";
@@ -52,8 +57,8 @@ static void plan_free(Plan *plan) {
             if (plan->parts[i].values.obj != NULL) PyBuffer_Release(&plan->parts[i].values);
         free(plan->parts);
     }
-    free(plan->column); free(plan->k); free(plan->u); free(plan->w); free(plan->row);
-    free(plan->coefficient); free(plan->scratch);
+    free(plan->column); free(plan->monomial); free(plan->coefficient); free(plan->k); free(plan->u); free(plan->w);
+    free(plan->scratch); free(plan->values);
     free(plan);
 }
 
@@ -172,30 +177,54 @@ static PyObject *make(PyObject *self, PyObject *args) {
     Py_ssize_t nterms = PySequence_Size(columns);
     if (nterms < 0) goto fail;
     plan->nterms = nterms;
-    Py_ssize_t size = nterms > 0 ? nterms : 1;
+    const Py_ssize_t size = nterms > 0 ? nterms : 1, side = 2 * n + 1, keys = (Py_ssize_t)nparams * side * side;
+    Py_ssize_t *column = malloc(size * sizeof(Py_ssize_t)), *k = malloc(size * sizeof(Py_ssize_t));
+    Py_ssize_t *u = malloc(size * sizeof(Py_ssize_t)), *w = malloc(size * sizeof(Py_ssize_t));
+    Py_ssize_t *row = malloc(size * sizeof(Py_ssize_t)), *number = malloc((keys > 0 ? keys : 1) * sizeof(Py_ssize_t));
+    double *coefficient = malloc(size * sizeof(double));
     plan->column = malloc(size * sizeof(Py_ssize_t));
-    Py_ssize_t *k = malloc(size * sizeof(Py_ssize_t)), *u = malloc(size * sizeof(Py_ssize_t));
-    Py_ssize_t *w = malloc(size * sizeof(Py_ssize_t)), *row = malloc(size * sizeof(Py_ssize_t));
-    plan->k = malloc(size * sizeof(int)); plan->u = malloc(size * sizeof(int));
-    plan->w = malloc(size * sizeof(int)); plan->row = malloc(size * sizeof(int));
+    plan->monomial = malloc(size * sizeof(Py_ssize_t));
     plan->coefficient = malloc(size * sizeof(double));
+    plan->k = malloc(size * sizeof(int)); plan->u = malloc(size * sizeof(int)); plan->w = malloc(size * sizeof(int));
     plan->scratch = malloc((plan->joined > 0 ? plan->joined : 1) * sizeof(double));
-    int ok = plan->column && k && u && w && row && plan->k && plan->u && plan->w && plan->row && plan->coefficient
-             && plan->scratch;
+    plan->values = malloc(size * sizeof(double));
+    int ok = column && k && u && w && row && number && coefficient && plan->column && plan->monomial
+             && plan->coefficient && plan->k && plan->u && plan->w && plan->scratch && plan->values;
     if (!ok) PyErr_NoMemory();
-    ok = ok && !read_sizes(columns, plan->column, nterms, "columns") && !read_sizes(params, k, nterms, "parameters")
+    ok = ok && !read_sizes(columns, column, nterms, "columns") && !read_sizes(params, k, nterms, "parameters")
          && !read_sizes(us, u, nterms, "u") && !read_sizes(ws, w, nterms, "w") && !read_sizes(rows, row, nterms, "rows")
-         && !read_doubles(coefficients, plan->coefficient, nterms, "coefficients");
+         && !read_doubles(coefficients, coefficient, nterms, "coefficients");
     for (Py_ssize_t t = 0; ok && t < nterms; t++) {
-        if (plan->column[t] < 0 || plan->column[t] >= plan->joined || k[t] < 0 || k[t] >= nparams || u[t] < 0
-            || u[t] > 2 * n || w[t] < 0 || w[t] > 2 * n || row[t] < 0 || row[t] >= n) {
+        if (column[t] < 0 || column[t] >= plan->joined || k[t] < 0 || k[t] >= nparams || u[t] < 0 || u[t] > 2 * n
+            || w[t] < 0 || w[t] > 2 * n || row[t] < 0 || row[t] >= n) {
             PyErr_Format(PyExc_ValueError, "term %zd indexes outside its table, parameters, state or joints", t);
             ok = 0;
-            break;
         }
-        plan->k[t] = (int)k[t]; plan->u[t] = (int)u[t]; plan->w[t] = (int)w[t]; plan->row[t] = (int)row[t];
     }
-    free(k); free(u); free(w); free(row);
+    if (ok) {
+        /* the terms grouped by joint, stably (each joint's sum adds its terms in the order given), and their
+           distinct monomials numbered in order of first use */
+        for (int j = 0; j <= n; j++) plan->row_start[j] = 0;
+        for (Py_ssize_t t = 0; t < nterms; t++) plan->row_start[row[t] + 1]++;
+        for (int j = 0; j < n; j++) plan->row_start[j + 1] += plan->row_start[j];
+        Py_ssize_t next[MAX_JOINTS];
+        for (int j = 0; j < n; j++) next[j] = plan->row_start[j];
+        for (Py_ssize_t key = 0; key < keys; key++) number[key] = -1;
+        for (Py_ssize_t t = 0; t < nterms; t++) {
+            const Py_ssize_t key = (k[t] * side + u[t]) * side + w[t], place = next[row[t]]++;
+            if (number[key] < 0) {
+                number[key] = plan->nmonomials;
+                plan->k[plan->nmonomials] = (int)k[t];
+                plan->u[plan->nmonomials] = (int)u[t];
+                plan->w[plan->nmonomials] = (int)w[t];
+                plan->nmonomials++;
+            }
+            plan->column[place] = column[t];
+            plan->monomial[place] = number[key];
+            plan->coefficient[place] = coefficient[t];
+        }
+    }
+    free(column); free(k); free(u); free(w); free(row); free(number); free(coefficient);
     if (!ok) goto fail;
     PyObject *capsule = PyCapsule_New(plan, CAPSULE, capsule_free);
     if (capsule == NULL) goto fail;
@@ -294,10 +323,15 @@ static void accumulate(const Plan *plan, const Stencil *stencil, const double *v
         }
         interpolate(stored, values, part, stencil->base[i], stencil->weight[i]);
     }
-    for (int j = 0; j < n; j++) tau[j] = 0.0;
-    for (Py_ssize_t t = 0; t < plan->nterms; t++)
-        tau[plan->row[t]] += plan->scratch[plan->column[t]] * (p[plan->k[t]] * (z[plan->u[t]] * z[plan->w[t]]))
-                             * plan->coefficient[t];
+    double *restrict m = plan->values;
+    for (Py_ssize_t d = 0; d < plan->nmonomials; d++) m[d] = p[plan->k[d]] * (z[plan->u[d]] * z[plan->w[d]]);
+    const double *restrict stored = plan->scratch;
+    for (int j = 0; j < n; j++) {
+        double sum = 0.0;
+        for (Py_ssize_t t = plan->row_start[j]; t < plan->row_start[j + 1]; t++)
+            sum += stored[plan->column[t]] * m[plan->monomial[t]] * plan->coefficient[t];
+        tau[j] = sum;
+    }
 }
 
 /* The plan and the five float64 buffers of torque() and torque_rows(): rows samples of q, v, a (rows × n),
