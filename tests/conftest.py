@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import select
+import signal
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -28,6 +30,31 @@ def run_cli(*args: str, cwd: Path | None = None, timeout_s: float = 600.0) -> Cl
         [str(CLI), *args], capture_output=True, text=True, cwd=cwd, env=env, timeout=timeout_s, check=False
     )
     return CliResult(done.returncode, done.stdout, done.stderr)
+
+
+def interrupt_held(script: Path, arguments: list[str], signals: int) -> tuple[int, list[str]]:
+    """Run a held command (``python script FD arguments...``: it writes one byte to the pipe FD each time it
+    reaches its held moment), press Ctrl-C on it (SIGINT to its process group: the command and its workers)
+    once ``signals`` bytes have come, and return its exit code and the lines of its stderr."""
+    ready_end, signal_end = os.pipe()
+    process = subprocess.Popen([sys.executable, str(script), str(signal_end), *arguments], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
+                               pass_fds=(signal_end,))
+    os.close(signal_end)
+    try:
+        got = b""
+        while len(got) < signals:
+            ready, _, _ = select.select([ready_end], [], [], 300)  # a bound on a hang, not a moment
+            assert ready, process.poll()
+            got += os.read(ready_end, signals - len(got))
+            assert got, process.poll()  # the command ended before its held moment
+        os.killpg(process.pid, signal.SIGINT)
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        os.close(ready_end)
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    return process.returncode, stderr.decode().strip().splitlines()
 
 
 def assert_usage_error(result: CliResult, *fragments: str) -> None:

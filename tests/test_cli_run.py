@@ -3,16 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import select
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import assert_usage_error, run_cli
+from conftest import assert_usage_error, interrupt_held, run_cli
 
 FAST = ("--controller", "csm,computed-torque", "--levels", "4", "--speed", "2.0")
 METRIC_KEYS = {
@@ -176,28 +171,10 @@ HELD_RUN = Path(__file__).parent / "data" / "held_run.py"
 def test_an_interrupted_run_stops_its_workers_and_leaves_no_directory(tmp_path):
     """Ctrl-C while every worker is inside a controller's simulation: exit code 130, one line, no worker's
     traceback, and the run directory the command made is gone (nothing was saved in it)."""
-    jobs = 2
     out = tmp_path / "run"
-    started, signal_started = os.pipe()
-    process = subprocess.Popen(
-        [sys.executable, str(HELD_RUN), str(signal_started), "run", "assembly_task", "--speed", "2.0", "--controller",
-         "pd,computed-torque", "--levels", "4", "--world", "ideal", "--no-record", "--jobs", str(jobs), "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
-        pass_fds=(signal_started,))
-    os.close(signal_started)
-    try:
-        got = b""
-        while len(got) < jobs:  # every worker has started its job
-            ready, _, _ = select.select([started], [], [], 300)  # a bound on a hang, not a moment
-            assert ready, process.poll()
-            got += os.read(started, jobs)
-        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C on a terminal: the parent and its workers
-        _, stderr = process.communicate(timeout=120)
-    finally:
-        os.close(started)
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 130, stderr
-    lines = stderr.decode().strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("interrupted"), stderr
+    code, lines = interrupt_held(HELD_RUN, ["run", "assembly_task", "--speed", "2.0", "--controller", "pd,computed-torque",
+                                            "--levels", "4", "--world", "ideal", "--no-record", "--jobs", "2",
+                                            "--out", str(out)], signals=2)  # both workers inside a simulation
+    assert code == 130, lines
+    assert len(lines) == 1 and lines[0].startswith("interrupted"), lines
     assert not out.exists()

@@ -6,17 +6,13 @@ import csv
 import io
 import json
 import os
-import select
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import matplotlib.image
 import numpy as np
 import pytest
 
-from conftest import assert_usage_error, run_cli
+from conftest import assert_usage_error, interrupt_held, run_cli
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
 
@@ -141,25 +137,10 @@ def test_sweep_covers_every_speed_and_controller(complete_sweep):
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete_sweep):
     out = tmp_path / "interrupted"
     free = out / "results" / "speed_1.5" / "computed-torque.json"  # the one job that may finish
-    saved, signal_saved = os.pipe()
-    process = subprocess.Popen(
-        [sys.executable, str(HELD_SWEEP), str(signal_saved), "1.5", "computed-torque", "sweep", "assembly_task", *SWEEP,
-         "--out", str(out), "--jobs", "2"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
-        pass_fds=(signal_saved,))
-    os.close(signal_saved)
-    try:
-        ready, _, _ = select.select([saved], [], [], 300)  # a bound on a hang, not a moment: the others never finish
-        assert ready and os.read(saved, 1) == b"s", process.poll()
-        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C on a terminal: the parent and its workers
-        _, stderr = process.communicate(timeout=120)
-    finally:
-        os.close(saved)
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGKILL)
-    assert process.returncode == 130, stderr
-    lines = stderr.decode().strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("interrupted:"), stderr  # no worker's traceback
+    code, lines = interrupt_held(HELD_SWEEP, ["1.5", "computed-torque", "sweep", "assembly_task", *SWEEP, "--out", str(out),
+                                              "--jobs", "2"], signals=1)  # once the free job's result is saved
+    assert code == 130, lines
+    assert len(lines) == 1 and lines[0].startswith("interrupted:"), lines  # no worker's traceback
     assert sorted((out / "results").glob("*/*.json")) == [free]
     stamp = free.stat().st_mtime_ns
     stale = out / "logs" / "speed_2.0" / ".pd.npz.x1y2z3.tmp"  # as a worker killed mid-write leaves it
