@@ -182,7 +182,7 @@ def run_experiment(request: RunRequest, *, progress: Progress | None = None, job
     request = replace(request, world=request.world_config(robot).profile)
     say = progress or (lambda message: None)
     say(f"table: {robot.spec.name}, {table_levels(request, robot)} levels")
-    job_request, context = prepare_context(request, use_cache=request.use_cache)  # the request with its levels set
+    job_request, context = prepare_context(request, use_cache=request.use_cache, task=task, robot=robot)  # levels set
     table, paper = context.table, context.paper
     gross, fine = request.speeds
     say(f"plan: {task.name} at speed {gross:g} (gross), {fine:g} (fine)")

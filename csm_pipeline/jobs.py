@@ -69,12 +69,14 @@ def check_table_size(run_request: RunRequest, robot: Robot) -> None:
     check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
 
 
-def prepare_context(run_request: RunRequest, *, use_cache: bool = True) -> tuple[RunRequest, JobContext]:
+def prepare_context(run_request: RunRequest, *, use_cache: bool = True, task: Task | None = None,
+                    robot: Robot | None = None) -> tuple[RunRequest, JobContext]:
     """Build (or read) the tables the jobs need, in this process: the request with its levels set, and the
-    context every worker is given. Its key holds a digest of the task's content, so a process that runs a task
-    file again after it changed plans it again."""
-    task = load_task(run_request.task)
-    robot = load_robot(task.robot)
+    context every worker is given (``task`` and ``robot``: the request's, when the caller has loaded them). Its
+    key holds a digest of the task's content, so a process that runs a task file again after it changed plans
+    it again."""
+    task = load_task(run_request.task) if task is None else task
+    robot = load_robot(task.robot) if robot is None else robot
     levels = table_levels(run_request, robot)
     table = load_or_build(robot, TableRequest(levels=levels), use_cache=use_cache)
     paper = load_or_build(robot, PAPER_TABLE, use_cache=use_cache) if CSM_1978 in run_request.controllers else None

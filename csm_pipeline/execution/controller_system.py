@@ -52,8 +52,8 @@ class TorqueController(LeafSystem):
         self._limits = np.asarray(effort_limits, dtype=float)
         self._period_s = float(period_s)
         self._encoder = encoder
-        with np.errstate(divide="ignore"):
-            self._integral_bound = np.where(gains.ki > 0, gains.integral_limit / gains.ki, np.inf)
+        with np.errstate(divide="ignore"):  # |∫e| bound of the anti-windup clamp (none without integral action)
+            integral_bound = np.where(gains.ki > 0, gains.integral_limit / gains.ki, np.inf)
         self.set_name(f"{law.name}_controller")
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
@@ -65,7 +65,7 @@ class TorqueController(LeafSystem):
         self._actuation_state = self.DeclareDiscreteState(n)
         self._telemetry_state = self.DeclareDiscreteState(BasicVector(initial))
         self._servo = _servo.make(*(np.ascontiguousarray(values, dtype=float) for values in (
-            gains.kp, gains.kd, gains.ki, self._integral_bound, self._limits)), self._period_s)
+            gains.kp, gains.kd, gains.ki, integral_bound, self._limits)), self._period_s)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self._actuation = self.DeclareStateOutputPort("actuation", self._actuation_state)
         self._telemetry = self.DeclareStateOutputPort("telemetry", self._telemetry_state)
