@@ -136,10 +136,9 @@ static PyObject *encoders(PyObject *self, PyObject *const *args, Py_ssize_t narg
     }
     const double alpha = PyFloat_AsDouble(args[1]), period = PyFloat_AsDouble(args[2]);
     if (PyErr_Occurred()) return NULL;
+    const Py_ssize_t n = PyObject_Length(args[0]);
+    if (n < 0) return NULL;
     Py_buffer views[4] = {{0}};  /* resolution, previous, motor_state, out */
-    if (PyObject_GetBuffer(args[0], &views[0], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0) return NULL;
-    const Py_ssize_t n = views[0].len / 8;
-    PyBuffer_Release(&views[0]);
     if (float_buffer(args[0], &views[0], n, 0, "resolution") || float_buffer(args[3], &views[1], 2 * n, 0, "previous")
         || float_buffer(args[4], &views[2], 2 * n, 0, "motor_state") || float_buffer(args[5], &views[3], 2 * n, 1, "out")) {
         release(views, 4);
