@@ -24,7 +24,7 @@ from contextlib import contextmanager
 
 from csm_pipeline import __version__
 from csm_pipeline.errors import ClusterError, one_line, shorten
-from csm_pipeline.jobs import JobContext, JobRunner, Workers, run_job
+from csm_pipeline.jobs import JobContext, JobRunner, Workers, interrupts_to_this_thread, run_job
 
 CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler
 WORKER_WAIT_S = 10.0  # then the longest wait for its first worker
@@ -65,7 +65,8 @@ def connect(address: str) -> Iterator[DaskWorkers]:
         raise ClusterError(address, f"not a scheduler address: give SCHEME://HOST:PORT with a scheme of "
                                     f"{', '.join(sorted(backends))} (e.g. tcp://scheduler-host:8786)")
     try:
-        client = Client(address.strip(), timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        with interrupts_to_this_thread():  # the client's event-loop thread starts here
+            client = Client(address.strip(), timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
         raise ClusterError(address, f"cannot connect ({shorten(one_line(str(exc)), 160)}); is `dask scheduler` "
                                     "running there?") from None

@@ -160,6 +160,22 @@ def controller_job(context: JobContext, argument: tuple[RunRequest, str]) -> Sim
     return simulate_controller(context, *argument)
 
 
+@contextmanager
+def interrupts_to_this_thread() -> Iterator[None]:
+    """Threads started inside (a pool's or a cluster client's helpers) never receive Ctrl-C: SIGINT is blocked
+    while they start and they keep that mask, so the kernel delivers the signal to the thread that waits for
+    the results. A SIGINT a helper thread took would only flag the interpreter while that wait, a lock no
+    result ever releases, went on: the command would hang instead of stopping."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
 def ignore_interrupts() -> None:
     """Ctrl-C (SIGINT to the whole process group) is the parent's to handle; it stops the workers, so they
     print no traceback of their own."""
@@ -255,8 +271,9 @@ class PoolRunner(JobRunner):
     def __init__(self, context: JobContext, workers: int):
         super().__init__()
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        self._pool = multiprocessing.get_context(method).Pool(workers, initializer=_start_pool_worker,
-                                                              initargs=(context,))
+        with interrupts_to_this_thread():  # the pool's three handler threads start here
+            self._pool = multiprocessing.get_context(method).Pool(workers, initializer=_start_pool_worker,
+                                                                  initargs=(context,))
         self._finished: queue.SimpleQueue = queue.SimpleQueue()  # (key, result, error) of each finished job
 
     def submit(self, key, function, argument, label) -> None:

@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import threading
 from pathlib import Path
 
 import pytest
 
 from conftest import assert_usage_error, interrupt_held, run_cli
+from csm_pipeline.jobs import JobContext, PoolRunner
 
 FAST = ("--controller", "csm,computed-torque", "--levels", "4", "--speed", "2.0")
 METRIC_KEYS = {
@@ -178,3 +182,23 @@ def test_an_interrupted_run_stops_its_workers_and_leaves_no_directory(tmp_path):
     assert code == 130, lines
     assert len(lines) == 1 and lines[0].startswith("interrupted"), lines
     assert not out.exists()
+
+
+def _sigint_blocked(thread_id: str) -> bool:
+    status = Path(f"/proc/self/task/{thread_id}/status").read_text()
+    mask = int(next(line for line in status.splitlines() if line.startswith("SigBlk:")).split()[1], 16)
+    return bool(mask & (1 << (signal.SIGINT - 1)))
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the threads' signal masks from /proc")
+def test_a_worker_pools_helper_threads_never_take_ctrl_c():
+    """Ctrl-C must reach the thread that waits for the jobs' results: the pool's handler threads start with
+    SIGINT blocked (a SIGINT one of them took would leave that wait, which no held job ever ends, blocked: the
+    interrupted run above hung so once), and the waiting thread's own mask is as it was."""
+    before = set(os.listdir("/proc/self/task"))
+    main_blocked = _sigint_blocked(str(threading.get_native_id()))
+    with PoolRunner(JobContext("no jobs", None, None, None), 2):
+        helpers = set(os.listdir("/proc/self/task")) - before
+        assert len(helpers) >= 3  # the pool's worker, task and result handlers
+        assert all(_sigint_blocked(thread) for thread in helpers)
+        assert _sigint_blocked(str(threading.get_native_id())) == main_blocked
