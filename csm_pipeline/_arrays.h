@@ -24,3 +24,9 @@ static int copy_arrays(PyObject *const *arrays, double *const *targets, const ch
     }
     return 0;
 }
+
+/* Release the views of count buffers that were taken (a zero-initialised view was not). */
+static void release(Py_buffer *views, int count) {
+    for (int i = 0; i < count; i++)
+        if (views[i].obj != NULL) PyBuffer_Release(&views[i]);
+}

@@ -212,7 +212,7 @@ def test_encoder_reads_whole_counts_and_estimates_velocity_from_them(seed):
 def test_the_compiled_world_steps_refuse_arrays_of_the_wrong_size():
     n = 3
     ones = np.ones(n)
-    drives = _kernel.drives(ones, ones, ones, ones, 1e-4, ones, ones, 4)
+    drives = _kernel.drives(ones, ones, ones, ones, 1e-4, ones, ones)
     motor, memory = np.zeros(2 * n), np.zeros(3 * n + 1)
     _kernel.step(drives, 4, 4e-4, np.zeros(n), np.zeros(n), motor, memory)  # a tick: the command is read
     _kernel.step(drives, 5, 5e-4, np.zeros(n), None, motor, memory)  # between ticks it is not
@@ -224,9 +224,9 @@ def test_the_compiled_world_steps_refuse_arrays_of_the_wrong_size():
         with pytest.raises(ValueError, match=f"^{name} must be a contiguous float64 array of"):
             _kernel.step(drives, index, index * 1e-4, *arguments)
     with pytest.raises(ValueError, match="step_s must be > 0"):
-        _kernel.drives(ones, ones, ones, ones, 0.0, ones, ones, 4)
+        _kernel.drives(ones, ones, ones, ones, 0.0, ones, ones)
     with pytest.raises(ValueError, match="^viscous must be"):
-        _kernel.drives(ones, ones, ones, ones, 1e-4, np.ones(n + 1), ones, 4)
+        _kernel.drives(ones, ones, ones, ones, 1e-4, np.ones(n + 1), ones)
     with pytest.raises(ValueError, match="^out must be"):
         _kernel.encoders(ones, 0.5, 1e-3, np.zeros(2 * n), np.zeros(2 * n), np.zeros(n))
 

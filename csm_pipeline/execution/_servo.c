@@ -80,12 +80,11 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     const int index[7] = {1, 2, 3, 4, 5, 9, 10};
     const Py_ssize_t counts[7] = {n, 2 * n, 3 * n, n, n, n, 9 * n + 3};
     const char *names[7] = {"q", "x", "desired", "tau_model", "schedule", "actuation", "telemetry"};
-    Py_buffer views[7];
+    Py_buffer views[7] = {{0}};
     for (int i = 0; i < 7; i++) {
         if (i == 4 && !scheduled) continue;
         if (float_buffer(args[index[i]], &views[i], counts[i], i >= 5, names[i])) {
-            for (int j = 0; j < i; j++)
-                if (j != 4 || scheduled) PyBuffer_Release(&views[j]);
+            release(views, 7);
             return NULL;
         }
     }
@@ -114,8 +113,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     telemetry[8 * n] = cell;
     telemetry[8 * n + 1] = clamped;
     telemetry[8 * n + 2] = t;
-    for (int i = 0; i < 7; i++)
-        if (i != 4 || scheduled) PyBuffer_Release(&views[i]);
+    release(views, 7);
     Py_RETURN_NONE;
 }
 

@@ -2,13 +2,13 @@
    one reading of the motor encoders (csm_pipeline.world.sensors). The models are those modules' docstrings';
    these functions only do their arithmetic on the Drake systems' state vectors in place.
 
-   drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb, steps_per_tick) -> a drive set (a
-   capsule) of n joints: effort limits (N·m), the current loop's corner ω_c (rad/s) and the mean of e^{−ω_c s}
-   over one step, the motors' inertia, the step h (s), viscous b and Coulomb τ_c friction, steps per control
-   tick.
+   drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb) -> a drive set (a capsule) of n
+   joints: effort limits (N·m), the current loop's corner ω_c (rad/s) and the mean of e^{−ω_c s} over one
+   step, the motors' inertia, the step h (s), viscous b and Coulomb τ_c friction.
 
    step(drives, step_index, t, impulse, command, motor, memory): the drive step that ends at t = step_index·h.
-   impulse: ∫τ_s dt now (n); command: the controller's torque (n; read only on a tick from T on, else None);
+   impulse: ∫τ_s dt now (n); command: the controller's torque (n) on a tick from T on, where the amplifier
+   samples it, else None (the caller, FlexibleDrives, knows the ticks);
    motor [θ_m, θ̇_m] (2n) and memory [∫τ_s dt at the last step, u, τ_m(t_k), t_k] (3n + 1) are read as the
    state before the step and overwritten with the state after it. The motor speed takes the step's impulses
    (mean motor torque minus the transmitted torque, friction implicit: it sticks when |free speed| <= h τ_c /
@@ -27,7 +27,7 @@
 #define MAX_JOINTS 64
 
 typedef struct {
-    int n, steps_per_tick;
+    int n;
     double step;
     double limit[MAX_JOINTS], corner[MAX_JOINTS], mean_decay[MAX_JOINTS], inertia[MAX_JOINTS];
     double friction_impulse[MAX_JOINTS], damping[MAX_JOINTS];
@@ -37,33 +37,26 @@ static const char *CAPSULE = "csm_pipeline.world._kernel.drives";
 
 static void capsule_free(PyObject *capsule) { PyMem_Free(PyCapsule_GetPointer(capsule, CAPSULE)); }
 
-static void release(Py_buffer *views, int count) {
-    for (int i = 0; i < count; i++)
-        if (views[i].obj != NULL) PyBuffer_Release(&views[i]);
-}
-
 static PyObject *drives(PyObject *self, PyObject *args) {
     (void)self;
     PyObject *arrays[6];
     double step;
-    int steps_per_tick;
-    if (!PyArg_ParseTuple(args, "OOOOdOOi", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &step, &arrays[4],
-                          &arrays[5], &steps_per_tick))
+    if (!PyArg_ParseTuple(args, "OOOOdOO", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &step, &arrays[4],
+                          &arrays[5]))
         return NULL;
     Py_ssize_t n = PyObject_Length(arrays[0]);
     if (n < 1 || n > MAX_JOINTS) {
         if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "limits: 1 to %d joints", MAX_JOINTS);
         return NULL;
     }
-    if (!(step > 0.0) || steps_per_tick < 1) {
-        PyErr_Format(PyExc_ValueError, "step_s must be > 0 and steps_per_tick >= 1, not %g and %d", step, steps_per_tick);
+    if (!(step > 0.0)) {
+        PyErr_Format(PyExc_ValueError, "step_s must be > 0, not %g", step);
         return NULL;
     }
     Drives *d = PyMem_Calloc(1, sizeof(Drives));
     if (d == NULL) return PyErr_NoMemory();
     d->n = (int)n;
     d->step = step;
-    d->steps_per_tick = steps_per_tick;
     double viscous[MAX_JOINTS], coulomb[MAX_JOINTS];
     double *const targets[6] = {d->limit, d->corner, d->mean_decay, d->inertia, viscous, coulomb};
     const char *const names[6] = {"limits", "corner", "mean_decay", "inertia", "viscous", "coulomb"};
@@ -89,7 +82,7 @@ static PyObject *step(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     const Py_ssize_t index = PyLong_AsSsize_t(args[1]);
     const double t = PyFloat_AsDouble(args[2]);
     if (PyErr_Occurred()) return NULL;
-    const int on_tick = index >= d->steps_per_tick && index % d->steps_per_tick == 0;
+    const int on_tick = args[4] != Py_None;
     Py_buffer views[4] = {{0}};  /* impulse, command, motor, memory */
     if (float_buffer(args[3], &views[0], n, 0, "impulse")
         || (on_tick && float_buffer(args[4], &views[1], n, 0, "command"))
@@ -157,9 +150,9 @@ static PyObject *encoders(PyObject *self, PyObject *const *args, Py_ssize_t narg
 
 static PyMethodDef METHODS[] = {
     {"drives", drives, METH_VARARGS,
-     "drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb, steps_per_tick) -> a drive set"},
+     "drives(limits, corner, mean_decay, inertia, step_s, viscous, coulomb) -> a drive set"},
     {"step", (PyCFunction)(void (*)(void))step, METH_FASTCALL,
-     "step(drives, step_index, t, impulse, command, motor, amplifier): one drive step, state in place"},
+     "step(drives, step_index, t, impulse, command, motor, memory): one drive step, state in place"},
     {"encoders", (PyCFunction)(void (*)(void))encoders, METH_FASTCALL,
      "encoders(resolution, alpha, period_s, previous, motor_state, out): one encoder reading into out"},
     {NULL, NULL, 0, NULL},

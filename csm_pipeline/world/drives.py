@@ -62,7 +62,7 @@ class FlexibleDrives(LeafSystem):
         per_joint = lambda values: np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
         self._kernel = _kernel.drives(
             per_joint(self._limits), per_joint(self._corner), per_joint(-np.expm1(-x) / x), per_joint(drive.motor_inertia),
-            self._step_s, per_joint(drive.viscous_friction), per_joint(drive.coulomb_friction), self._steps_per_tick)
+            self._step_s, per_joint(drive.viscous_friction), per_joint(drive.coulomb_friction))
         self.set_name("drives")
         self._command = self.DeclareVectorInputPort("command", n)
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
