@@ -1,7 +1,8 @@
 """Execute a plan in Drake under one controller: the closed loop, the payload, the executive.
 
 The diagram: the robot's continuous MultibodyPlant (the "truth", with the part added to its hand while it
-is held); a :class:`~.trajectory_source.PlanSource`; the
+is held); a ``TrajectorySource`` of each phase
+(:class:`~.trajectory_source.PlanPhases`); the
 :class:`~.controller_system.TorqueController` ticking every ``period_s`` with its torques held between
 ticks; loggers of the plant state, the desired trajectory and the controller's torques at every tick.
 The plant is integrated with fixed-step second-order Runge–Kutta at the control period (the torque is
