@@ -36,6 +36,7 @@ from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.execution.trajectory_source import PlanPhases
 from csm_pipeline.planning.plan import Event, Plan
 from csm_pipeline.robots import Robot
+from csm_pipeline.robots.kinematics import ToolPointKinematics
 from csm_pipeline.tasks import Task
 from csm_pipeline.world import World, WorldConfig, build_world
 from csm_pipeline.world.truth import check_world_step
@@ -243,6 +244,7 @@ class _Executive:
         self._plant_context = plant_context
         self._tool = tool
         self._p_FT = p_FT.reshape(3, 1)
+        self._kinematics = ToolPointKinematics(plant, world.instance, tool, p_FT)
         self._limit_speed = limit_speed
         self._world_frame = plant.world_frame()
         self._period_s = period_s
@@ -295,18 +297,5 @@ class _Executive:
         return p_WT, float(np.linalg.norm(v_WT))
 
     def tool_points(self, q: np.ndarray, q_d: np.ndarray) -> dict[str, np.ndarray]:
-        """Tool points (K, 3) for logged actual and desired joint positions (restores the plant's state). A
-        row equal to the one before it (a held setpoint) reuses its point."""
-        saved = self._plant.GetPositions(self._plant_context).copy()
-        out = {}
-        for name, rows in (("actual", q), ("desired", q_d)):
-            changed = np.ones(rows.shape[0], dtype=bool)
-            changed[1:] = np.any(rows[1:] != rows[:-1], axis=1)
-            distinct = np.flatnonzero(changed)
-            points = np.empty((distinct.size, 3))
-            for k, row in enumerate(rows[distinct]):
-                self._plant.SetPositions(self._plant_context, row)
-                points[k] = self._plant.CalcPointsPositions(self._plant_context, self._tool, self._p_FT, self._world_frame)[:, 0]
-            out[name] = points[np.cumsum(changed) - 1]
-        self._plant.SetPositions(self._plant_context, saved)
-        return out
+        """Tool points (K, 3) for logged actual and desired joint positions, all rows at once."""
+        return {name: self._kinematics.points(rows) for name, rows in (("actual", q), ("desired", q_d))}
