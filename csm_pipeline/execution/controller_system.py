@@ -64,6 +64,7 @@ class TorqueController(LeafSystem):
         initial[layout["t"]] = -1.0  # no tick yet
         self._actuation_state = self.DeclareDiscreteState(n)
         self._telemetry_state = self.DeclareDiscreteState(BasicVector(initial))
+        self._actuation_group, self._telemetry_group = int(self._actuation_state), int(self._telemetry_state)
         self._servo = _servo.make(*(np.ascontiguousarray(values, dtype=float) for values in (
             gains.kp, gains.kd, gains.ki, integral_bound, self._limits)), self._period_s)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
@@ -110,5 +111,5 @@ class TorqueController(LeafSystem):
         # the servo, the saturation and the telemetry in one compiled step; the telemetry it writes into starts
         # as this state's copy, whose last n values are the last tick's ∫e
         _servo.tick(self._servo, q, x, desired, tau_model, schedule, cell, clamped, t,
-                    discrete_state.get_mutable_vector(self._actuation_state).get_mutable_value(),
-                    discrete_state.get_mutable_vector(self._telemetry_state).get_mutable_value())
+                    discrete_state.get_mutable_value(self._actuation_group),
+                    discrete_state.get_mutable_value(self._telemetry_group))

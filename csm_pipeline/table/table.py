@@ -244,7 +244,7 @@ class TableLookup:
         self._payload_plans = None  # made on the first payload torque
         self._single_plans: dict[tuple[bool, bool], tuple] = {}  # (bare, payload) → fused single-sample plan
         self._diagonal_plans: dict[bool, tuple] = {}  # single-sample G and J-diagonal readers (bare, payload)
-        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part: π_M or its turning
+        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part: its kernel parameters or their turning
         self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
         # one stencil per distinct grid: equal grids (the bare arm's and the payload's tables) share it
         distinct: list[Grid] = []
@@ -352,7 +352,7 @@ class TableLookup:
         the compiled kernel (:mod:`csm_pipeline.table._kernel`) over the plan of :meth:`_single_plan`."""
         payload = pi_B is not None
         plan, has_cell = self._kernel_plan(bare, payload)
-        p = _NO_PART if not payload else np.concatenate(((1.0,), self._payload_parameters(q, pi_B)))
+        p = _NO_PART if not payload else self._kernel_parameters(q, pi_B)
         tau = np.empty(self.table.n)
         flags, cell = _kernel.torque(plan, q, np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
                                      p, tau)
@@ -463,15 +463,33 @@ class TableLookup:
         """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q; the
         fixed hand-to-joint transform and the turning polynomial (:meth:`PayloadFrame.turning`) are computed
         once per declared part."""
-        frame = self._payload_terms().frame
+        return self._kernel_parameters(q, pi_B)[1:]
+
+    def _declared_turning(self, pi_B: np.ndarray) -> np.ndarray:
+        """For the declared part ``pi_B``, made once per part: with a payload joint, the (6, 11) T' whose
+        [1, s, c, s², s·c, c²] @ T' is the kernel's parameters [1, π] at the joint's angle (column 0 the
+        constant 1, the rest :meth:`PayloadFrame.turning`); without one, [1, π_M] itself."""
         key = pi_B.tobytes()
         if self._declared[0] != key:
+            frame = self._payload_terms().frame
             pi_M = frame.in_joint_frame(pi_B)
-            self._declared = (key, pi_M if frame.joint < 0 else frame.turning(pi_M))
-        if frame.joint < 0:
-            return self._declared[1]
-        s, c = math.sin(q[frame.joint]), math.cos(q[frame.joint])
-        return np.array((1.0, s, c, s * s, s * c, c * c)) @ self._declared[1]
+            if frame.joint < 0:
+                made = np.concatenate(((1.0,), pi_M))
+            else:
+                made = np.zeros((6, 1 + NUM_PARAMETERS))
+                made[0, 0] = 1.0
+                made[:, 1:] = frame.turning(pi_M)
+            self._declared = (key, made)
+        return self._declared[1]
+
+    def _kernel_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
+        """[1, π] (1 + 10): the kernel's parameters of the declared part at joint positions q."""
+        turning = self._declared_turning(pi_B)
+        joint = self.table.payload.frame.joint
+        if joint < 0:
+            return turning
+        s, c = math.sin(q[joint]), math.cos(q[joint])
+        return np.array((1.0, s, c, s * s, s * c, c * c)) @ turning
 
     def _payload_torque_plans(self) -> list[tuple[np.ndarray, ...]]:
         if self._payload_plans is None:

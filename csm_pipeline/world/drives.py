@@ -68,6 +68,7 @@ class FlexibleDrives(LeafSystem):
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
         self._motor = self.DeclareDiscreteState(2 * n)
         self._memory = self.DeclareDiscreteState(3 * n + 1)
+        self._motor_group, self._memory_group = int(self._motor), int(self._memory)
         self.DeclarePeriodicDiscreteUpdateEvent(self._step_s, 0.0, self._step)
         self._motor_state = self.DeclareStateOutputPort("motor_state", self._motor)
 
@@ -112,8 +113,8 @@ class FlexibleDrives(LeafSystem):
         on_tick = step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0  # a tick from T on
         _kernel.step(self._kernel, step_index, t, self._impulse.Eval(context),
                      self._command.Eval(context) if on_tick else None,
-                     discrete_state.get_mutable_vector(self._motor).get_mutable_value(),
-                     discrete_state.get_mutable_vector(self._memory).get_mutable_value())
+                     discrete_state.get_mutable_value(self._motor_group),
+                     discrete_state.get_mutable_value(self._memory_group))
 
     def _torque_at(self, amplifier: np.ndarray, t: float) -> np.ndarray:
         n = self._n
