@@ -98,10 +98,7 @@ class StanfordScheme(_TableLaw):
         self._nominal = np.asarray(nominal_inertia, dtype=float)
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        gravity, diagonal = scratch.gravity_and_diagonal(q)
-        if payload is not None:
-            held_gravity, held_diagonal = scratch.payload_gravity_and_diagonal(q, payload)
-            gravity, diagonal = gravity + held_gravity, diagonal + held_diagonal
+        gravity, diagonal = scratch.gravity_and_diagonal(q, payload)  # the declared part's terms included
         return gravity + diagonal * a_d, diagonal / self._nominal
 
 

@@ -45,8 +45,7 @@ class ExactInverseDynamics:
 
     def __call__(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         plant, context = self._plant, self._context
-        plant.SetPositions(context, q)
-        plant.SetVelocities(context, v)
+        plant.SetPositionsAndVelocities(context, np.concatenate((q, v)))
         plant.CalcForceElementsContribution(context, self._forces)
         return plant.CalcInverseDynamics(context, a, self._forces)
 

@@ -144,10 +144,13 @@ class CoefficientTable:
 
 
 _NO_PART = np.ones(1)  # the parameters [1] of a torque without payload terms
-
-
-def _joined(stored: list[np.ndarray]) -> np.ndarray:
-    return stored[0] if len(stored) == 1 else np.concatenate(stored)
+# The kinds of torque term a single-sample pass can be limited to, by (u, w, row) of each term (z = [1, θ̈, θ̇]):
+# gravity G_i (1 · 1), the inertia diagonal J_ii θ̈_i (1 · θ̈_row), or every term.
+TERM_SELECTIONS = {
+    "all": lambda u, w, row: np.ones(u.shape, dtype=bool),
+    "gravity": lambda u, w, row: (u == 0) & (w == 0),
+    "inertia_diagonal": lambda u, w, row: (u == 0) & (w == 1 + row),
+}
 
 
 def payload_slot_map(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -242,8 +245,8 @@ class TableLookup:
         self._layout = table.layout
         self._plans = [(part, *part.torque_plan(table.layout)) for part in table.tables]
         self._payload_plans = None  # made on the first payload torque
-        self._single_plans: dict[tuple[bool, bool], tuple] = {}  # (bare, payload) → fused single-sample plan
-        self._diagonal_plans: dict[bool, tuple] = {}  # single-sample G and J-diagonal readers (bare, payload)
+        self._single_plans: dict[tuple[bool, bool, str], tuple] = {}  # (bare, payload, selection) → fused plan
+        self._zero, self._one = np.zeros(table.n), np.ones(table.n)  # the state of the G and J_ii passes
         self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part: its kernel parameters or their turning
         self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
         # one stencil per distinct grid: equal grids (the bare arm's and the payload's tables) share it
@@ -257,7 +260,7 @@ class TableLookup:
         self._stencils: dict[int, tuple] = {}  # at self._at: grid number → its stencil
         self._stored: dict[int, tuple] = {}  # at self._at: id(table) → (stored values, clamped)
         self._cell: tuple[int, bool] | None = None  # at self._at: the cell and its clamping, from the kernel
-        self._kernels: dict[tuple[bool, bool], object] = {}  # (bare, payload) → the compiled single-sample plan
+        self._kernels: dict[tuple[bool, bool, str], object] = {}  # (bare, payload, selection) → compiled plan
 
     def __deepcopy__(self, memo) -> TableLookup:
         """A fresh lookup (its own counters) on the same table: the table is shared, never copied."""
@@ -314,16 +317,14 @@ class TableLookup:
         self._count(clamped)
         return self._unpack(slots)
 
-    def gravity_and_diagonal(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """G (n,) and the diagonal of J (n,) at one joint vector q (the Stanford scheme's terms), reading only
-        those slots."""
-        parts, index, sign = self._diagonal_plan(payload=False)
-        stored, clamped = self._stored_at(np.asarray(q, dtype=float), parts)
-        self.queries += 1
-        self.clamped += clamped
-        values = _joined(stored)[index] * sign
-        n = self.table.n
-        return values[:n], values[n:]
+    def gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """G (n,) and the diagonal of J (n,) at one joint vector q (the Stanford scheme's terms), with a declared
+        part ``pi_B`` its terms included: two passes of the compiled kernel over those terms alone (G with
+        z = 1; J_ii with θ̈ = 1), one query (one per table kind)."""
+        q = np.asarray(q, dtype=float)
+        gravity = self._torque_single(q, self._zero, self._zero, pi_B, selection="gravity")
+        diagonal = self._torque_single(q, self._zero, self._one, pi_B, selection="inertia_diagonal", count=False)
+        return gravity, diagonal
 
     def torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (..., n) each (one compiled pass over
@@ -346,31 +347,34 @@ class TableLookup:
         return self._torque_single(np.asarray(q, dtype=float), v, a, pi_B, bare=True)
 
     def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None,
-                       bare: bool = True) -> np.ndarray:
+                       bare: bool = True, selection: str = "all", count: bool = True) -> np.ndarray:
         """The torque of one sample over the bare arm's terms (``bare``) and, with a part ``pi_B``, its
-        payload terms: Σ stored[column] · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by
-        the compiled kernel (:mod:`csm_pipeline.table._kernel`) over the plan of :meth:`_single_plan`."""
+        payload terms, of the kinds ``selection`` names (:data:`TERM_SELECTIONS`): Σ stored[column] ·
+        m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by the compiled kernel
+        (:mod:`csm_pipeline.table._kernel`) over the plan of :meth:`_single_plan`; ``count``: count the query
+        (once per table kind)."""
         payload = pi_B is not None
-        plan, has_cell = self._kernel_plan(bare, payload)
+        plan, has_cell = self._kernel_plan(bare, payload, selection)
         p = _NO_PART if not payload else self._kernel_parameters(q, pi_B)
         tau = np.empty(self.table.n)
         flags, cell = _kernel.torque(plan, q, np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
                                      p, tau)
-        for group, asked in ((1, bare), (2, payload)):
-            if asked:
-                self.queries += 1
-                self.clamped += bool(flags & group)
+        if count:
+            for group, asked in ((1, bare), (2, payload)):
+                if asked:
+                    self.queries += 1
+                    self.clamped += bool(flags & group)
         self._move_to(q)
         if has_cell:
             self._cell = cell, bool(flags & 4)  # the cell this tick's locate() reads
         return tau
 
-    def _kernel_plan(self, bare: bool, payload: bool) -> tuple[object, bool]:
+    def _kernel_plan(self, bare: bool, payload: bool, selection: str = "all") -> tuple[object, bool]:
         """The compiled form of :meth:`_single_plan` (made once), and whether it reads the cell's table."""
-        made = self._kernels.get((bare, payload))
+        made = self._kernels.get((bare, payload, selection))
         if made is not None:
             return made
-        bare_parts, payload_parts, columns, monomials, summing = self._single_plan(bare, payload)
+        bare_parts, payload_parts, columns, monomials, summing = self._single_plan(bare, payload, selection)
         size = 1 + 2 * self.table.n  # len(z)
         parameter, state = np.divmod(monomials, size * size)
         u, w = np.divmod(state, size)
@@ -386,18 +390,19 @@ class TableLookup:
         plan = _kernel.make(self.table.n, int(self.mode != "nearest"), specs,
                             (columns.tolist(), parameter.tolist(), u.tolist(), w.tolist(), rows.tolist(),
                              coefficients.tolist()), cell_part, 1 + NUM_PARAMETERS if payload else 1)
-        made = self._kernels[(bare, payload)] = (plan, cell_part >= 0)
+        made = self._kernels[(bare, payload, selection)] = (plan, cell_part >= 0)
         return made
 
-    def _single_plan(self, bare: bool, payload: bool) -> tuple:
-        """The bare arm's and the payload's tables a single-sample torque reads, and its terms over their
-        joined stored values: the
+    def _single_plan(self, bare: bool, payload: bool, selection: str = "all") -> tuple:
+        """The bare arm's and the payload's tables a single-sample torque reads, and its terms of the kinds
+        ``selection`` names over their joined stored values: the
         column of each, its monomial (index into [1, π] ⊗ z ⊗ z flattened: parameter k + 1 for a payload
         term, 0 for the bare arm's) and the (terms, n) matrix that signs, scales and sums them into joint
         torques."""
-        plan = self._single_plans.get((bare, payload))
+        plan = self._single_plans.get((bare, payload, selection))
         if plan is not None:
             return plan
+        wanted = TERM_SELECTIONS[selection]
         size = 1 + 2 * self.table.n  # len(z)
         parts, columns, monomials, summings = [], [], [], []
         offset = 0
@@ -410,6 +415,8 @@ class TableLookup:
                        for part, (columns_, k, u, w, summing) in zip(self.table.payload.tables, self._payload_torque_plans(),
                                                                    strict=True)]
         for part, columns_, k, u, w, summing in pieces:
+            keep = wanted(u, w, np.argmax(summing != 0, axis=1))
+            columns_, k, u, w, summing = columns_[keep], k[keep], u[keep], w[keep], summing[keep]
             parts.append(part)
             columns.append(columns_ + offset)
             monomials.append((k * size + u) * size + w)
@@ -417,36 +424,7 @@ class TableLookup:
             offset += part.num_stored
         plan = (tuple(parts[:bare_count]), tuple(parts[bare_count:]), np.concatenate(columns),
                 np.concatenate(monomials), np.vstack(summings))
-        self._single_plans[(bare, payload)] = plan
-        return plan
-
-    def _diagonal_plan(self, payload: bool) -> tuple:
-        """A single-sample reader of the G and J-diagonal slots (with ``payload``: the payload tables', of
-        every parameter, parameter-major): the tables, and per wanted slot its index into their joined
-        stored values and its sign (0 for a zero slot)."""
-        plan = self._diagonal_plans.get(payload)
-        if plan is not None:
-            return plan
-        n, p = self.table.n, self._layout.num_pairs
-        joints = np.arange(n)
-        if payload:
-            parts = self.table.payload.tables
-            k, joint = np.divmod(np.arange(NUM_PARAMETERS * n), n)
-            wanted = np.concatenate([k * n + joint, NUM_PARAMETERS * n + k * p + self._layout.pair_of[joint, joint]])
-        else:
-            parts = self.table.tables
-            wanted = np.concatenate([joints, n + self._layout.pair_of[joints, joints]])
-        index = np.zeros(wanted.size, dtype=np.int64)
-        sign = np.zeros(wanted.size)
-        offset = 0
-        for part in parts:
-            mine = np.flatnonzero((wanted >= part.slot_start) & (wanted < part.slot_stop))
-            part_index, part_sign = part._gather
-            index[mine] = offset + part_index[wanted[mine] - part.slot_start]
-            sign[mine] = part_sign[wanted[mine] - part.slot_start]
-            offset += part.num_stored
-        plan = (tuple(parts), index, sign)
-        self._diagonal_plans[payload] = plan
+        self._single_plans[(bare, payload, selection)] = plan
         return plan
 
     def torque_batch(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -520,13 +498,13 @@ class TableLookup:
 
     def payload_gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """G (n,) and the diagonal of J (n,) the part adds at one joint vector q (the Stanford scheme's terms),
-        reading only those slots."""
+        over those payload terms alone."""
+        self._payload_terms()
         q = np.asarray(q, dtype=float)
-        pi = self._payload_parameters(q, pi_B)
-        _, index, sign = self._diagonal_plan(payload=True)
-        values = _joined(self._payload_stored(q))[index] * sign
-        both = pi @ values.reshape(2, NUM_PARAMETERS, self.table.n)
-        return both[0], both[1]
+        gravity = self._torque_single(q, self._zero, self._zero, pi_B, bare=False, selection="gravity")
+        diagonal = self._torque_single(q, self._zero, self._one, pi_B, bare=False, selection="inertia_diagonal",
+                                       count=False)
+        return gravity, diagonal
 
     def payload_coefficients(self, q: np.ndarray, pi_B: np.ndarray) -> Coefficients:
         """G, J, C the part adds at one joint vector q."""
