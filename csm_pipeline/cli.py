@@ -207,7 +207,7 @@ def _say(message: str) -> None:
 @click.option("--encoder-noise", type=float, default=0.0, show_default=True, help="Encoder noise std, rad (m).")
 @click.option("--encoder-resolution", type=float, default=0.0, show_default=True,
               help="Encoder quantisation step, rad (m); 0 = exact.")
-@click.option("--no-cache", is_flag=True, help="Neither read nor write the table cache.")
+@click.option("--no-cache", is_flag=True, help="Neither read nor write the table and plan caches.")
 @click.option("--torque-model", type=click.Choice(["exact", "table"]), default="exact", show_default=True,
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,

@@ -28,6 +28,9 @@ from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
 
 from csm_pipeline.errors import CsmPipelineError, JobError, TableModelMismatchError
 from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
@@ -43,8 +46,10 @@ from csm_pipeline.experiment import (
     simulation_config,
     table_levels,
 )
+from csm_pipeline.io import plan_store
 from csm_pipeline.io.table_store import load_or_build
-from csm_pipeline.planning.planner import plan_task
+from csm_pipeline.planning.dynamics import arm_models
+from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
 from csm_pipeline.table.build import check_build_size
@@ -61,6 +66,7 @@ class JobContext:
     task: Task
     table: ConfigurationSpaceTable
     paper: ConfigurationSpaceTable | None  # csm-1978's table, if it runs
+    plan_cache: Path | None = None  # the plan cache's directory (None: plan every time, keep nothing)
 
 
 def check_table_size(run_request: RunRequest, robot: Robot) -> None:
@@ -83,7 +89,8 @@ def prepare_context(run_request: RunRequest, *, use_cache: bool = True, task: Ta
     run_request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused here
     digest = hashlib.sha256(repr(task).encode()).hexdigest()[:16]
     key = f"{task.source}|{digest}|{robot.spec.content_sha256}|{levels}|{paper is not None}"
-    return replace(run_request, levels=levels), JobContext(key, task, table, paper)
+    plan_cache = plan_store.default_cache_dir() if use_cache else None
+    return replace(run_request, levels=levels), JobContext(key, task, table, paper, plan_cache)
 
 
 @lru_cache(maxsize=4)
@@ -122,8 +129,8 @@ def job_plan(context: JobContext, run_request: RunRequest):
     jobs of one speed and seed)."""
     robot = _robot(context.task.robot, context.table.metadata.model_sha256)
     gross, fine = run_request.speeds
-    plan = _PLANS.get((context.key, gross, fine, run_request.torque_model), lambda: plan_task(
-        context.task, gross, planning_dynamics(run_request.torque_model, context.table), fine_speed=fine))
+    plan = _PLANS.get((context.key, gross, fine, run_request.torque_model),
+                      lambda: _cached_plan(context, robot, gross, fine, run_request.torque_model))
 
     def world_and_servo():
         world = analyse_task_world(robot, run_request.world_config(robot), plan, context.task, run_request.period_s)
@@ -131,6 +138,25 @@ def job_plan(context: JobContext, run_request: RunRequest):
 
     world, servo = _WORLDS.get((context.key, run_request), world_and_servo)
     return plan, world, servo
+
+
+def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, torque_model: str) -> Plan:
+    """The plan from the context's plan cache, or planned (and kept there)."""
+    task = context.task
+    dynamics = planning_dynamics(torque_model, context.table)
+
+    def make() -> Plan:
+        from csm_pipeline.planning.planner import plan_task  # the planners are imported only to plan
+
+        return plan_task(task, gross, dynamics, fine_speed=fine)
+
+    if context.plan_cache is None:
+        return make()
+    frame = task.tool.frame or robot.spec.tool_frame
+    models = lru_cache(maxsize=1)(lambda: arm_models(robot, frame, np.asarray(task.tool.p_FT), task.part, dynamics))
+    key = plan_store.plan_key(context=context.key, gross=gross, fine=fine, torque_model=torque_model)
+    path = context.plan_cache / f"{task.name}-{key}{plan_store.PLAN_SUFFIX}"
+    return plan_store.load_or_plan(path, make, lambda holding: models()[1 if holding else 0])
 
 
 def simulate_controller(context: JobContext, run_request: RunRequest, name: str) -> SimulationLog:

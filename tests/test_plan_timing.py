@@ -377,7 +377,8 @@ def test_pose_targets_and_via_points_are_reached(plans, task):
             assert np.linalg.norm(X.translation() - step.target.p_WT) < step.tolerance_mm * 1e-3
             assert np.linalg.norm(X.translation() - step.target.p_WT) < 1e-6
         if isinstance(segment, GrossSegment):
-            for via, q_via in zip(step.via, segment.trajectory.path.waypoints[1][1:-1], strict=True):
+            path = segment.trajectory.path  # the spline through the waypoints, at its breakpoints
+            for via, q_via in zip(step.via, path(path.breaks)[1:-1], strict=True):
                 assert np.linalg.norm(pose(q_via).translation() - via.p_WT) < 1e-6
     np.testing.assert_allclose(plan.segments[-1].target.q, robot.spec.home_q, atol=1e-12)
 

@@ -5,29 +5,35 @@ through start, via and target configurations, with the path parameter equal to t
 joint-space distance between them; checked against the joint limits on a dense grid. The move is rest to
 rest, so consecutive segments join with q̇ = 0.
 
-Timing: TOPP-RA (``toppra``, seidel solver, interpolation discretisation, ``ParametrizeConstAccel`` output,
-which cannot overshoot the way the spline parametrizer can) with joint velocity, joint acceleration and
+Timing: TOPP-RA (``toppra``, seidel solver, interpolation discretisation, its path speeds on the grid taken at
+constant path acceleration between grid points, as its ``ParametrizeConstAccel`` output does, which cannot
+overshoot the way the spline parametrizer can) with joint velocity, joint acceleration and
 actuator torque constraints, each at :data:`PLANNING_MARGIN` of its limit; the result is then verified
 against the full limits by sampling at the control rate (:mod:`csm_pipeline.planning.plan`). The torque
 constraint evaluates ``inverse_dynamics(q, q̇, q̈)`` of the arm (carrying the part while it is held).
 
 Lower bound: the same path and grid timed with the torque constraint alone at its full limit (velocity and
 acceleration limits lifted) is the torque-limited time-optimal duration no speed factor can beat.
+
+The move keeps the spline and the timing as plain numbers (:mod:`csm_pipeline.planning.curves`); TOPP-RA and
+SciPy are imported only to plan.
 """
 
 from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import toppra
-import toppra.algorithm
-import toppra.constraint
 
 from csm_pipeline.errors import InfeasibleMotionError
+from csm_pipeline.planning.curves import ConstantAccelerationTiming, PiecewiseCubic
 from csm_pipeline.planning.dynamics import InverseDynamics
 from csm_pipeline.planning.limits import ScaledLimits
+
+if TYPE_CHECKING:
+    import toppra
 
 # toppra logs a warning before returning None on failure; this layer raises instead. A NullHandler keeps
 # those records off stderr unless the application configures logging.
@@ -42,25 +48,34 @@ _MIN_WAYPOINT_DISTANCE = 1e-9
 
 @dataclass(frozen=True)
 class GrossTrajectory:
-    """q(t), q̇(t), q̈(t) for t ∈ [0, duration_s] (local time), vectorised over t."""
+    """q(t), q̇(t), q̈(t) for t ∈ [0, duration_s] (local time), vectorised over t: the joint path q(s) at the
+    timing's s(t) (q̇ = q' ṡ, q̈ = q'' ṡ² + q' s̈)."""
 
-    path: toppra.SplineInterpolator
-    timed: toppra.parametrizer.ParametrizeConstAccel
+    path: PiecewiseCubic
+    timing: ConstantAccelerationTiming
     duration_s: float
     bound_duration_s: float
 
+    def _state(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self.timing.at(np.clip(np.atleast_1d(t), 0.0, self.duration_s))
+
     def q(self, t: np.ndarray) -> np.ndarray:
-        return self.timed(np.clip(np.atleast_1d(t), 0.0, self.duration_s), 0)
+        s, _, _ = self._state(t)
+        return self.path(s)
 
     def qd(self, t: np.ndarray) -> np.ndarray:
-        return self.timed(np.clip(np.atleast_1d(t), 0.0, self.duration_s), 1)
+        s, sd, _ = self._state(t)
+        return self.path(s, 1) * sd[:, None]
 
     def qdd(self, t: np.ndarray) -> np.ndarray:
-        return self.timed(np.clip(np.atleast_1d(t), 0.0, self.duration_s), 2)
+        s, sd, sdd = self._state(t)
+        return self.path(s, 2) * (sd**2)[:, None] + self.path(s, 1) * sdd[:, None]
 
 
 def joint_path(waypoints: np.ndarray, limits: ScaledLimits, joint_names: tuple[str, ...]) -> toppra.SplineInterpolator:
     """The spline through the waypoints (rows), parameterised by cumulative joint distance, within limits."""
+    import toppra
+
     steps = np.linalg.norm(np.diff(waypoints, axis=0), axis=1)
     if steps.min() < _MIN_WAYPOINT_DISTANCE:
         k = int(np.argmin(steps))
@@ -87,6 +102,8 @@ def time_gross_move(
     waypoints: np.ndarray, limits: ScaledLimits, inverse_dynamics: InverseDynamics, joint_names: tuple[str, ...]
 ) -> GrossTrajectory:
     """Time-optimal rest-to-rest timing of the spline through ``waypoints`` (start, via..., target)."""
+    import toppra.constraint
+
     path = joint_path(np.asarray(waypoints, dtype=float), limits, joint_names)
     intervals = len(waypoints) - 1
     grid = np.linspace(0.0, path.path_interval[1], max(MIN_GRID_POINTS, GRID_POINTS_PER_INTERVAL * intervals) + 1)
@@ -102,25 +119,31 @@ def time_gross_move(
     bound = _toppra([_torque_constraint(inverse_dynamics, limits.effort)], path, grid)
     if bound is None:
         raise InfeasibleMotionError("TOPP-RA found no torque-limited parameterisation for the lower bound")
-    return GrossTrajectory(
-        path=path, timed=timed, duration_s=float(timed.duration), bound_duration_s=float(bound.duration)
-    )
+    return GrossTrajectory(path=PiecewiseCubic.from_spline(path.cspl), timing=timed, duration_s=timed.duration_s,
+                           bound_duration_s=bound.duration_s)
 
 
 def _torque_constraint(
     inverse_dynamics: InverseDynamics, effort: np.ndarray
 ) -> toppra.constraint.JointTorqueConstraint:
+    import toppra.constraint
+
     return toppra.constraint.JointTorqueConstraint(
         inverse_dynamics, np.column_stack([-effort, effort]), np.zeros(len(effort)),
         discretization_scheme=toppra.constraint.DiscretizationType.Interpolation,
     )
 
 
-def _toppra(constraints: list, path: toppra.SplineInterpolator, grid: np.ndarray):
-    instance = toppra.algorithm.TOPPRA(
-        constraints, path, gridpoints=grid, solver_wrapper="seidel", parametrizer="ParametrizeConstAccel"
-    )
-    return instance.compute_trajectory(0.0, 0.0)
+def _toppra(constraints: list, path: toppra.SplineInterpolator, grid: np.ndarray) -> ConstantAccelerationTiming | None:
+    """The rest-to-rest timing of ``path`` on ``grid`` under ``constraints``; None if TOPP-RA finds none."""
+    import toppra.algorithm
+
+    instance = toppra.algorithm.TOPPRA(constraints, path, gridpoints=grid, solver_wrapper="seidel")
+    instance.compute_parameterization(0.0, 0.0)
+    data = instance.problem_data
+    if data.return_code != toppra.algorithm.ParameterizationReturnCode.Ok:
+        return None
+    return ConstantAccelerationTiming.from_speeds(data.gridpoints, data.sd_vec)
 
 
 def _infeasible_reason(

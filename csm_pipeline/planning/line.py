@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
-from toppra import SplineInterpolator
 
 from csm_pipeline.errors import InfeasibleMotionError
+from csm_pipeline.planning.curves import PiecewiseCubic
 from csm_pipeline.planning.ik import ToolKinematics
 
 MAX_LINE_DEVIATION_M = 1e-4
@@ -39,7 +39,7 @@ class LinePath:
     s_knots: np.ndarray
     q_knots: np.ndarray
     max_deviation_m: float
-    spline: SplineInterpolator
+    spline: PiecewiseCubic
 
     def q(self, s: np.ndarray) -> np.ndarray:
         return self.spline(s)
@@ -61,6 +61,8 @@ def plan_line(
 ) -> LinePath:
     """IK along the straight line from the tool point at ``q_start`` to ``X_WT_end``, densified until the
     spline joint path's tool point stays within ``max_deviation_m`` of the line."""
+    from toppra import SplineInterpolator  # the not-a-knot cubic splines of the gross moves; only to plan
+
     X_WT_start = kinematics.pose(q_start)
     p_start = X_WT_start.translation()
     offset = X_WT_end.translation() - p_start
@@ -104,7 +106,7 @@ def plan_line(
     measured = _interval_deviations(spline, s_knots, p_start, direction, kinematics, MEASURES_PER_INTERVAL)
     return LinePath(
         p_start=p_start, direction=direction, length_m=length, s_knots=s_knots, q_knots=q_knots,
-        max_deviation_m=float(measured.max()), spline=spline,
+        max_deviation_m=float(measured.max()), spline=PiecewiseCubic.from_spline(spline.cspl),
     )
 
 
@@ -116,7 +118,7 @@ def _solve(kinematics: ToolKinematics, X_WT: RigidTransform, seed: np.ndarray, s
 
 
 def _interval_deviations(
-    spline: SplineInterpolator, s_knots: np.ndarray, p_start: np.ndarray, direction: np.ndarray,
+    spline, s_knots: np.ndarray, p_start: np.ndarray, direction: np.ndarray,
     kinematics: ToolKinematics, per_interval: int,
 ) -> np.ndarray:
     """The largest line deviation of the spline inside each knot interval."""

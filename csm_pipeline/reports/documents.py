@@ -248,19 +248,16 @@ def metrics_csv(summary: dict) -> str:
 
 
 def precision_figure():
-    """A figure and axes for cycle time (x) against precision (y), on the non-interactive backend."""
-    import matplotlib
+    """A figure and axes for cycle time (x) against precision (y): a bare matplotlib Figure, drawn by Agg when
+    saved (no pyplot, so no global figure state to close)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    from matplotlib import pyplot
-
-    return pyplot.subplots(figsize=(9.0, 4.2), dpi=120)
+    figure = Figure(figsize=(9.0, 4.2), dpi=120)
+    return figure, figure.subplots()
 
 
 def precision_plot_png(figure, axes, title: str) -> bytes:
     """Finish a :func:`precision_figure` (log precision axis, labels, grid, legend) and return it as PNG bytes."""
-    from matplotlib import pyplot
-
     axes.set_yscale("log")
     axes.margins(x=0.08, y=0.12)
     axes.set_xlabel("cycle time (s)")
@@ -271,7 +268,6 @@ def precision_plot_png(figure, axes, title: str) -> bytes:
     figure.tight_layout()
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
-    pyplot.close(figure)
     return buffer.getvalue()
 
 
