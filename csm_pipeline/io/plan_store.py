@@ -9,8 +9,8 @@ attaches them (the arm with the part while it is held).
 
 The cache lives beside the tables (``$XDG_CACHE_HOME/csm-pipeline/plans`` on Linux), one file per plan, named
 by a digest of everything the plan depends on: the task's content, the robot model's, the speeds, the torque
-model (and the table, when it is the model) and the planner's own source, so an edited task, robot or planner
-plans again. A file that cannot be read as a plan is planned again and replaced.
+model (and the table, when it is the model), this package's source and the planning libraries' versions, so an
+edited task, robot or program plans again. A file that cannot be read as a plan is planned again and replaced.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import hashlib
 import json
 import zipfile
 from collections.abc import Callable
-from importlib import resources
+from importlib import metadata, resources
 from pathlib import Path
 
 import numpy as np
@@ -38,6 +38,7 @@ from csm_pipeline.planning.plan import Event, FineSegment, GrossSegment, Plan, R
 
 PLAN_FORMAT = 1
 PLAN_SUFFIX = ".npz"
+PLANNING_LIBRARIES = ("drake", "numpy", "ruckig", "scipy", "toppra")
 # The dataclasses a plan is made of: what a plan file may name.
 _TYPES = {cls.__name__: cls for cls in (
     Plan, GrossSegment, FineSegment, Event, ReachedTarget, ScaledLimits, GrossTrajectory, FineTrajectory,
@@ -54,18 +55,22 @@ def default_cache_dir() -> Path:
     return Path(platformdirs.user_cache_dir("csm-pipeline")) / "plans"
 
 
-def planner_digest() -> str:
-    """SHA-256 of the planning package's source: a changed planner never reads an old planner's plans."""
+def source_digest() -> str:
+    """SHA-256 of this package's Python source and the versions of the libraries planning uses: a changed
+    planner (or loader, or limit rule) never reads an older one's plans."""
     digest = hashlib.sha256()
-    for source in sorted(resources.files("csm_pipeline.planning").iterdir(), key=lambda entry: entry.name):
-        if source.name.endswith(".py"):
-            digest.update(source.name.encode() + b"\0" + source.read_bytes() + b"\0")
+    for library in PLANNING_LIBRARIES:
+        digest.update(f"{library}={metadata.version(library)}\0".encode())
+    root = resources.files("csm_pipeline")
+    for source in sorted(Path(str(root)).rglob("*.py")):
+        digest.update(str(source.relative_to(Path(str(root)))).encode() + b"\0" + source.read_bytes() + b"\0")
     return digest.hexdigest()
 
 
 def plan_key(**depends_on: object) -> str:
-    """The cache key of a plan: a digest of what it depends on (strings and numbers) and the plan format."""
-    text = json.dumps({"format": PLAN_FORMAT, "planner": planner_digest(), **depends_on}, sort_keys=True, default=repr)
+    """The cache key of a plan: a digest of what it depends on (strings and numbers), the source and the plan
+    format."""
+    text = json.dumps({"format": PLAN_FORMAT, "source": source_digest(), **depends_on}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
