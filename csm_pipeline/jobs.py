@@ -28,7 +28,6 @@ from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -60,13 +59,14 @@ from csm_pipeline.world.task_analysis import analyse_task_world
 @dataclass(frozen=True, eq=False)
 class JobContext:
     """What the jobs of one command share; ``key`` names it (the task file, the table's model and levels) for
-    the caches a worker keeps between jobs."""
+    the caches a worker keeps between jobs; ``plan_cache``: plans are read from and kept in the plan cache
+    (:mod:`csm_pipeline.io.plan_store`) of the machine a job runs on."""
 
     key: str
     task: Task
     table: ConfigurationSpaceTable
     paper: ConfigurationSpaceTable | None  # csm-1978's table, if it runs
-    plan_cache: Path | None = None  # the plan cache's directory (None: plan every time, keep nothing)
+    plan_cache: bool = True  # read and keep plans in the plan cache of the machine the job runs on
 
 
 def check_table_size(run_request: RunRequest, robot: Robot) -> None:
@@ -89,8 +89,7 @@ def prepare_context(run_request: RunRequest, *, use_cache: bool = True, task: Ta
     run_request.payload.declared(robot, task)  # a part the controllers cannot be told of is refused here
     digest = hashlib.sha256(repr(task).encode()).hexdigest()[:16]
     key = f"{task.source}|{digest}|{robot.spec.content_sha256}|{levels}|{paper is not None}"
-    plan_cache = plan_store.default_cache_dir() if use_cache else None
-    return replace(run_request, levels=levels), JobContext(key, task, table, paper, plan_cache)
+    return replace(run_request, levels=levels), JobContext(key, task, table, paper, use_cache)
 
 
 @lru_cache(maxsize=4)
@@ -150,12 +149,12 @@ def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, t
 
         return plan_task(task, gross, dynamics, fine_speed=fine)
 
-    if context.plan_cache is None:
+    if not context.plan_cache:
         return make()
     frame = task.tool.frame or robot.spec.tool_frame
     models = lru_cache(maxsize=1)(lambda: arm_models(robot, frame, np.asarray(task.tool.p_FT), task.part, dynamics))
     key = plan_store.plan_key(context=context.key, gross=gross, fine=fine, torque_model=torque_model)
-    path = context.plan_cache / f"{task.name}-{key}{plan_store.PLAN_SUFFIX}"
+    path = plan_store.default_cache_dir() / f"{task.name}-{key}{plan_store.PLAN_SUFFIX}"
     return plan_store.load_or_plan(path, make, lambda holding: models()[1 if holding else 0])
 
 

@@ -128,6 +128,13 @@ def test_without_the_cache_nothing_is_read_or_kept(plan, tmp_path):
     assert made == [1] and not path.exists()
 
 
+def test_a_cache_that_cannot_be_written_still_gives_the_plan(plan, tmp_path):
+    (tmp_path / "file").write_text("not a directory")
+    path = tmp_path / "file" / "plans" / "plan.npz"  # a file where the cache's directory would be
+    assert load_or_plan(path, lambda: plan, _models(plan)) is plan
+    assert not path.exists()
+
+
 def test_the_key_names_everything_the_plan_depends_on():
     base = dict(context="task|digest|model|16|True", gross=2.0, fine=2.0, torque_model="exact")
     keys = {plan_store.plan_key(**base)}
@@ -168,3 +175,33 @@ def test_a_warm_run_reads_the_plan_and_needs_no_planner(tmp_path, isolated_cache
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
     assert len(list((tmp_path / "cache" / "csm-pipeline" / "plans").glob("assembly_task-*.npz"))) == 1
+
+
+def test_a_jobs_plan_is_kept_only_with_the_cache(monkeypatch):
+    """The jobs' planner: with the cache on, the first call plans and keeps the plan, the next reads it (the
+    planner is not called); with it off (``--no-cache``) nothing is read or kept."""
+    from csm_pipeline import jobs
+    from csm_pipeline.planning import planner
+    from csm_pipeline.robots import load_robot
+    from csm_pipeline.tasks import load_task
+
+    task = load_task("assembly_task")
+    robot = load_robot(task.robot)
+    plans = plan_store.default_cache_dir()
+
+    def kept() -> set:
+        return set(plans.glob(f"{task.name}-*.npz")) if plans.exists() else set()
+
+    before = kept()
+    off = jobs.JobContext("plan-store-test|off", task, None, None, plan_cache=False)
+    jobs._cached_plan(off, robot, 1.7, 1.7, "exact")
+    assert kept() == before
+    on = jobs.JobContext("plan-store-test|on", task, None, None, plan_cache=True)
+    made = jobs._cached_plan(on, robot, 1.7, 1.7, "exact")
+    assert len(kept() - before) == 1
+
+    def no_planning(*args, **kwargs):
+        raise AssertionError("planned although the plan was kept")
+
+    monkeypatch.setattr(planner, "plan_task", no_planning)
+    assert jobs._cached_plan(on, robot, 1.7, 1.7, "exact").to_dict() == made.to_dict()

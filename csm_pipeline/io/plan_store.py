@@ -27,7 +27,7 @@ import numpy as np
 import platformdirs
 from pydrake.math import RigidTransform
 
-from csm_pipeline.errors import CsmPipelineError, FileProblemError
+from csm_pipeline.errors import CsmPipelineError, FileProblemError, OutputPathError
 from csm_pipeline.io.atomic import write_atomically
 from csm_pipeline.planning.curves import ConstantAccelerationTiming, PiecewiseCubic
 from csm_pipeline.planning.fine import FineTrajectory, JerkProfile, PathLimits
@@ -75,11 +75,11 @@ def plan_key(**depends_on: object) -> str:
 
 
 def save_plan(plan: Plan, path: Path) -> None:
-    """Write ``plan`` to ``path`` atomically (a reader sees the old file or the whole new one)."""
+    """Write ``plan`` to ``path`` atomically (a reader sees the old file or the whole new one); raises
+    :class:`~csm_pipeline.errors.OutputPathError` where it cannot be written."""
     arrays: dict[str, np.ndarray] = {}
     structure = _encode(plan, arrays)
     arrays["plan"] = np.array(json.dumps({"format": PLAN_FORMAT, "plan": structure}))
-    path.parent.mkdir(parents=True, exist_ok=True)
     write_atomically(path, lambda stream: np.savez(stream, **arrays))
 
 
@@ -108,7 +108,8 @@ def load_plan(path: Path, models: Callable[[bool], Callable]) -> Plan:
 def load_or_plan(path: Path, make: Callable[[], Plan], models: Callable[[bool], Callable], *,
                  use_cache: bool = True) -> Plan:
     """The plan cached at ``path``, or ``make()`` saved there (unless ``use_cache`` is off); a cached file that
-    cannot be read is planned again and replaced."""
+    cannot be read is planned again and replaced. A cache that cannot be written (a cluster worker's read-only
+    home, a full disk) only costs the next command its planning: the plan is returned all the same."""
     if use_cache and path.exists():
         try:
             return load_plan(path, models)
@@ -116,7 +117,10 @@ def load_or_plan(path: Path, make: Callable[[], Plan], models: Callable[[bool], 
             pass
     plan = make()
     if use_cache:
-        save_plan(plan, path)
+        try:
+            save_plan(plan, path)
+        except OutputPathError:
+            pass
     return plan
 
 
