@@ -330,6 +330,13 @@ def test_the_compiled_kernel_refuses_vectors_of_the_wrong_size_or_type(coarse_ta
             _kernel.torque(plan, *arguments)
     with pytest.raises(ValueError, match="one sample"):
         _kernel.torque(plan, q[:2].ravel(), v[:2].ravel(), a[:2].ravel(), np.ones(1), np.empty(12))
+    if coarse_table.payload is not None and coarse_table.payload.frame.joint >= 0:
+        # a part turned by the payload joint is given as its 6 × 11 turning matrix, not as [1, π]
+        turning, _ = lookup._kernel_plan(True, True)
+        with pytest.raises(ValueError, match="^p must be a contiguous float64 array of 66 values"):
+            _kernel.torque(turning, q[0], v[0], a[0], np.ones(11), np.empty(6))
+    with pytest.raises(ValueError, match="turning joint 6"):
+        _kernel.make(6, 1, [], ([], [], [], [], [], []), -1, 1, 6)
     # batches of any leading shape: the rows of the flat batch
     shaped = lookup.torque(q.reshape(2, 2, 6), v.reshape(2, 2, 6), a.reshape(2, 2, 6))
     np.testing.assert_array_equal(shaped.reshape(4, 6), lookup.torque_batch(q, v, a))

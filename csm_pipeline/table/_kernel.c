@@ -8,6 +8,10 @@
    groups the terms by joint and numbers their distinct monomials, so an evaluation computes each monomial
    once and sums each joint's terms in a register, in the order given.
 
+   make's last argument, turning_joint, says how p is given: -1, p itself (nparams values); a joint index, as
+   the 6 x nparams matrix T of a part turned by that revolute joint, p = [1, s, c, s^2, s c, c^2] T with s, c the
+   sine and cosine of q[turning_joint] (csm_pipeline.table.payload_frame.PayloadFrame.turning).
+
    torque(plan, q, v, a, p, out) -> (flags, cell): writes tau (n) of one sample into out; flags bit 0: the bare tables'
    query was clamped onto their grid, bit 1: the payload tables', bit 2: the cell table's; cell: the flat
    nearest node of the cell table (cell_part; -1: none, cell 0). torque_rows(plan, q, v, a, p, out) does the same
@@ -24,6 +28,8 @@
 #define OUTSIDE_TOLERANCE 1e-9
 #define MAX_JOINTS 64
 #define MAX_PARTS 16
+#define MAX_PARAMS 16
+#define TURNING_ROWS 6
 
 typedef struct {
     Py_buffer values;  /* (nodes, stored) float64 */
@@ -36,7 +42,7 @@ typedef struct {
 } Part;
 
 typedef struct {
-    int n, multilinear, nparts, cell_part, nparams;
+    int n, multilinear, nparts, cell_part, nparams, turning_joint;
     Part *parts;
     Py_ssize_t nterms, joined, nmonomials;
     /* the terms ordered by joint (joint j's are [row_start[j], row_start[j + 1]), in the order given) */
@@ -136,11 +142,17 @@ static int read_part(PyObject *spec, Part *part, int n) {
 
 static PyObject *make(PyObject *self, PyObject *args) {
     (void)self;
-    int n, multilinear, cell_part, nparams;
+    int n, multilinear, cell_part, nparams, turning_joint;
     PyObject *parts, *terms;
-    if (!PyArg_ParseTuple(args, "iiOOii", &n, &multilinear, &parts, &terms, &cell_part, &nparams)) return NULL;
+    if (!PyArg_ParseTuple(args, "iiOOiii", &n, &multilinear, &parts, &terms, &cell_part, &nparams, &turning_joint))
+        return NULL;
     if (n < 1 || n > MAX_JOINTS) {
         PyErr_Format(PyExc_ValueError, "%d joints (1 to %d)", n, MAX_JOINTS);
+        return NULL;
+    }
+    if (nparams < 1 || nparams > MAX_PARAMS || turning_joint < -1 || turning_joint >= n) {
+        PyErr_Format(PyExc_ValueError, "%d parameters (1 to %d), turning joint %d (-1 to %d)", nparams, MAX_PARAMS,
+                     turning_joint, n - 1);
         return NULL;
     }
     Plan *plan = calloc(1, sizeof(Plan));
@@ -149,6 +161,7 @@ static PyObject *make(PyObject *self, PyObject *args) {
     plan->multilinear = multilinear;
     plan->cell_part = cell_part;
     plan->nparams = nparams;
+    plan->turning_joint = turning_joint;
     Py_ssize_t nparts = PySequence_Size(parts);
     if (nparts < 0) goto fail;
     plan->parts = calloc(nparts > 0 ? nparts : 1, sizeof(Part));
@@ -306,6 +319,19 @@ static void interpolate(double *restrict stored, const double *restrict values, 
     }
 }
 
+/* The parameters of one sample: p as given, or [1, s, c, s^2, s c, c^2] T at q[turning_joint] into turned. */
+static const double *parameters(const Plan *plan, const double *q, const double *p, double *turned) {
+    if (plan->turning_joint < 0) return p;
+    const double s = sin(q[plan->turning_joint]), c = cos(q[plan->turning_joint]);
+    const double basis[TURNING_ROWS] = {1.0, s, c, s * s, s * c, c * c};
+    for (int k = 0; k < plan->nparams; k++) {
+        double sum = 0.0;
+        for (int r = 0; r < TURNING_ROWS; r++) sum += basis[r] * p[r * plan->nparams + k];
+        turned[k] = sum;
+    }
+    return turned;
+}
+
 /* tau (n) of one sample at its stencil into tau. */
 static void accumulate(const Plan *plan, const Stencil *stencil, const double *v, const double *a, const double *p,
                        double *tau) {
@@ -335,7 +361,8 @@ static void accumulate(const Plan *plan, const Stencil *stencil, const double *v
 }
 
 /* The plan and the five float64 buffers of torque() and torque_rows(): rows samples of q, v, a (rows × n),
-   p (nparams) and out (rows × n, written). 0, or -1 with a Python error and nothing held. */
+   p (nparams, or 6 × nparams with a turning joint) and out (rows × n, written). 0, or -1 with a Python error and
+   nothing held. */
 static int arguments(PyObject *const *args, Py_ssize_t nargs, const char *signature, Plan **plan, Py_buffer *views,
                      Py_ssize_t *rows) {
     if (nargs != 6) {
@@ -354,7 +381,8 @@ static int arguments(PyObject *const *args, Py_ssize_t nargs, const char *signat
         }
         Py_ssize_t values = views[i].len / 8;
         if (i == 0) *rows = values / n;
-        Py_ssize_t wanted = i == 3 ? (*plan)->nparams : *rows * n;
+        Py_ssize_t wanted = i == 3 ? (Py_ssize_t)(*plan)->nparams * ((*plan)->turning_joint < 0 ? 1 : TURNING_ROWS)
+                                   : *rows * n;
         if (views[i].itemsize != 8 || strcmp(views[i].format, "d") != 0 || values != wanted || (i == 0 && values % n)) {
             PyErr_Format(PyExc_ValueError, "%s must be a contiguous float64 array of %zd values (%s)", names[i],
                          i == 0 ? (Py_ssize_t)n : wanted, signature);
@@ -376,8 +404,10 @@ static PyObject *torque(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         PyErr_SetString(PyExc_ValueError, "torque() takes one sample; torque_rows() several");
     else {
         Stencil stencil;
+        double turned[MAX_PARAMS];
         locate(plan, views[0].buf, &stencil);
-        accumulate(plan, &stencil, views[1].buf, views[2].buf, views[3].buf, views[4].buf);
+        accumulate(plan, &stencil, views[1].buf, views[2].buf, parameters(plan, views[0].buf, views[3].buf, turned),
+                   views[4].buf);
         flags = stencil.flags;
         cell = stencil.cell;
     }
@@ -402,7 +432,8 @@ static PyObject *torque_rows(PyObject *self, PyObject *const *args, Py_ssize_t n
             locate(plan, q + (r + 1) * n, &stencils[(r + 1) % 2]);
             prefetch(plan, &stencils[(r + 1) % 2]);
         }
-        accumulate(plan, now, v + r * n, a + r * n, p, out + r * n);
+        double turned[MAX_PARAMS];
+        accumulate(plan, now, v + r * n, a + r * n, parameters(plan, q + r * n, p, turned), out + r * n);
         clamped[0] += now->flags & 1;
         clamped[1] += (now->flags >> 1) & 1;
     }
@@ -411,7 +442,7 @@ static PyObject *torque_rows(PyObject *self, PyObject *const *args, Py_ssize_t n
 }
 
 static PyMethodDef METHODS[] = {
-    {"make", make, METH_VARARGS, "make(n, multilinear, parts, terms, cell_part, nparams) -> a single-sample torque plan"},
+    {"make", make, METH_VARARGS, "make(n, multilinear, parts, terms, cell_part, nparams, turning_joint) -> a single-sample torque plan"},
     {"torque", (PyCFunction)(void (*)(void))torque, METH_FASTCALL,
      "torque(plan, q, v, a, p, out) -> (flags, cell): tau of one sample into out"},
     {"torque_rows", (PyCFunction)(void (*)(void))torque_rows, METH_FASTCALL,

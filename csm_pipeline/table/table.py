@@ -355,7 +355,7 @@ class TableLookup:
         (once per table kind)."""
         payload = pi_B is not None
         plan, has_cell = self._kernel_plan(bare, payload, selection)
-        p = _NO_PART if not payload else self._kernel_parameters(q, pi_B)
+        p = _NO_PART if not payload else self._declared_turning(pi_B)  # the kernel turns it to q
         tau = np.empty(self.table.n)
         flags, cell = _kernel.torque(plan, q, np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
                                      p, tau)
@@ -389,7 +389,8 @@ class TableLookup:
         cell_part = next((k for k, part in enumerate(parts) if part.grid == self._cell_grid), -1)
         plan = _kernel.make(self.table.n, int(self.mode != "nearest"), specs,
                             (columns.tolist(), parameter.tolist(), u.tolist(), w.tolist(), rows.tolist(),
-                             coefficients.tolist()), cell_part, 1 + NUM_PARAMETERS if payload else 1)
+                             coefficients.tolist()), cell_part, 1 + NUM_PARAMETERS if payload else 1,
+                            self.table.payload.frame.joint if payload else -1)
         made = self._kernels[(bare, payload, selection)] = (plan, cell_part >= 0)
         return made
 
@@ -438,10 +439,16 @@ class TableLookup:
         return payload
 
     def _payload_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
-        """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q; the
+        """The table-frame parameters of a part declared as ``pi_B`` (hand body frame) at joint positions q, for
+        the numpy readers (the compiled kernel is given :meth:`_declared_turning` and turns it itself); the
         fixed hand-to-joint transform and the turning polynomial (:meth:`PayloadFrame.turning`) are computed
         once per declared part."""
-        return self._kernel_parameters(q, pi_B)[1:]
+        turning = self._declared_turning(pi_B)
+        joint = self.table.payload.frame.joint
+        if joint < 0:
+            return turning[1:]
+        s, c = math.sin(q[joint]), math.cos(q[joint])
+        return (np.array((1.0, s, c, s * s, s * c, c * c)) @ turning)[1:]
 
     def _declared_turning(self, pi_B: np.ndarray) -> np.ndarray:
         """For the declared part ``pi_B``, made once per part: with a payload joint, the (6, 11) T' whose
@@ -459,15 +466,6 @@ class TableLookup:
                 made[:, 1:] = frame.turning(pi_M)
             self._declared = (key, made)
         return self._declared[1]
-
-    def _kernel_parameters(self, q: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
-        """[1, π] (1 + 10): the kernel's parameters of the declared part at joint positions q."""
-        turning = self._declared_turning(pi_B)
-        joint = self.table.payload.frame.joint
-        if joint < 0:
-            return turning
-        s, c = math.sin(q[joint]), math.cos(q[joint])
-        return np.array((1.0, s, c, s * s, s * c, c * c)) @ turning
 
     def _payload_torque_plans(self) -> list[tuple[np.ndarray, ...]]:
         if self._payload_plans is None:
