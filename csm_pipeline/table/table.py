@@ -233,8 +233,9 @@ class TableLookup:
     One sample (the control loop's call) takes a path of its own. Its torque, bare or with the payload's
     terms, is one call of a compiled kernel (:mod:`csm_pipeline.table._kernel`) over a fused plan of all the
     tables' terms (:meth:`_single_plan`: one gather, one product with the monomials of [1, π] ⊗ z ⊗ z, one
-    sum), which also gives the cell the tick's :meth:`locate` reads. The other single-sample readers (the G
-    and J diagonal of the Stanford scheme) share one grid stencil and stored row per table at a joint vector.
+    sum), which also gives the cell the tick's :meth:`locate` reads; the Stanford scheme's G and J diagonal
+    are two such calls over those terms alone (:data:`TERM_SELECTIONS`). The other single-sample readers (the
+    coefficients themselves) share one grid stencil and stored row per table at a joint vector.
     """
 
     def __init__(self, table: ConfigurationSpaceTable, mode: str):
