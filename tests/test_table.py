@@ -8,7 +8,8 @@ import pytest
 from csm_pipeline.robots import ExactInverseDynamics, load_robot, shipped_robot_names
 from csm_pipeline.table import TableRequest, build_table, detect_dependence
 from csm_pipeline.table.accounting import accounting, accuracy, paper_ops_per_eval, random_states
-from csm_pipeline.table.coefficients import SlotLayout, gravity_term
+from csm_pipeline.table import build as build_module
+from csm_pipeline.table.coefficients import SlotLayout, gravity_term, velocity_coefficients_upper
 
 ROBOTS = shipped_robot_names()
 
@@ -185,6 +186,68 @@ def test_parallel_build_equals_serial_build(stanford):
         np.testing.assert_array_equal(a.values, b.values)
 
 
+def test_polarising_only_the_live_pairs_gives_the_full_polarisation(robot, rng):
+    """Pairs whose C_i[j, k] vanish everywhere cost no bias evaluation and change nothing; an off-diagonal
+    pair left out is returned as zero and leaves the others as they were."""
+    plant = robot.plant
+    context = plant.CreateDefaultContext()
+    layout = SlotLayout(robot.spec.num_joints)
+    q, _, _ = random_states(robot, 8, seed=int(rng.integers(1 << 31)))
+    full = []
+    for qi in q:
+        plant.SetPositions(context, qi)
+        full.append(velocity_coefficients_upper(plant, context, layout))
+    full = np.array(full)
+    scale = np.max(np.abs(full))
+    live = np.max(np.abs(full), axis=(0, 1)) > 1e-9 * scale
+    assert not np.all(live)  # both arms have a pair that vanishes identically (below)
+    rows, cols = layout.pairs
+    dropped = np.flatnonzero(live & (rows != cols))[0]
+    for qi, reference in zip(q, full, strict=True):
+        plant.SetPositions(context, qi)
+        np.testing.assert_allclose(velocity_coefficients_upper(plant, context, layout, live), reference,
+                                   rtol=0, atol=1e-12 * scale)
+        narrowed = live.copy()
+        narrowed[dropped] = False
+        partial = velocity_coefficients_upper(plant, context, layout, narrowed)
+        assert np.all(partial[:, dropped] == 0.0)
+        np.testing.assert_allclose(np.delete(partial, dropped, axis=1), np.delete(reference, dropped, axis=1),
+                                   rtol=0, atol=1e-12 * scale)
+        assert np.all(plant.GetVelocities(context) == 0.0)
+
+
+def test_vanishing_pairs_found_on_the_probes_are_the_arms_structural_zeros(stanford):
+    """The Stanford arm's prismatic boom (joint3) carries no velocity product with itself or the wrist, and
+    its axially symmetric hand none of joint6's speed squared: exactly those pairs are left out."""
+    layout = SlotLayout(stanford.spec.num_joints)
+    table = build_table(stanford, TableRequest(levels=3), jobs=1)
+    inertia = next(part for part in table.tables if part.slot_stop > layout.n)
+    q, _, _ = random_states(stanford, 64, seed=5)
+    plant = stanford.plant
+    context = plant.CreateDefaultContext()
+    probes = []
+    for qi in q:
+        plant.SetPositions(context, qi)
+        probes.append(np.concatenate([gravity_term(plant, context), plant.CalcMassMatrix(context)[layout.pairs],
+                                      velocity_coefficients_upper(plant, context, layout).ravel()]))
+    probes = np.array(probes)[:, inertia.slot_start:inertia.slot_stop]
+    live = build_module._live_pairs(probes, inertia.slot_start, inertia.slot_stop, layout)
+    rows, cols = layout.pairs
+    dead = {(int(j), int(k)) for j, k in zip(rows[~live], cols[~live], strict=True)}
+    assert dead == {(2, 2), (2, 3), (2, 4), (2, 5), (5, 5)}
+
+
+def test_a_build_that_skips_the_vanishing_pairs_equals_one_that_polarises_all(robot, monkeypatch):
+    lean = build_table(robot, TableRequest(levels=4), jobs=1)
+    monkeypatch.setattr(build_module, "_live_pairs", lambda *args: None)
+    full = build_table(robot, TableRequest(levels=4), jobs=1)
+    for a, b in zip(lean.tables, full.tables, strict=True):
+        np.testing.assert_array_equal(a.reduction.stored_slots, b.reduction.stored_slots)
+        np.testing.assert_array_equal(a.reduction.slot_source, b.reduction.slot_source)
+        np.testing.assert_array_equal(a.reduction.slot_sign, b.reduction.slot_sign)
+        np.testing.assert_allclose(a.values, b.values, rtol=0, atol=1e-13 * np.max(np.abs(b.values)))
+
+
 @pytest.mark.parametrize("n", [1, 3, 6])
 def test_torque_terms_reproduce_the_equation_of_motion(n, rng):
     """Summing the layout's terms over a random symmetric G, J, C_i gives G + J a + [vᵀ C_i v]."""
@@ -216,8 +279,6 @@ def test_slots_stored_as_zero_or_duplicate_hold_off_the_grid(robot, levels, rng)
         for qi in q:
             plant.SetPositions(context, qi)
             exact = np.concatenate([gravity_term(plant, context), plant.CalcMassMatrix(context)[layout.pairs]])
-            from csm_pipeline.table.coefficients import velocity_coefficients_upper
-
             exact = np.concatenate([exact, velocity_coefficients_upper(plant, context, layout).ravel()])
             local = exact[part.slot_start:part.slot_stop]
             reduction = part.reduction

@@ -34,7 +34,7 @@ from csm_pipeline.table.dependence import Dependence, detect_dependence
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
 from csm_pipeline.table.payload_frame import PayloadFrame
-from csm_pipeline.table.reduction import reduce_table
+from csm_pipeline.table.reduction import DEFAULT_REL_TOL, reduce_table
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
     CoefficientTable,
@@ -108,14 +108,16 @@ def build_table(
     probe_rng = np.random.default_rng(PROBE_SEED)
     built: dict[str, list[CoefficientTable]] = {"arm": [], "payload": []}
     for plan, (name, grid, start, stop) in specs:
-        q_nodes = np.repeat(home[None, :], grid.num_nodes, axis=0)
-        q_nodes[:, list(grid.joints)] = grid.node_positions()
-        raw = _compute_slots(robot, plan.kind, q_nodes, start, stop, jobs=jobs, advance=advance)
         # Reductions must hold over the workspace, not only at the nodes (coarse grids alias: a ±2π joint
-        # at 3 levels has one pose): they are detected on the nodes and on seeded off-grid probes too.
+        # at 3 levels has one pose): they are detected on the nodes and on seeded off-grid probes too. The
+        # probes come first: the velocity pairs that vanish on all of them are not polarised at the nodes.
         q_probes = np.repeat(home[None, :], PROBES, axis=0)
         q_probes[:, list(grid.joints)] = probe_rng.uniform(grid.lower, grid.upper, size=(PROBES, grid.ndim))
         probes = _compute_slots(robot, plan.kind, q_probes, start, stop, jobs=1, advance=lambda count: None)
+        live = _live_pairs(probes, start, stop, SlotLayout(spec.num_joints)) if plan.kind == "arm" else None
+        q_nodes = np.repeat(home[None, :], grid.num_nodes, axis=0)
+        q_nodes[:, list(grid.joints)] = grid.node_positions()
+        raw = _compute_slots(robot, plan.kind, q_nodes, start, stop, jobs=jobs, advance=advance, live=live)
         reduction = reduce_table(np.vstack([raw, probes]), plan.blocks[start:stop], plan.scale[start:stop],
                                  prune_threshold=request.prune_threshold)
         values = np.ascontiguousarray(raw[:, reduction.stored_slots], dtype=np.float64)
@@ -237,21 +239,37 @@ def _contribution_scale(layout: SlotLayout, velocity: np.ndarray, acceleration: 
 _WORKER: dict = {}
 
 
+def _live_pairs(probes: np.ndarray, start: int, stop: int, layout: SlotLayout) -> np.ndarray | None:
+    """(num_pairs,) bool: the velocity pairs (j, k) some C_i[j, k] of which the reduction would not call zero
+    on the probes (``probes``: the table's slots [start, stop) at each probe); None if the table holds no C.
+    The others vanish over the workspace (the reduction would drop them: zero at every node and probe), so
+    the nodes need not polarise them."""
+    n, p = layout.n, layout.num_pairs
+    first = n + p  # the C block's first global slot
+    if stop <= first:
+        return None
+    C = probes[:, first - start:].reshape(probes.shape[0], n, p)
+    peak = np.max(np.abs(C), axis=(0, 1))
+    return peak > DEFAULT_REL_TOL * max(float(np.max(peak)), np.finfo(float).tiny)
+
+
 def _compute_slots(
     robot: Robot, kind: str, q_nodes: np.ndarray, start: int, stop: int, *, jobs: int | None,
-    advance: Callable[[int], None],
+    advance: Callable[[int], None], live: np.ndarray | None = None,
 ) -> np.ndarray:
+    """Slots [start, stop) of ``kind`` at each configuration, on ``jobs`` worker processes; ``live``: the
+    velocity pairs to polarise (:func:`velocity_coefficients_upper`), default all."""
     jobs = jobs or os.cpu_count() or 1
     out = np.empty((q_nodes.shape[0], stop - start))
     if jobs == 1 or q_nodes.shape[0] < 256:
         _init_worker_with(robot)
         for begin in range(0, q_nodes.shape[0], 256):
             chunk = q_nodes[begin:begin + 256]
-            out[begin:begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop))
+            out[begin:begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop, live))
             advance(chunk.shape[0])
         return out
     chunk_size = max(64, q_nodes.shape[0] // (jobs * 16))
-    tasks = [(kind, q_nodes[b:b + chunk_size], start, stop) for b in range(0, q_nodes.shape[0], chunk_size)]
+    tasks = [(kind, q_nodes[b:b + chunk_size], start, stop, live) for b in range(0, q_nodes.shape[0], chunk_size)]
     context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
     with context.Pool(jobs, initializer=_init_worker, initargs=(_robot_source(robot),)) as pool:
         begin = 0
@@ -279,10 +297,10 @@ def _init_worker_with(robot: Robot) -> None:
     _WORKER["layout"] = SlotLayout(robot.spec.num_joints)
 
 
-def _evaluate_nodes(task: tuple[str, np.ndarray, int, int]) -> np.ndarray:
-    """Global slots [start, stop) of the bare arm (kind ``arm``) or of the payload terms (``payload``) at
-    each configuration of the chunk."""
-    kind, q_chunk, start, stop = task
+def _evaluate_nodes(task: tuple[str, np.ndarray, int, int, np.ndarray | None]) -> np.ndarray:
+    """Global slots [start, stop) of the bare arm (kind ``arm``; its velocity pairs ``live``) or of the payload
+    terms (``payload``) at each configuration of the chunk."""
+    kind, q_chunk, start, stop, live = task
     if kind == "payload":
         if "payload" not in _WORKER:
             robot = _WORKER["robot"]
@@ -300,6 +318,6 @@ def _evaluate_nodes(task: tuple[str, np.ndarray, int, int]) -> np.ndarray:
             pieces.append(gravity_term(plant, context))
         if stop > n:
             pieces.append(inertia_upper(plant, context, layout))
-            pieces.append(velocity_coefficients_upper(plant, context, layout).ravel())
+            pieces.append(velocity_coefficients_upper(plant, context, layout, live).ravel())
         out[row] = np.concatenate(pieces)
     return out

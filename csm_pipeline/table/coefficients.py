@@ -9,7 +9,8 @@
 * ``C_i`` (n×n, symmetric, one per joint i): the velocity coefficients, found by polarisation of Drake's
   bias term b(θ, θ̇) = C(θ, θ̇) θ̇, which is a quadratic form in θ̇ for each i:
   ``C_i[j, j] = b_i(e_j)`` and ``C_i[j, k] = (b_i(e_j + e_k) - b_i(e_j) - b_i(e_k)) / 2``, j < k,
-  i.e. n(n+1)/2 bias evaluations per configuration, exact to round-off.
+  i.e. n(n+1)/2 bias evaluations per configuration, exact to round-off (fewer where pairs (j, k) are known
+  to vanish for every i: :func:`velocity_coefficients_upper`'s ``live``).
 
 The *symmetric slot layout* stores each group once: G (n), the upper triangle of J (n(n+1)/2), and for
 each i the upper triangle of C_i (n · n(n+1)/2).
@@ -97,16 +98,24 @@ def inertia_upper(plant: MultibodyPlant, context: Context, layout: SlotLayout) -
     return plant.CalcMassMatrix(context)[layout.pairs]
 
 
-def velocity_coefficients_upper(plant: MultibodyPlant, context: Context, layout: SlotLayout) -> np.ndarray:
-    """(n, num_pairs): row i is the upper triangle of C_i(θ), by polarisation of the bias term."""
+def velocity_coefficients_upper(plant: MultibodyPlant, context: Context, layout: SlotLayout,
+                                live: np.ndarray | None = None) -> np.ndarray:
+    """(n, num_pairs): row i is the upper triangle of C_i(θ), by polarisation of the bias term.
+
+    ``live`` (num_pairs,) bool, default all: the pairs (j, k) to polarise. A pair left out is one whose
+    coefficients C_i[j, k] vanish for every i (a prismatic joint's own speed squared, say): it is returned as
+    zero and costs no bias evaluation, and when it is a diagonal pair its b(e_j), which is then the zero vector,
+    is not evaluated for the off-diagonal pairs of j either."""
     set_velocities, bias = plant.SetVelocities, plant.CalcBiasTerm
-    probes = []
-    for u in layout.polarisation_velocities:
-        set_velocities(context, u)
-        probes.append(bias(context))
-    b = np.array(probes)  # (num_pairs, n): b(e_j) on the diagonal pairs, b(e_j + e_k) off it
+    b = np.zeros((layout.num_pairs, layout.n))  # b(e_j) on the diagonal pairs, b(e_j + e_k) off it
+    for index, u in enumerate(layout.polarisation_velocities):
+        if live is None or live[index]:
+            set_velocities(context, u)
+            b[index] = bias(context)
     rows, cols = layout.pairs
     diagonal = b[layout.pair_of[rows, rows]], b[layout.pair_of[cols, cols]]
     out = np.where((rows == cols)[:, None], b, 0.5 * (b - diagonal[0] - diagonal[1]))
+    if live is not None:
+        out[~np.asarray(live, dtype=bool)] = 0.0
     set_velocities(context, np.zeros(layout.n))
     return out.T
