@@ -307,15 +307,28 @@ static void prefetch(const Plan *plan, const Stencil *stencil) {
     }
 }
 
-/* stored = Σ_c weight[c] · values[base + corner_step[c]], corner by corner (the order of numpy's path). */
+/* stored = Σ_c weight[c] · values[base + corner_step[c]]: each stored column summed over the corners in their
+   order (the order of numpy's path, so the same sum to the last bit), INTERPOLATION_BLOCK columns at a time
+   held in registers (summing corner by corner into memory would load and store every column once a corner). */
+#define INTERPOLATION_BLOCK 4
 static void interpolate(double *restrict stored, const double *restrict values, const Part *part, Py_ssize_t base,
                         const double *weight) {
-    const Py_ssize_t width = part->stored;
-    for (Py_ssize_t s = 0; s < width; s++) stored[s] = 0.0;
-    for (Py_ssize_t c = 0; c < (Py_ssize_t)1 << part->ndim; c++) {
-        const double *restrict node = values + (base + part->corner_step[c]) * width;
-        const double f = weight[c];
-        for (Py_ssize_t s = 0; s < width; s++) stored[s] += f * node[s];
+    const Py_ssize_t width = part->stored, corners = (Py_ssize_t)1 << part->ndim;
+    const double *rows[1 << MAX_DIMS];
+    for (Py_ssize_t c = 0; c < corners; c++) rows[c] = values + (base + part->corner_step[c]) * width;
+    Py_ssize_t s = 0;
+    for (; s + INTERPOLATION_BLOCK <= width; s += INTERPOLATION_BLOCK) {
+        double sum[INTERPOLATION_BLOCK] = {0.0};
+        for (Py_ssize_t c = 0; c < corners; c++) {
+            const double f = weight[c], *restrict row = rows[c] + s;
+            for (int b = 0; b < INTERPOLATION_BLOCK; b++) sum[b] += f * row[b];
+        }
+        for (int b = 0; b < INTERPOLATION_BLOCK; b++) stored[s + b] = sum[b];
+    }
+    for (; s < width; s++) {
+        double sum = 0.0;
+        for (Py_ssize_t c = 0; c < corners; c++) sum += weight[c] * rows[c][s];
+        stored[s] = sum;
     }
 }
 
