@@ -110,10 +110,18 @@ def wrench_regressor(alpha: np.ndarray, a_O: np.ndarray, omega: np.ndarray) -> n
     out[..., 3:, 0] = a_O
     out[..., 3:, 1:4] = skew(alpha) + skew(omega) @ skew(omega)
     out[..., :3, 1:4] = -skew(a_O)
+    # moment of the unit inertia E_k (k: Ixx … Iyz): E_k α + ω × (E_k ω), i.e. [α]_E + [ω]× [ω]_E with the
+    # (3, 6) matrix [x]_E = [E_1 x, …, E_6 x] (the columns of the symmetric unit inertias applied to x).
+    out[..., :3, 4:] = _unit_inertia_columns(alpha) + skew(omega) @ _unit_inertia_columns(omega)
+    return out
+
+
+def _unit_inertia_columns(x: np.ndarray) -> np.ndarray:
+    """(..., 3, 6): column k is E_k x for the symmetric unit inertia E_k of (Ixx, Iyy, Izz, Ixy, Ixz, Iyz)."""
+    out = np.zeros((*x.shape[:-1], 3, 6))
     for k, (r, c) in enumerate(_INERTIA_INDEX):
-        unit = np.zeros((3, 3))
-        unit[r, c] = unit[c, r] = 1.0
-        out[..., :3, 4 + k] = alpha @ unit + np.cross(omega, omega @ unit)  # unit is symmetric
+        out[..., r, k] = x[..., c]
+        out[..., c, k] = x[..., r]
     return out
 
 
