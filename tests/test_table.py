@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import mmap
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from csm_pipeline.table import TableRequest, build_table, detect_dependence
 from csm_pipeline.table.accounting import accounting, accuracy, paper_ops_per_eval, random_states
 from csm_pipeline.table import build as build_module
 from csm_pipeline.table.coefficients import SlotLayout, gravity_term, velocity_coefficients_upper
+from csm_pipeline.table.payload import PayloadEvaluator, payload_frame
 
 ROBOTS = shipped_robot_names()
 
@@ -179,10 +182,19 @@ def test_narrow_storage_adds_bounded_error(stanford, dtype, bound):
     assert 0 < np.max(error) <= bound * np.max(np.abs(reference))
 
 
-def test_parallel_build_equals_serial_build(stanford):
+def test_forked_build_workers_write_into_the_shared_slot_buffer():
+    buffer = build_module._slot_buffer(5, 2)
+    assert isinstance(build_module._mapping_of(buffer[1:3]), mmap.mmap)
+    assert not isinstance(build_module._mapping_of(np.empty((5, 2))[1:3]), mmap.mmap)
+
+
+@pytest.mark.parametrize("start_method", sorted({build_module.START_METHOD, "spawn"}))
+def test_parallel_build_equals_serial_build(stanford, start_method, monkeypatch):
+    """Forked workers write their rows into the shared slot buffer, spawned ones send them back."""
     serial = build_table(stanford, TableRequest(levels=4), jobs=1)
+    monkeypatch.setattr(build_module, "START_METHOD", start_method)
     parallel = build_table(stanford, TableRequest(levels=4), jobs=2)
-    for a, b in zip(serial.tables, parallel.tables, strict=True):
+    for a, b in zip(serial.tables + serial.payload.tables, parallel.tables + parallel.payload.tables, strict=True):
         np.testing.assert_array_equal(a.values, b.values)
 
 
@@ -217,31 +229,37 @@ def test_polarising_only_the_live_pairs_gives_the_full_polarisation(robot, rng):
 
 
 def test_vanishing_pairs_found_on_the_probes_are_the_arms_structural_zeros(stanford):
-    """The Stanford arm's prismatic boom (joint3) carries no velocity product with itself or the wrist, and
-    its axially symmetric hand none of joint6's speed squared: exactly those pairs are left out."""
+    """The Stanford arm's prismatic boom (joint3) carries no velocity product with itself or the wrist (nor
+    does a part held in the hand), and its axially symmetric hand none of joint6's speed squared (a part can):
+    exactly those pairs are left out."""
     layout = SlotLayout(stanford.spec.num_joints)
-    table = build_table(stanford, TableRequest(levels=3), jobs=1)
-    inertia = next(part for part in table.tables if part.slot_stop > layout.n)
-    q, _, _ = random_states(stanford, 64, seed=5)
+    n, p = layout.n, layout.num_pairs
+    evaluator = PayloadEvaluator(stanford, payload_frame(stanford))
     plant = stanford.plant
     context = plant.CreateDefaultContext()
-    probes = []
-    for qi in q:
+    arm, part = [], []
+    for qi in random_states(stanford, 64, seed=5)[0]:
         plant.SetPositions(context, qi)
-        probes.append(np.concatenate([gravity_term(plant, context), plant.CalcMassMatrix(context)[layout.pairs],
-                                      velocity_coefficients_upper(plant, context, layout).ravel()]))
-    probes = np.array(probes)[:, inertia.slot_start:inertia.slot_stop]
-    live = build_module._live_pairs(probes, inertia.slot_start, inertia.slot_stop, layout)
+        arm.append(velocity_coefficients_upper(plant, context, layout).ravel())
+        part.append(evaluator.blocks(qi)[2].ravel())
     rows, cols = layout.pairs
-    dead = {(int(j), int(k)) for j, k in zip(rows[~live], cols[~live], strict=True)}
-    assert dead == {(2, 2), (2, 3), (2, 4), (2, 5), (5, 5)}
+
+    def dead(probes, first):
+        live = build_module._live_pairs(probes, first, first + probes.shape[1], first, p)
+        return {(int(j), int(k)) for j, k in zip(rows[~live], cols[~live], strict=True)}
+
+    assert dead(np.array(arm), n + p) == {(2, 2), (2, 3), (2, 4), (2, 5), (5, 5)}
+    assert dead(np.array(part), 10 * (n + p)) == {(2, 2), (2, 3), (2, 4), (2, 5)}
+    assert build_module._live_pairs(np.array(arm)[:, :n], 0, n, n + p, p) is None  # a gravity table has no C
 
 
 def test_a_build_that_skips_the_vanishing_pairs_equals_one_that_polarises_all(robot, monkeypatch):
+    """The bare arm's tables and the payload terms' alike."""
     lean = build_table(robot, TableRequest(levels=4), jobs=1)
     monkeypatch.setattr(build_module, "_live_pairs", lambda *args: None)
     full = build_table(robot, TableRequest(levels=4), jobs=1)
-    for a, b in zip(lean.tables, full.tables, strict=True):
+    assert lean.payload is not None and lean.payload.tables
+    for a, b in zip(lean.tables + lean.payload.tables, full.tables + full.payload.tables, strict=True):
         np.testing.assert_array_equal(a.reduction.stored_slots, b.reduction.stored_slots)
         np.testing.assert_array_equal(a.reduction.slot_source, b.reduction.slot_source)
         np.testing.assert_array_equal(a.reduction.slot_sign, b.reduction.slot_sign)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import mmap
 import multiprocessing
 import os
 from collections.abc import Callable, Mapping
@@ -50,6 +51,8 @@ MAX_LEVELS = 64  # per dimension; the storage a build needs is bounded too (MAX_
 MAX_BUILD_BYTES = 4 * 2**30  # the float64 coefficients a build may compute: cells x slots x 8 bytes, all tables
 PROBES = 64  # off-grid configurations the reductions are also checked on
 PROBE_SEED = 17
+# how build workers start: forked ones inherit the slot buffer and write into it; spawned ones send their rows
+START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
 
 Progress = Callable[[int, int], None]
 
@@ -113,15 +116,20 @@ def build_table(
         # probes come first: the velocity pairs that vanish on all of them are not polarised at the nodes.
         q_probes = np.repeat(home[None, :], PROBES, axis=0)
         q_probes[:, list(grid.joints)] = probe_rng.uniform(grid.lower, grid.upper, size=(PROBES, grid.ndim))
-        probes = _compute_slots(robot, plan.kind, q_probes, start, stop, jobs=1, advance=lambda count: None)
-        live = _live_pairs(probes, start, stop, SlotLayout(spec.num_joints)) if plan.kind == "arm" else None
+        raw = _slot_buffer(grid.num_nodes + PROBES, stop - start)  # the nodes' rows, then the probes'
+        probes = raw[grid.num_nodes:]
+        _compute_slots(robot, plan.kind, q_probes, start, stop, probes, jobs=1, advance=lambda count: None)
+        layout = SlotLayout(spec.num_joints)
+        velocity_start = (layout.n + layout.num_pairs) * (1 if plan.kind == "arm" else NUM_PARAMETERS)
+        live = _live_pairs(probes, start, stop, velocity_start, layout.num_pairs)
         q_nodes = np.repeat(home[None, :], grid.num_nodes, axis=0)
         q_nodes[:, list(grid.joints)] = grid.node_positions()
-        raw = _compute_slots(robot, plan.kind, q_nodes, start, stop, jobs=jobs, advance=advance, live=live)
-        reduction = reduce_table(np.vstack([raw, probes]), plan.blocks[start:stop], plan.scale[start:stop],
+        _compute_slots(robot, plan.kind, q_nodes, start, stop, raw[:grid.num_nodes], jobs=jobs, advance=advance,
+                       live=live)
+        reduction = reduce_table(raw, plan.blocks[start:stop], plan.scale[start:stop],
                                  prune_threshold=request.prune_threshold)
-        values = np.ascontiguousarray(raw[:, reduction.stored_slots], dtype=np.float64)
-        del raw
+        values = np.ascontiguousarray(raw[:grid.num_nodes, reduction.stored_slots], dtype=np.float64)
+        del raw, probes
         built[plan.kind].append(CoefficientTable(name, grid, start, stop, values, reduction))
     parts = built["arm"]
     full = ConfigurationSpaceTable(
@@ -239,45 +247,77 @@ def _contribution_scale(layout: SlotLayout, velocity: np.ndarray, acceleration: 
 _WORKER: dict = {}
 
 
-def _live_pairs(probes: np.ndarray, start: int, stop: int, layout: SlotLayout) -> np.ndarray | None:
-    """(num_pairs,) bool: the velocity pairs (j, k) some C_i[j, k] of which the reduction would not call zero
-    on the probes (``probes``: the table's slots [start, stop) at each probe); None if the table holds no C.
-    The others vanish over the workspace (the reduction would drop them: zero at every node and probe), so
-    the nodes need not polarise them."""
-    n, p = layout.n, layout.num_pairs
-    first = n + p  # the C block's first global slot
+def _live_pairs(probes: np.ndarray, start: int, stop: int, first: int, num_pairs: int) -> np.ndarray | None:
+    """(num_pairs,) bool: the velocity pairs (j, k) some coefficient of which does not vanish on the probes
+    (``probes``: a table's slots [start, stop) at each probe; its velocity block, pair-minor, runs from global
+    slot ``first`` to ``stop``); None if the table holds no velocity block. The others are zero over the
+    workspace (at round-off, ~1e-17 of the block, where the reduction calls zero what stays below
+    ``DEFAULT_REL_TOL`` of it: a thousandth of that decides here, so that no pair the reduction would keep is
+    skipped), and the nodes need not polarise them."""
     if stop <= first:
         return None
-    C = probes[:, first - start:].reshape(probes.shape[0], n, p)
+    C = probes[:, first - start:].reshape(probes.shape[0], -1, num_pairs)
     peak = np.max(np.abs(C), axis=(0, 1))
-    return peak > DEFAULT_REL_TOL * max(float(np.max(peak)), np.finfo(float).tiny)
+    return peak > 1e-3 * DEFAULT_REL_TOL * max(float(np.max(peak)), np.finfo(float).tiny)
+
+
+def _slot_buffer(rows: int, cols: int) -> np.ndarray:
+    """An uninitialised (rows, cols) float64 array in an anonymous shared mapping: worker processes forked
+    after it is made write their rows into it directly instead of sending them through the pool's pipes (a
+    payload table at M = 16 is 0.8 GB)."""
+    return np.frombuffer(mmap.mmap(-1, max(8 * rows * cols, 1)), dtype=np.float64, count=rows * cols).reshape(rows, cols)
 
 
 def _compute_slots(
-    robot: Robot, kind: str, q_nodes: np.ndarray, start: int, stop: int, *, jobs: int | None,
+    robot: Robot, kind: str, q_nodes: np.ndarray, start: int, stop: int, out: np.ndarray, *, jobs: int | None,
     advance: Callable[[int], None], live: np.ndarray | None = None,
-) -> np.ndarray:
-    """Slots [start, stop) of ``kind`` at each configuration, on ``jobs`` worker processes; ``live``: the
-    velocity pairs to polarise (:func:`velocity_coefficients_upper`), default all."""
+) -> None:
+    """Writes slots [start, stop) of ``kind`` at each configuration into the rows of ``out``, on ``jobs``
+    worker processes; ``live``: the velocity pairs to polarise (:func:`velocity_coefficients_upper`), default
+    all. Forked workers write into ``out`` itself when it is a :func:`_slot_buffer`'s."""
     jobs = jobs or os.cpu_count() or 1
-    out = np.empty((q_nodes.shape[0], stop - start))
     if jobs == 1 or q_nodes.shape[0] < 256:
         _init_worker_with(robot)
         for begin in range(0, q_nodes.shape[0], 256):
             chunk = q_nodes[begin:begin + 256]
             out[begin:begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop, live))
             advance(chunk.shape[0])
-        return out
+        return
     chunk_size = max(64, q_nodes.shape[0] // (jobs * 16))
-    tasks = [(kind, q_nodes[b:b + chunk_size], start, stop, live) for b in range(0, q_nodes.shape[0], chunk_size)]
-    context = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-    with context.Pool(jobs, initializer=_init_worker, initargs=(_robot_source(robot),)) as pool:
-        begin = 0
-        for block in pool.imap(_evaluate_nodes, tasks):
-            out[begin:begin + block.shape[0]] = block
-            begin += block.shape[0]
-            advance(block.shape[0])
-    return out
+    shared = START_METHOD == "fork" and isinstance(_mapping_of(out), mmap.mmap)
+    tasks = [((kind, q_nodes[b:b + chunk_size], start, stop, live), b if shared else None)
+             for b in range(0, q_nodes.shape[0], chunk_size)]
+    _WORKER["out"] = out if shared else None  # inherited by the workers forked below
+    try:
+        with multiprocessing.get_context(START_METHOD).Pool(
+                jobs, initializer=_init_worker, initargs=(_robot_source(robot),)) as pool:
+            begin = 0
+            for rows in pool.imap(_evaluate_into, tasks):
+                count = rows if shared else rows.shape[0]
+                if not shared:
+                    out[begin:begin + count] = rows
+                begin += count
+                advance(count)
+    finally:
+        _WORKER.pop("out", None)
+
+
+def _mapping_of(array: np.ndarray) -> object:
+    """The buffer at the root of ``array``'s chain of views."""
+    while isinstance(array, np.ndarray) and array.base is not None:
+        array = array.base
+    return array.obj if isinstance(array, memoryview) else array
+
+
+def _evaluate_into(task: tuple[tuple, int | None]) -> np.ndarray | int:
+    """:func:`_evaluate_nodes` of ``task[0]``; with a row ``task[1]``, written into the shared buffer from that
+    row on, and the row count returned instead."""
+    nodes, begin = task
+    rows = _evaluate_nodes(nodes)
+    if begin is None:
+        return rows
+    _WORKER["out"][begin:begin + rows.shape[0]] = rows
+    return rows.shape[0]
 
 
 def _robot_source(robot: Robot) -> str:
@@ -298,15 +338,15 @@ def _init_worker_with(robot: Robot) -> None:
 
 
 def _evaluate_nodes(task: tuple[str, np.ndarray, int, int, np.ndarray | None]) -> np.ndarray:
-    """Global slots [start, stop) of the bare arm (kind ``arm``; its velocity pairs ``live``) or of the payload
-    terms (``payload``) at each configuration of the chunk."""
+    """Global slots [start, stop) of the bare arm (kind ``arm``) or of the payload terms (``payload``) at each
+    configuration of the chunk, polarising the velocity pairs ``live`` (None: all)."""
     kind, q_chunk, start, stop, live = task
     if kind == "payload":
         if "payload" not in _WORKER:
             robot = _WORKER["robot"]
             _WORKER["payload"] = PayloadEvaluator(robot, payload_frame(robot))
         evaluator = _WORKER["payload"]
-        return np.array([evaluator.slots(q)[start:stop] for q in q_chunk])
+        return np.array([evaluator.slots(q, start, stop, live) for q in q_chunk])
     plant, context, layout = _WORKER["plant"], _WORKER["context"], _WORKER["layout"]
     n = layout.n
     out = np.empty((q_chunk.shape[0], stop - start))

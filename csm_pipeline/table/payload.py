@@ -28,7 +28,12 @@ import numpy as np
 from pydrake.multibody.tree import JacobianWrtVariable, RevoluteJoint
 
 from csm_pipeline.robots import Robot
-from csm_pipeline.robots.inertial_parameters import gravity_wrench_regressor, spatial_inertia_basis, wrench_regressor
+from csm_pipeline.robots.inertial_parameters import (
+    NUM_PARAMETERS,
+    gravity_wrench_regressor,
+    spatial_inertia_basis,
+    wrench_regressor,
+)
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.dependence import Dependence, detect_group_dependence
 from csm_pipeline.table.payload_frame import PayloadFrame
@@ -78,39 +83,66 @@ class PayloadEvaluator:
         self._gravity_W = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
         self._basis = spatial_inertia_basis()
 
-    def slots(self, q: np.ndarray) -> np.ndarray:
-        """(10·S,) every payload slot at joint positions q (the global payload slot order)."""
-        G, J, C = self.blocks(q)
-        return np.concatenate([G.ravel(), J.ravel(), C.ravel()])
+    def slots(self, q: np.ndarray, start: int = 0, stop: int | None = None, live: np.ndarray | None = None
+              ) -> np.ndarray:
+        """Payload slots [start, stop) (the global payload slot order; default all) at joint positions q,
+        computing only the blocks they reach: the gravity slots need no bias evaluation. ``live``
+        (num_pairs,) bool, default all: the velocity pairs to polarise, as in :meth:`blocks`."""
+        n, k = self._layout.n, NUM_PARAMETERS
+        jacobian = self._jacobian(q)
+        gravity_end = k * n
+        pieces = [self._gravity(jacobian).ravel()] if start < gravity_end else []
+        if stop is None or stop > gravity_end:
+            J, C = self._motion(jacobian, live)
+            pieces += [J.ravel(), C.ravel()]
+        offset = 0 if start < gravity_end else gravity_end
+        return np.concatenate(pieces)[start - offset:None if stop is None else stop - offset]
 
-    def blocks(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """G (10, n), upper-triangle J (10, p) and upper-triangle C (10, n, p) per parameter at q."""
-        plant, context, layout = self._plant, self._context, self._layout
-        n = layout.n
+    def blocks(self, q: np.ndarray, live: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """G (10, n), upper-triangle J (10, p) and upper-triangle C (10, n, p) per parameter at q. ``live``
+        (num_pairs,) bool, default all: the velocity pairs (j, k) to polarise; a pair left out is one whose
+        coefficients vanish for every parameter and i, and is returned as zero (its diagonal b(e_j), then the
+        zero vector, is not evaluated for the off-diagonal pairs of j either)."""
+        jacobian = self._jacobian(q)
+        return (self._gravity(jacobian), *self._motion(jacobian, live))
+
+    def _jacobian(self, q: np.ndarray) -> np.ndarray:
+        """Sets q (and zero velocities) in the context; the hand's spatial velocity Jacobian at F's origin,
+        expressed in F (6, n)."""
+        plant, context = self._plant, self._context
         plant.SetPositions(context, q)
-        plant.SetVelocities(context, np.zeros(n))
-        world = plant.world_frame()
-        jacobian = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, self._M, np.zeros(3), world,
-                                                     self._F)
-        R_FW = self._F.CalcPoseInWorld(context).rotation().matrix().T
-        G = -(jacobian.T @ gravity_wrench_regressor(R_FW @ self._gravity_W)).T  # (10, n)
-        inertia = np.einsum("ai,kab,bj->kij", jacobian, self._basis, jacobian)  # (10, n, n)
+        plant.SetVelocities(context, np.zeros(self._layout.n))
+        return plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, self._M, np.zeros(3),
+                                                 plant.world_frame(), self._F)
+
+    def _gravity(self, jacobian: np.ndarray) -> np.ndarray:
+        R_FW = self._F.CalcPoseInWorld(self._context).rotation().matrix().T
+        return -(jacobian.T @ gravity_wrench_regressor(R_FW @ self._gravity_W)).T  # (10, n)
+
+    def _motion(self, jacobian: np.ndarray, live: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        plant, context, layout = self._plant, self._context, self._layout
+        inertia = jacobian.T @ self._basis @ jacobian  # 𝒥ᵀ Φ(e_k) 𝒥: (10, n, n)
         rows, cols = layout.pairs
         J = inertia[:, rows, cols]
         velocities = np.array(layout.polarisation_velocities)  # (p, n)
-        rotational = np.empty((layout.num_pairs, 3))
-        translational = np.empty((layout.num_pairs, 3))
+        accelerations = np.zeros((layout.num_pairs, 2, 3))  # [rotational, translational] bias per velocity
+        world = plant.world_frame()
         for index, u in enumerate(velocities):
-            plant.SetVelocities(context, u)
-            A = plant.CalcBiasSpatialAcceleration(context, JacobianWrtVariable.kV, self._M, np.zeros(3), world,
-                                                  self._F)
-            rotational[index], translational[index] = A.rotational(), A.translational()
-        wrenches = wrench_regressor(rotational, translational, velocities @ jacobian[:3].T)  # (p, 6, 10)
-        bias = np.einsum("ai,pak->pik", jacobian, wrenches)  # b(u) per polarisation velocity u: (p, n, 10)
-        plant.SetVelocities(context, np.zeros(n))
+            if live is None or live[index]:
+                plant.SetVelocities(context, u)
+                A = plant.CalcBiasSpatialAcceleration(context, JacobianWrtVariable.kV, self._M, np.zeros(3),
+                                                      world, self._F)
+                accelerations[index] = A.rotational(), A.translational()
+        plant.SetVelocities(context, np.zeros(layout.n))
+        wrenches = wrench_regressor(accelerations[:, 0], accelerations[:, 1], velocities @ jacobian[:3].T)
+        bias = jacobian.T @ wrenches  # b(u) = 𝒥ᵀ Y(u) per polarisation velocity u: (p, n, 10)
+        if live is not None:
+            bias[~np.asarray(live, dtype=bool)] = 0.0  # a skipped u has no bias acceleration: its wrench is not b(u)
         diagonal = bias[layout.pair_of[rows, rows]], bias[layout.pair_of[cols, cols]]
         upper = np.where((rows == cols)[:, None, None], bias, 0.5 * (bias - diagonal[0] - diagonal[1]))  # (p, n, 10)
-        return G, J, np.transpose(upper, (2, 1, 0))
+        if live is not None:
+            upper[~np.asarray(live, dtype=bool)] = 0.0
+        return J, np.transpose(upper, (2, 1, 0))
 
 
 def detect_payload_dependence(robot: Robot, frame: PayloadFrame, *, seed: int = 0) -> Dependence:

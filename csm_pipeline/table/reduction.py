@@ -50,7 +50,7 @@ def reduce_table(
     (num_slots,) the factor turning a coefficient into its largest torque contribution (1 for G, the
     acceleration limit for J, products of velocity limits for C)."""
     num_slots = values.shape[1]
-    peak = np.max(np.abs(values), axis=0)
+    peak = _column_peaks(values)
     tolerance = np.empty(num_slots)
     for label in np.unique(blocks):
         in_block = blocks == label
@@ -89,6 +89,14 @@ def reduce_table(
         pruned=len(dropped),
         pruned_max_contribution=max((contribution[r] for r in dropped), default=0.0),
     )
+
+
+def _column_peaks(values: np.ndarray, rows_per_pass: int = 2048) -> np.ndarray:
+    """max |values| per column, a band of rows at a time (no temporary the size of the table)."""
+    peak = np.zeros(values.shape[1])
+    for begin in range(0, values.shape[0], rows_per_pass):
+        np.maximum(peak, np.max(np.abs(values[begin:begin + rows_per_pass]), axis=0), out=peak)
+    return peak
 
 
 def _find_duplicate(
