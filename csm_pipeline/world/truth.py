@@ -40,7 +40,11 @@ DEFAULT_MODEL_ERROR = 0.1
 # floating point, and the drive, encoder and controller events of a tick are one event), with
 # h ≤ MODE_STEP / ω_max for the fastest drive mode, and at least MIN_STEPS_PER_PERIOD steps: the servo's
 # motor-side loop (K_d / J_m, up to about 500 1/s for pd-max on the shipped robots) must be resolved too, and
-# the world is not told the gains (at 4 steps the default run's fine-move errors move by < 1 % at half the step).
+# the world is not told the gains. Accuracy at 4 steps (default run, csm's fine-move max error, ensembles of
+# worlds 1e-4 to 1e-3 apart in Coulomb friction, benchmarks/bench_closed_loop.py): without Coulomb friction
+# within 0.15 % of the error at 8 and 16 steps; with it about 3 % below them (1.29 against 1.32-1.33 mm, the
+# ensembles spreading ±1-2 %): the stick-slip transitions are resolved to within a step (time-stepping dry
+# friction is first order), so the default step reports fine motions slightly more precise than they are.
 MODE_STEP = 0.2
 MIN_STEPS_PER_PERIOD = 4
 
