@@ -536,7 +536,7 @@ def headless_viewer(tmp_path):
         deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
         while True:  # wait until the viewer answers (or has exited)
             if process.poll() is not None:
-                unavailable(f"it exited with {process.returncode}: {log_path.read_text(errors='replace')[-400:]}")
+                unavailable(f"it exited with {process.returncode}: {_viewer_log_gist(log_path)}")
             try:
                 client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
                 client.get_state()
@@ -545,6 +545,14 @@ def headless_viewer(tmp_path):
                 if time.monotonic() > deadline:
                     pytest.fail(f"the viewer did not answer within {VIEWER_LOAD_TIMEOUT_S:g} s: {exc}")
                 time.sleep(0.1)
+        try:  # its first frame: without a Vulkan driver the viewer answers, then exits when it first renders
+            client.save_screenshot(str(tmp_path / "first-frame.png"))
+        except Exception as exc:
+            try:
+                code = process.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                raise exc from None  # running, yet no frame: a failure, not an unavailable viewer
+            unavailable(f"it exited with {code} at its first frame ({exc}): {_viewer_log_gist(log_path)}")
         yield client
     finally:
         process.terminate()
@@ -553,6 +561,14 @@ def headless_viewer(tmp_path):
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(timeout=10)
+
+
+def _viewer_log_gist(log_path) -> str:
+    """The viewer's panic message if it panicked (with a GPU driver missing: 'Failed to get render context'),
+    else the end of its log."""
+    lines = log_path.read_text(errors="replace").splitlines()
+    panic = next((k for k, line in enumerate(lines) if "panicked at" in line), None)
+    return " ".join(lines[panic:panic + 2]).strip() if panic is not None else " ".join(lines)[-400:]
 
 
 def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, headless_viewer, tmp_path):
