@@ -289,7 +289,10 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
                          lookup=reference["lookup"], world="ideal", model_error=0.0, payload_knowledge="none")
     results = run_experiment(request).results
     assert results["world"]["profile"] == "ideal" and results["world"]["link_perturbations"] == []
-    assert results["servo"]["pd_max_bandwidth_rad_s"] == [reference["pd_max_bandwidth_rad_s"]] * 6
+    # pd-max's bandwidth comes from eigenvalues of sampled loop matrices (LAPACK): the same to round-off across
+    # numpy builds, not bit for bit (346.3665332690009 and ...0097 seen)
+    assert results["servo"]["pd_max_bandwidth_rad_s"] == pytest.approx([reference["pd_max_bandwidth_rad_s"]] * 6,
+                                                                        rel=1e-12, abs=0)
     for name, expected in reference["controllers"].items():
         got = results["controllers"][name]
         # the discrete outcomes exactly: success, every tick the cycle took (the times as whole ticks: they were
