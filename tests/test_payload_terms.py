@@ -268,7 +268,7 @@ def test_laws_with_a_declared_part_at_a_node(stanford, stanford_table, seed):
     q = _within_limits(stanford, _node_q(stanford_table, rng))
     v, a = rng.normal(size=6), rng.normal(size=6)
     csm = ConfigurationSpaceMethod(stanford_table, "nearest")
-    tau_csm, _ = csm.evaluate(csm.make_scratch(), q, v, a, pi_B)
+    tau_csm = csm.evaluate(csm.make_scratch(), q, v, a, pi_B)[0]
     np.testing.assert_allclose(tau_csm, welded(q, v, a), rtol=1e-9, atol=1e-9)
     ct = ComputedTorque(stanford.plant, stanford.tool_frame.body().name())
     scratch = ct.make_scratch()
@@ -279,8 +279,9 @@ def test_laws_with_a_declared_part_at_a_node(stanford, stanford_table, seed):
     np.testing.assert_array_equal(paper.evaluate(paper.make_scratch(), q, v, a, pi_B)[0],
                                   paper.evaluate(paper.make_scratch(), q, v, a, None)[0])
     stanford_law = StanfordScheme(stanford_table, "nearest", np.ones(6))
-    tau_held, schedule_held = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, pi_B)
-    tau_bare, schedule_bare = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, None)
+    tau_held, schedule_held, cell_held, _ = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, pi_B)
+    tau_bare, schedule_bare, cell_bare, _ = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, None)
+    assert cell_held == cell_bare == stanford_table.lookup("nearest").locate(q)[0] >= 0
     zero = np.zeros(6)
     held_gravity = welded(q, zero, zero) - bare(q, zero, zero)
     held_diagonal = np.array([(welded(q, zero, e) - bare(q, zero, e))[i] for i, e in enumerate(np.eye(6))])

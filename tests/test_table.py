@@ -322,7 +322,7 @@ def test_single_sample_path_equals_the_vectorised_path_off_the_grid(robot, coars
     numpy path unpacks (which shares no term plan with the kernel), off the grid and clamped."""
     q, v, a = random_states(robot, 30, seed=int(rng.integers(1 << 31)))
     q[:5] += 0.5 * (robot.spec.position_upper - robot.spec.position_lower)  # some outside: clamped
-    batch_lookup, single = coarse_table.lookup(mode), coarse_table.lookup(mode)
+    batch_lookup, single, control = (coarse_table.lookup(mode) for _ in range(3))
     coefficients = batch_lookup.coefficients(q)
     expected = (coefficients.G + np.einsum("nij,nj->ni", coefficients.J, a)
                 + np.einsum("nijk,nj,nk->ni", coefficients.C, v, v))
@@ -337,6 +337,12 @@ def test_single_sample_path_equals_the_vectorised_path_off_the_grid(robot, coars
         np.testing.assert_allclose(gravity, coefficients.G[k], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(diagonal, np.diagonal(coefficients.J[k]), rtol=1e-12, atol=1e-15)
         assert single.locate(q[k]) == (int(cells[k]), bool(outside[k]))
+        # the controllers' calls: the same values, and the cell the kernel read is the one locate gives
+        tau, *located = control.control_torque(q[k], v[k], a[k], None)
+        np.testing.assert_array_equal(tau, control.torque(q[k], v[k], a[k]))
+        gravity_c, diagonal_c, *located_gd = control.control_gravity_and_diagonal(q[k], None)
+        np.testing.assert_array_equal(np.stack([gravity_c, diagonal_c]), np.stack([gravity, diagonal]))
+        assert located == located_gd == [int(cells[k]), bool(outside[k])]
     # both counted a torque and a coefficient query per sample
     assert (single.queries, single.clamped) == (batch_lookup.queries, batch_lookup.clamped)
     assert single.clamped > 0

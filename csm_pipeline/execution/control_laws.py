@@ -53,15 +53,12 @@ class ControlLaw(ABC):
     @abstractmethod
     def evaluate(
         self, scratch: object, q: np.ndarray, v_d: np.ndarray, a_d: np.ndarray, payload: np.ndarray | None
-    ) -> tuple[np.ndarray, np.ndarray | float]:
-        """τ_model (n,) in N·m or N, and s(θ): the factor each joint's servo gains are scaled by; ``payload``:
-        the declared part's inertial parameters (hand body frame), None when none is declared."""
-
-    def locate(self, scratch: object, q: np.ndarray) -> tuple[int, bool]:
-        """The table cell (flat node index of the largest table) a nearest lookup at q reads, and whether q
-        lies outside the table's span (clamped); (−1, False) for laws that read no table. Called after
-        :meth:`evaluate` at the same q, it reuses that lookup's stencil."""
-        return -1, False
+    ) -> tuple[np.ndarray, np.ndarray | float, int, bool]:
+        """At the measured q (float64 vectors, as the controller reads them): τ_model (n,) in N·m or N; s(θ), the
+        factor each joint's servo gains are scaled by; the table cell the lookup read (flat node index of the
+        largest table, as :meth:`TableLookup.locate <csm_pipeline.table.TableLookup.locate>` gives it) and whether
+        q lies outside the table's span (clamped), (−1, False) for laws that read no table. ``payload``: the
+        declared part's inertial parameters (hand body frame), None when none is declared."""
 
 
 class IndependentJointPD(ControlLaw):
@@ -71,7 +68,7 @@ class IndependentJointPD(ControlLaw):
         self._zero = np.zeros(n)
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        return self._zero, 1.0
+        return self._zero, 1.0, -1, False
 
 
 class _TableLaw(ControlLaw):
@@ -86,9 +83,6 @@ class _TableLaw(ControlLaw):
     def make_scratch(self):
         return self.table.lookup(self.mode)
 
-    def locate(self, scratch, q):
-        return scratch.locate(q)
-
 
 class StanfordScheme(_TableLaw):
     name = "stanford"
@@ -98,17 +92,17 @@ class StanfordScheme(_TableLaw):
         self._nominal = np.asarray(nominal_inertia, dtype=float)
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        gravity, diagonal = scratch.gravity_and_diagonal(q, payload)  # the declared part's terms included
-        return gravity + diagonal * a_d, diagonal / self._nominal
+        # G and J_ii with the declared part's terms
+        gravity, diagonal, cell, clamped = scratch.control_gravity_and_diagonal(q, payload)
+        return gravity + diagonal * a_d, diagonal / self._nominal, cell, clamped
 
 
 class ConfigurationSpaceMethod(_TableLaw):
     name = "csm"
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        if payload is None:
-            return scratch.torque(q, v_d, a_d), 1.0
-        return scratch.torque_with_payload(q, v_d, a_d, payload), 1.0
+        tau, cell, clamped = scratch.control_torque(q, v_d, a_d, payload)
+        return tau, 1.0, cell, clamped
 
 
 class PaperConfigurationSpaceMethod(ConfigurationSpaceMethod):
@@ -122,7 +116,8 @@ class PaperConfigurationSpaceMethod(ConfigurationSpaceMethod):
         super().__init__(table, PAPER_LOOKUP)
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
-        return scratch.torque(q, v_d, a_d), 1.0
+        tau, cell, clamped = scratch.control_torque(q, v_d, a_d, None)
+        return tau, 1.0, cell, clamped
 
 
 class ComputedTorque(ControlLaw):
@@ -137,7 +132,7 @@ class ComputedTorque(ControlLaw):
 
     def evaluate(self, scratch, q, v_d, a_d, payload):
         scratch.hold(self._hand_body, payload)
-        return scratch.dynamics(q, v_d, a_d), 1.0
+        return scratch.dynamics(q, v_d, a_d), 1.0, -1, False
 
 
 class _ModelWithPart:

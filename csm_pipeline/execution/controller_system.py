@@ -106,8 +106,7 @@ class TorqueController(LeafSystem):
         payload = self._payload.Eval(context) if self._payload.HasValue(context) else None
         if payload is not None and not payload[0] > 0.0:
             payload = None
-        tau_model, schedule = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
-        cell, clamped = self._law.locate(scratch, q)
+        tau_model, schedule, cell, clamped = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
         # the servo, the saturation and the telemetry in one compiled step; the telemetry it writes into starts
         # as this state's copy, whose last n values are the last tick's ∫e
         _servo.tick(self._servo, q, x, desired, tau_model, schedule, cell, clamped, t,

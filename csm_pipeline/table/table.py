@@ -144,6 +144,13 @@ class CoefficientTable:
 
 
 _NO_PART = np.ones(1)  # the parameters [1] of a torque without payload terms
+
+
+def _vectors(*values) -> tuple[np.ndarray, ...]:
+    """The public single-sample readers' vector arguments as the kernel reads them (contiguous float64)."""
+    return tuple(np.ascontiguousarray(x, dtype=float) for x in values)
+
+
 # The kinds of torque term a single-sample pass can be limited to, by (u, w, row) of each term (z = [1, θ̈, θ̇]):
 # gravity G_i (1 · 1), the inertia diagonal J_ii θ̈_i (1 · θ̈_row), or every term.
 TERM_SELECTIONS = {
@@ -233,9 +240,11 @@ class TableLookup:
     One sample (the control loop's call) takes a path of its own. Its torque, bare or with the payload's
     terms, is one call of a compiled kernel (:mod:`csm_pipeline.table._kernel`) over a fused plan of all the
     tables' terms (:meth:`_single_plan`: one gather, one product with the monomials of [1, π] ⊗ z ⊗ z, one
-    sum), which also gives the cell the tick's :meth:`locate` reads; the Stanford scheme's G and J diagonal
-    are two such calls over those terms alone (:data:`TERM_SELECTIONS`). The other single-sample readers (the
-    coefficients themselves) share one grid stencil and stored row per table at a joint vector.
+    sum), which also gives the cell :meth:`locate` would read; the Stanford scheme's G and J diagonal are two
+    such calls over those terms alone (:data:`TERM_SELECTIONS`). The controllers call it as
+    :meth:`control_torque` and :meth:`control_gravity_and_diagonal`, which return that cell too and convert
+    nothing. The other single-sample readers (the coefficients themselves, :meth:`locate`) share one grid
+    stencil and stored row per table at a joint vector.
     """
 
     def __init__(self, table: ConfigurationSpaceTable, mode: str):
@@ -260,7 +269,6 @@ class TableLookup:
         self._at: list[float] | None = None  # the joint vector of the memo below
         self._stencils: dict[int, tuple] = {}  # at self._at: grid number → its stencil
         self._stored: dict[int, tuple] = {}  # at self._at: id(table) → (stored values, clamped)
-        self._cell: tuple[int, bool] | None = None  # at self._at: the cell and its clamping, from the kernel
         self._kernels: dict[tuple[bool, bool, str], object] = {}  # (bare, payload, selection) → compiled plan
 
     def __deepcopy__(self, memo) -> TableLookup:
@@ -275,7 +283,7 @@ class TableLookup:
         """Keep the memo if q is (by value) the joint vector it was made at, else start a new one."""
         values = q.tolist()
         if values != self._at:
-            self._at, self._stencils, self._stored, self._cell = values, {}, {}, None
+            self._at, self._stencils, self._stored = values, {}, {}
 
     def _stencil(self, grid: Grid) -> tuple:
         key = self._grid_number[id(grid)]
@@ -300,12 +308,10 @@ class TableLookup:
 
     def locate(self, q: np.ndarray) -> tuple[int, bool]:
         """The cell (flat node index of the largest table) a nearest lookup at one joint vector q reads, and
-        whether q lies outside that table's span (shares the stencil of an evaluation at the same q)."""
-        self._move_to(q)
-        if self._cell is None:
-            _, _, outside, cell = self._stencil(self._cell_grid)
-            self._cell = cell, outside
-        return self._cell
+        whether q lies outside that table's span (shares the stencil of the other readers at the same q)."""
+        self._move_to(np.asarray(q, dtype=float))
+        _, _, outside, cell = self._stencil(self._cell_grid)
+        return cell, outside
 
     def coefficients(self, q: np.ndarray) -> Coefficients:
         """G, J, C at one joint vector (n,) or a batch (N, n)."""
@@ -322,17 +328,31 @@ class TableLookup:
         """G (n,) and the diagonal of J (n,) at one joint vector q (the Stanford scheme's terms), with a declared
         part ``pi_B`` its terms included: two passes of the compiled kernel over those terms alone (G with
         z = 1; J_ii with θ̈ = 1), one query (one per table kind)."""
-        q = np.asarray(q, dtype=float)
-        gravity = self._torque_single(q, self._zero, self._zero, pi_B, selection="gravity")
-        diagonal = self._torque_single(q, self._zero, self._one, pi_B, selection="inertia_diagonal", count=False)
+        gravity, diagonal, _, _ = self.control_gravity_and_diagonal(np.asarray(q, dtype=float), pi_B)
         return gravity, diagonal
+
+    def control_gravity_and_diagonal(self, q: np.ndarray,
+                                     pi_B: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int, bool]:
+        """The control loop's call of the Stanford scheme: :meth:`gravity_and_diagonal` at q (a float64 vector),
+        and the cell and clamping :meth:`locate` gives there, from the same kernel passes."""
+        gravity, cell, outside = self._torque_single(q, self._zero, self._zero, pi_B, selection="gravity")
+        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, selection="inertia_diagonal", count=False)
+        return (gravity, diagonal, cell, outside) if cell >= 0 else (gravity, diagonal, *self.locate(q))
+
+    def control_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
+                       pi_B: np.ndarray | None) -> tuple[np.ndarray, int, bool]:
+        """The control loop's call: τ at one sample (float64 vectors (n,) as a controller reads them), with the
+        declared part's terms when ``pi_B`` is given, and the cell and clamping :meth:`locate` gives at q: one
+        pass of the compiled kernel, no conversion of its arguments."""
+        tau, cell, outside = self._torque_single(q, v, a, pi_B)
+        return (tau, cell, outside) if cell >= 0 else (tau, *self.locate(q))
 
     def torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """τ = G + J a + [vᵀ C_i v] for one sample (n,) each, or a batch (..., n) each (one compiled pass over
         the samples, :mod:`csm_pipeline.table._kernel`)."""
         q = np.asarray(q, dtype=float)
         if q.ndim == 1:
-            return self._torque_single(q, v, a, None)
+            return self._torque_single(q, *_vectors(v, a), None)[0]
         plan, _ = self._kernel_plan(True, False)
         rows = [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), q.shape)).reshape(-1, q.shape[-1])
                 for x in (q, v, a)]
@@ -345,30 +365,29 @@ class TableLookup:
     def torque_with_payload(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
         """:meth:`torque` plus :meth:`payload_torque` at one sample, in one pass over both tables' terms
         (counted as the two queries they are)."""
-        return self._torque_single(np.asarray(q, dtype=float), v, a, pi_B, bare=True)
+        return self._torque_single(np.asarray(q, dtype=float), *_vectors(v, a), pi_B)[0]
 
     def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None,
-                       bare: bool = True, selection: str = "all", count: bool = True) -> np.ndarray:
-        """The torque of one sample over the bare arm's terms (``bare``) and, with a part ``pi_B``, its
-        payload terms, of the kinds ``selection`` names (:data:`TERM_SELECTIONS`): Σ stored[column] ·
-        m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by the compiled kernel
+                       bare: bool = True, selection: str = "all", count: bool = True) -> tuple[np.ndarray, int, bool]:
+        """The torque of one sample (float64 vectors) over the bare arm's terms (``bare``) and, with a part
+        ``pi_B``, its payload terms, of the kinds ``selection`` names (:data:`TERM_SELECTIONS`): Σ stored[column]
+        · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by the compiled kernel
         (:mod:`csm_pipeline.table._kernel`) over the plan of :meth:`_single_plan`; ``count``: count the query
-        (once per table kind)."""
+        (once per table kind). With it the cell the kernel read in the cell's table and whether q lies outside
+        that table's span; (−1, False) when the plan reads no table on that grid."""
         payload = pi_B is not None
-        plan, has_cell = self._kernel_plan(bare, payload, selection)
-        p = _NO_PART if not payload else self._declared_turning(pi_B)  # the kernel turns it to q
-        tau = np.empty(self.table.n)
-        flags, cell = _kernel.torque(plan, q, np.ascontiguousarray(v, dtype=float), np.ascontiguousarray(a, dtype=float),
-                                     p, tau)
+        made = self._kernels.get((bare, payload, selection))
+        plan, has_cell = made if made is not None else self._kernel_plan(bare, payload, selection)
+        tau = np.empty(self._zero.size)
+        flags, cell = _kernel.torque(plan, q, v, a, self._declared_turning(pi_B) if payload else _NO_PART, tau)
         if count:
-            for group, asked in ((1, bare), (2, payload)):
-                if asked:
-                    self.queries += 1
-                    self.clamped += bool(flags & group)
-        self._move_to(q)
-        if has_cell:
-            self._cell = cell, bool(flags & 4)  # the cell this tick's locate() reads
-        return tau
+            if bare:
+                self.queries += 1
+                self.clamped += flags & 1
+            if payload:
+                self.queries += 1
+                self.clamped += (flags >> 1) & 1
+        return (tau, cell, bool(flags & 4)) if has_cell else (tau, -1, False)
 
     def _kernel_plan(self, bare: bool, payload: bool, selection: str = "all") -> tuple[object, bool]:
         """The compiled form of :meth:`_single_plan` (made once), and whether it reads the cell's table."""
@@ -500,9 +519,9 @@ class TableLookup:
         over those payload terms alone."""
         self._payload_terms()
         q = np.asarray(q, dtype=float)
-        gravity = self._torque_single(q, self._zero, self._zero, pi_B, bare=False, selection="gravity")
-        diagonal = self._torque_single(q, self._zero, self._one, pi_B, bare=False, selection="inertia_diagonal",
-                                       count=False)
+        gravity, _, _ = self._torque_single(q, self._zero, self._zero, pi_B, bare=False, selection="gravity")
+        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, bare=False, selection="inertia_diagonal",
+                                             count=False)
         return gravity, diagonal
 
     def payload_coefficients(self, q: np.ndarray, pi_B: np.ndarray) -> Coefficients:
@@ -513,7 +532,7 @@ class TableLookup:
         """τ_p = G_p + J_p a + [vᵀ C_p,i v] the part adds at one sample, term by term over the live payload
         coefficients: (stored[columns] · π[k] · z[u] · z[w]) @ summing (see :meth:`CoefficientTable.payload_torque_plan`)."""
         self._payload_terms()
-        return self._torque_single(np.asarray(q, dtype=float), v, a, pi_B, bare=False)
+        return self._torque_single(np.asarray(q, dtype=float), *_vectors(v, a), pi_B, bare=False)[0]
 
     def _unpack(self, slots: np.ndarray) -> Coefficients:
         n, p = self.table.n, self._layout.num_pairs
