@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.solvers import SnoptSolver, Solve
 
 from csm_pipeline.errors import ConfigError, InfeasibleMotionError
 from csm_pipeline.robots import Robot
@@ -42,7 +40,12 @@ class ToolKinematics:
         self._lower = robot.spec.position_lower
         self._upper = robot.spec.position_upper
         self._home = np.asarray(robot.spec.home_q, dtype=float)
-        self._solver = SnoptSolver() if SnoptSolver().available() and SnoptSolver().enabled() else None
+        # Drake's IK and solvers (about 50 ms to import) only when a plan is made, not in every command that
+        # reads a plan's module
+        from pydrake.solvers import SnoptSolver, Solve
+
+        snopt = SnoptSolver()
+        self._solve = snopt.Solve if snopt.available() and snopt.enabled() else Solve
 
     def pose(self, q: np.ndarray) -> RigidTransform:
         """X_WT at configuration q."""
@@ -77,6 +80,8 @@ class ToolKinematics:
         )
 
     def _drake_ik(self, X_WT: RigidTransform, seed: np.ndarray, start: np.ndarray) -> np.ndarray:
+        from pydrake.multibody.inverse_kinematics import InverseKinematics
+
         plant = self.robot.plant
         ik = InverseKinematics(plant, with_joint_limits=True)
         p = X_WT.translation()
@@ -89,7 +94,7 @@ class ToolKinematics:
         prog = ik.get_mutable_prog()
         prog.AddQuadraticErrorCost(np.eye(len(seed)), seed, ik.q())
         initial = np.clip(start, self._lower, self._upper)
-        result = self._solver.Solve(prog, initial) if self._solver else Solve(prog, initial)
+        result = self._solve(prog, initial)
         return np.clip(result.GetSolution(ik.q()), self._lower, self._upper)
 
     def _polish(self, q: np.ndarray, X_WT: RigidTransform) -> np.ndarray:
