@@ -39,14 +39,15 @@ DEFAULT_MODEL_ERROR = 0.1
 # over a power of two (so that every drive step time k·h that is a tick equals the tick time k'·T exactly in
 # floating point, and the drive, encoder and controller events of a tick are one event), with
 # h ≤ MODE_STEP / ω_max for the fastest drive mode, and at least MIN_STEPS_PER_PERIOD steps: the servo's
-# motor-side loop (K_d / J_m, up to about 500 1/s for pd-max on the shipped robots) must be resolved too, and
-# the world is not told the gains. Accuracy at 4 steps (default run, csm's fine-move max error, ensembles of
-# worlds 1e-4 to 1e-3 apart in Coulomb friction, benchmarks/bench_closed_loop.py): without Coulomb friction
-# within 0.15 % of the error at 8 and 16 steps; with it about 3 % below them (1.29 against 1.32-1.33 mm, the
-# ensembles spreading ±1-2 %): the stick-slip transitions are resolved to within a step (time-stepping dry
-# friction is first order), so the default step reports fine motions slightly more precise than they are.
+# motor-side loop (K_d / J_m, up to about 500 1/s for pd-max on the shipped robots) must be resolved, and so
+# must the motors' stick-slip. Accuracy (default run, csm's fine-move max error over ensembles of five worlds
+# 1e-4 to 1e-3 apart in Coulomb friction, which spread ±1-2 %, benchmarks/bench_closed_loop.py): at 8 steps
+# 1.334 mm, at 16 1.321 mm (a difference within that spread); at 4 steps 1.295 mm, 3 % below, with or
+# without the friction itself sub-stepped four times within a step (1.300 mm), although without Coulomb
+# friction 4 steps agree with 8 and 16 to 0.15 %: the stick-slip of a motor against a link whose response it
+# sees once a step is what 4 steps do not resolve. 8 steps cost the realistic loop about 1.7x the time of 4.
 MODE_STEP = 0.2
-MIN_STEPS_PER_PERIOD = 4
+MIN_STEPS_PER_PERIOD = 8
 
 
 @dataclass(frozen=True)
