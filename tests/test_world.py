@@ -12,11 +12,16 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.experiment import RunRequest
+from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.tasks import load_task
 from csm_pipeline.world import WorldConfig, _kernel, build_world
 from csm_pipeline.world.model_error import draw_perturbations, link_extents, perturbed
 from csm_pipeline.world.sensors import MotorEncoders
-from csm_pipeline.world.truth import truth_plant
+from csm_pipeline.world.task_analysis import analyse_task_world
+from csm_pipeline.world.truth import (MIN_STEPS_PER_PERIOD, MODE_STEP, drive_mode_frequencies, integration_step,
+                                      truth_plant)
 
 PERIOD_S = 1e-3
 MASS, RADIUS, IZZ = 2.0, 0.25, 0.01
@@ -187,6 +192,45 @@ def test_amplifier_saturates_at_the_effort_limit(tmp_path):
     simulator.AdvanceTo(0.05)
     torque = world.drives.motor_torque(world.drives.GetMyContextFromRoot(simulator.get_context()))
     assert torque[0] == pytest.approx(3.0, rel=1e-6)
+
+
+class StepDrive:
+    """The two fields of a drive section the world's step depends on."""
+
+    def __init__(self, stiffness, motor_inertia):
+        self.stiffness = np.asarray(stiffness, dtype=float)
+        self.motor_inertia = np.asarray(motor_inertia, dtype=float)
+
+
+@pytest.mark.parametrize("period_s, stiffness, motor_inertia, link_inertia", [
+    (1e-3, [400.0], [0.05], [0.135]),              # soft: the step is set by the minimum steps a period
+    (1e-3, [2.0e5, 5.0e4], [0.02, 0.3], [0.05, 1.0]),  # stiff: set by the fastest mode
+    (2e-3, [1.0e6], [0.01], [0.02]),
+    (5e-4, [3.0e4, 3.0e4], [0.1, 0.1], [0.5, 2.0]),
+])
+def test_world_step_is_the_longest_power_of_two_division_of_the_period_that_resolves_modes_and_stick_slip(
+        period_s, stiffness, motor_inertia, link_inertia):
+    """The step resolves the drive's fastest free mode (ω h <= MODE_STEP) and the motors' stick-slip (at least
+    MIN_STEPS_PER_PERIOD steps a period: at 4, csm's fine-move error on the default run read 3 % low), divides
+    the period by a power of two, and is the longest such step: twice it breaks one of those bounds."""
+    drive = StepDrive(stiffness, motor_inertia)
+    step = integration_step(period_s, drive, np.asarray(link_inertia))
+    omega = float(np.max(drive_mode_frequencies(drive, np.asarray(link_inertia))))
+    steps = round(period_s / step)
+    assert math.isclose(period_s / step, steps, rel_tol=1e-12) and steps & (steps - 1) == 0
+    assert steps >= MIN_STEPS_PER_PERIOD >= 8
+    assert omega * step <= MODE_STEP * (1 + 1e-12)
+    assert steps == MIN_STEPS_PER_PERIOD or omega * 2 * step > MODE_STEP
+
+
+@pytest.mark.parametrize("task", ["assembly_task", "ur5_assembly_task"])
+def test_shipped_tasks_run_the_realistic_world_at_125_us(task):
+    """Both shipped tasks' realistic worlds step at 125 µs at 1 kHz (the README's figures are at that step)."""
+    loaded = load_task(task)
+    robot = load_robot(loaded.robot)
+    request = RunRequest(task, 1.0, world="realistic").validated()
+    world = analyse_task_world(robot, request.world_config(robot), plan_task(loaded, 1.0), loaded, request.period_s)
+    assert request.period_s == pytest.approx(1e-3) and world.time_step_s == pytest.approx(125e-6, rel=1e-12)
 
 
 @pytest.mark.parametrize("seed", range(3))
