@@ -328,16 +328,24 @@ class TableLookup:
         """G (n,) and the diagonal of J (n,) at one joint vector q (the Stanford scheme's terms), with a declared
         part ``pi_B`` its terms included: two passes of the compiled kernel over those terms alone (G with
         z = 1; J_ii with θ̈ = 1), one query (one per table kind)."""
-        gravity, diagonal, _, _ = self.control_gravity_and_diagonal(np.asarray(q, dtype=float), pi_B)
-        return gravity, diagonal
+        return self._gravity_and_diagonal(np.asarray(q, dtype=float), pi_B, bare=True)[:2]
 
     def control_gravity_and_diagonal(self, q: np.ndarray,
                                      pi_B: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int, bool]:
         """The control loop's call of the Stanford scheme: :meth:`gravity_and_diagonal` at q (a float64 vector),
         and the cell and clamping :meth:`locate` gives there, from the same kernel passes."""
-        gravity, cell, outside = self._torque_single(q, self._zero, self._zero, pi_B, selection="gravity")
-        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, selection="inertia_diagonal", count=False)
+        gravity, diagonal, cell, outside = self._gravity_and_diagonal(q, pi_B, bare=True)
         return (gravity, diagonal, cell, outside) if cell >= 0 else (gravity, diagonal, *self.locate(q))
+
+    def _gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray | None,
+                              bare: bool) -> tuple[np.ndarray, np.ndarray, int, bool]:
+        """G and J_ii at q (a float64 vector) over the bare arm's terms (``bare``) and, with ``pi_B``, the part's:
+        two kernel passes over those terms alone (G with z = 1; J_ii with θ̈ = 1), counted as one query; with the
+        cell and clamping the first pass read, as :meth:`_torque_single` gives them."""
+        gravity, cell, outside = self._torque_single(q, self._zero, self._zero, pi_B, bare=bare, selection="gravity")
+        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, bare=bare, selection="inertia_diagonal",
+                                             count=False)
+        return gravity, diagonal, cell, outside
 
     def control_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
                        pi_B: np.ndarray | None) -> tuple[np.ndarray, int, bool]:
@@ -376,8 +384,7 @@ class TableLookup:
         (once per table kind). With it the cell the kernel read in the cell's table and whether q lies outside
         that table's span; (−1, False) when the plan reads no table on that grid."""
         payload = pi_B is not None
-        made = self._kernels.get((bare, payload, selection))
-        plan, has_cell = made if made is not None else self._kernel_plan(bare, payload, selection)
+        plan, has_cell = self._kernel_plan(bare, payload, selection)
         tau = np.empty(self._zero.size)
         flags, cell = _kernel.torque(plan, q, v, a, self._declared_turning(pi_B) if payload else _NO_PART, tau)
         if count:
@@ -518,11 +525,7 @@ class TableLookup:
         """G (n,) and the diagonal of J (n,) the part adds at one joint vector q (the Stanford scheme's terms),
         over those payload terms alone."""
         self._payload_terms()
-        q = np.asarray(q, dtype=float)
-        gravity, _, _ = self._torque_single(q, self._zero, self._zero, pi_B, bare=False, selection="gravity")
-        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, bare=False, selection="inertia_diagonal",
-                                             count=False)
-        return gravity, diagonal
+        return self._gravity_and_diagonal(np.asarray(q, dtype=float), pi_B, bare=False)[:2]
 
     def payload_coefficients(self, q: np.ndarray, pi_B: np.ndarray) -> Coefficients:
         """G, J, C the part adds at one joint vector q."""
