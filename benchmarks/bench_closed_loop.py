@@ -18,6 +18,11 @@ a ratio is formed within each repetition (side by side), then its median taken, 
   <= 30 s (realistic), <= 1.5 GB; and the time that process spends importing modules (``-X importtime``,
   top-level imports, lazy ones included), target <= 0.5 s.
 
+Beside two targets, what bounds them from below, measured in the same run: under the realistic loop, the rigid
+plant integrated as the world integrates it, and Drake's cheapest way to step the same plant at the same step
+(its discrete plant, TAMSI, no contact: one solve a step instead of RK2's two derivatives); under the imports,
+a process that imports only numpy and the pydrake modules a run simulates with.
+
 Run: python benchmarks/bench_closed_loop.py [--task assembly_task] [--speed 2.0] [--repeat 3]
 """
 
@@ -34,6 +39,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+from pydrake.multibody.plant import DiscreteContactApproximation, MultibodyPlant
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
@@ -55,6 +61,7 @@ from csm_pipeline.experiment import (
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.robots.loader import add_robot_model
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import WorldConfig, build_world
@@ -126,6 +133,13 @@ def main() -> None:
         print(f"  the floor: the plant alone (held torque, Drake's fixed-step RK2 at {world.time_step_s * 1e6:.0f} us) "
               f"costs {floor * 1e6:.1f} us per simulated ms (runs {', '.join(f'{f * 1e6:.1f}' for f in floors)}): at "
               f"most {1e-3 / floor:.1f}x real time with a controller that cost nothing")
+        if profile == "realistic":
+            stepped = [discrete_plant_floor(robot, request.period_s, world.time_step_s) for _ in range(args.repeat)]
+            cheapest = statistics.median(stepped)
+            print(f"  Drake's cheapest step of that plant: its discrete plant (TAMSI, no contact) at "
+                  f"{world.time_step_s * 1e6:.0f} us costs {cheapest * 1e6:.1f} us per simulated ms (runs "
+                  f"{', '.join(f'{f * 1e6:.1f}' for f in stepped)}): at most {1e-3 / cheapest:.1f}x real time before "
+                  f"drives, sensors and controller")
         csm = statistics.median(rtf["csm"])
         ratios = [c / t for c, t in zip(update["csm"], update["computed-torque"], strict=True)]
         ratio = statistics.median(ratios)
@@ -168,6 +182,13 @@ def main() -> None:
     spent = statistics.median(imports)
     print(f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
           f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})")
+    floors = []
+    for _ in range(args.repeat):
+        done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {', '.join(SIMULATION_MODULES)}"],
+                              check=True, capture_output=True, text=True)
+        floors.append(import_seconds(done.stderr))
+    print(f"  the floor: a process importing only {', '.join(SIMULATION_MODULES)}: median "
+          f"{statistics.median(floors):.2f} s (runs {', '.join(f'{i:.2f}' for i in floors)})")
 
 
 def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
@@ -187,6 +208,31 @@ def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) 
     simulator.AdvanceTo(duration_s)
     return (time.perf_counter() - start) / (duration_s * 1e3)
 
+
+def discrete_plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
+    """Wall seconds per simulated ms of the robot's rigid plant as Drake's discrete plant (TAMSI, no contact) at
+    ``step_s`` under a held zero torque, state logged every ``period_s``: the cheapest stepping of the same
+    dynamics Drake offers (one discrete step a step, no integrator), for comparison with :func:`plant_floor`."""
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(MultibodyPlant(time_step=step_s))
+    plant.set_discrete_contact_approximation(DiscreteContactApproximation.kTamsi)
+    instance = add_robot_model(plant, robot.description)
+    plant.Finalize()
+    command = builder.AddSystem(ConstantVectorSource(np.zeros(robot.spec.num_joints)))
+    builder.Connect(command.get_output_port(), plant.get_actuation_input_port(instance))
+    LogVectorOutput(plant.get_state_output_port(instance), builder, period_s)
+    simulator = Simulator(builder.Build())
+    plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), instance,
+                       np.asarray(robot.spec.home_q, dtype=float))
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration_s)
+    return (time.perf_counter() - start) / (duration_s * 1e3)
+
+
+# What a run imports to simulate, and no more: the import floor of any run.
+SIMULATION_MODULES = ("numpy", "pydrake.multibody.plant", "pydrake.multibody.parsing", "pydrake.systems.analysis",
+                      "pydrake.systems.primitives")
 
 FRICTION_PERTURBATIONS = (0.0, 1e-4, -1e-4, 1e-3, -1e-3)  # relative changes of the motors' Coulomb friction
 
