@@ -247,28 +247,64 @@ def metrics_csv(summary: dict) -> str:
     return buffer.getvalue()
 
 
+FIGURE_MARGINS = {"left": 0.08, "bottom": 0.12, "top": 0.92}  # tick labels of a few characters, one title line
+LEGEND_GAP = 0.01  # between the axes and the legend, in axes widths (the legend's anchor)
+LEGEND_PAD = 0.01  # between the legend and the figure's right edge, in figure widths
+MIN_AXES_WIDTH = 0.5  # the axes' least width, in the default figure's widths: a longer legend widens the figure
+
+
 def precision_figure():
-    """A figure and axes for cycle time (x) against precision (y): a bare matplotlib Figure, drawn by Agg when
-    saved (no pyplot, so no global figure state to close)."""
+    """A figure and axes for cycle time (x) against precision (y): a bare matplotlib Figure on an Agg canvas
+    (no pyplot, so no global figure state to close)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(9.0, 4.2), dpi=120)
+    FigureCanvasAgg(figure)
     return figure, figure.subplots()
 
 
 def precision_plot_png(figure, axes, title: str) -> bytes:
-    """Finish a :func:`precision_figure` (log precision axis, labels, grid, legend) and return it as PNG bytes."""
+    """Finish a :func:`precision_figure` (log precision axis labelled in plain mm, labels, grid, the legend at the
+    right) and return it as PNG bytes.
+
+    One draw: the margins are fixed but the right one, which the legend's measured width sets, where
+    ``tight_layout`` would draw the whole figure once more to measure every artist; and the log axis labels its
+    ticks as decimals (0.5, 1, 20), as matplotlib chooses them, rather than as mathtext powers of ten, whose
+    parser a first figure builds. Together a quarter of the cost of a run's figure (0.25 s of 1.1)."""
+    from matplotlib.ticker import LogFormatter
+
+    class PlainLogFormatter(LogFormatter):
+        def __call__(self, x, pos=None):
+            return f"{x:g}" if super().__call__(x, pos) else ""
+
     axes.set_yscale("log")
+    axes.yaxis.set_major_formatter(PlainLogFormatter())
+    axes.yaxis.set_minor_formatter(PlainLogFormatter(labelOnlyBase=False))
     axes.margins(x=0.08, y=0.12)
     axes.set_xlabel("cycle time (s)")
     axes.set_ylabel("precision: fine-move max tool-point tracking error (mm)")
     axes.set_title(title, fontsize=10)
     axes.grid(True, which="both", alpha=0.3)
-    axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5), borderaxespad=0.0)
-    figure.tight_layout()
+    legend = axes.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.0 + LEGEND_GAP, 0.5), borderaxespad=0.0)
+    _fit_legend(figure, legend.get_window_extent(figure.canvas.get_renderer()).width)
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png")
     return buffer.getvalue()
+
+
+def _fit_legend(figure, legend_px: float) -> None:
+    """The right margin that holds a legend ``legend_px`` wide at the axes' right; the figure widened when the
+    axes would otherwise be narrower than :data:`MIN_AXES_WIDTH` of it."""
+    left = FIGURE_MARGINS["left"]
+    least_px = MIN_AXES_WIDTH * figure.bbox.width
+    needed_px = (legend_px + least_px * (1.0 + LEGEND_GAP)) / (1.0 - left - LEGEND_PAD)
+    if needed_px > figure.bbox.width:
+        figure.set_figwidth(needed_px / figure.dpi)
+    width = legend_px / figure.bbox.width
+    # the legend ends at right + LEGEND_GAP (right - left) + width
+    right = (1.0 - LEGEND_PAD - width + LEGEND_GAP * left) / (1.0 + LEGEND_GAP)
+    figure.subplots_adjust(right=right, **FIGURE_MARGINS)
 
 
 LEVEL_STYLES = ((0, (1, 1)), (0, (5, 2)), (0, (6, 2, 1, 2)), (0, (2, 2)), (0, (8, 3, 1, 3, 1, 3)))
