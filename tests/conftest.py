@@ -37,10 +37,20 @@ def interrupt_held(script: Path, arguments: list[str], signals: int) -> tuple[in
     reaches its held moment), press Ctrl-C on it (SIGINT to its process group: the command and its workers)
     once ``signals`` bytes have come, and return its exit code and the lines of its stderr."""
     ready_end, signal_end = os.pipe()
-    process = subprocess.Popen([sys.executable, str(script), str(signal_end), *arguments], stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
-                               pass_fds=(signal_end,))
-    os.close(signal_end)
+    # A process that ignores SIGINT passes that on through exec, and Python keeps it: a suite started with SIGINT
+    # ignored (a background job of a non-interactive shell, as CI may start it) would start a command that never
+    # sees the Ctrl-C. The command starts with Python's own handler, as from a terminal.
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        process = subprocess.Popen([sys.executable, str(script), str(signal_end), *arguments], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
+                                   pass_fds=(signal_end,))
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        os.close(signal_end)
     try:
         got = b""
         while len(got) < signals:
