@@ -289,6 +289,12 @@ def _pool_job(function: Job, argument: object, label: str) -> object:
     return run_job(function, _WORKER_CONTEXT, argument, label)
 
 
+# How long the wait for a result blocks at a time. A Ctrl-C that comes just before that wait blocks (after the
+# interpreter last looked for signals) flags the interpreter but interrupts nothing: an unbounded wait would go on
+# for ever, and the command hang instead of stopping. A bounded one returns, and the interpreter raises it then.
+INTERRUPT_CHECK_S = 0.2
+
+
 class PoolRunner(JobRunner):
     """``workers`` local processes (forked where the platform allows: the context is then inherited, not
     copied), given the context once each as they start."""
@@ -308,7 +314,12 @@ class PoolRunner(JobRunner):
         self.running += 1
 
     def _next(self):
-        key, result, error = self._finished.get()
+        while True:
+            try:
+                key, result, error = self._finished.get(timeout=INTERRUPT_CHECK_S)
+                break
+            except queue.Empty:
+                continue  # back through the interpreter, which raises a Ctrl-C it was flagged
         if error is not None:
             raise error
         return key, result

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import _thread
 import json
 import os
+import queue
 import signal
 import threading
 from pathlib import Path
@@ -202,3 +204,33 @@ def test_a_worker_pools_helper_threads_never_take_ctrl_c():
         assert len(helpers) >= 3  # the pool's worker, task and result handlers
         assert all(_sigint_blocked(thread) for thread in helpers)
         assert _sigint_blocked(str(threading.get_native_id())) == main_blocked
+
+
+class FlaggedBeforeTheWait:
+    """A pool's result queue at the moment of the race: a Ctrl-C arrives after the interpreter last looked for
+    signals and before the wait blocks. The signal's handler only flags the interpreter (as ``interrupt_main``
+    does here) and interrupts no wait: an unbounded one would block for ever (the interrupted run above hung
+    so, twice in one CI)."""
+
+    def __init__(self):
+        self.waits = 0
+
+    def get(self, timeout=None):
+        if timeout is None:
+            raise AssertionError("an unbounded wait for results: a Ctrl-C flagged just before it is never raised")
+        self.waits += 1
+        _thread.interrupt_main()
+        raise queue.Empty
+
+
+def test_a_ctrl_c_flagged_just_before_the_wait_for_results_stops_the_command():
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal, whatever pytest inherited
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with PoolRunner(JobContext("no jobs", None, None, None), 1) as runner:
+                runner._finished = results = FlaggedBeforeTheWait()
+                runner.running = 1
+                runner.next_finished()
+        assert results.waits == 1  # raised as soon as the bounded wait came back, not after more waits
+    finally:
+        signal.signal(signal.SIGINT, previous)
