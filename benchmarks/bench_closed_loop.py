@@ -182,13 +182,13 @@ def main() -> None:
     spent = statistics.median(imports)
     print(f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
           f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})")
-    floors = []
+    import_floors = []
     for _ in range(args.repeat):
         done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {', '.join(SIMULATION_MODULES)}"],
                               check=True, capture_output=True, text=True)
-        floors.append(import_seconds(done.stderr))
+        import_floors.append(import_seconds(done.stderr))
     print(f"  the floor: a process importing only {', '.join(SIMULATION_MODULES)}: median "
-          f"{statistics.median(floors):.2f} s (runs {', '.join(f'{i:.2f}' for i in floors)})")
+          f"{statistics.median(import_floors):.2f} s (runs {', '.join(f'{i:.2f}' for i in import_floors)})")
 
 
 def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
@@ -197,16 +197,13 @@ def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) 
     cost a closed loop before any controller, drive or sensor."""
     builder = DiagramBuilder()
     world = build_world(builder, robot, WorldConfig(profile="ideal", model_error=0.0), period_s)
-    command = builder.AddSystem(ConstantVectorSource(np.zeros(robot.spec.num_joints)))
-    builder.Connect(command.get_output_port(), world.command_input)
-    LogVectorOutput(world.plant.get_state_output_port(world.instance), builder, period_s)
-    simulator = Simulator(builder.Build())
-    ResetIntegratorFromFlags(simulator, "runge_kutta2", step_s)
-    world.initialise(simulator.get_mutable_context(), np.asarray(robot.spec.home_q, dtype=float))
-    simulator.Initialize()
-    start = time.perf_counter()
-    simulator.AdvanceTo(duration_s)
-    return (time.perf_counter() - start) / (duration_s * 1e3)
+
+    def start(simulator):
+        ResetIntegratorFromFlags(simulator, "runge_kutta2", step_s)
+        world.initialise(simulator.get_mutable_context(), np.asarray(robot.spec.home_q, dtype=float))
+
+    return _held_torque_cost(builder, world.command_input, world.plant.get_state_output_port(world.instance), robot,
+                             period_s, start, duration_s)
 
 
 def discrete_plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
@@ -218,16 +215,27 @@ def discrete_plant_floor(robot, period_s: float, step_s: float, duration_s: floa
     plant.set_discrete_contact_approximation(DiscreteContactApproximation.kTamsi)
     instance = add_robot_model(plant, robot.description)
     plant.Finalize()
+
+    def start(simulator):
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), instance,
+                           np.asarray(robot.spec.home_q, dtype=float))
+
+    return _held_torque_cost(builder, plant.get_actuation_input_port(instance), plant.get_state_output_port(instance),
+                             robot, period_s, start, duration_s)
+
+
+def _held_torque_cost(builder, command_input, state_output, robot, period_s: float, start, duration_s: float) -> float:
+    """Wall seconds per simulated ms of ``builder``'s plant under a held zero torque on ``command_input``, its
+    ``state_output`` logged every ``period_s``; ``start(simulator)`` sets the integrator and the initial state."""
     command = builder.AddSystem(ConstantVectorSource(np.zeros(robot.spec.num_joints)))
-    builder.Connect(command.get_output_port(), plant.get_actuation_input_port(instance))
-    LogVectorOutput(plant.get_state_output_port(instance), builder, period_s)
+    builder.Connect(command.get_output_port(), command_input)
+    LogVectorOutput(state_output, builder, period_s)
     simulator = Simulator(builder.Build())
-    plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), instance,
-                       np.asarray(robot.spec.home_q, dtype=float))
+    start(simulator)
     simulator.Initialize()
-    start = time.perf_counter()
+    begin = time.perf_counter()
     simulator.AdvanceTo(duration_s)
-    return (time.perf_counter() - start) / (duration_s * 1e3)
+    return (time.perf_counter() - begin) / (duration_s * 1e3)
 
 
 # What a run imports to simulate, and no more: the import floor of any run.
