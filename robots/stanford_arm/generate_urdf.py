@@ -43,7 +43,8 @@ CM = 0.01  # m
 # ---------------------------------------------------------------------------------------------------
 # Kinematics. Standard DH table of R. P. Paul, "Modelling, trajectory calculation and servoing of a
 # computer controlled arm", Stanford AIM-177 (1972), Fig. 2.3, as transcribed in P. Corke's Robotics
-# Toolbox (robotics-toolbox-matlab models/mdl_stanford.m; robotics-toolbox-python models/DH/Stanford.py).
+# Toolbox (robotics-toolbox-matlab models/mdl_stanford.m, and the 2002 stanford.m / robot/stanford.py).
+# robotics-toolbox-python models/DH/Stanford.py is not this table: it has d6 = 0 and a3 = 0.0203 (README).
 # d1 = 0.412 m (shoulder height above the base plate) is Corke's value; AIM-177 itself was not available
 # to check it (d1 only moves the arm up and down: no effect on the dynamics in a vertical gravity field).
 # Columns: theta offset [rad], d [m], a [m], alpha [rad]. For the prismatic joint 3, d3 = q3 is the
@@ -58,7 +59,7 @@ DH = np.array(
         [-PI / 2,   0.0,    0.0,   0.0],     # 3  boom (prismatic): d3 = q3, theta3 fixed at -pi/2
         [0.0,       0.0,    0.0,  -PI / 2],  # 4  wrist roll about the boom axis
         [0.0,       0.0,    0.0,  +PI / 2],  # 5  wrist pitch
-        [0.0,       0.263,  0.0,   0.0],     # 6  hand rotate; d6 = wrist centre to hand frame
+        [0.0,       0.263,  0.0,   0.0],     # 6  hand rotate; d6 = wrist centre to hand frame, mdl_stanford.m's value
     ]
 )
 
