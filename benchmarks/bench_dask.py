@@ -1,10 +1,10 @@
 """The cost of running a sweep on Dask: the same 8 jobs on a 2-worker local Dask cluster vs the local pool.
 
 Starts a scheduler and two one-thread workers on 127.0.0.1 (the ``dask scheduler`` / ``dask worker`` commands,
-the workers with ``--preload csm_pipeline.cluster`` as the README starts them, as subprocesses in this process's
-session; stopped by their pid at the end), then per repetition (default 3) runs one sweep of 8 jobs
-(``assembly_task``, speeds 1, 2, 3, 4 × csm, pd; default world) into a fresh directory on the local pool of 2
-processes and on the cluster. Both start cold each time: the pool forks new workers (which inherit this
+the workers with ``--preload csm_pipeline.cluster`` as docs/clusters-and-monte-carlo.md starts them, as
+subprocesses in this process's session; stopped by their pid at the end), then per repetition (default 3) runs
+one sweep of 8 jobs (``assembly_task``, speeds 1, 2, 3, 4 × csm, pd; default world) into a fresh directory on the
+local pool of 2 processes and on the cluster. Both start cold each time: the pool forks new workers (which inherit this
 process's imports), the cluster's workers are restarted (``Client.restart``, not timed; a restarted worker
 process runs its preload, the imports, before it rejoins), so neither keeps a loaded robot, table or plan
 between repetitions; the

@@ -26,7 +26,7 @@ SWEEP = (SHORT_TASK, "--speeds", "2", "--controller", "csm,computed-torque", "--
          "--model-error-samples", "3", "--no-record")
 
 
-PRELOAD = (("--preload", "csm_pipeline.cluster"), ())  # as the README starts workers; the second without
+PRELOAD = (("--preload", "csm_pipeline.cluster"), ())  # as docs/clusters-and-monte-carlo.md starts workers; the second without
 
 
 def _stop(process: subprocess.Popen) -> None:

@@ -225,7 +225,7 @@ def test_world_step_is_the_longest_power_of_two_division_of_the_period_that_reso
 
 @pytest.mark.parametrize("task", ["assembly_task", "ur5_assembly_task"])
 def test_shipped_tasks_run_the_realistic_world_at_125_us(task):
-    """Both shipped tasks' realistic worlds step at 125 µs at 1 kHz (the README's figures are at that step)."""
+    """Both shipped tasks' realistic worlds step at 125 µs at 1 kHz (docs/world.md's figures are at that step)."""
     loaded = load_task(task)
     robot = load_robot(loaded.robot)
     request = RunRequest(task, 1.0, world="realistic").validated()
