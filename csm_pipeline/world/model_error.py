@@ -1,4 +1,4 @@
-"""Model error: the world's link inertias differ from the nominal model's by a seeded, valid perturbation.
+"""Model error: the world's links and drives differ from the nominal model's by a seeded, valid perturbation.
 
 For a fraction F (0 ≤ F < 0.5) and a seed, every link with mass gets independent factors drawn uniformly:
 its mass scaled by a ∈ [1 − F, 1 + F], its rotational inertia about its centre of mass by b ∈ [1 − F, 1 + F],
@@ -9,19 +9,32 @@ inertia physically valid (a central inertia scaled by b > 0 obeys the triangle i
 
 Links are drawn in the model's body order, so one seed always gives the same world. The controllers and the
 configuration-space table never see these values.
+
+The drives (realistic world) differ from the datasheet too (:func:`draw_drive_perturbation`): per joint, the
+transmission stiffness, its damping and the motor inertia by factors in [1 − F, 1 + F], and the Coulomb and
+viscous friction by factors in [1 − F_f, 1 + F_f] with the friction error F_f (default
+``DEFAULT_FRICTION_ERROR``, 0.3). Dry friction drifts in service: Bittencourt & Gunnarsson (2012, "Static
+friction in a robot joint", ASME J. Dyn. Syst. Meas. Control 134(5)) measured an industrial robot joint's
+friction changing with its temperature and load torque by amounts of this order, and wear moves it further; the
+figure is an assumption of that order, not theirs. A stream of its own per seed, so the links' draw is the same
+with or without drives.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, SpatialInertia
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.robots.drive import DriveParameters
 
 MAX_MODEL_ERROR = 0.5
+DEFAULT_FRICTION_ERROR = 0.3
+MAX_FRICTION_ERROR = 1.0  # a factor in [0, 2]: friction may vanish, never turn negative
+DRIVE_FACTORS = ("stiffness", "damping", "motor_inertia", "coulomb_friction", "viscous_friction")
 
 
 @dataclass(frozen=True)
@@ -42,6 +55,35 @@ def check_model_error(fraction: float) -> float:
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not (0.0 <= fraction < MAX_MODEL_ERROR):
         raise ConfigError("--model-error", "model_error", fraction, f"must be a number in [0, {MAX_MODEL_ERROR:g})")
     return float(fraction)
+
+
+def check_friction_error(fraction: float) -> float:
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not (0.0 <= fraction < MAX_FRICTION_ERROR):
+        raise ConfigError("--friction-error", "friction_error", fraction,
+                          f"must be a number in [0, {MAX_FRICTION_ERROR:g})")
+    return float(fraction)
+
+
+@dataclass(frozen=True)
+class DrivePerturbation:
+    """Per joint, the factor each drive parameter of :data:`DRIVE_FACTORS` is scaled by (arrays of n)."""
+
+    factors: dict[str, np.ndarray]
+
+    def apply(self, drive: DriveParameters) -> DriveParameters:
+        return replace(drive, **{name: getattr(drive, name) * factor for name, factor in self.factors.items()})
+
+    def to_dict(self, joint_names: tuple[str, ...]) -> dict[str, dict[str, float]]:
+        return {name: dict(zip(joint_names, factor.tolist(), strict=True)) for name, factor in self.factors.items()}
+
+
+def draw_drive_perturbation(num_joints: int, fraction: float, friction_fraction: float, seed: int) -> DrivePerturbation:
+    """Factors in [1 − F, 1 + F] for stiffness, damping and motor inertia, in [1 − F_f, 1 + F_f] for friction."""
+    fraction, friction_fraction = check_model_error(fraction), check_friction_error(friction_fraction)
+    rng = np.random.default_rng([int(seed), 0x647276])  # its own stream: the links' draw does not depend on it
+    spread = {"coulomb_friction": friction_fraction, "viscous_friction": friction_fraction}
+    return DrivePerturbation({name: rng.uniform(1.0 - spread.get(name, fraction), 1.0 + spread.get(name, fraction),
+                                                size=num_joints) for name in DRIVE_FACTORS})
 
 
 def draw_perturbations(extents_m: dict[str, float], fraction: float, seed: int) -> tuple[LinkPerturbation, ...]:

@@ -3,8 +3,9 @@
 The plan is sampled (``SAMPLES_PER_SEGMENT`` configurations per move), with the part added to the hand over
 the moves that carry it, twice: on the world's plant (model error included) — per joint its smallest and
 largest link-side diagonal inertia M_jj(q) set the integration step and the largest the lowest locked-motor
-resonance f = √(K / M_jj) / 2π that results report — and on the nominal model, whose range is what a servo
-designer knows (``nominal_link_inertia_*``: pd-max's analysis; the controllers never see the world's values).
+resonance f = √(K / M_jj) / 2π that results report (the world's K) — and on the nominal model, whose range is what a servo
+designer knows (``nominal_link_inertia_*``: the loop analysis behind ``max``; the controllers never see the world's
+values).
 """
 
 from __future__ import annotations
@@ -16,8 +17,9 @@ import numpy as np
 from csm_pipeline.world.payload import Payload
 from csm_pipeline.planning.plan import Event, Plan
 from csm_pipeline.robots import Robot
-from csm_pipeline.robots.drive import locked_motor_resonance_hz
+from csm_pipeline.robots.drive import DriveParameters, locked_motor_resonance_hz
 from csm_pipeline.tasks import Task
+from csm_pipeline.world.model_error import DrivePerturbation
 from csm_pipeline.world.truth import WorldConfig, integration_step, truth_plant
 
 SAMPLES_PER_SEGMENT = 25
@@ -33,17 +35,20 @@ class TaskWorld:
     perturbations: tuple  # the model-error draw, one LinkPerturbation per link
     nominal_link_inertia_min: np.ndarray
     nominal_link_inertia_max: np.ndarray
+    drive: DriveParameters | None = None  # the world's drives (realistic)
+    drive_perturbation: DrivePerturbation | None = None  # their draw from the datasheet's (None: the datasheet's)
 
     def summary(self, robot: Robot) -> dict:
         """The ``world`` section of results.json."""
         names = robot.spec.joint_names
-        drive = robot.spec.drive
         realistic = self.config.profile == "realistic"
         return {
             "profile": self.config.profile,
             "model_error": self.config.model_error,
+            "friction_error": self.config.friction_error if realistic else None,
             "seed": self.config.seed,
-            "drive": drive.to_dict(names) if realistic else None,
+            "drive": self.drive.to_dict(names) if realistic else None,
+            "drive_factors": None if self.drive_perturbation is None else self.drive_perturbation.to_dict(names),
             "lowest_resonance_hz": None if self.lowest_resonance_hz is None
             else dict(zip(names, self.lowest_resonance_hz.tolist(), strict=True)),
             "time_step_s": self.time_step_s,
@@ -60,9 +65,10 @@ def analyse_task_world(robot: Robot, config: WorldConfig, plan: Plan, task: Task
                                                                                          config.profile)
     if config.profile == "ideal":
         return TaskWorld(config, low, high, None, period_s, truth.perturbations, nominal_low, nominal_high)
-    drive = robot.spec.drive
+    drive = truth.drive
     return TaskWorld(config, low, high, locked_motor_resonance_hz(drive.stiffness, high),
-                     integration_step(period_s, drive, low), truth.perturbations, nominal_low, nominal_high)
+                     integration_step(period_s, drive, low), truth.perturbations, nominal_low, nominal_high, drive,
+                     truth.drive_perturbation)
 
 
 def _link_inertia_range(truth, robot: Robot, plan: Plan, task: Task, profile: str) -> tuple[np.ndarray, np.ndarray]:

@@ -3,14 +3,15 @@
 Two profiles:
 
 * ``ideal`` — the rigid MultibodyPlant of the robot (rotor inertia as armature), the controller's torque
-  applied at once, exact joint positions and velocities read back: the first slice's world.
+  applied at once, exact joint positions and velocities read back: the rigid world of the regression test.
 * ``realistic`` — per joint the drive of :mod:`~csm_pipeline.world.drives` (one period of computation
   delay, zero-order hold, saturation, current loop, motor inertia, motor-side friction, flexible
   transmission) between the controller and a rigid link-side plant without rotor inertia, and the motor
   encoders of :mod:`~csm_pipeline.world.sensors` as the only measurement.
 
 Either profile can carry model error (:mod:`~csm_pipeline.world.model_error`): the plant's link inertias
-are the perturbed ones, set in the simulation context. :func:`build_world` adds the world to a diagram;
+are the perturbed ones, set in the simulation context; in the realistic world the drives (stiffness, damping,
+motor inertia, friction) are the perturbed ones too. :func:`build_world` adds the world to a diagram;
 :class:`World` holds its handles: ``command_input`` (the controller's torque, n), ``measurement_output``
 ([θ̂, v̂], 2n: what a controller sees), the plant (the true link state) and the drives.
 """
@@ -30,7 +31,15 @@ from csm_pipeline.robots import Robot, add_robot_model
 from csm_pipeline.robots.drive import DriveParameters
 from csm_pipeline.robots.loader import actuated_joints, apply_drive_armature, joint_actuators
 from csm_pipeline.world.drives import FlexibleDrives
-from csm_pipeline.world.model_error import check_model_error, draw_perturbations, link_extents, perturbed
+from csm_pipeline.world.model_error import (
+    DrivePerturbation,
+    check_friction_error,
+    check_model_error,
+    draw_drive_perturbation,
+    draw_perturbations,
+    link_extents,
+    perturbed,
+)
 from csm_pipeline.world.sensors import MotorEncoders
 
 WORLD_PROFILES = ("ideal", "realistic")
@@ -52,17 +61,21 @@ MIN_STEPS_PER_PERIOD = 8
 
 @dataclass(frozen=True)
 class WorldConfig:
-    """``profile``: ideal or realistic; ``model_error`` F; ``seed`` of the model-error draw."""
+    """``profile``: ideal or realistic; ``model_error`` F (links; the realistic world's drives too);
+    ``friction_error`` F_f (the realistic world's friction; 0: the datasheet's, the commands default to
+    ``DEFAULT_FRICTION_ERROR``); ``seed`` of the draws."""
 
     profile: str = "realistic"
     model_error: float = DEFAULT_MODEL_ERROR
     seed: int = 0
+    friction_error: float = 0.0
 
     def checked(self) -> WorldConfig:
         """The values alone (profile, model error, seed), without a robot."""
         if self.profile not in WORLD_PROFILES:
             raise ConfigError("--world", "world", self.profile, f"allowed: {', '.join(WORLD_PROFILES)}")
         check_model_error(self.model_error)
+        check_friction_error(self.friction_error)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("--seed", "seed", self.seed, "must be an integer >= 0")
         return self
@@ -79,13 +92,16 @@ class WorldConfig:
 
 @dataclass(frozen=True)
 class TruthPlant:
-    """The world's finalised link-side plant (rotor inertia on the link only in the ideal world) and the
-    model-error inertias to set in its context."""
+    """The world's finalised link-side plant (rotor inertia on the link only in the ideal world), the
+    model-error inertias to set in its context and, in the realistic world, its drives (the datasheet's with the
+    drive draw applied)."""
 
     plant: MultibodyPlant
     instance: object
     link_inertias: dict
     perturbations: tuple
+    drive: DriveParameters | None = None
+    drive_perturbation: DrivePerturbation | None = None
 
     def set_inertias(self, plant_context: Context) -> None:
         for name, inertia in self.link_inertias.items():
@@ -150,7 +166,14 @@ def truth_plant(robot: Robot, config: WorldConfig) -> TruthPlant:
     extents = link_extents(plant, instance)
     draws = draw_perturbations(extents, config.model_error, config.seed) if config.model_error > 0 else ()
     inertias = {d.body: perturbed(plant.GetBodyByName(d.body, instance).default_spatial_inertia(), d) for d in draws}
-    return TruthPlant(plant, instance, inertias, draws)
+    if config.profile != "realistic":
+        return TruthPlant(plant, instance, inertias, draws)
+    drive_draw = None
+    if config.model_error > 0 or config.friction_error > 0:
+        drive_draw = draw_drive_perturbation(robot.spec.num_joints, config.model_error, config.friction_error,
+                                             config.seed)
+    drive = robot.spec.drive if drive_draw is None else drive_draw.apply(robot.spec.drive)
+    return TruthPlant(plant, instance, inertias, draws, drive, drive_draw)
 
 
 def build_world(builder: DiagramBuilder, robot: Robot, config: WorldConfig, period_s: float,
@@ -165,7 +188,7 @@ def build_world(builder: DiagramBuilder, robot: Robot, config: WorldConfig, peri
     if config.profile == "ideal":
         return World(config, truth, plant.get_actuation_input_port(instance), plant.get_state_output_port(instance),
                      None, None, None, period_s)
-    drive = robot.spec.drive
+    drive = truth.drive
     if link_inertia_range is None:
         home = link_side_inertia(robot, np.asarray(robot.spec.home_q))
         link_inertia_range = (home, home)
