@@ -53,7 +53,7 @@ from csm_pipeline.experiment import (
     RunRequest,
     make_law,
     nominal_inertia,
-    servo_gains,
+    drive_feedforward,
     servo_settings,
     simulation_config,
     table_levels,
@@ -108,17 +108,18 @@ def main() -> None:
         request = RunRequest(args.task, args.speed, world=profile).validated()
         table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
         world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
-        servo = servo_settings(request, robot, table, nominal, world)
+        servo = servo_settings(request, robot, table, nominal, world, task)
         config = simulation_config(request, robot, world)
         rtf: dict[str, list[float]] = {name: [] for name in ALL_CONTROLLERS}
         update: dict[str, list[float]] = {name: [] for name in ALL_CONTROLLERS}
         for _ in range(args.repeat):
             for name in ALL_CONTROLLERS:
                 law = make_law(name, robot, table, request.lookup, nominal, paper)
-                gains = servo_gains(name, request, robot, nominal, servo)
+                gains = servo.gains(name, robot.spec.effort_limits)
+                feedforward = drive_feedforward(name, request, robot, profile)
                 with UpdateTimer() as timer:
                     start = time.perf_counter()
-                    log = simulate(plan, robot, task, law, gains, config)
+                    log = simulate(plan, robot, task, law, gains, config, feedforward)
                     wall = time.perf_counter() - start
                 rtf[name].append(float(log.t[-1]) / wall)
                 update[name].append(timer.seconds / timer.calls)
@@ -153,7 +154,8 @@ def main() -> None:
               f"({'held once' if held == stored else 'NOT held once'})")
         if profile == "realistic":
             convergence(plan, robot, task, make_law("csm", robot, table, request.lookup, nominal),
-                        servo_gains("csm", request, robot, nominal, servo), config, world.time_step_s)
+                        servo.gains("csm", robot.spec.effort_limits), config, world.time_step_s,
+                        drive_feedforward("csm", request, robot, profile))
 
     # The whole run as a user starts it, in a process of its own, so that its peak memory is its own.
     cli = Path(sys.executable).with_name("csm-pipeline")
@@ -245,7 +247,7 @@ SIMULATION_MODULES = ("numpy", "pydrake.multibody.plant", "pydrake.multibody.par
 FRICTION_PERTURBATIONS = (0.0, 1e-4, -1e-4, 1e-3, -1e-3)  # relative changes of the motors' Coulomb friction
 
 
-def convergence(plan, robot, task, law, gains, config, step_s: float) -> None:
+def convergence(plan, robot, task, law, gains, config, step_s: float, feedforward=None) -> None:
     """The realistic world's step against half of it, for csm's fine-move max error. That error is set by
     discrete events (encoder counts flipping, motors sticking and slipping), so it moves under any small
     perturbation, a step change included: each step is run on an ensemble of worlds whose Coulomb friction
@@ -258,7 +260,7 @@ def convergence(plan, robot, task, law, gains, config, step_s: float) -> None:
         for change in FRICTION_PERTURBATIONS:
             perturbed = replace(robot, spec=replace(robot.spec, drive=replace(
                 drive, coulomb_friction=drive.coulomb_friction * (1.0 + change))))
-            log = simulate(plan, perturbed, task, law, gains, replace(config, world_step_s=step))
+            log = simulate(plan, perturbed, task, law, gains, replace(config, world_step_s=step), feedforward)
             errors.append(run_metrics(log)["fine_max_error_mm"])
         ensembles.append(errors)
         print(f"  convergence: csm fine-move max error at {step * 1e6:.1f} us, Coulomb friction x (1 + "

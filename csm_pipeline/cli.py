@@ -136,9 +136,35 @@ _world_options = _option_group(
     click.option("--model-error", type=float, default=0.1, show_default=True,
                  help="Model error F: the world's link masses and inertias scaled by factors in [1-F, 1+F], centres "
                       "of mass moved by up to F x the link's extent (seeded by --seed); 0 <= F < 0.5."),
+    click.option("--friction-error", type=float, default=0.3, show_default=True,
+                 help="Realistic world: its drives' Coulomb and viscous friction = the datasheet's x factors in "
+                      "[1-F, 1+F] (seeded; --model-error scales stiffness, damping and motor inertia likewise); "
+                      "0 <= F < 1."),
     click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
                  help="Seed of the model-error draw (and of the encoder noise, if any)."),
 )
+
+_CONTROLLER_HELP = ("csm, csm-1978 (the paper's design: its table M = 8, nearest, 16 bit, and its 20 rad/s servo), "
+                    "pd, stanford, computed-torque, or all (pd-max: pd, at max).")
+
+_servo_options = _option_group(
+    click.option("--bandwidth", default="max", show_default=True, metavar="W|W1,...,Wn|max|Fmax",
+                 help="Servo bandwidth of every controller but csm-1978: W rad/s for every joint, one per joint, "
+                      "or max: per joint the highest its own sampled loop allows with a 3 dB gain margin "
+                      "(Fmax: a fraction of it, e.g. 0.5max; 20 is the paper's low-gain servo)."),
+    click.option("--drive-feedforward", default="friction,transmission", show_default=True,
+                 metavar="TERM[,TERM...]|none",
+                 help="Realistic world: what csm and computed-torque add from the datasheet's drives: friction "
+                      "(b v_d + tau_c tanh(v_d / v_s)), transmission (the motor setpoint ahead of the link by "
+                      "K^-1 tau_model), or none."),
+)
+
+
+def _note_aliases(controllers: str) -> None:
+    from csm_pipeline.experiment import alias_notes
+
+    for line in alias_notes(controllers):
+        click.echo(f"note: {line}", err=True)
 
 
 _cluster_options = _option_group(
@@ -196,12 +222,10 @@ def _say(message: str) -> None:
 @click.argument("task")
 @click.option("--speed", type=float, default=1.0, show_default=True, help="Speed factor s of the plan.")
 @click.option("--controller", "controllers", default="all", show_default=True, metavar="NAME[,NAME...]",
-              help="csm, csm-1978 (the paper's table: M = 8, nearest, 16 bit), pd, stanford, computed-torque, "
-                   "pd-max (pd at the best bandwidth the world allows), or all.")
+              help=_CONTROLLER_HELP)
 @click.option("--levels", type=int, default=None, help="Table levels per dimension [default: the most within 65,536 cells: 16 for the Stanford arm, 9 for the UR5].")
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table (csm-1978 always reads the paper's table nearest).")
-@click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s, for every controller [default: 20].")
 @click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
               help="Run directory [default: a new runs/<task>-<timestamp>/].")
 @click.option("--encoder-noise", type=float, default=0.0, show_default=True, help="Encoder noise std, rad (m).")
@@ -213,31 +237,38 @@ def _say(message: str) -> None:
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Worker processes the controllers' simulations share [default: cores; 1: one after another here].")
 @_split_speed_options
+@_servo_options
 @_world_options
 @_payload_options
 @_recording_options
-def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_noise, encoder_resolution,
-        no_cache, torque_model, jobs, gross_speed, fine_speed, world, model_error, seed, payload_knowledge,
-        payload_error, spawn, connect_url, no_record) -> None:
+def run(task, speed, controllers, levels, lookup, out_dir, encoder_noise, encoder_resolution, no_cache,
+        torque_model, jobs, gross_speed, fine_speed, bandwidth, drive_feedforward, world, model_error, friction_error,
+        seed, payload_knowledge, payload_error, spawn, connect_url, no_record) -> None:
     """Plan TASK at --speed and execute it in Drake under each controller; write results.json.
 
     Prints, per controller: success, cycle time (motion + settle waits + dwells), fine-move tracking error
     (max, RMS) and place error of the tool point in mm, peak |τ|/limit and the fraction of saturated ticks.
     """
     from csm_pipeline.experiment import RunRequest, execute_run
+    from csm_pipeline.reports.run_table import LEGEND, run_rows, run_verdict
 
     request = RunRequest.from_options(
-        task=task, speed=speed, controllers=controllers, levels=levels, lookup=lookup, bandwidth_rad_s=bandwidth,
-        seed=seed, encoder_noise=encoder_noise, encoder_resolution=encoder_resolution, use_cache=not no_cache,
-        torque_model=torque_model, world=world, model_error=model_error, gross_speed=gross_speed,
-        fine_speed=fine_speed, payload_knowledge=payload_knowledge, payload_error=payload_error,
+        task=task, speed=speed, controllers=controllers, levels=levels, lookup=lookup, bandwidth=bandwidth,
+        drive_feedforward=drive_feedforward, seed=seed, encoder_noise=encoder_noise,
+        encoder_resolution=encoder_resolution, use_cache=not no_cache, torque_model=torque_model, world=world,
+        model_error=model_error, friction_error=friction_error, gross_speed=gross_speed, fine_speed=fine_speed,
+        payload_knowledge=payload_knowledge, payload_error=payload_error,
     )
+    _note_aliases(controllers)
     if connect_url is not None:
         from csm_pipeline.recording import check_viewer_url
 
         check_viewer_url(connect_url)
-    outcome, run_dir = execute_run(request, out_dir, progress=_say, jobs=jobs)
+    with _SimulationBar() as simulated:
+        outcome, run_dir = execute_run(request, out_dir, progress=_say, jobs=jobs, warn=_warn, simulated=simulated)
     click.echo(format_table(run_rows(outcome.results)))
+    click.echo(LEGEND)
+    click.echo(run_verdict(outcome.results))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
     if not no_record:  # Rerun (and pyarrow) are imported only for a recording
         from csm_pipeline.recording import RECORDING_FILE, record_run
@@ -250,11 +281,10 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
 @click.argument("task")
 @click.option("--speeds", default="0.5,1,1.5,2,3,4", show_default=True, metavar="S[,S...]", help="Speed factors.")
 @click.option("--controller", "controllers", default="all", show_default=True, metavar="NAME[,NAME...]",
-              help="csm, csm-1978, pd, stanford, computed-torque, pd-max, or all.")
+              help=_CONTROLLER_HELP)
 @click.option("--levels", type=int, default=None, help="Table levels per dimension [default: the most within 65,536 cells: 16 for the Stanford arm, 9 for the UR5].")
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table (csm-1978 always reads the paper's table nearest).")
-@click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s [default: 20].")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Local worker processes [default: cores; not with --scheduler].")
 @click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
@@ -262,13 +292,14 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
 @click.option("--torque-model", type=click.Choice(["exact", "table"]), default="exact", show_default=True,
               help="The planner's torque constraint: Drake's exact inverse dynamics or the table (multilinear).")
 @_split_speed_options
+@_servo_options
 @_world_options
 @_cluster_options
 @_payload_options
 @_recording_options
-def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, torque_model, gross_speed, fine_speed,
-          world, model_error, seed, scheduler, model_error_samples, payload_knowledge, payload_error, spawn,
-          connect_url, no_record) -> None:
+def sweep(task, speeds, controllers, levels, lookup, jobs, out_dir, torque_model, gross_speed, fine_speed, bandwidth,
+          drive_feedforward, world, model_error, friction_error, seed, scheduler, model_error_samples,
+          payload_knowledge, payload_error, spawn, connect_url, no_record) -> None:
     """Run TASK at each speed under each controller in parallel; resumable; throughput reports.
 
     Each (speed, controller) result is saved as it finishes; re-running the same command with the same --out
@@ -281,12 +312,14 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
 
     request = sweeps.SweepRequest(
         run=RunRequest.from_options(task=task, controllers=controllers, levels=levels, lookup=lookup,
-                                    bandwidth_rad_s=bandwidth, torque_model=torque_model, world=world,
-                                    model_error=model_error, seed=seed, gross_speed=gross_speed,
+                                    bandwidth=bandwidth, drive_feedforward=drive_feedforward,
+                                    torque_model=torque_model, world=world, model_error=model_error,
+                                    friction_error=friction_error, seed=seed, gross_speed=gross_speed,
                                     fine_speed=fine_speed, payload_knowledge=payload_knowledge,
                                     payload_error=payload_error),
         speeds=_speeds(speeds), jobs=jobs, model_error_samples=model_error_samples, scheduler=scheduler,
     )
+    _note_aliases(controllers)
     if connect_url is not None:
         check_viewer_url(connect_url)
     with _ProgressBar("sweep") as bar:
@@ -324,12 +357,17 @@ def report(directory: Path) -> None:
 @click.option("--precision", "precision_mm", type=float, required=True, metavar="MM",
               help="Required fine-move precision: max tool-point tracking error over the fine moves, mm.")
 @click.option("--controller", "controllers", default="all", show_default=True, metavar="NAME[,NAME...]",
-              help="csm, csm-1978, pd, stanford, computed-torque, pd-max, or all.")
+              help=_CONTROLLER_HELP)
 @click.option("--max-speed", type=float, default=4.0, show_default=True, help="The fastest speed factor tried.")
 @click.option("--levels", type=int, default=None, help="Table levels per dimension [default: as for run].")
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table.")
-@click.option("--bandwidth", type=float, default=None, help="Servo bandwidth ω, rad/s [default: 20].")
+@click.option("--bandwidth", "bandwidths", multiple=True, default=("20", "0.5max", "max"), show_default=True,
+              metavar="W|W1,...,Wn|max|Fmax",
+              help="A candidate servo bandwidth (as for run; repeat the option for several): each controller is "
+                   "tuned over them, a fixed value taken at most at max (csm-1978 keeps the paper's 20 rad/s).")
+@click.option("--drive-feedforward", default="friction,transmission", show_default=True,
+              metavar="TERM[,TERM...]|none", help="As for run.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,
               help="Local worker processes [default: cores; not with --scheduler].")
 @click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
@@ -338,8 +376,9 @@ def report(directory: Path) -> None:
 @_world_options
 @_cluster_options
 @_payload_options
-def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidth, jobs, out_dir, as_json, world,
-         model_error, seed, scheduler, model_error_samples, payload_knowledge, payload_error) -> None:
+def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidths, drive_feedforward, jobs, out_dir,
+         as_json, world, model_error, friction_error, seed, scheduler, model_error_samples, payload_knowledge,
+         payload_error) -> None:
     """For each controller, the gross and fine speed factors of the shortest cycle of TASK that passes with
     the fine moves within --precision; resumable, verified by a fresh run. With --model-error-samples K each
     point runs on K seeded worlds and is judged by its 95th percentile: it must pass within --precision on at
@@ -348,17 +387,20 @@ def tune(task, precision_mm, controllers, max_speed, levels, lookup, bandwidth, 
     Writes tune.json, tune.md and tune_runs.png (every run: cycle time against fine-move error, the frontier
     per controller).
     """
+    from csm_pipeline.execution.servo import BandwidthChoice
     from csm_pipeline.experiment import RunRequest
     from csm_pipeline.reports.tune import tune_rows
     from csm_pipeline.tune import TuneRequest, execute_tune
 
     request = TuneRequest(
         run=RunRequest.from_options(task=task, controllers=controllers, levels=levels, lookup=lookup,
-                                    bandwidth_rad_s=bandwidth, world=world, model_error=model_error, seed=seed,
-                                    payload_knowledge=payload_knowledge, payload_error=payload_error),
+                                    drive_feedforward=drive_feedforward, world=world, model_error=model_error,
+                                    friction_error=friction_error, seed=seed, payload_knowledge=payload_knowledge,
+                                    payload_error=payload_error),
         precision_mm=precision_mm, max_speed=max_speed, jobs=jobs, model_error_samples=model_error_samples,
-        scheduler=scheduler,
+        scheduler=scheduler, bandwidths=tuple(BandwidthChoice.parse(text) for text in bandwidths),
     )
+    _note_aliases(controllers)
     with _ProgressBar("tune") as bar:
         outcome = execute_tune(request, out_dir, progress=bar)
     if as_json:
@@ -402,21 +444,6 @@ def monte_carlo_rows(stats: dict) -> list[tuple[str, ...]]:
         rows.append((p["controller"], f"{p['speed']:g}", f"{p['passed']}/{p['samples']}",
                      fmt(p["cycle_time_s"]["median"]), fmt(p["cycle_time_s"]["p95"]),
                      fmt(p["fine_max_error_mm"]["median"]), fmt(p["fine_max_error_mm"]["p95"])))
-    return rows
-
-
-def run_rows(results: dict) -> list[tuple[str, ...]]:
-    """One row per controller of the run's headline metrics."""
-    def fmt(value, spec=".3f"):
-        return "-" if value is None else format(value, spec)
-
-    rows = [("controller", "ok", "cycle_s", "motion_s", "settle_s", "fine_max_mm", "fine_rms_mm", "place_mm",
-             "peak_tau/lim", "saturated")]
-    for name, m in results["controllers"].items():
-        rows.append((name, "yes" if m["success"] else "NO", fmt(m["cycle_time_s"]), fmt(m["motion_time_s"]),
-                     fmt(m["settle_time_s"]), fmt(m["fine_max_error_mm"]), fmt(m["fine_rms_error_mm"]),
-                     fmt(m["place_error_mm"]), fmt(m["peak_effort_ratio"], ".2f"),
-                     fmt(100 * m["saturated_fraction"], ".1f") + "%"))
     return rows
 
 
@@ -522,6 +549,32 @@ class _ProgressBar:
                                           show_eta=True, item_show_func=lambda _: self._finished or None)
             self._bar.__enter__()
         self._bar.update(done - self._bar.pos)
+
+    def __exit__(self, *exc_info) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc_info)
+
+
+class _SimulationBar:
+    """A terminal progress bar on stderr over a run's simulations, fed ``(simulated s done, in all)``: silent
+    when stderr is not a terminal."""
+
+    def __init__(self, stream=None):
+        self._stream = stream
+        self._bar = None
+
+    def __enter__(self):
+        return self
+
+    def __call__(self, done_s: float, total_s: float) -> None:
+        stream = self._stream or sys.stderr
+        if not stream.isatty() or total_s <= 0:
+            return
+        if self._bar is None:
+            self._bar = click.progressbar(length=1000, label=f"simulating {total_s:.0f} s", file=stream,
+                                          show_percent=True, show_eta=True)
+            self._bar.__enter__()
+        self._bar.update(round(1000 * min(done_s / total_s, 1.0)) - self._bar.pos)
 
     def __exit__(self, *exc_info) -> None:
         if self._bar is not None:

@@ -5,16 +5,20 @@ One function, :func:`run_experiment`, does the whole job for the CLI: load the t
 shared servo gains, simulate each requested controller, compute the metrics. :func:`write_results`
 stores them as ``results.json`` in the run directory.
 
-Controllers: ``csm``, ``pd``, ``stanford``, ``computed-torque`` at one bandwidth, and ``pd-max``, the same
-independent-joint servo at the highest bandwidth the control period allows
-(:func:`~csm_pipeline.execution.servo.max_stable_bandwidth`): the fair best case of the present
-controllers. ``all`` runs the five.
+Controllers: ``csm``, ``pd``, ``stanford``, ``computed-torque`` and ``csm-1978``; ``all`` runs the five. Each
+is configured as a cell would run it: its servo at the request's bandwidth (default ``max``: per joint the
+highest its own sampled loop allows with a 3 dB margin, :func:`servo_settings`) and every model term it can
+honestly have (:func:`model_terms`: in the realistic world csm and computed torque add the datasheet's friction
+and transmission feedforward). ``csm-1978`` is the paper's whole design: its table, its nearest lookup and its
+low-gain servo (20 rad/s), whatever the request's bandwidth. ``pd-max`` is an old name of ``pd`` (at ``max``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
@@ -33,9 +37,17 @@ from csm_pipeline.execution.control_laws import (
     PaperConfigurationSpaceMethod,
     StanfordScheme,
 )
+from csm_pipeline.execution.drive_feedforward import DRIVE_TERMS, DriveFeedforward, check_drive_terms
+from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, gain_margin, max_bandwidth
 from csm_pipeline.execution.metrics import run_metrics
-from csm_pipeline.execution.flexible_loop import PD_MAX_RULE, JointDrive, gain_margin, pd_max_bandwidth
-from csm_pipeline.execution.servo import DEFAULT_BANDWIDTH_RAD_S, DEFAULT_DAMPING, ServoGains, max_stable_bandwidth
+from csm_pipeline.execution.servo import (
+    DEFAULT_DAMPING,
+    PAPER_BANDWIDTH,
+    BandwidthChoice,
+    ServoGains,
+    max_stable_bandwidth,
+    rigid_gain_margin,
+)
 from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import (
@@ -61,22 +73,28 @@ from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
 from csm_pipeline.table.accounting import accounting
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES, WorldConfig
+from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
 
-PD_MAX = "pd-max"
+PD_MAX = "pd-max"  # the old name of pd at max
+ALIASES = {PD_MAX: "pd"}
+ALIAS_NOTE = "pd-max is pd at --bandwidth max, now the default for every controller"
 PAYLOAD_AWARE = ("csm", "stanford", "computed-torque")  # the laws that use a declared part
+DRIVE_AWARE = ("csm", "computed-torque")  # the laws that add the drive feedforward (the paper's Eq. 1 has none)
+SCHEDULED = ("stanford",)  # gains scheduled by J_ii(θ) / J_ii(home): its own loop, its own max
 # Default table resolution of a run: the most levels per dimension that keep the table within this many
 # cells (16 for the Stanford arm's 4-D table, 9 for the UR5's 5-D one).
 DEFAULT_CELL_BUDGET = 65536
-ALL_CONTROLLERS = (*CONTROLLER_NAMES, PD_MAX)
+ALL_CONTROLLERS = CONTROLLER_NAMES
 RESULTS_FILE = "results.json"
 TORQUE_MODELS = ("exact", "table")
 
 
 @dataclass(frozen=True)
 class RunRequest:
-    """What ``run`` does. ``bandwidth_rad_s`` and ``damping`` set the one servo gain rule for all."""
+    """What ``run`` does. ``bandwidth`` and ``damping`` set the one servo gain rule for all (csm-1978 keeps the
+    paper's bandwidth); ``drive_feedforward``: the drive terms csm and computed torque add in the realistic world."""
 
     task: str
     speed: float = 1.0
@@ -85,25 +103,39 @@ class RunRequest:
     controllers: tuple[str, ...] = ALL_CONTROLLERS
     levels: int | None = None  # None: the cell-budget default (see table_levels)
     lookup: str = "multilinear"  # csm's and stanford's lookup in the run's table (csm-1978 always nearest)
-    bandwidth_rad_s: float = DEFAULT_BANDWIDTH_RAD_S
+    bandwidth: BandwidthChoice = BandwidthChoice()  # max
     damping: float = DEFAULT_DAMPING
     period_s: float = 1e-3
     seed: int = 0  # the model-error draw and the encoder noise
     world: str | None = None  # ideal | realistic; None: realistic if the robot states its drives, else ideal
     model_error: float = DEFAULT_MODEL_ERROR
+    friction_error: float = DEFAULT_FRICTION_ERROR  # the realistic world's friction against the datasheet's
+    drive_feedforward: tuple[str, ...] = DRIVE_TERMS
     encoder_noise: float = 0.0
     encoder_resolution: float = 0.0
     torque_model: str = "exact"  # the planner's torque constraint: Drake's exact dynamics, or the table
     use_cache: bool = True
     payload_knowledge: str = "declared"  # what the controllers are told of the part at grasp: none | declared
     payload_error: float = 0.0  # the declared mass and inertia are the part's × (1 + payload_error)
+    fine_entry_tolerance_mm: float | None = None  # at most this settle tolerance before a fine move (None: the task's)
 
     @classmethod
-    def from_options(cls, *, controllers: str, levels: int | None, bandwidth_rad_s: float | None, **options) -> RunRequest:
-        """From CLI options: ``controllers`` is ``all`` or a comma list; None means the default."""
-        names = ALL_CONTROLLERS if controllers.strip() == "all" else tuple(c.strip() for c in controllers.split(","))
-        bandwidth = {} if bandwidth_rad_s is None else {"bandwidth_rad_s": bandwidth_rad_s}
-        return cls(controllers=names, levels=levels, **bandwidth, **options).validated()
+    def from_options(cls, *, controllers: str, levels: int | None, bandwidth: str | None = None,
+                     drive_feedforward: str | None = None, **options) -> RunRequest:
+        """From CLI options: ``controllers`` is ``all`` or a comma list (``pd-max`` read as ``pd``);
+        ``bandwidth`` as :meth:`BandwidthChoice.parse` reads it; ``drive_feedforward`` a comma list or ``none``;
+        None means the default."""
+        names = ALL_CONTROLLERS if controllers.strip() == "all" else controller_names(controllers)
+        chosen = {} if bandwidth is None else {"bandwidth": BandwidthChoice.parse(bandwidth)}
+        if drive_feedforward is not None:
+            words = tuple(t.strip() for t in drive_feedforward.split(",") if t.strip())
+            chosen["drive_feedforward"] = () if words == ("none",) else words
+        return cls(controllers=names, levels=levels, **chosen, **options).validated()
+
+    def for_robot(self, robot: Robot) -> RunRequest:
+        """The request with its world profile set for ``robot`` (:meth:`world_config`), checked against it."""
+        self.bandwidth.resolve(np.ones(robot.spec.num_joints), robot.spec.num_joints)  # one value or one per joint
+        return replace(self, world=self.world_config(robot).profile)
 
     def world_config(self, robot: Robot) -> WorldConfig:
         """The world this request runs on (the default: realistic when the robot states its drives)."""
@@ -112,7 +144,8 @@ class RunRequest:
             raise ConfigError("--encoder-noise/--encoder-resolution", "encoder", (self.encoder_noise, self.encoder_resolution),
                               "apply to the ideal world only; the realistic world's encoders are the robot's drive "
                               "section (encoder_counts_per_rev): use --world ideal")
-        return WorldConfig(profile=profile, model_error=self.model_error, seed=self.seed).validated(robot)
+        return WorldConfig(profile=profile, model_error=self.model_error, seed=self.seed,
+                           friction_error=self.friction_error).validated(robot)
 
     def encoder(self, n: int) -> Encoder | None:
         if self.encoder_noise == 0.0 and self.encoder_resolution == 0.0:
@@ -144,19 +177,88 @@ class RunRequest:
         if self.levels is not None and (isinstance(self.levels, bool) or not isinstance(self.levels, int)
                                         or not MIN_LEVELS <= self.levels <= MAX_LEVELS):
             raise ConfigError("run", "levels", self.levels, f"must be an integer in [{MIN_LEVELS}, {MAX_LEVELS}]")
-        for name in ("bandwidth_rad_s", "damping", "period_s"):
+        self.bandwidth.checked()
+        check_drive_terms(self.drive_feedforward)
+        for name in ("damping", "period_s"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError("run", name, value, "must be a finite number > 0")
-        WorldConfig(self.world or WORLD_PROFILES[0], self.model_error, self.seed).checked()
+        WorldConfig(self.world or WORLD_PROFILES[0], self.model_error, self.seed, self.friction_error).checked()
         self.payload.checked()
         if self.torque_model not in TORQUE_MODELS:
             raise ConfigError("run", "torque_model", self.torque_model, f"allowed: {', '.join(TORQUE_MODELS)}")
+        entry = self.fine_entry_tolerance_mm
+        if entry is not None and (isinstance(entry, bool) or not (np.isfinite(entry) and entry > 0)):
+            raise ConfigError("run", "fine_entry_tolerance_mm", entry, "must be a number of mm > 0")
         for name in ("encoder_noise", "encoder_resolution"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError("run", name, value, "must be a finite number >= 0")
         return self
+
+
+def controller_names(text: str) -> tuple[str, ...]:
+    """A comma list of controllers, old names read as their new ones (:data:`ALIASES`)."""
+    return tuple(ALIASES.get(c.strip(), c.strip()) for c in text.split(","))
+
+
+def alias_notes(text: str) -> list[str]:
+    """One line per old controller name in ``text``, saying what it now means."""
+    return [ALIAS_NOTE] if any(c.strip() == PD_MAX for c in text.split(",")) else []
+
+
+@dataclass(frozen=True)
+class ControllerServo:
+    """One controller's servo in a run, per joint: its bandwidth, the ``max`` its own loop allows (rad/s) and
+    the factor its gains could grow by before that loop turns unstable (``inf``: beyond 1e4); the bandwidth it
+    was asked for (``max``, ``0.5max``, ``20``) and the model terms it uses."""
+
+    bandwidth_rad_s: np.ndarray
+    max_bandwidth_rad_s: np.ndarray
+    gain_margin: np.ndarray
+    setting: str
+    model_terms: tuple[str, ...]
+
+    def unstable_joints(self) -> list[int]:
+        return [int(k) for k in np.flatnonzero(self.gain_margin < 1.0)]
+
+    def to_dict(self) -> dict:
+        return {"bandwidth": self.setting, "bandwidth_rad_s": self.bandwidth_rad_s.tolist(),
+                "max_bandwidth_rad_s": self.max_bandwidth_rad_s.tolist(),
+                "gain_margin": [None if math.isinf(m) else float(m) for m in self.gain_margin],
+                "model_terms": list(self.model_terms)}
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """The run's servo rule (damping, period, the inertias the gains are set at, the rule behind ``max``) and
+    each controller's :class:`ControllerServo`."""
+
+    damping: float
+    period_s: float
+    nominal_inertia: np.ndarray
+    max_rule: str
+    controllers: dict[str, ControllerServo]
+
+    def gains(self, name: str, effort_limits: np.ndarray) -> ServoGains:
+        return ServoGains.from_rule(self.controllers[name].bandwidth_rad_s, self.damping, self.nominal_inertia,
+                                    effort_limits)
+
+    def to_dict(self) -> dict:
+        """results.json ``servo``."""
+        return {"damping": self.damping, "period_s": self.period_s, "nominal_inertia": self.nominal_inertia.tolist(),
+                "max_rule": self.max_rule, "controllers": {name: c.to_dict() for name, c in self.controllers.items()}}
+
+    def warnings(self, joint_names: tuple[str, ...]) -> list[str]:
+        """One line per controller whose loop is unstable at its bandwidth (a gain margin below 1)."""
+        lines = []
+        for name, servo in self.controllers.items():
+            joints = servo.unstable_joints()
+            if joints:
+                listed = ", ".join(f"{joint_names[k]} (margin {servo.gain_margin[k]:.2g}, max "
+                                   f"{servo.max_bandwidth_rad_s[k]:.3g} rad/s)" for k in joints)
+                lines.append(f"{name} at --bandwidth {servo.setting}: its sampled loop is unstable on {listed}")
+        return lines
 
 
 @dataclass(frozen=True)
@@ -167,19 +269,30 @@ class RunOutcome:
 
 
 Progress = Callable[[str], None]
+SimulationProgress = Callable[[float, float], None]  # (simulated seconds done, in all)
+WATCH_S = 0.25  # how often a run's progress is reported
 
 
-def run_experiment(request: RunRequest, *, progress: Progress | None = None, jobs: int | None = None) -> RunOutcome:
+def run_experiment(request: RunRequest, *, progress: Progress | None = None, jobs: int | None = None,
+                   warn: Progress | None = None, simulated: SimulationProgress | None = None) -> RunOutcome:
     """The whole run: the tables, the plan, its world and servo settings in this process, then every controller's
     simulation, side by side in ``jobs`` local worker processes (default one per core; 1: here, one after
     another). The workers are forked after the plan is made and inherit it; each simulation is a pure function of
-    the request, so where it ran changes no number."""
-    from csm_pipeline.jobs import LocalWorkers, controller_job, job_plan, prepare_context  # jobs builds on this module
+    the request, so where it ran changes no number. ``warn``: a line per controller whose loop is unstable,
+    before it is simulated; ``simulated``: called as each simulation ends, with the simulated time done and the
+    plan's total over the controllers."""
+    from csm_pipeline.jobs import (  # jobs builds on this module
+        LocalWorkers,
+        controller_job,
+        job_plan,
+        prepare_context,
+        simulation_clocks,
+    )
 
     request = request.validated()
     task = load_task(request.task)
     robot = load_robot(task.robot)
-    request = replace(request, world=request.world_config(robot).profile)
+    request = request.for_robot(robot)
     say = progress or (lambda message: None)
     say(f"table: {robot.spec.name}, {table_levels(request, robot)} levels")
     job_request, context = prepare_context(request, use_cache=request.use_cache, task=task, robot=robot)  # levels set
@@ -188,60 +301,125 @@ def run_experiment(request: RunRequest, *, progress: Progress | None = None, job
     say(f"plan: {task.name} at speed {gross:g} (gross), {fine:g} (fine)")
     plan, world, servo = job_plan(context, job_request)
     say(f"world: {world.config.profile}, model error {world.config.model_error:g} (seed {world.config.seed})")
-    nominal = nominal_inertia(robot)
+    for line in servo.warnings(robot.spec.joint_names):
+        (warn or say)(line)
     logs: dict[str, SimulationLog] = {}
-    with LocalWorkers(jobs).runner(context, len(request.controllers)) as runner:
-        for name in request.controllers:
-            gains = servo_gains(name, request, robot, nominal, servo)
-            say(f"simulate: {name} at {np.min(gains.bandwidth_rad_s):.4g}-{np.max(gains.bandwidth_rad_s):.4g} rad/s")
-            runner.submit(name, controller_job, (job_request, name), name)
+    clocks = simulation_clocks(len(request.controllers))
+    with _watching(clocks, plan.motion_time_s, simulated), LocalWorkers(jobs).runner(context, len(clocks)) as runner:
+        for slot, name in enumerate(request.controllers):
+            bandwidth = servo.controllers[name].bandwidth_rad_s
+            say(f"simulate: {name} at {np.min(bandwidth):.4g}-{np.max(bandwidth):.4g} rad/s")
+            runner.submit(name, controller_job, (job_request, name, slot), name)
         while runner.running:
             name, log = runner.next_finished()
             logs[name] = log
+            clocks[request.controllers.index(name)] = math.inf  # done: counts in full
     logs = {name: logs[name] for name in request.controllers}
     metrics = {name: run_metrics(log) for name, log in logs.items()}
     return RunOutcome(results=run_summary(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs,
                       table=table)
 
 
+@contextmanager
+def _watching(clocks, planned_s: float, simulated: SimulationProgress | None) -> Iterator[None]:
+    """While inside, ``simulated(done, total)`` every ``WATCH_S`` from a helper thread: the simulations' clocks
+    summed, each counted up to the plan's duration (settling runs past it; a finished one counts in full)."""
+    from csm_pipeline.jobs import interrupts_to_this_thread  # jobs builds on this module
+
+    if simulated is None:
+        yield
+        return
+    total = planned_s * len(clocks)
+    stop = threading.Event()
+
+    def report() -> None:
+        simulated(float(sum(min(t, planned_s) for t in clocks)), total)
+
+    def watch() -> None:
+        while not stop.wait(WATCH_S):
+            report()
+
+    with interrupts_to_this_thread():  # the watcher never takes a Ctrl-C
+        thread = threading.Thread(target=watch, name="simulation-progress", daemon=True)
+        thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
+    report()
+
+
 def simulation_config(request: RunRequest, robot: Robot, world: TaskWorld) -> SimulationConfig:
     return SimulationConfig(period_s=request.period_s, encoder=request.encoder(robot.spec.num_joints),
                             world=world.config, link_inertia_range=(world.link_inertia_min, world.link_inertia_max),
-                            payload=request.payload)
+                            payload=request.payload, fine_entry_tolerance_mm=request.fine_entry_tolerance_mm)
 
 
-def servo_gains(name: str, request: RunRequest, robot: Robot, nominal: np.ndarray, servo: dict) -> ServoGains:
-    """The controller's servo gains: the shared rule at the request's bandwidth, pd-max at its own."""
-    bandwidth = np.asarray(servo["pd_max_bandwidth_rad_s"]) if name == PD_MAX else request.bandwidth_rad_s
-    return ServoGains.from_rule(bandwidth, request.damping, nominal, robot.spec.effort_limits)
+def model_terms(name: str, request: RunRequest, robot: Robot, task, profile: str) -> tuple[str, ...]:
+    """What controller ``name`` models: the rigid arm (or its gravity and diagonal inertia), the declared part,
+    and in the realistic world the drive terms of the request."""
+    rigid = {"pd": (), "stanford": ("gravity", "diagonal inertia")}.get(name, ("rigid body",))
+    part = ("payload",) if name in PAYLOAD_AWARE and request.payload.declared(robot, task) is not None else ()
+    drive = request.drive_feedforward if name in DRIVE_AWARE and profile == "realistic" else ()
+    return (*rigid, *part, *drive)
+
+
+def drive_feedforward(name: str, request: RunRequest, robot: Robot, profile: str) -> DriveFeedforward | None:
+    """The drive feedforward of controller ``name`` from the datasheet (None: it has none)."""
+    if name not in DRIVE_AWARE or profile != "realistic" or not request.drive_feedforward:
+        return None
+    return DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, request.drive_feedforward)
+
+
+IDEAL_MAX_RULE = ("one bandwidth for all joints: the highest at which every joint's sampled rigid loop (exact state, "
+                  "no delay) keeps a 6 dB gain margin at its smallest inertia over the table's grid relative to the "
+                  "inertia its gains are set at")
 
 
 def servo_settings(request: RunRequest, robot: Robot, table: ConfigurationSpaceTable, nominal: np.ndarray,
-                   world: TaskWorld) -> dict:
-    """The run's servo settings (results.json ``servo``): the rule, pd-max's per-joint bandwidth and the rule
-    that gave it, and in the realistic world the default servo's gain margin per joint."""
-    settings = {"bandwidth_rad_s": request.bandwidth_rad_s, "damping": request.damping,
-                "nominal_inertia": nominal.tolist(), "period_s": request.period_s}
+                   world: TaskWorld, task) -> ServoSettings:
+    """Every requested controller's servo (results.json ``servo``): ``max`` from its own loop on the nominal
+    model (the Stanford scheme's schedule makes its loop see the inertia its gains are set at everywhere), its
+    bandwidth (csm-1978: the paper's), and the gain margin there. The world's own values are never used."""
     n = robot.spec.num_joints
     if world.config.profile == "ideal":
-        bandwidth = max_stable_bandwidth(request.period_s, request.damping, smallest_inertia_ratio(table, nominal))
-        return settings | {"pd_max_bandwidth_rad_s": [bandwidth] * n,
-                           "pd_max_rule": "one bandwidth for all joints: the highest at which every joint's sampled "
-                                          "rigid loop (exact state, no delay) keeps a 6 dB gain margin at its smallest "
-                                          "inertia over the table's grid"}
-    variants = drive_variants(robot, world)
-    alpha = velocity_filter_alpha(request.period_s)
-    bandwidth = pd_max_bandwidth(request.damping, nominal, variants, request.period_s, alpha)
-    margins = [gain_margin(request.bandwidth_rad_s, request.damping, float(nominal[i]), variants[i], request.period_s,
-                           alpha) for i in range(n)]
-    # The factor the default servo's gains could grow by before its loop turns unstable (None: beyond 1e4).
-    return settings | {"pd_max_bandwidth_rad_s": bandwidth.tolist(), "pd_max_rule": PD_MAX_RULE,
-                       "gain_margin": [None if m == math.inf else m for m in margins]}
+        ratio = smallest_inertia_ratio(table, nominal)
+
+        def loop_max(scheduled: bool) -> np.ndarray:
+            worst = np.ones(n) if scheduled else ratio
+            return np.full(n, max_stable_bandwidth(request.period_s, request.damping, worst))
+
+        def margins(bandwidth: np.ndarray, scheduled: bool) -> np.ndarray:
+            return np.array([rigid_gain_margin(bandwidth[i], request.damping, 1.0 if scheduled else ratio[i],
+                                               request.period_s) for i in range(n)])
+        rule = IDEAL_MAX_RULE
+    else:
+        variants = drive_variants(robot, world)
+        alpha = velocity_filter_alpha(request.period_s)
+
+        def loop_max(scheduled: bool) -> np.ndarray:
+            return max_bandwidth(request.damping, nominal, variants, request.period_s, alpha, scheduled)
+
+        def margins(bandwidth: np.ndarray, scheduled: bool) -> np.ndarray:
+            return np.array([gain_margin(bandwidth[i], request.damping, float(nominal[i]), variants[i],
+                                         request.period_s, alpha, scheduled) for i in range(n)])
+        rule = MAX_RULE
+    maxima = {scheduled: loop_max(scheduled) for scheduled in {name in SCHEDULED for name in request.controllers}}
+    controllers = {}
+    for name in request.controllers:
+        scheduled = name in SCHEDULED
+        choice = PAPER_BANDWIDTH if name == CSM_1978 else request.bandwidth
+        bandwidth = choice.resolve(maxima[scheduled], n)
+        controllers[name] = ControllerServo(bandwidth, maxima[scheduled], margins(bandwidth, scheduled), choice.text,
+                                            model_terms(name, request, robot, task, world.config.profile))
+    return ServoSettings(request.damping, request.period_s, nominal, rule, controllers)
 
 
 def drive_variants(robot: Robot, world: TaskWorld) -> list[list[JointDrive]]:
     """Per joint, its linear drive model at the smallest and the largest link inertia of the task on the
-    nominal model (a servo is designed from what is known, not from the world's own inertias)."""
+    nominal model, with the datasheet's drive (a servo is designed from what is known, not from the world's own
+    inertias or drives)."""
     drive = robot.spec.drive
     return [[JointDrive(float(drive.motor_inertia[i]), float(J), float(drive.stiffness[i]), float(drive.damping[i]),
                         float(drive.viscous_friction[i]), float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]))
@@ -249,7 +427,7 @@ def drive_variants(robot: Robot, world: TaskWorld) -> list[list[JointDrive]]:
             for i in range(robot.spec.num_joints)]
 
 
-def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpaceTable, plan, servo: dict,
+def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpaceTable, plan, servo: ServoSettings,
                 world: TaskWorld, metrics: dict[str, dict], paper: ConfigurationSpaceTable | None = None) -> dict:
     """The ``results.json`` structure of one speed (``paper``: csm-1978's table, if it ran)."""
     table_accounting = accounting(table)
@@ -260,20 +438,26 @@ def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpa
         "speed": request.speed,
         "gross_speed": request.speeds[0],
         "fine_speed": request.speeds[1],
-        "request": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(request).items()},
+        "request": request_record(request),
         "plan_duration_s": plan.motion_time_s,  # the plan's moves and events (dwells) end to end
         "plan_segments": [
             {"step": s.step_index, "name": s.name, "kind": s.kind, "duration_s": s.duration_s,
              "bound_duration_s": getattr(s, "bound_duration_s", None)}
             for s in plan.segments
         ],
-        "servo": servo,
+        "servo": servo.to_dict(),
         "world": world.summary(robot),
         "payload": payload_summary(request, task, robot),
         "table": _table_summary(table_accounting),
         "table_csm_1978": None if paper is None else _table_summary(accounting(paper)),
         "controllers": metrics,
     }
+
+
+def request_record(request: RunRequest) -> dict:
+    """The request as JSON-ready values (tuples as lists, the bandwidth as its text)."""
+    record = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(request).items()}
+    return record | {"bandwidth": request.bandwidth.text}
 
 
 def payload_summary(request: RunRequest, task, robot: Robot) -> dict:
@@ -327,7 +511,7 @@ def table_levels(request: RunRequest, robot: Robot) -> int:
 def make_law(name: str, robot: Robot, table: ConfigurationSpaceTable, lookup: str, nominal: np.ndarray,
              paper: ConfigurationSpaceTable | None = None) -> ControlLaw:
     """The controller ``name``'s model term; ``paper``: the paper's table (:data:`PAPER_TABLE`), for csm-1978."""
-    if name in ("pd", PD_MAX):
+    if name == "pd":
         return IndependentJointPD(robot.spec.num_joints)
     if name == CSM_1978:
         if paper is None:
@@ -337,7 +521,9 @@ def make_law(name: str, robot: Robot, table: ConfigurationSpaceTable, lookup: st
         return StanfordScheme(table, lookup, nominal)
     if name == "csm":
         return ConfigurationSpaceMethod(table, lookup)
-    return ComputedTorque(robot.plant, robot.tool_frame.body().name())
+    if name == "computed-torque":
+        return ComputedTorque(robot.plant, robot.tool_frame.body().name())
+    raise ConfigError("run", "controller", name, f"allowed: {', '.join(ALL_CONTROLLERS)}")
 
 
 def nominal_inertia(robot: Robot) -> np.ndarray:
@@ -363,17 +549,19 @@ def write_results(outcome: RunOutcome, run_dir: Path) -> Path:
 
 
 def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress | None = None,
-                jobs: int | None = None) -> tuple[RunOutcome, Path]:
+                jobs: int | None = None, warn: Progress | None = None,
+                simulated: SimulationProgress | None = None) -> tuple[RunOutcome, Path]:
     """The ``run`` command: check the output directory first (a named one must be writable and hold no
     results yet), run (``jobs``: :func:`run_experiment`'s), write ``results.json``."""
     request = request.validated()
     task = load_task(request.task)
+    request.for_robot(load_robot(task.robot))  # refused before a directory is claimed
     with job_directory(new_run_dir(task.name) if out_dir is None else out_dir, "run",
                        created=out_dir is None) as run_dir:
         # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
         refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
                                   TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
-        outcome = run_experiment(request, progress=progress, jobs=jobs)
+        outcome = run_experiment(request, progress=progress, jobs=jobs, warn=warn, simulated=simulated)
         write_results(outcome, run_dir)
         from csm_pipeline.reports.directory import report_directory
 

@@ -36,11 +36,11 @@ from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
 from csm_pipeline.execution.simulate import SimulationLog, simulate
 from csm_pipeline.experiment import (
     RunRequest,
+    drive_feedforward,
     make_law,
     nominal_inertia,
     planning_dynamics,
     run_summary,
-    servo_gains,
     servo_settings,
     simulation_config,
     table_levels,
@@ -133,7 +133,7 @@ def job_plan(context: JobContext, run_request: RunRequest):
 
     def world_and_servo():
         world = analyse_task_world(robot, run_request.world_config(robot), plan, context.task, run_request.period_s)
-        return world, servo_settings(run_request, robot, context.table, nominal_inertia(robot), world)
+        return world, servo_settings(run_request, robot, context.table, nominal_inertia(robot), world, context.task)
 
     world, servo = _WORLDS.get((context.key, run_request), world_and_servo)
     return plan, world, servo
@@ -158,15 +158,17 @@ def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, t
     return plan_store.load_or_plan(path, make, lambda holding: models()[1 if holding else 0])
 
 
-def simulate_controller(context: JobContext, run_request: RunRequest, name: str) -> SimulationLog:
-    """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log."""
+def simulate_controller(context: JobContext, run_request: RunRequest, name: str,
+                        progress: Callable[[float], None] | None = None) -> SimulationLog:
+    """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log;
+    ``progress``: :func:`~csm_pipeline.execution.simulate.simulate`'s."""
     task, table = context.task, context.table
     robot = _robot(task.robot, table.metadata.model_sha256)
     plan, world, servo = job_plan(context, run_request)
-    nominal = nominal_inertia(robot)
-    gains = servo_gains(name, run_request, robot, nominal, servo)
-    return simulate(plan, robot, task, make_law(name, robot, table, run_request.lookup, nominal, context.paper), gains,
-                    simulation_config(run_request, robot, world))
+    law = make_law(name, robot, table, run_request.lookup, servo.nominal_inertia, context.paper)
+    return simulate(plan, robot, task, law, servo.gains(name, robot.spec.effort_limits),
+                    simulation_config(run_request, robot, world),
+                    drive_feedforward(name, run_request, robot, world.config.profile), progress)
 
 
 def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
@@ -180,9 +182,26 @@ def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tup
     return log, run
 
 
-def controller_job(context: JobContext, argument: tuple[RunRequest, str]) -> SimulationLog:
-    """One controller of a ``run`` where a worker runs it: :func:`simulate_controller` of (request, name)."""
-    return simulate_controller(context, *argument)
+_CLOCKS = None  # each of a run's simulations' simulated time so far, s: shared memory forked workers inherit
+
+
+def simulation_clocks(count: int):
+    """``count`` shared clocks (zero) that :func:`controller_job` advances; made before a run's workers fork."""
+    global _CLOCKS
+    _CLOCKS = multiprocessing.RawArray("d", count)
+    return _CLOCKS
+
+
+def controller_job(context: JobContext, argument: tuple[RunRequest, str, int]) -> SimulationLog:
+    """One controller of a ``run`` where a worker runs it: :func:`simulate_controller` of (request, name), its
+    simulated time kept in clock ``slot`` of :func:`simulation_clocks` (where the worker inherited them)."""
+    run_request, name, slot = argument
+    clocks = _CLOCKS
+
+    def advanced(t_s: float) -> None:
+        clocks[slot] = t_s
+
+    return simulate_controller(context, run_request, name, None if clocks is None else advanced)
 
 
 @contextmanager

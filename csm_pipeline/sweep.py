@@ -129,7 +129,7 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
-    request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
+    request = replace(request, run=request.run.for_robot(robot))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim

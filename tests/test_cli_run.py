@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import _thread
+import io
 import json
 import os
 import queue
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from conftest import assert_usage_error, interrupt_held, run_cli
+from csm_pipeline.experiment import RunRequest, run_experiment
 from csm_pipeline.jobs import JobContext, PoolRunner
 
 FAST = ("--controller", "csm,computed-torque", "--levels", "4", "--speed", "2.0")
@@ -47,8 +49,14 @@ def test_run_writes_results_json_with_the_documented_schema(finished):
     assert set(world["lowest_resonance_hz"]) == set(world["drive"]["stiffness"]) and world["time_step_s"] > 0
     assert len(world["link_perturbations"]) == 6
     servo = results["servo"]
-    assert len(servo["pd_max_bandwidth_rad_s"]) == 6 and "3 dB" in servo["pd_max_rule"]
-    assert all(m is None or m > 1.0 for m in servo["gain_margin"])  # the default servo is stable on this world
+    assert "3 dB" in servo["max_rule"] and set(servo["controllers"]) == {"csm", "computed-torque"}
+    for name, controller in servo["controllers"].items():
+        assert controller["bandwidth"] == "max" and controller["bandwidth_rad_s"] == controller["max_bandwidth_rad_s"]
+        assert len(controller["bandwidth_rad_s"]) == 6
+        # at max, every joint keeps the stated 3 dB margin: its gains could grow by √2 before the loop goes unstable
+        assert all(m == pytest.approx(2**0.5, rel=1e-6) for m in controller["gain_margin"]), name
+        assert controller["model_terms"] == ["rigid body", "payload", "friction", "transmission"]
+    assert world["friction_error"] == 0.3 and set(world["drive_factors"]) >= {"stiffness", "coulomb_friction"}
     assert "realistic" in (out / "report.md").read_text()
     payload = results["payload"]
     assert payload["part"] == "peg" and payload["knowledge"] == "declared" and payload["error"] == 0.0
@@ -85,6 +93,11 @@ def test_existing_results_are_not_overwritten(finished):
         (("--speed", "nan"), "nan"),
         (("--speed", "0"), "speed"),
         (("--bandwidth", "0"), "bandwidth"),
+        (("--bandwidth", "fast"), "fast"),
+        (("--bandwidth", "1.5max"), "1.5max"),
+        (("--bandwidth", "20,30"), "one per joint (6)"),
+        (("--drive-feedforward", "telepathy"), "telepathy"),
+        (("--friction-error", "1"), "friction_error"),
         (("--model-error", "0.5"), "model_error"),
         (("--model-error", "-0.1"), "model_error"),
         (("--world", "heavenly"), "heavenly"),
@@ -111,8 +124,10 @@ def test_unknown_task_is_a_one_line_error():
 
 
 def test_the_table_can_model_the_planners_torque_constraint(tmp_path):
+    """The run's own table (a 4-level one underestimates the waist's inertia enough that the plan it times asks
+    more than the waist's torque limit, and the saturated stiff servo swings 0.4 rad past the transfer)."""
     out = tmp_path / "table-planned"
-    result = run_cli("run", "assembly_task", "--controller", "computed-torque", "--levels", "4", "--speed", "2",
+    result = run_cli("run", "assembly_task", "--controller", "computed-torque", "--speed", "2",
                      "--torque-model", "table", "--out", str(out), "--no-record")
     assert result.returncode == 0, result.stderr
     results = json.loads((out / "results.json").read_text())
@@ -234,3 +249,32 @@ def test_a_ctrl_c_flagged_just_before_the_wait_for_results_stops_the_command():
         assert results.waits == 1  # raised as soon as the bounded wait came back, not after more waits
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize("tty", [True, False])
+def test_run_progress_shows_the_simulated_time_and_an_eta_on_a_terminal_only(tty):
+    from csm_pipeline.cli import _SimulationBar
+
+    stream = _Terminal() if tty else io.StringIO()
+    with _SimulationBar(stream=stream) as bar:
+        bar(0.0, 40.0)
+        bar(10.0, 40.0)
+        bar(40.0, 40.0)
+    text = stream.getvalue()
+    assert text == "" if not tty else ("simulating 40 s" in text and "100%" in text)
+
+
+def test_a_run_reports_its_simulated_time_to_the_end():
+    """The simulations' shared clocks reach the plan's duration for every controller when the run ends (the
+    reports in between come from a helper thread every 0.25 s and are not counted on)."""
+    calls = []
+    request = RunRequest("assembly_task", 2.0, controllers=("pd", "computed-torque"), world="ideal", levels=3)
+    outcome = run_experiment(request, jobs=2, simulated=lambda done, total: calls.append((done, total)))
+    done, total = calls[-1]
+    assert done == total == pytest.approx(2 * outcome.results["plan_duration_s"])
+    assert all(later[0] >= earlier[0] for earlier, later in zip(calls, calls[1:]))

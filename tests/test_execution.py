@@ -23,7 +23,7 @@ from csm_pipeline.execution.control_laws import (
 )
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
 from csm_pipeline.world.payload import Payload
-from csm_pipeline.execution.servo import ServoGains, max_stable_bandwidth, sampled_loop_radius
+from csm_pipeline.execution.servo import PAPER_BANDWIDTH, ServoGains, max_stable_bandwidth, sampled_loop_radius
 from csm_pipeline.experiment import RunRequest, nominal_inertia, run_experiment
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, add_robot_model, load_robot
@@ -138,11 +138,12 @@ def test_the_servo_integral_accumulates_tick_by_tick_and_is_clamped(robot, gains
 
 
 def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
+    zeros = np.zeros(6)
     servo = _servo.make(*(np.ascontiguousarray(x, dtype=float) for x in (gains.kp, gains.kd, gains.ki, gains.kp,
-                                                                         gains.kp)), PERIOD_S)
+                                                                         gains.kp, *[zeros] * 6)), PERIOD_S)
     n = 6
     good = dict(q=np.zeros(n), x=np.zeros(2 * n), desired=np.zeros(3 * n), tau_model=np.zeros(n),
-                actuation=np.zeros(n), telemetry=np.zeros(9 * n + 3))
+                actuation=np.zeros(n), telemetry=np.zeros(10 * n + 3))
 
     def tick(**change):
         values = good | change
@@ -151,7 +152,7 @@ def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
 
     tick()
     for name, wrong in (("q", np.zeros(n + 1)), ("x", np.zeros(n)), ("desired", np.zeros(3 * n, dtype=np.float32)),
-                        ("tau_model", np.zeros(2 * n)[::2]), ("telemetry", np.zeros(9 * n))):
+                        ("tau_model", np.zeros(2 * n)[::2]), ("telemetry", np.zeros(10 * n))):
         with pytest.raises((ValueError, BufferError), match=f"^{name} must be" if name != "tau_model" else None):
             tick(**{name: wrong})
     with pytest.raises(ValueError, match="read-only"):
@@ -159,7 +160,10 @@ def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
         readonly.flags.writeable = False
         tick(actuation=readonly)
     with pytest.raises(ValueError, match="kp: 1 to"):
-        _servo.make(*(np.zeros(0) for _ in range(5)), PERIOD_S)
+        _servo.make(*(np.zeros(0) for _ in range(11)), PERIOD_S)
+    with pytest.raises(ValueError, match="coulomb_speed"):  # a Coulomb term needs its smooth sign's scale
+        _servo.make(*(np.ascontiguousarray(x, dtype=float) for x in (gains.kp, gains.kd, gains.ki, gains.kp, gains.kp,
+                                                                     zeros, np.ones(6), *[zeros] * 4)), PERIOD_S)
 
 
 def test_stanford_scheme_uses_gravity_diagonal_inertia_and_scheduled_gains(robot, table, gains):
@@ -246,12 +250,22 @@ def run_at_speed_2():
     whose fine moves run as fast as the joints allow (the shipped task's guarded fine moves are slow enough
     that every model term tracks them alike)."""
     return run_experiment(RunRequest(FIRST_SLICE_TASK, 2.0, world="ideal", model_error=0.0, lookup="nearest",
-                                     payload_knowledge="none"))
+                                     payload_knowledge="none", bandwidth=PAPER_BANDWIDTH))
+
+
+# The moves with and without the part meet the same friction only when the drives' friction is the datasheet's:
+# a friction draw moves the bare gross moves' own floor (csm's 12.2 -> 10.8 mm at the default draw), and comparing
+# the transfer with them would then measure the draw, not the part.
+SAME_FRICTION = 0.0
 
 
 @pytest.fixture(scope="module")
 def realistic_run_at_speed_2():
-    return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "pd", "stanford", "computed-torque")))
+    """The model terms alone at one servo (the paper's 20 rad/s) on the realistic world, no drive feedforward, the
+    drives' friction the datasheet's (:data:`SAME_FRICTION`)."""
+    return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "pd", "stanford", "computed-torque"),
+                                     bandwidth=PAPER_BANDWIDTH, drive_feedforward=(), friction_error=SAME_FRICTION))
+
 
 
 @pytest.fixture(scope="module")
@@ -288,7 +302,8 @@ def test_on_the_realistic_world_every_model_term_still_beats_none(realistic_run_
 @pytest.fixture(scope="module")
 def undeclared_realistic_run_at_speed_2():
     return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "computed-torque"),
-                                     payload_knowledge="none"))
+                                     payload_knowledge="none", bandwidth=PAPER_BANDWIDTH, drive_feedforward=(),
+                                     friction_error=SAME_FRICTION))
 
 
 def _transfer_and_bare_moves(metrics: dict) -> tuple[float, float]:
@@ -305,20 +320,22 @@ def _transfer_and_bare_moves(metrics: dict) -> tuple[float, float]:
 
 @pytest.mark.parametrize("name, factor", [("csm", 5.0), ("computed-torque", 15.0)])
 def test_a_declared_part_cuts_the_carrying_error_on_the_ideal_world(name, factor):
-    """Rigid world, exact link model: told the part at grasp, csm (table payload terms, multilinear) and computed
-    torque (the part in its model) track the moves that carry it 5× and 15× better than told nothing (measured:
-    24.2 → 4.6 mm and 20.7 → 1.1 mm at speed 2)."""
+    """Rigid world, exact link model, the paper's low-gain servo: told the part at grasp, csm (table payload terms,
+    multilinear) and computed torque (the part in its model) track the moves that carry it 5× and 15× better than
+    told nothing (measured: 24.2 → 4.6 mm and 20.7 → 1.1 mm at speed 2; at max the stiff servo alone holds the
+    part's weight to 0.15 mm)."""
     errors = {}
     for knowledge in ("none", "declared"):
         run = run_experiment(RunRequest("assembly_task", 2.0, controllers=(name,), world="ideal", model_error=0.0,
-                                        payload_knowledge=knowledge))
+                                        payload_knowledge=knowledge, bandwidth=PAPER_BANDWIDTH))
         errors[knowledge] = run.results["controllers"][name]["carrying_max_error_mm"]
     assert errors["declared"] * factor < errors["none"], errors
 
 
 def test_a_declared_part_brings_the_carrying_error_down_to_the_worlds_floor(
         realistic_run_at_speed_2, undeclared_realistic_run_at_speed_2):
-    """Realistic world (friction, flexible drives, delay, 10 % link model error, none of them in the controllers):
+    """Realistic world (friction, flexible drives, delay, 10 % link model error, none of them in the controllers;
+    the paper's servo):
     told nothing, the transfer tracks about twice as badly as the gross moves without the part; told the part, it
     tracks within 25 % of them — the part's error is gone, what is left is the world's own (measured: computed
     torque 24.4 → 11.7 mm against 11.9 mm without the part)."""

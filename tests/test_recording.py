@@ -236,7 +236,7 @@ def test_steps_and_metrics(recorded, outcome):
         assert f"| cycle_time_s | {outcome.results['controllers'][name]['cycle_time_s']:.4g} |" in document
         assert f"| {insert.step_index} | fine | insert |" in document  # its per-step table
     world = contents.static["/about_world"]["TextDocument:text"][0]
-    assert "world: **realistic**, model error 0.1 (seed 0)" in world and "pd-max per joint" in world
+    assert "world: **realistic**, model error 0.1 (seed 0)" in world and "bandwidth max" in world
 
 
 def test_robot_transforms_are_the_forward_kinematics(recorded, outcome):

@@ -320,25 +320,32 @@ def test_shipped_robots_state_their_drives(name):
 
 
 def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactly():
-    """A stored regression of the first slice's default run (rigid plant, exact sensing, no delay, controllers
-    told nothing of the part)."""
+    """A stored regression of the ideal world's run (rigid plant, exact sensing, no delay, controllers told nothing
+    of the part) at the paper's 20 rad/s servo, and pd at max."""
     import json
     from pathlib import Path
 
     from csm_pipeline.experiment import RunRequest, run_experiment
 
+    from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
+
     reference = json.loads((Path(__file__).parent / "data" / "ideal_world_assembly_speed2.json").read_text())
-    task = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # the first slice's cycle
-    request = RunRequest(task, reference["speed"], controllers=tuple(reference["controllers"]),
-                         lookup=reference["lookup"], world="ideal", model_error=0.0, payload_knowledge="none")
-    results = run_experiment(request).results
-    assert results["world"]["profile"] == "ideal" and results["world"]["link_perturbations"] == []
-    # pd-max's bandwidth comes from eigenvalues of sampled loop matrices (LAPACK): the same to round-off across
-    # numpy builds, not bit for bit (346.3665332690009 and ...0097 seen)
-    assert results["servo"]["pd_max_bandwidth_rad_s"] == pytest.approx([reference["pd_max_bandwidth_rad_s"]] * 6,
-                                                                        rel=1e-12, abs=0)
+    task = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # the regression's cycle
+    # then every controller ran the paper's 20 rad/s servo and pd-max was pd at max: two runs now
+    results = {}
+    for bandwidth, names in ((PAPER_BANDWIDTH, ("csm", "pd", "stanford", "computed-torque")), (BandwidthChoice(), ("pd",))):
+        request = RunRequest(task, reference["speed"], controllers=names, lookup=reference["lookup"], world="ideal",
+                             model_error=0.0, payload_knowledge="none", bandwidth=bandwidth)
+        results[bandwidth.text] = run_experiment(request).results
+    low, high = results["20"], results["max"]
+    assert low["world"]["profile"] == "ideal" and low["world"]["link_perturbations"] == []
+    # max comes from eigenvalues of sampled loop matrices (LAPACK): the same to round-off across numpy builds, not
+    # bit for bit (346.3665332690009 and ...0097 seen)
+    assert high["servo"]["controllers"]["pd"]["bandwidth_rad_s"] == pytest.approx(
+        [reference["pd_max_bandwidth_rad_s"]] * 6, rel=1e-12, abs=0)
+    measured = low["controllers"] | {"pd-max": high["controllers"]["pd"]}
     for name, expected in reference["controllers"].items():
-        got = results["controllers"][name]
+        got = measured[name]
         # the discrete outcomes exactly: success, every tick the cycle took (the times as whole ticks: they were
         # sums of floating-point durations then and are whole ticks times the period now), the saturated ticks
         # (their fraction to within the last tick's worth: that run's log lost its final tick when floating-point

@@ -1,17 +1,20 @@
-"""The servo on the realistic world: the sampled two-mass loop analysis against the simulated loop, and
-pd-max as the best PD the world allows (1.5 × its bandwidth is clearly worse)."""
+"""The servo on the realistic world: the sampled two-mass loop analysis against the simulated loop, and ``max``
+as each controller's stiffest servo (its loop analysis holds, and 1.5 × its bandwidth is clearly worse)."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from csm_pipeline.execution.flexible_loop import JointDrive, gain_margin, loop_radius
+from csm_pipeline.execution.flexible_loop import MAX_MARGIN, JointDrive, gain_margin, loop_radius
 from csm_pipeline.execution.metrics import run_metrics
-from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.execution.servo import BandwidthChoice, ServoGains
 from csm_pipeline.execution.simulate import simulate
 from csm_pipeline.experiment import (
     RunRequest,
+    drive_feedforward,
     make_law,
     nominal_inertia,
     servo_settings,
@@ -79,26 +82,54 @@ def test_loop_analysis_agrees_with_a_time_domain_simulation_on_both_sides_of_the
     assert _simulated_growth(joint, bandwidth, nominal, 1.1 * margin) > 1.0
 
 
-def test_pd_max_is_the_best_pd_this_world_allows():
-    """On the realistic world pd-max settles the task; at 1.5 × its per-joint bandwidth the loop rings."""
+@pytest.fixture(scope="module")
+def speed_2():
+    """The default task at speed 2 on the realistic world: request, robot, table, plan, world."""
     task = load_task("assembly_task")
     robot = load_robot(task.robot)
-    request = RunRequest(task.name, 2.0).validated()
+    request = RunRequest(task.name, 2.0).validated().for_robot(robot)
     table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
     plan = plan_task(task, request.speed)
     world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
+    return request, task, robot, table, plan, world
+
+
+@pytest.mark.parametrize("name", ["pd", "stanford", "csm", "computed-torque", "csm-1978"])
+def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
+    """At max every joint keeps exactly the stated margin; 1.5 × max leaves less than none (√2 < 1.5); csm-1978 keeps
+    the paper's servo whatever is asked."""
+    request, task, robot, table, plan, world = speed_2
+    request = replace(request, controllers=(name,))
+    servo = servo_settings(request, robot, table, nominal_inertia(robot), world, task).controllers[name]
+    if name == "csm-1978":
+        assert servo.setting == "20" and np.all(servo.bandwidth_rad_s == 20.0)
+        return
+    np.testing.assert_allclose(servo.gain_margin, MAX_MARGIN, rtol=1e-6)
+    faster = replace(request, bandwidth=BandwidthChoice(tuple(1.5 * servo.max_bandwidth_rad_s), None))
+    over = servo_settings(faster, robot, table, nominal_inertia(robot), world, task).controllers[name]
+    assert np.all(over.gain_margin < 1.0) and over.unstable_joints() == list(range(6))
+
+
+@pytest.mark.parametrize("name, settles_at_max", [("pd", True), ("csm", True), ("stanford", False)])
+def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max):
+    """On the realistic world pd and csm at max settle the task; at 1.5 × max the loop rings and the run fails.
+    (Stanford's schedule raises its gains where the link is heaviest, which its motor-side loop cannot afford: its
+    max is lower, and at speed 2 its pre-grasp misses the 1 mm settle.)"""
+    request, task, robot, table, plan, world = speed_2
+    request = replace(request, controllers=(name,))
     nominal = nominal_inertia(robot)
-    bandwidth = np.asarray(servo_settings(request, robot, table, nominal, world)["pd_max_bandwidth_rad_s"])
-    law = make_law("pd", robot, table, request.lookup, nominal)
+    bandwidth = servo_settings(request, robot, table, nominal, world, task).controllers[name].bandwidth_rad_s
+    law = make_law(name, robot, table, request.lookup, nominal)
     runs = {}
     for factor in (1.0, 1.5):
         gains = ServoGains.from_rule(factor * bandwidth, request.damping, nominal, robot.spec.effort_limits)
-        log = simulate(plan, robot, task, law, gains, simulation_config(request, robot, world))
+        log = simulate(plan, robot, task, law, gains, simulation_config(request, robot, world),
+                       drive_feedforward(name, request, robot, world.config.profile))
         ringing = np.sqrt(np.mean(np.diff(log.v, axis=0) ** 2, axis=0))  # tick-to-tick link speed change
         runs[factor] = (run_metrics(log), ringing)
     (best, ringing_best), (faster, ringing_faster) = runs[1.0], runs[1.5]
-    assert best["success"], best["failure"]
-    assert not faster["success"] and "did not settle" in faster["failure"]
+    assert best["success"] == settles_at_max, best["failure"]
+    assert not faster["success"] and ("did not settle" in faster["failure"] or "diverged" in faster["failure"])
     assert np.max(ringing_faster / ringing_best) > 3.0
 
 

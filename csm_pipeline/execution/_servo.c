@@ -1,23 +1,30 @@
-/* The controller's tick, compiled: the shared PID servo added to a model term, saturated, and the tick's
-   telemetry (csm_pipeline.execution.controller_system).
+/* The controller's tick, compiled: the shared PID servo added to a model term and the drive feedforward,
+   saturated, and the tick's telemetry (csm_pipeline.execution.controller_system).
 
-   make(kp, kd, ki, integral_bound, effort_limits, period_s) -> a servo (a capsule) of n joints: the gains of
-   ServoGains (N·m/rad, N·m·s/rad, N·m/(rad·s)), the integral clamp |∫e| <= integral_bound (rad·s), the
-   actuators' effort limits (N·m) and the control period (s).
+   make(kp, kd, ki, integral_bound, effort_limits, viscous, coulomb, coulomb_speed, compliance, motor_inertia,
+   offset_pole, period_s) -> a servo (a capsule) of n joints: the gains of ServoGains (N·m/rad, N·m·s/rad,
+   N·m/(rad·s)), the integral clamp |∫e| <= integral_bound (rad·s), the actuators' effort limits (N·m), the drive
+   feedforward's friction b̂, τ̂_c, v_s (N·m·s/rad, N·m, rad/s; zeros: none), transmission compliance 1/K̂
+   (rad/(N·m); zeros: none), motor inertia Ĵ_m (kg·m²) and the offset's filter pole β (0: unfiltered), and the
+   control period T (s).
 
    tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry) writes, for the
    measured position q (n), the read state x = [θ, θ̇] (2n; θ̇ is the velocity the servo damps), the desired
-   [θ_d, θ̇_d, θ̈_d] (3n), the model term tau_model (n) and its gain schedule s (a number or n values):
+   [θ_d, θ̇_d, θ̈_d] (3n), the model term tau_model (n, the rigid arm's) and its gain schedule s (a number or n
+   values):
 
-       e = θ_d − q,  ė = θ̇_d − θ̇,  ∫e ← clamp(∫e + T e, ±integral_bound),
-       τ_commanded = τ_model + s ⊙ (K_p e + K_d ė + K_i ∫e),  τ_applied = clamp(τ_commanded, ±effort_limits),
+       τ_f = b̂ θ̇_d + τ̂_c tanh(θ̇_d / v_s),  δ ← β δ + (1 − β) (τ_model − Ĵ_m θ̈_d) / K̂ (unfiltered on the first
+       tick),  δ̇ = (δ − δ_previous) / T (0 on the first tick),
+       e = θ_d + δ − q,  ė = θ̇_d + δ̇ − θ̇,  ∫e ← clamp(∫e + T e, ±integral_bound),
+       τ_commanded = τ_model + τ_f + s ⊙ (K_p e + K_d ė + K_i ∫e),  τ_applied = clamp(τ_commanded, ±effort_limits),
 
-   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model, cell, clamped, t, ∫e]
-   (9n + 3, telemetry_layout) into telemetry, whose last n values are read first as the previous tick's ∫e
-   (a Drake update's output starts as a copy of the state it updates). */
+   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model + τ_f, cell, clamped, t, ∫e, δ]
+   (10n + 3, telemetry_layout) into telemetry, whose ∫e, δ and t are read first as the previous tick's (a Drake
+   update's output starts as a copy of the state it updates; t < 0 before the first tick). */
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <math.h>
 #include <string.h>
 
 #include "../_arrays.h"
@@ -28,7 +35,11 @@ typedef struct {
     int n;
     double period;
     double kp[MAX_JOINTS], kd[MAX_JOINTS], ki[MAX_JOINTS], bound[MAX_JOINTS], limit[MAX_JOINTS];
+    double viscous[MAX_JOINTS], coulomb[MAX_JOINTS], speed[MAX_JOINTS], compliance[MAX_JOINTS], rotor[MAX_JOINTS];
+    double pole[MAX_JOINTS];
 } Servo;
+
+#define SERVO_ARRAYS 11
 
 static const char *CAPSULE = "csm_pipeline.execution._servo.servo";
 
@@ -36,11 +47,14 @@ static void capsule_free(PyObject *capsule) { PyMem_Free(PyCapsule_GetPointer(ca
 
 static PyObject *make(PyObject *self, PyObject *args) {
     (void)self;
-    PyObject *arrays[5];
+    PyObject *arrays[SERVO_ARRAYS];
     double period;
-    if (!PyArg_ParseTuple(args, "OOOOOd", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &arrays[4], &period))
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOd", &arrays[0], &arrays[1], &arrays[2], &arrays[3], &arrays[4],
+                          &arrays[5], &arrays[6], &arrays[7], &arrays[8], &arrays[9], &arrays[10], &period))
         return NULL;
-    const char *const names[5] = {"kp", "kd", "ki", "integral_bound", "effort_limits"};
+    const char *const names[SERVO_ARRAYS] = {"kp", "kd", "ki", "integral_bound", "effort_limits", "viscous",
+                                             "coulomb", "coulomb_speed", "compliance", "motor_inertia",
+                                             "offset_pole"};
     Py_ssize_t n = PyObject_Length(arrays[0]);
     if (n < 1 || n > MAX_JOINTS) {
         if (!PyErr_Occurred()) PyErr_Format(PyExc_ValueError, "kp: 1 to %d joints", MAX_JOINTS);
@@ -54,8 +68,17 @@ static PyObject *make(PyObject *self, PyObject *args) {
     if (servo == NULL) return PyErr_NoMemory();
     servo->n = (int)n;
     servo->period = period;
-    double *const targets[5] = {servo->kp, servo->kd, servo->ki, servo->bound, servo->limit};
-    if (copy_arrays(arrays, targets, names, 5, n)) { PyMem_Free(servo); return NULL; }
+    double *const targets[SERVO_ARRAYS] = {servo->kp, servo->kd, servo->ki, servo->bound, servo->limit,
+                                           servo->viscous, servo->coulomb, servo->speed, servo->compliance,
+                                           servo->rotor, servo->pole};
+    if (copy_arrays(arrays, targets, names, SERVO_ARRAYS, n)) { PyMem_Free(servo); return NULL; }
+    for (int i = 0; i < n; i++) {
+        if (servo->coulomb[i] != 0.0 && !(servo->speed[i] > 0.0)) {
+            PyErr_Format(PyExc_ValueError, "coulomb_speed[%d] must be > 0 where coulomb is not 0", i);
+            PyMem_Free(servo);
+            return NULL;
+        }
+    }
     PyObject *capsule = PyCapsule_New(servo, CAPSULE, capsule_free);
     if (capsule == NULL) PyMem_Free(servo);
     return capsule;
@@ -78,7 +101,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     if (PyErr_Occurred() || clamped < 0) return NULL;
     /* q, x, desired, tau_model, schedule (when not a number), actuation, telemetry */
     const int index[7] = {1, 2, 3, 4, 5, 9, 10};
-    const Py_ssize_t counts[7] = {n, 2 * n, 3 * n, n, n, n, 9 * n + 3};
+    const Py_ssize_t counts[7] = {n, 2 * n, 3 * n, n, n, n, 10 * n + 3};
     const char *names[7] = {"q", "x", "desired", "tau_model", "schedule", "actuation", "telemetry"};
     Py_buffer views[7] = {{0}};
     for (int i = 0; i < 7; i++) {
@@ -91,15 +114,25 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     const double *q = views[0].buf, *x = views[1].buf, *desired = views[2].buf, *model = views[3].buf;
     const double *schedule = scheduled ? views[4].buf : NULL;
     double *actuation = views[5].buf, *telemetry = views[6].buf;
-    double *integral = telemetry + 8 * n + 3;
-    double commanded[MAX_JOINTS], applied[MAX_JOINTS];
+    double *integral = telemetry + 8 * n + 3, *offset = telemetry + 9 * n + 3;
+    const int first_tick = telemetry[8 * n + 2] < 0.0;
+    double commanded[MAX_JOINTS], applied[MAX_JOINTS], feedforward[MAX_JOINTS];
     for (int i = 0; i < n; i++) {
-        const double e = desired[i] - q[i], e_dot = desired[n + i] - x[n + i];
+        const double v_d = desired[n + i];
+        const double friction = servo->viscous[i] * v_d
+            + (servo->coulomb[i] != 0.0 ? servo->coulomb[i] * tanh(v_d / servo->speed[i]) : 0.0);
+        /* the transmission carries the model torque less the rotor's own inertial torque (motor side) */
+        const double deflection = servo->compliance[i] * (model[i] - servo->rotor[i] * desired[2 * n + i]);
+        const double delta = first_tick ? deflection : servo->pole[i] * offset[i] + (1.0 - servo->pole[i]) * deflection;
+        const double delta_dot = first_tick ? 0.0 : (delta - offset[i]) / servo->period;
+        offset[i] = delta;
+        feedforward[i] = model[i] + friction;
+        const double e = desired[i] + delta - q[i], e_dot = v_d + delta_dot - x[n + i];
         double s = integral[i] + servo->period * e;
         s = s > servo->bound[i] ? servo->bound[i] : (s < -servo->bound[i] ? -servo->bound[i] : s);
         integral[i] = s;
         const double pid = servo->kp[i] * e + servo->kd[i] * e_dot + servo->ki[i] * s;
-        commanded[i] = model[i] + (scheduled ? schedule[i] : scale) * pid;
+        commanded[i] = feedforward[i] + (scheduled ? schedule[i] : scale) * pid;
         const double limit = servo->limit[i];
         applied[i] = commanded[i] > limit ? limit : (commanded[i] < -limit ? -limit : commanded[i]);
         actuation[i] = applied[i];
@@ -109,7 +142,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     memmove(telemetry + 2 * n, desired, (size_t)(3 * n) * sizeof(double));
     memcpy(telemetry + 5 * n, applied, (size_t)n * sizeof(double));
     memcpy(telemetry + 6 * n, commanded, (size_t)n * sizeof(double));
-    memmove(telemetry + 7 * n, model, (size_t)n * sizeof(double));
+    memcpy(telemetry + 7 * n, feedforward, (size_t)n * sizeof(double));
     telemetry[8 * n] = cell;
     telemetry[8 * n + 1] = clamped;
     telemetry[8 * n + 2] = t;
@@ -118,7 +151,9 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
 }
 
 static PyMethodDef METHODS[] = {
-    {"make", make, METH_VARARGS, "make(kp, kd, ki, integral_bound, effort_limits, period_s) -> a servo"},
+    {"make", make, METH_VARARGS,
+     "make(kp, kd, ki, integral_bound, effort_limits, viscous, coulomb, coulomb_speed, compliance, motor_inertia, "
+     "offset_pole, period_s) -> a servo"},
     {"tick", (PyCFunction)(void (*)(void))tick, METH_FASTCALL,
      "tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry): one control tick"},
     {NULL, NULL, 0, NULL},

@@ -4,9 +4,11 @@ Ports: inputs ``estimated_state`` [θ, θ̇] (2n), ``desired`` [θ_d, θ̇_d, θ
 ``payload`` (10: the declared part's inertial parameters in the hand body's frame; zero mass or unconnected:
 no part declared); outputs ``actuation``
 (n, the saturated torque applied until the next tick) and ``telemetry``: what the last tick saw and did,
-[θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n), table cell, clamped
-flag, tick time, ∫e (n)] (9n + 3), so one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the system reads its inputs, evaluates its
-:class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the shared PID servo and saturates at the
+[θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n, τ_model with
+the friction feedforward), table cell, clamped flag, tick time, ∫e (n), the transmission offset δ (n)] (10n + 3), so
+one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the system reads its inputs,
+evaluates its :class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the drive feedforward
+(:mod:`~csm_pipeline.execution.drive_feedforward`) and the shared PID servo and saturates at the
 actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
 :mod:`csm_pipeline.execution._servo`). Its per-simulation working memory (a table lookup or a plant context for the
 exact inverse dynamics) lives in a cache entry, not in the system.
@@ -20,6 +22,7 @@ from pydrake.systems.framework import BasicVector, Context, DiscreteValues, Leaf
 
 from csm_pipeline.execution import _servo
 from csm_pipeline.execution.control_laws import ControlLaw
+from csm_pipeline.execution.drive_feedforward import DriveFeedforward
 from csm_pipeline.execution.encoder import Encoder
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
@@ -31,7 +34,7 @@ def telemetry_layout(n: int) -> dict[str, slice]:
     layout = {name: slice(k * n, (k + 1) * n) for k, name in enumerate(names)}
     base = len(names) * n
     layout |= {"cell": slice(base, base + 1), "clamped": slice(base + 1, base + 2), "t": slice(base + 2, base + 3),
-               "integral": slice(base + 3, base + 3 + n)}
+               "integral": slice(base + 3, base + 3 + n), "transmission_offset": slice(base + 3 + n, base + 3 + 2 * n)}
     return layout
 
 
@@ -43,6 +46,7 @@ class TorqueController(LeafSystem):
         effort_limits: np.ndarray,
         period_s: float,
         encoder: Encoder | None = None,
+        feedforward: DriveFeedforward | None = None,
     ):
         super().__init__()
         n = len(effort_limits)
@@ -59,14 +63,18 @@ class TorqueController(LeafSystem):
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
         self._payload = self.DeclareVectorInputPort("payload", NUM_PARAMETERS)
         layout = telemetry_layout(n)
-        initial = np.zeros(9 * n + 3)
+        initial = np.zeros(10 * n + 3)
         initial[layout["cell"]] = -1.0
         initial[layout["t"]] = -1.0  # no tick yet
         self._actuation_state = self.DeclareDiscreteState(n)
         self._telemetry_state = self.DeclareDiscreteState(BasicVector(initial))
         self._actuation_group, self._telemetry_group = int(self._actuation_state), int(self._telemetry_state)
-        self._servo = _servo.make(*(np.ascontiguousarray(values, dtype=float) for values in (
-            gains.kp, gains.kd, gains.ki, integral_bound, self._limits)), self._period_s)
+        feedforward = DriveFeedforward.none(n) if feedforward is None else feedforward
+        self.feedforward = feedforward
+        self._servo = _servo.make(*(np.ascontiguousarray(np.broadcast_to(values, (n,)), dtype=float) for values in (
+            gains.kp, gains.kd, gains.ki, integral_bound, self._limits, feedforward.viscous, feedforward.coulomb,
+            feedforward.coulomb_speed, feedforward.compliance, feedforward.motor_inertia,
+            feedforward.offset_pole(gains.bandwidth_rad_s, self._period_s))), self._period_s)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self._actuation = self.DeclareStateOutputPort("actuation", self._actuation_state)
         self._telemetry = self.DeclareStateOutputPort("telemetry", self._telemetry_state)

@@ -1,4 +1,4 @@
-"""One joint's servo on a flexible drive, as a sampled linear loop (numpy): stability, margins, pd-max.
+"""One joint's servo on a flexible drive, as a sampled linear loop (numpy): stability, margins, ``max``.
 
 The plant is the realistic world's drive, linearised (Coulomb friction left out, viscous kept): the
 two-mass model with the current loop,
@@ -14,8 +14,10 @@ k + 1. State of the loop: [θ_m, ω_m, q, ω_l, τ_m, ∫e, u_{k−1}, θ_{k−1
 
 * :func:`loop_radius`: spectral radius of that loop for a bandwidth and a gain multiplier (< 1: stable);
 * :func:`gain_margin`: the factor by which the gains can grow before the loop goes unstable;
-* :func:`pd_max_bandwidth`: the best PD this world allows, per joint: the highest bandwidth at which the
-  sampled loop keeps a 3 dB gain margin (gains × √2) at the joint's smallest and largest link inertia.
+* :func:`max_bandwidth`: ``max``, per joint: the highest bandwidth at which the sampled loop keeps a 3 dB gain
+  margin (gains × √2) at the joint's smallest and largest link inertia. A model term is feedforward and leaves
+  the loop as it is; the Stanford scheme's gain schedule (``scheduled``) scales the gains by J_ii(θ) / J_ii(home),
+  so at each link inertia its gains are the rule's at that inertia (link plus rotor) instead of at home.
 
 The classic rule for a servo on a flexible joint (closed-loop natural frequency at most half the lowest
 locked-motor resonance) is not used: it ignores that the encoder sits on the motor, so the transmission mode
@@ -32,13 +34,13 @@ from functools import lru_cache
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
-from csm_pipeline.execution.servo import GAIN_MARGIN, INTEGRAL_RATIO
+from csm_pipeline.execution.servo import GAIN_MARGIN, INTEGRAL_RATIO, gain_margin_of
 
-PD_MAX_MARGIN = 2.0**0.5  # 3 dB
-PD_MAX_RULE = (
-    "per joint: the highest bandwidth at which the sampled two-mass loop (motor encoder, filtered-difference "
-    "velocity, one period of delay, current loop, linear friction) keeps a 3 dB gain margin at the joint's "
-    "smallest and largest link inertia over the task"
+MAX_MARGIN = 2.0**0.5  # 3 dB
+MAX_RULE = (
+    "per joint: the highest bandwidth at which the controller's sampled two-mass loop (motor encoder, "
+    "filtered-difference velocity, one period of delay, current loop, linear friction, its gain schedule) keeps "
+    "a 3 dB gain margin at the joint's smallest and largest link inertia over the task on the nominal model"
 )
 
 
@@ -52,6 +54,10 @@ class JointDrive:
     damping: float
     viscous_friction: float
     current_corner_rad_s: float
+
+    def gain_inertia(self, nominal_inertia: float, scheduled: bool) -> float:
+        """The inertia the gain rule is applied at: the home one, or (scheduled) this variant's link plus rotor."""
+        return self.link_inertia + self.motor_inertia if scheduled else nominal_inertia
 
 
 def _expm(matrix: np.ndarray) -> np.ndarray:
@@ -117,30 +123,20 @@ def loop_radius(bandwidth_rad_s, damping, nominal_inertia, joint, period_s, alph
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
-def gain_margin(bandwidth_rad_s, damping, nominal_inertia, joints: list[JointDrive], period_s, alpha) -> float:
+def gain_margin(bandwidth_rad_s, damping, nominal_inertia, joints: list[JointDrive], period_s, alpha,
+                scheduled: bool = False) -> float:
     """Smallest over ``joints`` (the same joint at several link inertias) of the factor g at which the loop
     turns unstable (inf if none below 1e4; 0 if it is unstable as it is)."""
-    def stable(g):
-        return all(loop_radius(bandwidth_rad_s, damping, nominal_inertia, j, period_s, alpha, g) < 1.0 for j in joints)
-
-    if not stable(1.0):
-        return 0.0
-    low, high = 1.0, 2.0
-    while stable(high):
-        low, high = high, high * 2.0
-        if high > 1e4:
-            return float("inf")
-    for _ in range(50):
-        middle = 0.5 * (low + high)
-        low, high = (middle, high) if stable(middle) else (low, middle)
-    return low
+    return gain_margin_of(lambda g: all(loop_radius(bandwidth_rad_s, damping, j.gain_inertia(nominal_inertia, scheduled),
+                                                    j, period_s, alpha, g) < 1.0 for j in joints))
 
 
 def sampled_limit(damping, nominal_inertia, joints: list[JointDrive], period_s, alpha,
-                  margin: float = GAIN_MARGIN) -> float:
+                  margin: float = GAIN_MARGIN, scheduled: bool = False) -> float:
     """Highest bandwidth (rad/s) at which every one of ``joints`` keeps the gain margin ``margin``."""
     def stable(w):
-        return all(loop_radius(w, damping, nominal_inertia, j, period_s, alpha, margin) < 1.0 for j in joints)
+        return all(loop_radius(w, damping, j.gain_inertia(nominal_inertia, scheduled), j, period_s, alpha, margin)
+                   < 1.0 for j in joints)
 
     low, high = 0.0, 1.0
     while stable(high):
@@ -153,14 +149,14 @@ def sampled_limit(damping, nominal_inertia, joints: list[JointDrive], period_s, 
     return low
 
 
-def pd_max_bandwidth(damping: float, nominal_inertia: np.ndarray, joints: list[list[JointDrive]], period_s: float,
-                     alpha: float) -> np.ndarray:
-    """Per joint (rad/s): :func:`sampled_limit` with the margin ``PD_MAX_MARGIN``."""
-    out = np.array([sampled_limit(damping, float(nominal_inertia[i]), variants, period_s, alpha, PD_MAX_MARGIN)
+def max_bandwidth(damping: float, nominal_inertia: np.ndarray, joints: list[list[JointDrive]], period_s: float,
+                  alpha: float, scheduled: bool = False) -> np.ndarray:
+    """Per joint (rad/s): :func:`sampled_limit` with the margin ``MAX_MARGIN``."""
+    out = np.array([sampled_limit(damping, float(nominal_inertia[i]), variants, period_s, alpha, MAX_MARGIN, scheduled)
                     for i, variants in enumerate(joints)])
     if np.any(out <= 0.0):
         k = int(np.flatnonzero(out <= 0.0)[0])
-        raise ConfigError("servo", f"pd-max (joint {k})", 0.0,
+        raise ConfigError("servo", f"max (joint {k})", 0.0,
                           "no bandwidth keeps this joint's sampled loop stable with a 3 dB margin: check its drive "
                           "section (motor inertia, stiffness, damping) against the control period")
     return out

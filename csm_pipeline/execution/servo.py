@@ -15,21 +15,87 @@ period T, per joint, at the smallest diagonal inertia the joint has over the wor
 inside the unit circle with the gains doubled — a 6 dB gain margin in this decoupled per-joint model (the
 coupled arm, with off-diagonal inertia, has somewhat less). It is the fair best case of a model-free
 independent-joint servo at that period.
+
+:class:`BandwidthChoice` is the servo bandwidth a run asks for: rad/s (one for every joint, or one per joint),
+or a fraction of ``max``, each controller's own highest bandwidth with the stated margin (a cell runs its servo
+as stiff as its drives allow).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
 
-DEFAULT_BANDWIDTH_RAD_S = 20.0
+# The paper's low-gain servo (Raibert & Horn 1978): csm-1978's design, and what --bandwidth 20 compares at.
+PAPER_BANDWIDTH_RAD_S = 20.0
+MAX = "max"
 DEFAULT_DAMPING = 1.0
 INTEGRAL_RATIO = 10.0
 INTEGRAL_LIMIT_FRACTION = 0.5
 GAIN_MARGIN = 2.0
+
+
+@dataclass(frozen=True)
+class BandwidthChoice:
+    """``per_joint_rad_s``: fixed bandwidths (one value: every joint); otherwise ``fraction_of_max`` of each
+    joint's highest bandwidth for the controller's loop (:meth:`resolve`). ``at_most_max``: fixed values above a
+    joint's max are taken at its max (``tune`` never tries gains above it)."""
+
+    per_joint_rad_s: tuple[float, ...] | None = None
+    fraction_of_max: float | None = 1.0
+    at_most_max: bool = False
+
+    @classmethod
+    def parse(cls, text: str, option: str = "--bandwidth") -> BandwidthChoice:
+        """``W`` (rad/s, every joint), ``W1,...,Wn`` (per joint), ``max`` or ``Fmax`` (0 < F <= 1, e.g. 0.5max)."""
+        allowed = "allowed: W (rad/s), W1,...,Wn (one per joint), max, or Fmax with 0 < F <= 1 (e.g. 0.5max)"
+        word = str(text).strip().lower()
+        try:
+            if word.endswith(MAX):
+                prefix = word[: -len(MAX)].strip()
+                choice = cls(None, float(prefix) if prefix else 1.0)
+            else:
+                choice = cls(tuple(float(item) for item in word.split(",")), None)
+        except ValueError:
+            raise ConfigError(option, "bandwidth", text, allowed) from None
+        return choice.checked(option)
+
+    def checked(self, option: str = "--bandwidth") -> BandwidthChoice:
+        if self.per_joint_rad_s is None:
+            f = self.fraction_of_max
+            if isinstance(f, bool) or not isinstance(f, (int, float)) or not (np.isfinite(f) and 0.0 < f <= 1.0):
+                raise ConfigError(option, "bandwidth", self.text, "a fraction of max must be in (0, 1]: gains above "
+                                  "max leave the loop less than its stated gain margin")
+        elif not self.per_joint_rad_s or not all(np.isfinite(w) and w > 0 for w in self.per_joint_rad_s):
+            raise ConfigError(option, "bandwidth", self.text, "must be finite numbers > 0 (rad/s), or max")
+        return self
+
+    @property
+    def text(self) -> str:
+        if self.per_joint_rad_s is None:
+            return MAX if self.fraction_of_max == 1.0 else f"{self.fraction_of_max:g}{MAX}"
+        return ",".join(f"{w:g}" for w in self.per_joint_rad_s)
+
+    @property
+    def relative(self) -> bool:
+        return self.per_joint_rad_s is None
+
+    def resolve(self, max_rad_s: np.ndarray, num_joints: int) -> np.ndarray:
+        """Per joint, rad/s: the fixed values, or the fraction of ``max_rad_s`` (per joint)."""
+        if self.per_joint_rad_s is None:
+            return self.fraction_of_max * np.broadcast_to(np.asarray(max_rad_s, dtype=float), (num_joints,)).copy()
+        if len(self.per_joint_rad_s) not in (1, num_joints):
+            raise ConfigError("--bandwidth", "bandwidth", self.text,
+                              f"give one value for every joint or one per joint ({num_joints})")
+        fixed = np.broadcast_to(np.asarray(self.per_joint_rad_s, dtype=float), (num_joints,)).copy()
+        return np.minimum(fixed, max_rad_s) if self.at_most_max else fixed
+
+
+PAPER_BANDWIDTH = BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None)
 
 
 @dataclass(frozen=True)
@@ -102,6 +168,28 @@ def max_stable_bandwidth(
         high *= 2.0
     high *= 2.0
     for _ in range(60):
+        middle = 0.5 * (low + high)
+        low, high = (middle, high) if stable(middle) else (low, middle)
+    return low
+
+
+def rigid_gain_margin(bandwidth_rad_s: float, damping: float, inertia_ratio: float, period_s: float) -> float:
+    """The factor the gains of one joint's sampled rigid loop (:func:`sampled_loop_radius`, at its smallest
+    ``inertia_ratio``) can grow by before it turns unstable: inf if none below 1e4, 0 if unstable as it is."""
+    return gain_margin_of(lambda g: sampled_loop_radius(bandwidth_rad_s, damping, inertia_ratio / g, period_s) < 1.0)
+
+
+def gain_margin_of(stable: Callable[[float], bool], cap: float = 1e4) -> float:
+    """The largest gain factor g at which ``stable(g)`` (doubling from 1, then bisection): 0 if the loop is
+    unstable as it is, inf if still stable beyond ``cap``."""
+    if not stable(1.0):
+        return 0.0
+    low, high = 1.0, 2.0
+    while stable(high):
+        low, high = high, high * 2.0
+        if high > cap:
+            return float("inf")
+    for _ in range(50):
         middle = 0.5 * (low + high)
         low, high = (middle, high) if stable(middle) else (low, middle)
     return low

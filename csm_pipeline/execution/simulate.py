@@ -18,6 +18,7 @@ failure instead of going on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,6 +29,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput, Tr
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import ControlLaw
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
+from csm_pipeline.execution.drive_feedforward import DriveFeedforward
 from csm_pipeline.execution.encoder import Encoder
 from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
@@ -59,6 +61,8 @@ class SimulationConfig:
     link_inertia_range: tuple[np.ndarray, np.ndarray] | None = None
     world_step_s: float | None = None  # None: the world's own rule
     payload: PayloadKnowledge = PayloadKnowledge(knowledge="none")
+    # at most this settle tolerance (mm) for a move that a fine move follows (None: the task's own)
+    fine_entry_tolerance_mm: float | None = None
 
     def __post_init__(self):
         for name in ("period_s", "settle_speed_mm_s", "settle_timeout_s", "divergence_factor"):
@@ -67,6 +71,9 @@ class SimulationConfig:
                 raise ConfigError("simulation", name, value, "must be a finite number > 0")
         if self.world_step_s is not None:
             check_world_step(self.period_s, self.world_step_s)
+        entry = self.fine_entry_tolerance_mm
+        if entry is not None and not (np.isfinite(entry) and entry > 0):
+            raise ConfigError("simulation", "fine_entry_tolerance_mm", entry, "must be a finite number > 0")
         self.payload.checked()
         if not (isinstance(self.settle_check_ticks, int) and self.settle_check_ticks >= 1):
             raise ConfigError("simulation", "settle_check_ticks", self.settle_check_ticks, "must be an integer >= 1")
@@ -118,8 +125,11 @@ DIVERGENCE_CHECK_S = 0.1
 
 
 def simulate(
-    plan: Plan, robot: Robot, task: Task, law: ControlLaw, gains: ServoGains, config: SimulationConfig
+    plan: Plan, robot: Robot, task: Task, law: ControlLaw, gains: ServoGains, config: SimulationConfig,
+    feedforward: DriveFeedforward | None = None, progress: Callable[[float], None] | None = None,
 ) -> SimulationLog:
+    """``feedforward``: the controller's drive feedforward (None: none); ``progress``: called with the simulated
+    time (s) as the run goes on (every ``DIVERGENCE_CHECK_S`` of it at most)."""
     period = config.period_s
     builder = DiagramBuilder()
     world = build_world(builder, robot, config.world, period, config.link_inertia_range, config.world_step_s)
@@ -129,7 +139,7 @@ def simulate(
     source = builder.AddSystem(TrajectorySource(phases.hold(plan.q_start)))
     source.set_name("plan_source")
     controller = builder.AddSystem(
-        TorqueController(law, gains, robot.spec.effort_limits, period, encoder=config.encoder)
+        TorqueController(law, gains, robot.spec.effort_limits, period, encoder=config.encoder, feedforward=feedforward)
     )
     builder.Connect(world.measurement_output, controller.get_estimated_state_input_port())
     builder.Connect(source.get_output_port(), controller.get_desired_input_port())
@@ -154,11 +164,12 @@ def simulate(
     declaration = config.payload.declared(robot, task)  # what the robot program tells the controller at grasp
     declared_value = declared.get_mutable_source_value(declared.GetMyMutableContextFromRoot(root))
     executive = _Executive(simulator, world, plant_context, tool, p_FT, config.divergence_factor * robot.spec.velocity_limits,
-                           period, config.settle_check_ticks)
+                           period, config.settle_check_ticks, progress)
 
     steps: list[StepRecord] = []
     unsettled: str | None = None  # the first move that timed out (the run goes on)
     segments = {id(segment): k for k, segment in enumerate(plan.segments)}
+    tolerances = settle_tolerances(plan.segments, config.fine_entry_tolerance_mm)
     for item in plan.items:
         t0, tick0 = root.get_time(), executive.tick
         if isinstance(item, Event):
@@ -182,17 +193,18 @@ def simulate(
         t_move_end = root.get_time()
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
-        settled = executive.settle(p_target, item.tolerance_mm, config.settle_speed_mm_s,
+        tolerance_mm = tolerances[index]
+        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s,
                                    int(np.ceil(config.settle_timeout_s / period - 1e-9)))
         if executive.failure is not None:
             break
         p_final, _ = executive.tool_point_and_speed()
         final_error_mm = float(1e3 * np.linalg.norm(p_final - p_target))
         steps.append(StepRecord(item.step_index, item.name, item.kind, t0, t_move_end, root.get_time(), settled,
-                                item.tolerance_mm, p_target, final_error_mm))
+                                tolerance_mm, p_target, final_error_mm))
         if not settled and unsettled is None:
             unsettled = (f"step {item.step_index} ({item.name}) did not settle within {config.settle_timeout_s:g} s: "
-                         f"final error {final_error_mm:.3g} mm, tolerance {item.tolerance_mm:g} mm")
+                         f"final error {final_error_mm:.3g} mm, tolerance {tolerance_mm:g} mm")
 
     rows = logger.FindLog(root).data().T
     layout = telemetry_layout(n)
@@ -217,6 +229,19 @@ def simulate(
     return log
 
 
+def settle_tolerances(moves, fine_entry_mm: float | None) -> list[float]:
+    """Per move (in order; each with a ``kind`` and a ``tolerance_mm``: the plan's segments, the task's move
+    steps), the settle tolerance (mm) the executive holds it to: the task's, at most ``fine_entry_mm`` for a move
+    that a fine move follows (a fine move starts where the move before it was accepted as settled, like a cell's
+    in-position zone before a precise move)."""
+    tolerances = [move.tolerance_mm for move in moves]
+    if fine_entry_mm is not None:
+        for k, following in enumerate(moves[1:]):
+            if following.kind == "fine":
+                tolerances[k] = min(tolerances[k], fine_entry_mm)
+    return tolerances
+
+
 def _at_ticks(state_log, tick_times: np.ndarray) -> np.ndarray:
     """The logged plant state (rows) at each control tick time (the logger samples at the ticks)."""
     times = state_log.sample_times()
@@ -236,7 +261,8 @@ class _Executive:
     events, so the integrator never takes a sliver of a step to meet a stop that floating-point sums of
     durations would have put a rounding error away from a tick."""
 
-    def __init__(self, simulator, world: World, plant_context, tool, p_FT, limit_speed, period_s, settle_check_ticks):
+    def __init__(self, simulator, world: World, plant_context, tool, p_FT, limit_speed, period_s, settle_check_ticks,
+                 progress: Callable[[float], None] | None = None):
         self._simulator = simulator
         self._world = world
         plant = world.plant
@@ -252,10 +278,13 @@ class _Executive:
         self._check_ticks = max(1, round(DIVERGENCE_CHECK_S / period_s))
         self.tick = round(simulator.get_context().get_time() / period_s)
         self.failure: str | None = None
+        self._progress = progress
 
     def _advance_to(self, tick: int) -> bool:
         self._simulator.AdvanceTo(tick * self._period_s)
         self.tick = tick
+        if self._progress is not None:
+            self._progress(tick * self._period_s)
         v = self._plant.GetVelocities(self._plant_context)
         motor = self._world.motor_velocities(self._simulator.get_context())
         for what, speeds in (("joint", v), ("motor", motor)):

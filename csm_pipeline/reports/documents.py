@@ -27,6 +27,7 @@ from __future__ import annotations
 import csv
 import io
 
+from csm_pipeline.reports.run_table import bandwidth_range
 from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM
 from csm_pipeline.reports.world import payload_line, world_lines
 
@@ -36,7 +37,7 @@ CSV_COLUMNS = ("speed", "gross_speed", "fine_speed", "controller", "cycle_time_s
 MOVE_KINDS = ("gross", "fine")
 CONTROLLER_COLORS = {  # RGB, the same in the recording's views and the report's plot
     "csm": (31, 119, 180), "csm-1978": (23, 190, 207), "pd": (255, 127, 14), "stanford": (44, 160, 44),
-    "computed-torque": (214, 39, 40), "pd-max": (148, 103, 189),
+    "computed-torque": (214, 39, 40),
 }
 _OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)]
 
@@ -102,13 +103,16 @@ def _saturation_lines(rows: list[dict]) -> list[str]:
 
 def results_table(rows: list[dict]) -> list[str]:
     """The per speed × controller table of report.md (and of the recording's summary)."""
-    lines = ["| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
-             "precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result |",
-             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|"]
+    lines = ["| speed | gross / fine | controller | model | bandwidth (rad/s) | cycle (s) | motion (s) | settle (s) | "
+             "dwell (s) | cycles/h | precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result |",
+             "|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|"]
     for row in rows:
         peak = row.get("peak_effort_ratio")
+        bandwidth = row.get("bandwidth_rad_s") or ()
         lines.append(
             f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
+            f"{', '.join(row.get('model_terms') or ()) or 'none'} | "
+            f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} | "
             f"{row['cycle_time_s']:.3f} | {_num(row.get('motion_time_s'))} | {_num(row.get('settle_time_s'))} | "
             f"{_num(row.get('dwell_time_s'))} | {row['cycles_per_hour']:.0f} | {_num(row['fine_max_error_mm'])} | "
             f"{_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | "

@@ -49,6 +49,8 @@ class Row:
     saturated_fraction: float | None = None  # share of ticks with some actuator at its limit
     failure: str | None = None
     steps: tuple = ()  # the per-step metrics of results.json
+    model_terms: tuple = ()  # what the controller modelled (results.json servo)
+    bandwidth_rad_s: tuple = ()  # its servo's bandwidth per joint
 
     def to_dict(self) -> dict:
         return dict(self.__dict__)
@@ -57,6 +59,7 @@ class Row:
 def rows(run_results: list[dict]) -> list[Row]:
     out = []
     for run in sorted(run_results, key=lambda r: r["speed"]):
+        servo = (run.get("servo") or {}).get("controllers", {})
         for name, m in run["controllers"].items():
             cycle = m["cycle_time_s"]
             out.append(Row(
@@ -69,6 +72,8 @@ def rows(run_results: list[dict]) -> list[Row]:
                 settle_time_s=m.get("settle_time_s"), dwell_time_s=m.get("dwell_time_s"),
                 peak_effort_ratio=m.get("peak_effort_ratio"), saturated_fraction=m.get("saturated_fraction"),
                 failure=m.get("failure"), steps=tuple(m.get("steps") or ()),
+                model_terms=tuple(servo.get(name, {}).get("model_terms", ())),
+                bandwidth_rad_s=tuple(servo.get(name, {}).get("bandwidth_rad_s", ())),
             ))
     return out
 

@@ -23,14 +23,20 @@ def world_lines(results: Mapping) -> list[str]:
         if world.get("lowest_resonance_hz"):
             lines.append(f"- lowest locked-motor resonance over the task (Hz, per joint): "
                          f"{_per_joint(world['lowest_resonance_hz'])}; integration step {world['time_step_s'] * 1e6:.0f} µs")
+    if world and world.get("drive_factors"):
+        factors = world["drive_factors"]
+        lines.append("- the world's drives against the datasheet's (factor ranges over the joints): "
+                     + ", ".join(f"{name} {min(v.values()):.2f}–{max(v.values()):.2f}" for name, v in factors.items())
+                     + f" (friction error {world['friction_error']:g}); the controllers know the datasheet's")
     servo = results.get("servo")
     if servo:
-        lines.append(f"- servo: bandwidth {servo['bandwidth_rad_s']:g} rad/s, damping {servo['damping']:g}, "
-                     f"period {servo['period_s'] * 1e3:g} ms; pd-max per joint (rad/s): "
-                     f"{_per_joint(servo['pd_max_bandwidth_rad_s'])} — {servo.get('pd_max_rule', '')}")
-        if servo.get("gain_margin"):
-            lines.append("- default servo gain margin on this world (×, per joint; – beyond 10⁴): "
-                         + _per_joint(servo["gain_margin"]))
+        lines.append(f"- servo: the one gain rule, damping {servo['damping']:g}, period {servo['period_s'] * 1e3:g} ms; "
+                     f"max: {servo['max_rule']}")
+        for name, c in servo["controllers"].items():
+            terms = ", ".join(c["model_terms"]) or "none"
+            lines.append(f"- {name}: bandwidth {c['bandwidth']} = {_per_joint(c['bandwidth_rad_s'])} rad/s per joint "
+                         f"(max {_per_joint(c['max_bandwidth_rad_s'])}), gain margin ×{_per_joint(c['gain_margin'])} "
+                         f"(– beyond 10⁴); models: {terms}")
     return lines
 
 
