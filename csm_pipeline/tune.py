@@ -7,7 +7,19 @@ cores stay busy while one search bisects. Every run is saved as it finishes
 (``tune_runs/<controller>/gross_<g>_fine_<f>.json``); the same command on the same directory reuses them, so an
 interrupted tune resumes without redoing work (the searches are deterministic and ask for the same points).
 The chosen point of each controller is then verified by a fresh run (``verify.json``), whose figures are the
-answer. The directory remembers what it was started with (``tune_request.json``). The runs go to local worker
+answer.
+
+**The gain axis**: each controller is tuned over servo bandwidths too (``bandwidths``, default 20 rad/s, 0.5max
+and max; a fixed value above a joint's max is taken at max, so no gain above it is tried; csm-1978 keeps the
+paper's 20 rad/s): every candidate's speed bracket, then the speed search of the candidate whose bracket holds the
+shortest ok cycle (:func:`~csm_pipeline.tuning.search.gain_search`). Runs are saved under
+``tune_runs/<controller>/bandwidth_<b>/``.
+
+**Settling before a fine move**: a fine move starts where the move before it was accepted as settled, so a tune
+at precision P would otherwise measure that move's tolerance (the task's 1 mm pre-grasp) instead of the
+controller. As a cell's in-position zone before a precise move (ABB's ``fine``, KUKA's exact stop), every move a
+fine move follows must settle within ``FINE_ENTRY_FRACTION`` × P (or its own tolerance, if tighter): the fine
+move's own error keeps the rest of P, and the settling time it costs counts in the cycle. The directory remembers what it was started with (``tune_request.json``). The runs go to local worker
 processes or, with ``scheduler``, to the workers of a Dask cluster (:mod:`csm_pipeline.jobs`); this process
 saves each as it comes back.
 
@@ -26,7 +38,10 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.execution.control_laws import CSM_1978
 from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.execution.servo import PAPER_BANDWIDTH_RAD_S, BandwidthChoice
+from csm_pipeline.execution.simulate import settle_tolerances
 from csm_pipeline.experiment import RESULTS_FILE, RunRequest
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
@@ -46,11 +61,16 @@ from csm_pipeline.reports.monte_carlo import METHOD, PERCENTILE, point_statistic
 from csm_pipeline.robots import load_robot
 from csm_pipeline.sweep import check_samples, check_scheduler
 from csm_pipeline.tasks import load_task
+from csm_pipeline.tasks.spec import MoveStep
 from csm_pipeline.tuning.search import MIN_SPEED as SEARCH_MIN_SPEED
-from csm_pipeline.tuning.search import Outcome, Point, SearchResult, max_runs, speed_search
+from csm_pipeline.tuning.search import GainSearchResult, Outcome, Point, gain_search, max_gain_runs
 
 DEFAULT_MAX_SPEED = 4.0
 CSM = "csm"
+FINE_ENTRY_FRACTION = 0.5  # of the precision: the settle tolerance of a move a fine move follows
+TUNE_BANDWIDTHS = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True), BandwidthChoice(None, 0.5),
+                   BandwidthChoice())
+PAPER_ONLY = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True),)  # csm-1978's one servo
 
 Progress = Callable[[int, int, str], None]  # (runs done, most runs in all, the run that just finished or "")
 
@@ -63,9 +83,15 @@ class TuneRequest:
     jobs: int | None = None
     model_error_samples: int | None = None  # K: every point on seeds run.seed ... run.seed + K - 1
     scheduler: str | None = None  # a Dask scheduler's address; None: the local process pool
+    bandwidths: tuple[BandwidthChoice, ...] = TUNE_BANDWIDTHS  # the gain axis (each at most max)
 
     def validated(self) -> TuneRequest:
         self.run.validated()
+        if not self.bandwidths or len({b.text for b in self.bandwidths}) != len(self.bandwidths):
+            raise ConfigError("tune", "--bandwidth", ", ".join(b.text for b in self.bandwidths),
+                              "name at least one candidate bandwidth, each once")
+        for choice in self.bandwidths:
+            choice.checked()
         if self.run.gross_speed is not None or self.run.fine_speed is not None:
             raise ConfigError("tune", "--gross-speed/--fine-speed", (self.run.gross_speed, self.run.fine_speed),
                               "tune chooses both speeds; give neither")
@@ -80,6 +106,12 @@ class TuneRequest:
         check_scheduler(self.scheduler, self.jobs, "tune")
         return self
 
+    def candidates(self, controller: str) -> tuple[BandwidthChoice, ...]:
+        """The bandwidths ``controller`` is tuned over (csm-1978: the paper's servo alone)."""
+        if controller == CSM_1978:
+            return PAPER_ONLY
+        return tuple(b if b.relative else replace(b, at_most_max=True) for b in self.bandwidths)
+
     @property
     def seeds(self) -> tuple[int | None, ...]:
         """The seeds each point runs on: (None,) for one world (``run.seed``, the plain layout)."""
@@ -91,8 +123,9 @@ class TuneRequest:
         """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
         run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items()
                if k not in ("speed", "use_cache", "controllers")}
+        run.pop("bandwidth")  # the candidates are the gain axis
         identity = {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
-                    "max_speed": self.max_speed}
+                    "max_speed": self.max_speed, "bandwidths": [b.text for b in self.bandwidths]}
         if self.model_error_samples is not None:
             identity["model_error_samples"] = self.model_error_samples
         return identity
@@ -105,9 +138,9 @@ class TuneOutcome:
     ran: int  # runs simulated by this call (the rest were read back)
 
 
-def run_path(directory: Path, controller: str, point: Point, seed: int | None = None) -> Path:
+def run_path(directory: Path, controller: str, bandwidth: str, point: Point, seed: int | None = None) -> Path:
     name = f"gross_{point.gross_speed!r}_fine_{point.fine_speed!r}"
-    folder = directory / TUNE_RUNS_FOLDER / controller
+    folder = directory / TUNE_RUNS_FOLDER / controller / f"bandwidth_{bandwidth}"
     return folder / f"{name}.json" if seed is None else folder / name / f"seed_{seed}.json"
 
 
@@ -123,7 +156,8 @@ def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
-    request = replace(request, run=replace(request.run, world=request.run.world_config(robot).profile))
+    request = replace(request, run=replace(request.run.for_robot(robot),
+                                           fine_entry_tolerance_mm=FINE_ENTRY_FRACTION * request.precision_mm))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
@@ -136,13 +170,17 @@ def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, 
                   workers: Workers) -> TuneOutcome:
     run_request, context = prepare_context(request.run)  # once, before the workers
     names = request.run.controllers
-    searches = {name: speed_search(request.precision_mm, max_speed=request.max_speed) for name in names}
-    total = len(names) * (max_runs(SEARCH_MIN_SPEED, request.max_speed) + 1) * len(request.seeds)
+    candidates = {name: {b.text: b for b in request.candidates(name)} for name in names}
+    searches = {name: gain_search(request.precision_mm, tuple(candidates[name]), max_speed=request.max_speed)
+                for name in names}
+    total = sum(max_gain_runs(len(candidates[name]), SEARCH_MIN_SPEED, request.max_speed) + 1
+                for name in names) * len(request.seeds)
     with workers.runner(context, total) as runner:
-        state = _Scheduler(run_request, request.seeds, directory, runner, progress, total)
+        state = _Scheduler(run_request, candidates, request.seeds, directory, runner, progress, total)
         results = state.run_searches(searches)
-        verified = state.verify({name: result.best for name, result in results.items() if result.met})
-    summary = tune_summary(request, task, robot, results, verified)
+        verified = state.verify({name: (result.bandwidth, result.result.best) for name, result in results.items()
+                                 if result.result.met})
+    summary = tune_summary(request, task, robot, results, verified, _tolerances(context, run_request))
     write_json(directory / TUNE_FILE, summary)
     if progress is not None:
         progress(total, total, "")
@@ -166,9 +204,10 @@ class _Scheduler:
     """Runs the points the searches ask for (each on every seed) on a :class:`JobRunner`, reading back the runs
     a previous call already saved and saving each new one as it comes back."""
 
-    def __init__(self, run_request: RunRequest, seeds: tuple[int | None, ...], directory: Path, runner: JobRunner,
-                 progress: Progress | None, total: int):
+    def __init__(self, run_request: RunRequest, candidates: dict[str, dict[str, BandwidthChoice]],
+                 seeds: tuple[int | None, ...], directory: Path, runner: JobRunner, progress: Progress | None, total: int):
         self._run = run_request
+        self._candidates = candidates
         self._seeds = seeds
         self._directory = directory
         self._runner = runner
@@ -192,7 +231,9 @@ class _Scheduler:
                 self._tick(_label(*key))
             else:
                 self.ran += 1
-                self._runner.submit(key, _point_job, (self._run, *key), _label(*key))
+                name, bandwidth, point, seed = key
+                self._runner.submit(key, _point_job, (self._run, name, self._candidates[name][bandwidth], point, seed),
+                                    _label(*key))
         while self._runner.running:
             key, record = self._runner.next_finished()
             write_json(paths[key][0], record)
@@ -200,44 +241,49 @@ class _Scheduler:
             self._tick(_label(*key))
         return done
 
-    def _outcomes(self, records: dict[tuple, dict], points: list[tuple[str, Point]]) -> dict[tuple[str, Point], Outcome]:
-        return {(name, point): outcome_over_seeds({seed: records[name, point, seed]["metrics"] for seed in self._seeds})
-                for name, point in points}
+    def _outcomes(self, records: dict[tuple, dict], points: list[tuple]) -> dict[tuple, Outcome]:
+        return {(name, bandwidth, point): outcome_over_seeds(
+                    {seed: records[name, bandwidth, point, seed]["metrics"] for seed in self._seeds})
+                for name, bandwidth, point in points}
 
-    def run_searches(self, searches: dict) -> dict[str, SearchResult]:
+    def run_searches(self, searches: dict) -> dict[str, GainSearchResult]:
         """Drive every search to its end, one round of batches at a time (all controllers' batches together)."""
-        results: dict[str, SearchResult] = {}
+        results: dict[str, GainSearchResult] = {}
         asking = {}
         for name, search in searches.items():
             asking[name] = next(search)
         while asking:
-            points = [(name, point) for name, batch in asking.items() for point in batch]
-            records = self._gather({(name, point, seed): (run_path(self._directory, name, point, seed), False)
-                                    for name, point in points for seed in self._seeds})
+            points = [(name, bandwidth, point) for name, batch in asking.items() for bandwidth, point in batch]
+            records = self._gather({(*key, seed): (run_path(self._directory, *key, seed), False)
+                                    for key in points for seed in self._seeds})
             outcomes = self._outcomes(records, points)
             following = {}
             for name, batch in asking.items():
                 try:
-                    following[name] = searches[name].send([outcomes[name, point] for point in batch])
+                    following[name] = searches[name].send([outcomes[name, *pair] for pair in batch])
                 except StopIteration as stop:
                     results[name] = stop.value
             asking = following
         return {name: results[name] for name in searches}
 
-    def verify(self, best: dict[str, Point]) -> dict[str, Outcome]:
-        """Fresh runs at each controller's chosen point (read back only if this tune already verified it)."""
+    def verify(self, best: dict[str, tuple[str, Point]]) -> dict[str, Outcome]:
+        """Fresh runs at each controller's chosen bandwidth and point (read back only if this tune already
+        verified it)."""
         jobs = {}
-        for name, point in best.items():
+        for name, (bandwidth, point) in best.items():
             for seed in self._seeds:
                 path = verify_path(self._directory, name, seed)
                 saved = read_record(path) if path.exists() else None
-                fresh = saved is None or (saved["gross_speed"], saved["fine_speed"]) != (point.gross_speed, point.fine_speed)
-                jobs[name, point, seed] = (path, fresh)
-        return {name: outcome for (name, _), outcome in self._outcomes(self._gather(jobs), list(best.items())).items()}
+                fresh = saved is None or (saved["gross_speed"], saved["fine_speed"], saved.get("bandwidth")) != (
+                    point.gross_speed, point.fine_speed, bandwidth)
+                jobs[name, bandwidth, point, seed] = (path, fresh)
+        keys = [(name, bandwidth, point) for name, (bandwidth, point) in best.items()]
+        return {key[0]: outcome for key, outcome in self._outcomes(self._gather(jobs), keys).items()}
 
 
-def _label(name: str, point: Point, seed: int | None) -> str:
-    return f"{name} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}" + ("" if seed is None else f" seed {seed}")
+def _label(name: str, bandwidth: str, point: Point, seed: int | None) -> str:
+    return (f"{name} at {bandwidth} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}"
+            + ("" if seed is None else f" seed {seed}"))
 
 
 def _outcome(metrics: dict) -> Outcome:
@@ -271,61 +317,80 @@ def limiting_step(metrics: dict) -> str | None:
     return max(fine, key=lambda s: s["max_error_mm"])["name"] if fine else None
 
 
-def _point_job(context: JobContext, argument: tuple[RunRequest, str, Point, int | None]) -> dict:
-    """One run where a worker runs it: controller ``name`` at the point's speeds (on ``seed``'s world); its
-    record."""
-    run_request, name, point, seed = argument
-    request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,))
+def _point_job(context: JobContext, argument: tuple[RunRequest, str, BandwidthChoice, Point, int | None]) -> dict:
+    """One run where a worker runs it: controller ``name`` at the bandwidth and the point's speeds (on ``seed``'s
+    world); its record."""
+    run_request, name, bandwidth, point, seed = argument
+    request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,),
+                      bandwidth=bandwidth)
     if seed is not None:
         request = replace(request, seed=seed)
     log, _ = simulate_job(context, request, name)
-    record = {"format_version": FORMAT_VERSION, "controller": name, "gross_speed": point.gross_speed,
-              "fine_speed": point.fine_speed, "metrics": run_metrics(log)}
+    record = {"format_version": FORMAT_VERSION, "controller": name, "bandwidth": bandwidth.text,
+              "gross_speed": point.gross_speed, "fine_speed": point.fine_speed, "metrics": run_metrics(log)}
     return record if seed is None else {**record, "seed": seed}
 
 
-def _floor(result: SearchResult, request: TuneRequest) -> dict:
-    """Why a controller never met the precision: the smallest fine-move error any passing run reached, where and
-    at which speeds, and how it changed from the slowest to the fastest passing run (a floor that slowing down
-    does not lower is set by something other than tracking lag: a load the servo sags under, friction)."""
-    passing = [(p, o) for p, o in result.history if o.passed and o.fine_max_error_mm is not None]
+def _tolerances(context: JobContext, run_request: RunRequest) -> list[dict]:
+    """The settle tolerance of every move of the task as the tune holds them (tune.md says which it used)."""
+    moves = [step for step in context.task.steps if isinstance(step, MoveStep)]
+    held = settle_tolerances(moves, run_request.fine_entry_tolerance_mm)
+    return [{"step": move.name, "kind": move.kind, "task_tolerance_mm": move.tolerance_mm, "tolerance_mm": used}
+            for move, used in zip(moves, held, strict=True)]
+
+
+def _floor(result: GainSearchResult, request: TuneRequest) -> dict:
+    """Why a controller never met the precision: the smallest fine-move error any passing run reached (over its
+    bandwidths), where and at which speeds, and how it changed from the slowest to the fastest passing run (a floor
+    that slowing down does not lower is set by something other than tracking lag: a load the servo sags under,
+    friction)."""
+    passing = [(b, p, o) for b, search in result.searches.items() for p, o in search.history
+               if o.passed and o.fine_max_error_mm is not None]
     window = f"[{SEARCH_MIN_SPEED:g}, {request.max_speed:g}]"
     if not passing:
         return {"best_fine_max_error_mm": None,
                 "reason": f"no run at speeds in {window} passes (some move never settles within its tolerance)"}
-    point, best = min(passing, key=lambda item: item[1].fine_max_error_mm)
-    slowest = min(passing, key=lambda item: max(item[0].gross_speed, item[0].fine_speed))
-    fastest = max(passing, key=lambda item: min(item[0].gross_speed, item[0].fine_speed))
+    bandwidth, point, best = min(passing, key=lambda item: item[2].fine_max_error_mm)
+    slowest = min(passing, key=lambda item: max(item[1].gross_speed, item[1].fine_speed))
+    fastest = max(passing, key=lambda item: min(item[1].gross_speed, item[1].fine_speed))
     return {
         "best_fine_max_error_mm": best.fine_max_error_mm,
+        "best_bandwidth": bandwidth,
         "best_gross_speed": point.gross_speed,
         "best_fine_speed": point.fine_speed,
         "limiting_step": best.limiting_step,
-        "reason": (f"no speed in {window} tracks the fine moves within {request.precision_mm:g} mm: the smallest "
-                   f"fine-move error of a passing run is {best.fine_max_error_mm:.3g} mm (gross {point.gross_speed:.3g}, "
-                   f"fine {point.fine_speed:.3g}), in '{best.limiting_step}'; "
-                   f"{slowest[1].fine_max_error_mm:.3g} mm at the slowest passing run, "
-                   f"{fastest[1].fine_max_error_mm:.3g} mm at the fastest"),
+        "reason": (f"no speed in {window} at any of its bandwidths tracks the fine moves within "
+                   f"{request.precision_mm:g} mm: the smallest fine-move error of a passing run is "
+                   f"{best.fine_max_error_mm:.3g} mm (bandwidth {bandwidth}, gross {point.gross_speed:.3g}, fine "
+                   f"{point.fine_speed:.3g}), in '{best.limiting_step}'; {slowest[2].fine_max_error_mm:.3g} mm at the "
+                   f"slowest passing run, {fastest[2].fine_max_error_mm:.3g} mm at the fastest"),
     }
 
 
-def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, SearchResult],
-                 verified: dict[str, Outcome]) -> dict:
-    """``tune.json``: per controller its answer (from the verification run) and every run the search made; the
-    CSM's throughput gain over every other controller that met the precision. Monte Carlo: every figure is the
-    point's 95th percentile over its seeds, with the fraction of seeds that passed (``success_rate``)."""
+def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, GainSearchResult],
+                 verified: dict[str, Outcome], tolerances: list[dict]) -> dict:
+    """``tune.json``: per controller its answer (the bandwidth and speeds, figures from the verification run)
+    and every run the search made; the CSM's throughput gain over every other controller that met the
+    precision; the settle tolerances used. Monte Carlo: every figure is the point's 95th percentile over its
+    seeds, with the fraction of seeds that passed (``success_rate``)."""
     samples = len(request.seeds)
     controllers = {}
-    for name, result in results.items():
-        runs = [{"gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
+    for name, gain in results.items():
+        result = gain.result
+        runs = [{"bandwidth": b, "gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
                  "fine_max_error_mm": o.fine_max_error_mm, "cycle_time_s": o.cycle_time_s,
                  "limiting_step": o.limiting_step, "ok": o.ok(request.precision_mm)}
-                | ({} if o.success_rate is None else {"success_rate": o.success_rate}) for p, o in result.history]
-        entry = {"met": result.met, "runs": (result.runs + (1 if result.met else 0)) * samples, "search_runs": runs,
-                 "hit_max_speed": result.hit_max_speed}
+                | ({} if o.success_rate is None else {"success_rate": o.success_rate})
+                for b, search in gain.searches.items() for p, o in search.history]
+        candidates = {b: {"met": search.met, "runs": search.runs * samples}
+                      | ({"cycle_time_s": search.best_outcome.cycle_time_s} if search.met else {})
+                      for b, search in gain.searches.items()}
+        entry = {"met": result.met, "runs": (len(runs) + (1 if result.met else 0)) * samples, "search_runs": runs,
+                 "hit_max_speed": result.hit_max_speed, "bandwidths": candidates}
         if result.met:
             check = verified[name]
             entry |= {
+                "bandwidth": gain.bandwidth,
                 "gross_speed": result.best.gross_speed,
                 "fine_speed": result.best.fine_speed,
                 "cycle_time_s": check.cycle_time_s,
@@ -336,7 +401,7 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
                 "search_cycle_time_s": result.best_outcome.cycle_time_s,
             } | ({} if check.success_rate is None else {"success_rate": check.success_rate})
         else:
-            entry |= _floor(result, request)
+            entry |= _floor(gain, request)
         controllers[name] = entry
     gains = {}
     if controllers.get(CSM, {}).get("met"):
@@ -350,11 +415,17 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
         "precision_mm": request.precision_mm,
         "max_speed": request.max_speed,
         "world": request.run.world,
-        "method": ("per controller: one speed for both kinds of move on the grid "
+        "settle_tolerances": tolerances,
+        "fine_entry_fraction": FINE_ENTRY_FRACTION,
+        "bandwidths": [b.text for b in request.bandwidths],
+        "method": ("per controller and candidate bandwidth (at most max; csm-1978: the paper's 20 rad/s): one speed "
+                   "for both kinds of move on the grid "
                    f"{SEARCH_MIN_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
                    "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
                    "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
-                   "speed; the answer is the ok run with the shortest cycle, verified by a fresh run"
+                   "speed, for the bandwidth whose grid holds the shortest ok cycle; the answer is the ok run with the "
+                   "shortest cycle, verified by a fresh run; every move a fine move follows settles within "
+                   f"{FINE_ENTRY_FRACTION:g} x the precision (or its own tolerance, if tighter)"
                    + ("" if request.model_error_samples is None else
                       f"; every point on {samples} seeded worlds (seeds {request.seeds[0]}-{request.seeds[-1]}, model "
                       f"error {request.run.model_error:g}), judged by its 95th percentiles ({METHOD}): ok when at "

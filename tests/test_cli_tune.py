@@ -6,15 +6,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from dataclasses import replace
+
 import pytest
 
 from conftest import assert_usage_error, run_cli
+from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.experiment import RunRequest, run_experiment
 from csm_pipeline.tune import TUNE_RUNS_FOLDER, TUNE_FILE
 
-# Small enough for the suite: the ideal world, one controller, speeds up to 2.
+# Small enough for the suite: the ideal world, one controller, two bandwidths, speeds up to 2.
 TUNE = ("assembly_task", "--precision", "0.6", "--controller", "computed-torque", "--world", "ideal",
-        "--max-speed", "2", "--jobs", "2")
+        "--max-speed", "2", "--jobs", "2", "--bandwidth", "20", "--bandwidth", "max")
 
 
 @pytest.fixture(scope="module")
@@ -35,6 +38,15 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
     assert entry["cycles_per_hour"] == pytest.approx(3600.0 / entry["cycle_time_s"])
     assert entry["runs"] == len(entry["search_runs"]) + 1
     assert "bisection" in summary["method"]
+    assert entry["bandwidth"] in ("20", "max") and set(entry["bandwidths"]) == {"20", "max"}
+    chosen = entry["bandwidths"][entry["bandwidth"]]
+    assert all(not other["met"] or other["cycle_time_s"] >= chosen["cycle_time_s"]  # the best bracket was refined
+               for other in entry["bandwidths"].values())
+    refined = [r for r in entry["search_runs"] if r["bandwidth"] != entry["bandwidth"]]
+    assert len(refined) == 4  # the other bandwidth ran its bracket (0.25, 0.5, 1, 2) only
+    # a fine move starts where the move before it settled: within half the precision during a tune
+    tolerances = {t["step"]: t["tolerance_mm"] for t in summary["settle_tolerances"]}
+    assert tolerances["to pre-grasp"] == 0.3 and tolerances["home"] == 1.0
     assert json.loads((out / TUNE_FILE).read_text()) == summary
     assert (out / "tune.md").read_text().startswith("# Fastest cycle of assembly_task")
     assert (out / "tune_runs.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -44,20 +56,20 @@ def test_the_answer_re_runs_and_fifteen_percent_faster_fine_moves_break_the_prec
     _, summary = tuned
     entry = summary["controllers"]["computed-torque"]
     base = RunRequest("assembly_task", controllers=("computed-torque",), world="ideal",
-                      gross_speed=entry["gross_speed"], fine_speed=entry["fine_speed"])
+                      gross_speed=entry["gross_speed"], fine_speed=entry["fine_speed"],
+                      bandwidth=BandwidthChoice.parse(entry["bandwidth"]), fine_entry_tolerance_mm=0.3)
     again = run_experiment(base).results["controllers"]["computed-torque"]
     assert again["success"] and again["fine_max_error_mm"] <= 0.6
     assert again["cycle_time_s"] == pytest.approx(entry["cycle_time_s"], abs=1e-9)
     if not entry["hit_max_speed"]:
-        faster = RunRequest("assembly_task", controllers=("computed-torque",), world="ideal",
-                            gross_speed=entry["gross_speed"], fine_speed=1.15 * entry["fine_speed"])
+        faster = replace(base, fine_speed=1.15 * entry["fine_speed"])
         metrics = run_experiment(faster).results["controllers"]["computed-torque"]
         assert not (metrics["success"] and metrics["fine_max_error_mm"] <= 0.6), metrics["fine_max_error_mm"]
 
 
 def test_an_interrupted_tune_resumes_without_redoing_saved_runs(tuned):
     out, summary = tuned
-    saved = sorted((out / TUNE_RUNS_FOLDER / "computed-torque").glob("gross_*.json"))
+    saved = sorted((out / TUNE_RUNS_FOLDER / "computed-torque").glob("bandwidth_*/gross_*.json"))
     for path in saved[-2:]:  # as if the tune had stopped before these two finished
         path.unlink()
     result = run_cli("tune", *TUNE, "--out", str(out))
@@ -77,7 +89,8 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
                      "--max-speed", "0.5", "--out", str(tmp_path / "t"), "--json", "--jobs", "1")
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
-    assert not entry["met"] and "0.001 mm" in entry["reason"] and entry["runs"] == 2  # the grid 0.25, 0.5
+    # three bandwidths (20, 0.5max, max), each on the grid 0.25, 0.5
+    assert not entry["met"] and "0.001 mm" in entry["reason"] and entry["runs"] == 6
     passing = [r for r in entry["search_runs"] if r["passed"]]
     best = min(passing, key=lambda r: r["fine_max_error_mm"])  # the floor, by hand from the saved runs
     assert entry["best_fine_max_error_mm"] == best["fine_max_error_mm"]
@@ -94,6 +107,8 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
     (("--precision", "1", "--max-speed", "0.1"), "max_speed"),
     (("--precision", "1", "--controller", "fuzzy"), "fuzzy"),
     (("--precision", "1", "--payload-error", "2"), "payload_error"),
+    (("--precision", "1", "--bandwidth", "max", "--bandwidth", "max"), "each once"),
+    (("--precision", "1", "--bandwidth", "2max"), "2max"),
 ])
 def test_bad_tune_options_are_one_line_errors(args, fragment):
     assert_usage_error(run_cli("tune", "assembly_task", *args), fragment)

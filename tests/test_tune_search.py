@@ -6,7 +6,15 @@ import math
 
 import pytest
 
-from csm_pipeline.tuning.search import MAX_SPEED, Outcome, max_runs, speed_grid, speed_search
+from csm_pipeline.tuning.search import (
+    MAX_SPEED,
+    Outcome,
+    gain_search,
+    max_gain_runs,
+    max_runs,
+    speed_grid,
+    speed_search,
+)
 
 
 def _drive(search, cell):
@@ -69,3 +77,36 @@ def test_the_grid_doubles_and_ends_on_the_cap(low, high):
     grid = speed_grid(low, high)
     assert grid[0] == min(low, high) and grid[-1] == high
     assert all(math.isclose(b / a, 2.0) for a, b in zip(grid[:-2], grid[1:-1], strict=True))
+
+
+def _drive_gains(search, cells):
+    """Run a gain search against ``cells[candidate](gross, fine)``; the result and the (candidate, point) asked."""
+    asked = []
+    try:
+        batch = next(search)
+        while True:
+            asked.extend(batch)
+            batch = search.send([cells[c](p.gross_speed, p.fine_speed) for c, p in batch])
+    except StopIteration as stop:
+        return stop.value, asked
+
+
+@pytest.mark.parametrize("stiff_error", [0.2, 0.45])
+def test_the_gain_search_refines_the_bandwidth_with_the_shortest_ok_bracket(stiff_error):
+    """A stiff servo tracks better (less error per unit speed); the search picks it from the brackets alone,
+    refines only it, and finds its own closed-form answer."""
+    cells = {"20": _cell(1.0, 2.6), "max": _cell(stiff_error, 2.6), "0.5max": _cell(0.6, 2.6)}
+    result, asked = _drive_gains(gain_search(1.0, ("20", "0.5max", "max")), cells)
+    alone, _ = _drive(speed_search(1.0), cells["max"])
+    assert result.bandwidth == "max" and result.result.best == alone.best
+    grid = len(speed_grid(0.25, MAX_SPEED))
+    assert [c for c, _ in asked].count("20") == grid and [c for c, _ in asked].count("0.5max") == grid
+    assert len(asked) == 2 * grid + alone.runs <= max_gain_runs(3, 0.25, MAX_SPEED)
+    assert result.searches["20"].runs == grid and result.searches["max"] is result.result
+
+
+def test_the_gain_search_reports_no_bandwidth_when_none_meets_the_precision():
+    cells = {"20": _cell(5.0, 2.6), "max": _cell(4.0, 2.6)}
+    result, asked = _drive_gains(gain_search(0.1, ("20", "max")), cells)
+    assert result.bandwidth is None and not result.result.met
+    assert len(asked) == 2 * len(speed_grid(0.25, MAX_SPEED))

@@ -7,17 +7,17 @@ from csm_pipeline.reports.documents import precision_figure, precision_plot_png
 
 
 def tune_rows(summary: dict) -> list[tuple[str, ...]]:
-    rows = [("controller", "met", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "limited_by", "runs",
-             "at_max_speed")]
+    rows = [("controller", "met", "bandwidth", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "limited_by",
+             "runs", "at_max_speed")]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
-            rows.append((name, "yes", f"{entry['gross_speed']:.3g}", f"{entry['fine_speed']:.3g}",
+            rows.append((name, "yes", entry["bandwidth"], f"{entry['gross_speed']:.3g}", f"{entry['fine_speed']:.3g}",
                          f"{entry['cycle_time_s']:.3f}", f"{entry['cycles_per_hour']:.0f}",
                          f"{entry['fine_max_error_mm']:.3f}", entry["limiting_step"] or "–", str(entry["runs"]),
                          "yes" if entry["hit_max_speed"] else "no"))
         else:
             best = entry["best_fine_max_error_mm"]
-            rows.append((name, "NO", "–", "–", "–", "–", "–" if best is None else f">={best:.3f}",
+            rows.append((name, "NO", "–", "–", "–", "–", "–", "–" if best is None else f">={best:.3f}",
                          entry.get("limiting_step") or "–", str(entry["runs"]), "–"))
     return rows
 
@@ -37,18 +37,29 @@ def tune_markdown(summary: dict) -> str:
         *([f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
            "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must pass "
            "within the precision on at least 95 % of them.", ""] if summary.get("model_error_samples") else []),
-        "| controller | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
-        "|---|---:|---:|---:|---:|---:|---|---:|:---:|",
+        "Settle tolerances used (a move a fine move follows settles within "
+        f"{summary['fine_entry_fraction']:g} × the precision, or its own tolerance if tighter): "
+        + ", ".join(f"{t['step']} {t['tolerance_mm']:g} mm" + (f" (task: {t['task_tolerance_mm']:g})"
+                                                               if t["tolerance_mm"] != t["task_tolerance_mm"] else "")
+                    for t in summary["settle_tolerances"]) + ".",
+        "",
+        "| controller | bandwidth | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
+        "|---|---|---:|---:|---:|---:|---:|---|---:|:---:|",
     ]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
-            lines.append(f"| {name} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | {entry['cycle_time_s']:.3f} | "
+            lines.append(f"| {name} | {entry['bandwidth']} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | "
+                         f"{entry['cycle_time_s']:.3f} | "
                          f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | "
                          f"{entry['limiting_step'] or '–'} | {entry['runs']} | {'yes' if entry['hit_max_speed'] else 'no'} |")
         else:
             best = entry["best_fine_max_error_mm"]
-            lines.append(f"| {name} | – | – | – | never ok | {'–' if best is None else f'≥ {best:.3f}'} | "
+            lines.append(f"| {name} | – | – | – | – | never ok | {'–' if best is None else f'≥ {best:.3f}'} | "
                          f"{entry.get('limiting_step') or '–'} | {entry['runs']} | – |")
+    lines += ["", "Per candidate bandwidth, the shortest ok cycle of its bracket (the best one is refined):", ""]
+    for name, entry in summary["controllers"].items():
+        lines.append(f"- {name}: " + ", ".join(
+            f"{b} " + (f"{c['cycle_time_s']:.3f} s" if c["met"] else "never ok") for b, c in entry["bandwidths"].items()))
     unmet = [f"{name}: {entry['reason']}" for name, entry in summary["controllers"].items() if not entry["met"]]
     if unmet:
         lines += ["", *(f"- {line}" for line in unmet)]

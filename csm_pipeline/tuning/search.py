@@ -143,3 +143,64 @@ def _result(history: list[tuple[Point, Outcome]], precision_mm: float, max_speed
     best, outcome = min(ok, key=lambda entry: (entry[1].cycle_time_s, -entry[0].fine_speed, -entry[0].gross_speed))
     hit = max(best.gross_speed, best.fine_speed) >= max_speed * (1 - 1e-9)
     return SearchResult(True, best, outcome, hit, len(history), tuple(history))
+
+
+@dataclass(frozen=True)
+class GainSearchResult:
+    """The gain axis of one controller's search: ``bandwidth``, the candidate chosen (None: none met the
+    precision on its bracket) and ``result``, its speed search; ``searches``, every candidate's as far as it went
+    (the others stop after their bracket)."""
+
+    bandwidth: str | None
+    result: SearchResult
+    searches: dict[str, SearchResult]
+
+
+def gain_search(
+    precision_mm: float,
+    candidates: tuple[str, ...],
+    *,
+    min_speed: float = MIN_SPEED,
+    max_speed: float = MAX_SPEED,
+    rel_tol: float = REL_TOL,
+) -> Generator[list[tuple[str, Point]], list[Outcome], GainSearchResult]:
+    """The speed search over servo bandwidths: every candidate's bracket in one batch, then the speed search of
+    the candidate whose bracket holds the shortest ok cycle, alone, to its end (points are yielded as
+    (candidate, point) pairs). Refining one candidate instead of all keeps the cost near one speed search's."""
+    if not candidates or len(set(candidates)) != len(candidates):
+        raise ValueError("name each candidate bandwidth once")
+    searches = {c: speed_search(precision_mm, min_speed=min_speed, max_speed=max_speed, rel_tol=rel_tol)
+                for c in candidates}
+    brackets = {c: next(search) for c, search in searches.items()}
+    batch = [(c, point) for c, points in brackets.items() for point in points]
+    outcomes = dict(zip(batch, (yield batch), strict=True))
+    history = {c: [(point, outcomes[c, point]) for point in points] for c, points in brackets.items()}
+    asking, results = {}, {}
+    for c, search in searches.items():
+        try:
+            asking[c] = search.send([outcomes[c, point] for point in brackets[c]])
+        except StopIteration as stop:
+            results[c] = stop.value
+    best = {c: min(o.cycle_time_s for _, o in pairs if o.ok(precision_mm)) for c, pairs in history.items()
+            if any(o.ok(precision_mm) for _, o in pairs)}
+    chosen = min(best, key=lambda c: (best[c], candidates.index(c))) if best else None
+    for c in candidates:
+        if c != chosen and c in asking:
+            searches[c].close()
+            results[c] = _result(history[c], precision_mm, max_speed)
+    if chosen is None:
+        return GainSearchResult(None, results[candidates[-1]], results)
+    points = asking.get(chosen)
+    while points is not None:
+        outcomes = yield [(chosen, point) for point in points]
+        try:
+            points = searches[chosen].send(outcomes)
+        except StopIteration as stop:
+            results[chosen], points = stop.value, None
+    return GainSearchResult(chosen, results[chosen], results)
+
+
+def max_gain_runs(candidates: int, min_speed: float, max_speed: float, rel_tol: float = REL_TOL) -> int:
+    """The most points :func:`gain_search` evaluates: every bracket, one candidate's refinement."""
+    grid = len(speed_grid(min_speed, max_speed))
+    return (candidates - 1) * grid + max_runs(min_speed, max_speed, rel_tol)
