@@ -45,8 +45,9 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
     refined = [r for r in entry["search_runs"] if r["bandwidth"] != entry["bandwidth"]]
     assert len(refined) == 4  # the other bandwidth ran its bracket (0.25, 0.5, 1, 2) only
     # a fine move starts where the move before it settled: within half the precision during a tune
-    tolerances = {t["step"]: t["tolerance_mm"] for t in summary["settle_tolerances"]}
-    assert tolerances["to pre-grasp"] == 0.3 and tolerances["home"] == 1.0
+    tolerances = {t["step"]: t for t in summary["settle_tolerances"]}
+    assert tolerances["to pre-grasp"]["tolerance_mm"] == 0.3 and tolerances["to pre-grasp"]["task_tolerance_mm"] == 1.0
+    assert tolerances["home"]["tolerance_mm"] == tolerances["home"]["task_tolerance_mm"]  # no fine move follows
     assert json.loads((out / TUNE_FILE).read_text()) == summary
     assert (out / "tune.md").read_text().startswith("# Fastest cycle of assembly_task")
     assert (out / "tune_runs.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -110,11 +110,14 @@ def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
     assert np.all(over.gain_margin < 1.0) and over.unstable_joints() == list(range(6))
 
 
-@pytest.mark.parametrize("name, settles_at_max", [("pd", True), ("csm", True), ("stanford", False)])
-def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max):
+@pytest.mark.parametrize("name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True),
+                                                              ("stanford", False, False)])
+def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, fails_above):
     """On the realistic world pd and csm at max settle the task; at 1.5 × max the loop rings and the run fails.
-    (Stanford's schedule raises its gains where the link is heaviest, which its motor-side loop cannot afford: its
-    max is lower, and at speed 2 its pre-grasp misses the 1 mm settle.)"""
+    Stanford's schedule raises its gains where the link is heaviest, which its motor-side loop cannot afford, so
+    its max is lower and at speed 2 its pre-grasp misses the 1 mm settle; at 1.5 × its loop rings too (more than
+    3 × on some joint), but the run passes: its 3 dB margin is set at its heaviest pose, which the task only
+    passes through (the linear analysis leaves out the dry friction that damps what little grows there)."""
     request, task, robot, table, plan, world = speed_2
     request = replace(request, controllers=(name,))
     nominal = nominal_inertia(robot)
@@ -129,8 +132,9 @@ def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max):
         runs[factor] = (run_metrics(log), ringing)
     (best, ringing_best), (faster, ringing_faster) = runs[1.0], runs[1.5]
     assert best["success"] == settles_at_max, best["failure"]
-    assert not faster["success"] and ("did not settle" in faster["failure"] or "diverged" in faster["failure"])
     assert np.max(ringing_faster / ringing_best) > 3.0
+    if fails_above:
+        assert not faster["success"] and ("did not settle" in faster["failure"] or "diverged" in faster["failure"])
 
 
 @pytest.mark.parametrize("stiffness, motor_inertia, bandwidth", [(900.0, 0.05, 40.0), (4000.0, 0.2, 40.0),

@@ -103,21 +103,22 @@ def _saturation_lines(rows: list[dict]) -> list[str]:
 
 def results_table(rows: list[dict]) -> list[str]:
     """The per speed × controller table of report.md (and of the recording's summary)."""
-    lines = ["| speed | gross / fine | controller | model | bandwidth (rad/s) | cycle (s) | motion (s) | settle (s) | "
-             "dwell (s) | cycles/h | precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result |",
-             "|---:|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|"]
+    lines = ["| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
+             "precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result | model | "
+             "bandwidth (rad/s) |",
+             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|---|---:|"]
     for row in rows:
         peak = row.get("peak_effort_ratio")
         bandwidth = row.get("bandwidth_rad_s") or ()
         lines.append(
             f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
-            f"{', '.join(row.get('model_terms') or ()) or 'none'} | "
-            f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} | "
             f"{row['cycle_time_s']:.3f} | {_num(row.get('motion_time_s'))} | {_num(row.get('settle_time_s'))} | "
             f"{_num(row.get('dwell_time_s'))} | {row['cycles_per_hour']:.0f} | {_num(row['fine_max_error_mm'])} | "
             f"{_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | "
             f"{_num(peak, '.2f')}{' **saturates**' if peak is not None and peak > 1.0 else ''} | "
-            f"{_pct(row.get('saturated_fraction'))} | {verdict(row)} |")
+            f"{_pct(row.get('saturated_fraction'))} | {verdict(row)} | "
+            f"{', '.join(row.get('model_terms') or ()) or 'none'} | "
+            f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} |")
     failures = [r for r in rows if not r["meets_tolerance"]]
     if failures:
         lines += ["", "Why runs did not pass:", ""]
