@@ -1,4 +1,5 @@
-"""``tune`` wall time: a five-controller tune of ``assembly_task`` at one precision on all cores.
+"""``tune`` wall time: a five-controller tune of ``assembly_task`` at one precision on all cores, each controller
+over its default candidate bandwidths (20 rad/s, 0.5max, max; csm-1978 its 20 rad/s alone).
 
 Prints, per repetition and as the median of ``--repeat`` (default 3): the wall time (target <= 15 min on two
 cores), the runs made, the CPU time over wall time (how many cores the tune kept busy; 2.0 = both), and the
@@ -48,7 +49,8 @@ def main() -> None:
             walls.append(wall)
             busy.append((cpu_seconds() - cpu0) / wall)
         answers = ", ".join(
-            f"{name} {e['gross_speed']:.3g}/{e['fine_speed']:.3g} {e['cycle_time_s']:.2f} s" if e["met"] else f"{name} -"
+            f"{name} at {e['bandwidth']} {e['gross_speed']:.3g}/{e['fine_speed']:.3g} {e['cycle_time_s']:.2f} s "
+            f"{e['fine_max_error_mm']:.3f} mm" if e["met"] else f"{name} - (>= {e['best_fine_max_error_mm']} mm)"
             for name, e in outcome.summary["controllers"].items())
         print(f"repetition {k + 1}: {wall / 60:.2f} min wall, {outcome.ran} runs, {busy[-1]:.2f} cores busy; {answers}",
               flush=True)

@@ -24,7 +24,9 @@ SWEEP = ("--speeds", "1.5,2", "--controller", "computed-torque,pd", "--levels", 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "r"
-    result = run_cli("run", "assembly_task", "--controller", "csm,pd", "--levels", "4", "--speed", "2", "--out", str(out))
+    # at the paper's 20 rad/s pd misses the transfer's settle: the reports' failure case
+    result = run_cli("run", "assembly_task", "--controller", "csm,pd", "--levels", "4", "--speed", "2", "--bandwidth",
+                     "20", "--out", str(out))
     assert result.returncode == 0, result.stderr
     return out
 
@@ -93,7 +95,7 @@ def test_report_states_one_precision_and_the_cycle_split_saturation_failures_and
         for name, value in by_controller.items():
             m = results["controllers"][name]
             assert (value is not None) == (m["success"] and m["fine_max_error_mm"] <= float(level)), (level, name)
-    assert any(not m["success"] for m in results["controllers"].values())  # pd at speed 2: the failure case is tested
+    assert any(not m["success"] for m in results["controllers"].values())  # pd at 20 rad/s: the failure case is tested
 
 
 def test_plot_marks_failed_runs_and_draws_distinguishable_precision_levels(run_dir):
