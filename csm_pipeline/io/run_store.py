@@ -4,11 +4,13 @@ A run directory is new for every run unless the user names one: ``runs/<task>-<Y
 ``-2``, ``-3`` … suffix if that exists, so a previous run is never overwritten. Files are written
 atomically (a reader sees the old file or the whole new one).
 
-A job (run, sweep, tune, report) holds its directory with :func:`directory_lock` while it works: an exclusive
-``flock`` on ``.csm-pipeline.lock`` (holding the owner's pid), so a second job on the same directory is
-refused instead of racing it; the kernel drops the lock when its owner dies, so a crashed job's lock is never
-in the way. Every file the tool reads back carries ``format_version`` (:data:`FORMAT_VERSION`), checked on
-read by :func:`read_record`.
+A job (run, sweep, tune, report) holds its directory while it works: an exclusive ``flock`` on
+``.csm-pipeline.lock`` (holding the owner's pid), so a second job on the same directory is refused instead of
+racing it; the kernel drops the lock when its owner dies, so a crashed job's lock is never in the way. Every
+job that writes a directory claims it one way (:func:`job_directory`): create it or open it, lock it, and only
+then check it and look at what it holds; a failed job removes only what it created itself, and only while it
+still holds the lock, so a job that lost the claim never touches the winner's directory. Every file the tool
+reads back carries ``format_version`` (:data:`FORMAT_VERSION`), checked on read by :func:`read_record`.
 """
 
 from __future__ import annotations
@@ -90,21 +92,6 @@ def _first_difference(previous: dict, current: dict, prefix: str = "") -> tuple[
     return "", None, None
 
 
-def prepare_run_dir(path: Path) -> Path:
-    """A user-named run directory: created if missing; must be a writable directory."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputPathError(path, f"cannot create the run directory: {exc.strerror or exc}") from None
-    probe = path / ".csm-pipeline-write-test"
-    try:
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise OutputPathError(path, f"not writable: {exc.strerror}") from None
-    return path
-
-
 def write_json(path: Path, data: object) -> None:
     text = json.dumps(data, indent=2, allow_nan=False)
     write_atomically(path, lambda stream: stream.write(text.encode() + b"\n"))
@@ -127,15 +114,32 @@ _HELD: set[Path] = set()  # directories this process holds (a job's steps may ea
 
 @contextmanager
 def directory_lock(directory: Path, job: str) -> Iterator[None]:
-    """Hold ``directory`` for one job: a second job on it (another process) is refused naming the holder."""
+    """Hold the existing ``directory`` for one job: a second job on it (another process) is refused naming the
+    holder."""
     key = directory.resolve()
     if key in _HELD:
         yield
         return
+    handle = _lock(directory, job)
+    if handle is None:
+        raise OutputPathError(directory / LOCK_FILE, "cannot create the lock file: No such file or directory")
+    _HELD.add(key)
+    try:
+        yield
+    finally:
+        _HELD.discard(key)
+        _unlock(directory, handle)
+
+
+def _lock(directory: Path, job: str) -> int | None:
+    """The open lock file of ``directory``, flock'ed, with ``job`` and this pid written in it; None if
+    ``directory`` is gone (its maker removed it on a refusal: the caller claims afresh)."""
     path = directory / LOCK_FILE
     while True:
         try:
             handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:
+            return None
         except OSError as exc:
             raise OutputPathError(path, f"cannot create the lock file: {exc.strerror}") from None
         try:
@@ -150,16 +154,22 @@ def directory_lock(directory: Path, job: str) -> Iterator[None]:
         if _same_file(handle, path):  # not a lock file its previous holder removed just now
             break
         os.close(handle)
-    _HELD.add(key)
     try:
         os.ftruncate(handle, 0)
         os.write(handle, f"{job}, pid {os.getpid()}\n".encode())
-        yield
-    finally:
-        _HELD.discard(key)
-        path.unlink(missing_ok=True)
-        os.close(handle)
+    except OSError as exc:
+        _unlock(directory, handle)
+        raise OutputPathError(path, f"cannot write the lock file: {exc.strerror}") from None
+    return handle
 
+
+def _unlock(directory: Path, handle: int) -> None:
+    """Remove the lock file (unless that was done already), then let go of its lock: a job that opened it
+    meanwhile is refused (it is still held), one that opens the path afterwards makes a new one."""
+    path = directory / LOCK_FILE
+    if _same_file(handle, path):  # while held, nobody else can put another file at this path
+        path.unlink()
+    os.close(handle)
 
 
 def _lock_owner(handle: int) -> str:
@@ -176,20 +186,60 @@ def _same_file(handle: int, path: Path) -> bool:
         return False
 
 
+def _make_directory(directory: Path) -> bool:
+    """Create ``directory`` (and its missing parents); True if this call made it, False if it was there."""
+    try:
+        directory.parent.mkdir(parents=True, exist_ok=True)
+        directory.mkdir()
+        return True
+    except FileExistsError:
+        if not directory.is_dir():
+            raise OutputPathError(directory, "exists and is not a directory; choose another --out") from None
+        return False
+    except OSError as exc:
+        raise OutputPathError(directory, f"cannot create the run directory: {exc.strerror or exc}") from None
+
+
+def _check_writable(directory: Path) -> None:
+    probe = directory / ".csm-pipeline-write-test"  # one name will do: only the lock's holder probes
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputPathError(directory, f"not writable: {exc.strerror}") from None
+
+
 @contextmanager
 def job_directory(directory: Path, job: str, *, created: bool = False) -> Iterator[Path]:
-    """Hold ``directory`` (created if missing, :func:`prepare_run_dir`) for one ``job`` (:func:`directory_lock`);
-    yields it. A directory this made (or that the caller just made: ``created``) and that is empty when the job
-    fails is removed: a refused command leaves no empty directory behind."""
-    created = created or not directory.exists()
-    directory = prepare_run_dir(directory)
+    """Claim ``directory`` for one ``job`` and yield it: create it or open it, lock it (as
+    :func:`directory_lock`; a directory removed before it was locked is claimed afresh), then check it is
+    writable. A job that fails while the directory holds nothing but its lock, in a directory
+    this call made (or the caller just made: ``created``), removes it before letting go of the lock: a
+    refused command leaves no empty directory behind, and never removes one another job holds."""
+    if directory.resolve() in _HELD:
+        yield directory
+        return
+    while True:
+        made = _make_directory(directory) or created
+        handle = _lock(directory, job)
+        if handle is not None:
+            break
+    key = directory.resolve()
+    _HELD.add(key)
     try:
-        with directory_lock(directory, job):
-            yield directory
+        _check_writable(directory)
+        yield directory
     except BaseException:
-        if created and directory.is_dir() and not any(directory.iterdir()):  # the lock file is gone by now
-            directory.rmdir()
+        if made:
+            (directory / LOCK_FILE).unlink(missing_ok=True)
+            try:
+                directory.rmdir()
+            except OSError:  # it holds files: this job's, or the lock of one that came after the unlink
+                pass
         raise
+    finally:
+        _HELD.discard(key)
+        _unlock(directory, handle)
 
 
 @contextmanager
