@@ -9,6 +9,7 @@ start, unless ``CSM_PIPELINE_REQUIRE_VIEWER=1`` (``.ci/run``) makes that a failu
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import socket
@@ -386,6 +387,54 @@ def test_a_server_that_takes_the_connection_but_never_answers_gets_one_warning_a
     path = record_run(outcome, tmp_path / RECORDING_FILE, connect_url=url, warn=warnings.append)
     assert len(warnings) == 1 and url in warnings[0] and "did not answer" in warnings[0]
     assert "grpc" not in capfd.readouterr().err.lower()
+    assert "/controllers/pd/tool_error_mm" in read_recording(path).entities
+    assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
+
+
+@pytest.fixture
+def stalling_viewer():
+    """A loopback server that answers every connection's HTTP/2 preface with its SETTINGS frame, as a Rerun
+    viewer does, and then never reads from it again (a viewer that stalled); closed by the test."""
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(8)
+    held: list[socket.socket] = []
+
+    def serve() -> None:
+        try:
+            while True:
+                connection, _ = listener.accept()
+                held.append(connection)
+                preface = b""
+                while len(preface) < len(HTTP2_PREFACE) and (chunk := connection.recv(len(HTTP2_PREFACE) - len(preface))):
+                    preface += chunk
+                connection.sendall(HTTP2_EMPTY_SETTINGS)
+        except OSError:  # the test shut the sockets down
+            return
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield listener.getsockname()[1]
+    for connection in [listener, *held]:  # shutdown wakes the thread's accept or recv; close alone would not
+        with contextlib.suppress(OSError):  # a peer that already reset its connection
+            connection.shutdown(socket.SHUT_RDWR)
+        connection.close()
+    thread.join()
+
+
+HTTP2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n"
+HTTP2_EMPTY_SETTINGS = bytes([0, 0, 0, 0x4, 0, 0, 0, 0, 0])  # length 0, type SETTINGS, no flags, stream 0
+
+
+def test_a_viewer_that_stalls_after_the_handshake_costs_a_bounded_wait_one_warning_and_never_the_file(
+        outcome, tmp_path, stalling_viewer):
+    from csm_pipeline.recording.stream import VIEWER_WAIT_S
+
+    url = f"rerun+http://127.0.0.1:{stalling_viewer}/proxy"
+    warnings: list[str] = []
+    path = record_run(outcome, tmp_path / RECORDING_FILE, connect_url=url, warn=warnings.append)
+    assert len(warnings) == 1, warnings
+    assert url in warnings[0] and f"did not take the recording within {VIEWER_WAIT_S:g} s" in warnings[0]
     assert "/controllers/pd/tool_error_mm" in read_recording(path).entities
     assert sorted(p.name for p in tmp_path.iterdir()) == [RECORDING_FILE]
 

@@ -9,16 +9,21 @@ only the hidden ``.tmp``).
 
 A viewer is only attached if it answers within a second: its port accepts a TCP connection and, for a
 plain ``rerun+http`` URL, answers the HTTP/2 connection preface with its SETTINGS frame (as every gRPC server
-must). An unreachable ``connect_url``, a server that takes the connection but never answers (which would make
-Rerun's sink block the closing of the file forever) or a viewer that cannot be spawned gives one warning
-(through ``warn``) and the recording goes to the file only; Rerun's own retry loop and log spam are never
-started.
+must). An unreachable ``connect_url``, a server that takes the connection but never answers or a viewer that
+cannot be spawned gives one warning (through ``warn``) and the recording goes to the file only; Rerun's own
+retry loop and log spam are never started.
+
+This process writes the file only. Once the file is complete and in place, a child process
+(:mod:`.viewer_stream`) streams it to the attached viewers; the command waits for that child at most
+:data:`VIEWER_WAIT_S` seconds, then kills it and warns once: a viewer that answers the handshake and then
+stalls, at any point, costs at most that wait and one warning, and never the file.
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import subprocess
 import sys
 import uuid
 import warnings
@@ -43,7 +48,7 @@ DEFAULT_VIEWER_PORT = 9876
 DEFAULT_VIEWER_URL = f"rerun+http://127.0.0.1:{DEFAULT_VIEWER_PORT}/proxy"
 URL_SCHEMES = ("rerun", "rerun+http", "rerun+https")
 CONNECT_TIMEOUT_S = 1.0
-FLUSH_TIMEOUT_S = 60.0
+VIEWER_WAIT_S = 10.0  # the longest a command waits for its viewers to take the finished recording
 
 Warn = Callable[[str], None]
 
@@ -139,7 +144,7 @@ class Recording:
             self._closed = True
             return
         try:
-            sinks = [rr.FileSink(self._temp)]
+            sink = rr.FileSink(self._temp)
         except Exception as exc:  # Rerun raises a plain exception when it cannot create the file
             raise OutputPathError(self.path, f"cannot write the recording: {exc}") from None
         urls = ([self._spawn(stream)] if spawn else []) + ([connect_url] if connect_url else [])
@@ -148,9 +153,8 @@ class Recording:
             if reason is not None:
                 warn(f"no Rerun viewer reachable at {url} ({reason}); recording to {self.path} only")
                 continue
-            sinks.append(rr.GrpcSink(url))
             self.viewer_urls.append(url)
-        stream.set_sinks(*sinks)
+        stream.set_sinks(sink)
         if name:
             stream.send_recording_name(name)
         self._stream = stream
@@ -237,12 +241,7 @@ class Recording:
                 plot, table = _summary_documents(self._results)
                 log_summary(stream, self._runs, plot, table)
             stream.send_blueprint(default_blueprint(self._runs), make_active=True, make_default=True)
-            try:
-                stream.flush(timeout_sec=FLUSH_TIMEOUT_S)
-            except Exception as exc:  # a viewer that went away; the file sink has been flushed regardless
-                if not self.viewer_urls:
-                    raise
-                self._warn(f"the Rerun viewer stream failed ({exc}); the file is still written")
+            stream.flush()
             stream.disconnect()  # drops the sinks: the file sink writes its footer and joins its writer thread
             _check_complete(self._temp)
             try:
@@ -255,6 +254,8 @@ class Recording:
             self._temp.unlink(missing_ok=True)
             raise
         self.result = self.path
+        if self.viewer_urls:
+            _send_to_viewers(self.path, self.viewer_urls, self._warn)
         return self.path
 
     def abort(self) -> None:
@@ -287,6 +288,26 @@ def _summary_documents(results: Sequence[Mapping]) -> tuple[bytes | None, str]:
         return None, "# Summary\n\nNo results were recorded with these logs."
     run_summary = summary([dict(r) for r in results])
     return cycle_time_plot_png(run_summary), recording_summary_markdown(run_summary)
+
+
+def _send_to_viewers(path: Path, urls: list[str], warn: Warn) -> None:
+    """Stream the finished file at ``path`` to the viewers at ``urls`` from a child process, waiting for it at
+    most :data:`VIEWER_WAIT_S` (then it is killed); anything short of success is one warning."""
+    command = [sys.executable, "-m", "csm_pipeline.recording.viewer_stream", str(path), *urls]
+    viewers = ", ".join(urls)
+    try:
+        done = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              text=True, errors="replace", timeout=VIEWER_WAIT_S, check=False)
+    except subprocess.TimeoutExpired:  # run() has killed the child and reaped it
+        warn(f"the Rerun viewer at {viewers} did not take the recording within {VIEWER_WAIT_S:g} s (stalled?); "
+             f"stopped streaming to it, the recording is in {path}")
+        return
+    except OSError as exc:
+        warn(f"could not start streaming to the Rerun viewer at {viewers} ({exc.strerror}); the recording is in {path}")
+        return
+    if done.returncode != 0:
+        reason = (done.stderr.strip().splitlines() or [f"exit code {done.returncode}"])[-1]
+        warn(f"streaming to the Rerun viewer at {viewers} failed ({reason}); the recording is in {path}")
 
 
 def _check_complete(path: Path) -> None:
