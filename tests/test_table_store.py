@@ -306,3 +306,67 @@ def test_a_new_file_is_written_where_the_file_system_has_no_hard_links(tmp_path,
     with pytest.raises(atomic.OutputPathError, match="already exists"):
         atomic.write_atomically(target, lambda stream: stream.write(b"again"), replace=False)
     assert target.read_bytes() == b"ours" and list(tmp_path.iterdir()) == [target]
+
+
+def test_a_writer_racing_in_before_the_rename_is_refused_where_the_file_system_has_no_hard_links(tmp_path, monkeypatch):
+    import errno
+
+    from csm_pipeline.io import atomic
+
+    def no_hard_links(*args, **kwargs):
+        raise OSError(errno.EPERM, "Operation not permitted")
+
+    target = tmp_path / "table.npz"
+    rename = atomic.os.replace
+    raced: list[str] = []
+
+    def another_writer_just_before_the_rename(source, destination):
+        if not raced:  # the moment is the rename's, not a clock's
+            raced.append("theirs")
+            with pytest.raises(atomic.OutputPathError, match="already exists"):
+                atomic.write_atomically(target, lambda stream: stream.write(b"theirs"), replace=False)
+        rename(source, destination)
+
+    monkeypatch.setattr(atomic.os, "link", no_hard_links)
+    monkeypatch.setattr(atomic.os, "replace", another_writer_just_before_the_rename)
+    atomic.write_atomically(target, lambda stream: stream.write(b"ours"), replace=False)
+    assert raced and target.read_bytes() == b"ours" and list(tmp_path.iterdir()) == [target]
+
+
+@pytest.mark.parametrize("hard_links", [True, False], ids=["hard links", "no hard links"])
+def test_of_writers_racing_for_one_new_file_exactly_one_writes_it(tmp_path, monkeypatch, hard_links):
+    import errno
+    import threading
+
+    from csm_pipeline.io import atomic
+
+    if not hard_links:
+        def no_hard_links(*args, **kwargs):
+            raise OSError(errno.EPERM, "Operation not permitted")
+
+        monkeypatch.setattr(atomic.os, "link", no_hard_links)
+    target = tmp_path / "table.npz"
+    writers = 8
+    barrier = threading.Barrier(writers)  # every writer's file is complete before any moves it into place
+    outcomes: dict[int, str] = {}
+
+    def write(index: int) -> None:
+        def content(stream) -> None:
+            stream.write(f"writer {index}".encode())
+            barrier.wait()
+        try:
+            atomic.write_atomically(target, content, replace=False)
+            outcomes[index] = "wrote"
+        except atomic.OutputPathError as exc:
+            outcomes[index] = str(exc)
+
+    threads = [threading.Thread(target=write, args=(index,)) for index in range(writers)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    winners = [index for index, outcome in outcomes.items() if outcome == "wrote"]
+    assert len(winners) == 1, outcomes
+    assert target.read_bytes() == f"writer {winners[0]}".encode()
+    assert all("already exists" in outcome for index, outcome in outcomes.items() if index != winners[0])
+    assert list(tmp_path.iterdir()) == [target]

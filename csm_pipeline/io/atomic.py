@@ -20,8 +20,9 @@ def _umask() -> int:
 
 def _move_without_replacing(temporary: str, path: Path) -> None:
     """Hard-link ``temporary`` to ``path`` (refused by the kernel if ``path`` exists), then drop the temporary
-    name. Where the file system has no hard links (FAT, some network mounts), an existence check and a
-    rename: the window between them is the best such a file system allows."""
+    name. Where the file system has no hard links (FAT, some network mounts), ``path`` is first created empty
+    with ``O_EXCL`` (refused likewise), which reserves the name, and the complete file renamed over that
+    placeholder of this process's own: no writer that also refuses to replace can get in between."""
     try:
         os.link(temporary, path, follow_symlinks=False)
     except FileExistsError:
@@ -29,8 +30,7 @@ def _move_without_replacing(temporary: str, path: Path) -> None:
     except OSError as exc:
         if exc.errno not in (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.EMLINK):
             raise
-        if path.exists() or path.is_symlink():
-            raise FileExistsError(errno.EEXIST, "File exists", str(path)) from None
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600))
         os.replace(temporary, path)
         return
     os.unlink(temporary)
