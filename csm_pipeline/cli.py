@@ -236,14 +236,18 @@ def run(task, speed, controllers, levels, lookup, bandwidth, out_dir, encoder_no
         from csm_pipeline.recording import check_viewer_url
 
         check_viewer_url(connect_url)
-    outcome, run_dir = execute_run(request, out_dir, progress=_say, jobs=jobs)
+
+    def record(outcome, run_dir: Path) -> Path | None:
+        from csm_pipeline.recording import RECORDING_FILE, record_run  # Rerun (and pyarrow): only to record
+
+        return record_run(outcome, run_dir / RECORDING_FILE, spawn=spawn, connect_url=connect_url, warn=_warn)
+
+    outcome, run_dir, recording = execute_run(request, out_dir, progress=_say, jobs=jobs,
+                                              record=None if no_record else record)
     click.echo(format_table(run_rows(outcome.results)))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
-    if not no_record:  # Rerun (and pyarrow) are imported only for a recording
-        from csm_pipeline.recording import RECORDING_FILE, record_run
-
-        path = record_run(outcome, run_dir / RECORDING_FILE, spawn=spawn, connect_url=connect_url, warn=_warn)
-        click.echo(f"recording: {path}")
+    if not no_record:
+        click.echo(f"recording: {recording}")
 
 
 @cli.command()
@@ -289,8 +293,15 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
     )
     if connect_url is not None:
         check_viewer_url(connect_url)
+
+    def record(outcome) -> Path | None:
+        runs = outcome.run_results
+        return record_sweep(runs, sweeps.logs(outcome.directory, runs), outcome.directory / RECORDING_FILE,
+                            spawn=spawn, connect_url=connect_url, warn=_warn)
+
     with _ProgressBar("sweep") as bar:
-        outcome, report = sweeps.execute_sweep(request, out_dir, progress=bar)
+        outcome, report, recording = sweeps.execute_sweep(request, out_dir, progress=bar,
+                                                          record=None if no_record else record)
     click.echo(f"{outcome.ran} runs done, {outcome.skipped} already saved, in {outcome.directory}")
     click.echo(format_table(throughput_rows(report)))
     click.echo(f"reports: {outcome.directory / 'report.md'}")
@@ -301,10 +312,7 @@ def sweep(task, speeds, controllers, levels, lookup, bandwidth, jobs, out_dir, t
         click.echo(format_table(monte_carlo_rows(statistics(outcome.samples))))
         click.echo(f"statistics: {outcome.directory / 'monte_carlo.md'}")
     if not no_record:
-        runs = outcome.run_results
-        path = record_sweep(runs, sweeps.logs(outcome.directory, runs), outcome.directory / RECORDING_FILE,
-                            spawn=spawn, connect_url=connect_url, warn=_warn)
-        click.echo(f"recording: {path}")
+        click.echo(f"recording: {recording}")
 
 
 @cli.command()

@@ -363,9 +363,11 @@ def write_results(outcome: RunOutcome, run_dir: Path) -> Path:
 
 
 def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress | None = None,
-                jobs: int | None = None) -> tuple[RunOutcome, Path]:
+                jobs: int | None = None,
+                record: Callable[[RunOutcome, Path], Path | None] | None = None) -> tuple[RunOutcome, Path, Path | None]:
     """The ``run`` command: check the output directory first (a named one must be writable and hold no
-    results yet), run (``jobs``: :func:`run_experiment`'s), write ``results.json``."""
+    results yet), run (``jobs``: :func:`run_experiment`'s), write ``results.json`` and the reports, then
+    ``record(outcome, run_dir)`` (the recording's path) while the directory is still held."""
     request = request.validated()
     task = load_task(request.task)
     with job_directory(new_run_dir(task.name) if out_dir is None else out_dir, "run",
@@ -378,4 +380,5 @@ def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Progress
         from csm_pipeline.reports.directory import report_directory
 
         report_directory(run_dir, [outcome.results])
-    return outcome, run_dir
+        recording = record(outcome, run_dir) if record is not None else None
+    return outcome, run_dir, recording

@@ -163,9 +163,11 @@ def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | No
                         skipped=len(jobs) - len(pending), samples=samples)
 
 
-def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Progress | None = None) -> tuple[SweepOutcome, dict]:
+def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Progress | None = None,
+                  record: Callable[[SweepOutcome], Path | None] | None = None) -> tuple[SweepOutcome, dict, Path | None]:
     """The ``sweep`` command: run (or resume) the sweep, then write the combined ``results.json`` and the
-    reports (and, for a Monte Carlo sweep, the statistics over the seeds)."""
+    reports (and, for a Monte Carlo sweep, the statistics over the seeds), then ``record(outcome)`` (the
+    recording's path) while the directory is still held."""
     from csm_pipeline.reports.directory import report_directory
 
     request = request.validated()
@@ -179,7 +181,8 @@ def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Prog
                 results["samples"] = [{"seed": seed, "runs": runs} for seed, runs in outcome.samples.items()]
             write_json(outcome.directory / "results.json", results)
             summary, _ = report_directory(outcome.directory, outcome.run_results, outcome.samples)
-    return outcome, summary
+            recording = record(outcome) if record is not None else None
+    return outcome, summary, recording
 
 
 def sample_seeds(directory: Path) -> list[int]:

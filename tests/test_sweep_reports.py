@@ -260,3 +260,33 @@ def test_sweep_progress_shows_runs_the_last_job_and_an_eta_on_a_terminal_only(tt
         assert text == ""
         return
     assert "sweep" in text and "2/4" in text and "speed 1 pd" in text
+
+
+@pytest.mark.parametrize("command, recorder", [
+    (("sweep", "assembly_task", *SWEEP, "--jobs", "1"), "record_sweep"),  # resumed: every run already saved
+    (("run", "assembly_task", "--controller", "pd", "--levels", "4", "--jobs", "1"), "record_run"),
+], ids=["sweep", "run"])
+def test_the_recording_is_written_while_the_job_still_holds_its_directory(tmp_path, complete_sweep, monkeypatch,
+                                                                          command, recorder):
+    import shutil
+
+    from click.testing import CliRunner
+
+    import csm_pipeline.recording
+    from csm_pipeline.cli import cli
+
+    out = tmp_path / "out"
+    if command[0] == "sweep":
+        shutil.copytree(complete_sweep, out)
+    holders: list[str] = []
+
+    def record(*args, **kwargs) -> Path:
+        path = args[-1]
+        holders.append((path.parent / LOCK_FILE).read_text())
+        return path
+
+    monkeypatch.setattr(csm_pipeline.recording, recorder, record)
+    result = CliRunner().invoke(cli, [*command, "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert holders == [f"{command[0]}, pid {os.getpid()}\n"]
+    assert not (out / LOCK_FILE).exists()
