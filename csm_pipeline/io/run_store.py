@@ -138,9 +138,9 @@ def _lock(directory: Path, job: str) -> int | None:
     while True:
         try:
             handle = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        except FileNotFoundError:
-            return None
         except OSError as exc:
+            if isinstance(exc, FileNotFoundError) and not directory.is_dir():
+                return None
             raise OutputPathError(path, f"cannot create the lock file: {exc.strerror}") from None
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
