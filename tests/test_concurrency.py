@@ -86,3 +86,45 @@ def test_of_claimants_started_together_one_wins_and_every_other_gets_the_lock_li
         os.close(ready_read)
     assert not (out / LOCK_FILE).exists()
     assert _files(out) == _files(lone)  # complete, and byte for byte a lone run's
+
+
+def test_a_directory_its_maker_removes_before_the_lock_is_claimed_afresh(tmp_path, monkeypatch):
+    from csm_pipeline.io import run_store
+
+    out = tmp_path / "out"
+    out.mkdir()  # found, not made: by a job that is about to be refused
+    lock = run_store._lock
+    calls: list[Path] = []
+
+    def maker_removes_it_first(directory, job):
+        if not calls:  # the moment is this call's: between finding the directory and locking it
+            directory.rmdir()
+        calls.append(directory)
+        return lock(directory, job)
+
+    monkeypatch.setattr(run_store, "_lock", maker_removes_it_first)
+    with pytest.raises(RuntimeError, match="refused late"), run_store.job_directory(out, "run"):
+        assert (out / LOCK_FILE).read_text() == f"run, pid {os.getpid()}\n"
+        raise RuntimeError("refused late")
+    assert len(calls) == 2
+    assert not out.exists()  # made by this job the second time: removed on its failure
+
+
+def test_a_failed_job_removes_a_directory_it_made_and_keeps_one_it_found(tmp_path):
+    from csm_pipeline.io.run_store import job_directory
+
+    found = tmp_path / "found"
+    found.mkdir()
+    for directory in (tmp_path / "made", found):
+        with pytest.raises(RuntimeError), job_directory(directory, "run"):
+            raise RuntimeError("refused")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["found"] and not any(found.iterdir())
+
+
+def test_a_lock_file_that_is_a_dangling_symlink_is_an_error_not_a_new_claim(tmp_path):
+    from csm_pipeline.errors import OutputPathError
+    from csm_pipeline.io.run_store import job_directory
+
+    (tmp_path / LOCK_FILE).symlink_to(tmp_path / "missing" / "lock")
+    with pytest.raises(OutputPathError, match="cannot create the lock file"), job_directory(tmp_path, "run"):
+        pytest.fail("claimed")
