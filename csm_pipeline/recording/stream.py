@@ -293,7 +293,8 @@ def _summary_documents(results: Sequence[Mapping]) -> tuple[bytes | None, str]:
 def _send_to_viewers(path: Path, urls: list[str], warn: Warn) -> None:
     """Stream the finished file at ``path`` to the viewers at ``urls`` from a child process, waiting for it at
     most :data:`VIEWER_WAIT_S` (then it is killed); anything short of success is one warning."""
-    command = [sys.executable, "-m", "csm_pipeline.recording.viewer_stream", str(path), *urls]
+    # run as a file, -P keeping its folder off sys.path: the child imports Rerun alone, not this package (pydrake)
+    command = [sys.executable, "-P", str(Path(__file__).with_name("viewer_stream.py")), str(path), *urls]
     viewers = ", ".join(urls)
     try:
         done = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,

@@ -1,8 +1,8 @@
 """Stream a finished recording file to Rerun viewers, in a process of its own.
 
-``python -m csm_pipeline.recording.viewer_stream FILE URL [URL...]``, started by
-:meth:`~csm_pipeline.recording.stream.Recording.close` once ``FILE`` is complete: a viewer that stops reading
-blocks this process, never the command, which waits for it a bounded time
+``python -P viewer_stream.py FILE URL [URL...]`` (this file, run by path so that only Rerun is imported),
+started by :meth:`~csm_pipeline.recording.stream.Recording.close` once ``FILE`` is complete: a viewer that stops
+reading blocks this process, never the command, which waits for it a bounded time
 (:data:`~csm_pipeline.recording.stream.VIEWER_WAIT_S`) and then kills it. The file's own recording and
 blueprint are sent under their own ids, so the viewer shows what the file holds.
 """
