@@ -44,7 +44,7 @@ def new_run_dir(task_name: str, parent: Path = DEFAULT_RUNS_DIR) -> Path:
     raise OutputPathError(parent, "no free run directory name")
 
 
-FORMAT_VERSION = 1  # of results.json, sweep.json, the sweep's and tune's per-run files, tune_request.json, tune.json
+FORMAT_VERSION = 2  # of results.json, sweep.json, the sweep's and tune's per-run files, tune_request.json, tune.json; 2: per-controller servo, drive draws
 LOCK_FILE = ".csm-pipeline.lock"
 RECORDING_FILE = "recording.rrd"
 SWEEP_FILE = "sweep.json"
