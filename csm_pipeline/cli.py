@@ -370,10 +370,11 @@ def report(directory: Path) -> None:
 @click.option("--levels", type=int, default=None, help="Table levels per dimension [default: as for run].")
 @click.option("--lookup", type=click.Choice(["nearest", "multilinear"]), default="multilinear", show_default=True,
               help="csm's and stanford's lookup in the run's table.")
-@click.option("--bandwidth", "bandwidths", multiple=True, default=("20", "0.5max", "max"), show_default=True,
+@click.option("--bandwidth", "bandwidths", multiple=True, default=("max", "0.5max", "20"), show_default=True,
               metavar="W|W1,...,Wn|max|Fmax",
-              help="A candidate servo bandwidth (as for run; repeat the option for several): each controller is "
-                   "tuned over them, a fixed value taken at most at max (csm-1978 keeps the paper's 20 rad/s).")
+              help="A candidate servo bandwidth (as for run; repeat the option for several, the first is bracketed "
+                   "first): each controller is tuned over them, a fixed value taken at most at max (csm-1978 keeps "
+                   "the paper's 20 rad/s).")
 @click.option("--drive-feedforward", default="friction,transmission", show_default=True,
               metavar="TERM[,TERM...]|none", help="As for run.")
 @click.option("--jobs", type=click.IntRange(min=1), default=None,

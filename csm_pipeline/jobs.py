@@ -127,9 +127,7 @@ def job_plan(context: JobContext, run_request: RunRequest):
     """The plan at the request's gross and fine speeds, the world it meets and the servo settings (shared by the
     jobs of one speed and seed)."""
     robot = _robot(context.task.robot, context.table.metadata.model_sha256)
-    gross, fine = run_request.speeds
-    plan = _PLANS.get((context.key, gross, fine, run_request.torque_model),
-                      lambda: _cached_plan(context, robot, gross, fine, run_request.torque_model))
+    plan = planned(context, run_request)
 
     def world_and_servo():
         world = analyse_task_world(robot, run_request.world_config(robot), plan, context.task, run_request.period_s)
@@ -137,6 +135,14 @@ def job_plan(context: JobContext, run_request: RunRequest):
 
     world, servo = _WORLDS.get((context.key, run_request), world_and_servo)
     return plan, world, servo
+
+
+def planned(context: JobContext, run_request: RunRequest) -> Plan:
+    """The plan at the request's gross and fine speeds (kept for the jobs that follow, and in the plan cache)."""
+    robot = _robot(context.task.robot, context.table.metadata.model_sha256)
+    gross, fine = run_request.speeds
+    return _PLANS.get((context.key, gross, fine, run_request.torque_model),
+                      lambda: _cached_plan(context, robot, gross, fine, run_request.torque_model))
 
 
 def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, torque_model: str) -> Plan:

@@ -9,10 +9,11 @@ interrupted tune resumes without redoing work (the searches are deterministic an
 The chosen point of each controller is then verified by a fresh run (``verify.json``), whose figures are the
 answer.
 
-**The gain axis**: each controller is tuned over servo bandwidths too (``bandwidths``, default 20 rad/s, 0.5max
-and max; a fixed value above a joint's max is taken at max, so no gain above it is tried; csm-1978 keeps the
-paper's 20 rad/s): every candidate's speed bracket, then the speed search of the candidate whose bracket holds the
-shortest ok cycle (:func:`~csm_pipeline.tuning.search.gain_search`). Runs are saved under
+**The gain axis**: each controller is tuned over servo bandwidths too (``bandwidths``, default max, 0.5max and
+20 rad/s; a fixed value above a joint's max is taken at max, so no gain above it is tried; csm-1978 keeps the
+paper's 20 rad/s): every candidate's speed bracket (the first's whole, the others' without the grid points whose
+plan alone lasts as long as the best ok cycle so far), then the speed search of the candidate whose bracket holds
+the shortest ok cycle (:func:`~csm_pipeline.tuning.search.gain_search`). Runs are saved under
 ``tune_runs/<controller>/bandwidth_<b>/``.
 
 **Settling before a fine move**: a fine move starts where the move before it was accepted as settled, so a tune
@@ -55,7 +56,16 @@ from csm_pipeline.io.run_store import (
     read_record,
     write_json,
 )
-from csm_pipeline.jobs import JobContext, JobRunner, Workers, check_table_size, job_workers, prepare_context, simulate_job
+from csm_pipeline.jobs import (
+    JobContext,
+    JobRunner,
+    Workers,
+    check_table_size,
+    job_workers,
+    planned,
+    prepare_context,
+    simulate_job,
+)
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.reports.monte_carlo import METHOD, PERCENTILE, point_statistics, ranked
 from csm_pipeline.robots import load_robot
@@ -68,8 +78,9 @@ from csm_pipeline.tuning.search import GainSearchResult, Outcome, Point, gain_se
 DEFAULT_MAX_SPEED = 4.0
 CSM = "csm"
 FINE_ENTRY_FRACTION = 0.5  # of the precision: the settle tolerance of a move a fine move follows
-TUNE_BANDWIDTHS = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True), BandwidthChoice(None, 0.5),
-                   BandwidthChoice())
+# the stiffest first: its best cycle bounds which grid points the others must run (gain_search)
+TUNE_BANDWIDTHS = (BandwidthChoice(), BandwidthChoice(None, 0.5),
+                   BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True))
 PAPER_ONLY = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True),)  # csm-1978's one servo
 
 Progress = Callable[[int, int, str], None]  # (runs done, most runs in all, the run that just finished or "")
@@ -171,8 +182,13 @@ def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, 
     run_request, context = prepare_context(request.run)  # once, before the workers
     names = request.run.controllers
     candidates = {name: {b.text: b for b in request.candidates(name)} for name in names}
-    searches = {name: gain_search(request.precision_mm, tuple(candidates[name]), max_speed=request.max_speed)
-                for name in names}
+    def plan_duration_s(point: Point) -> float:
+        """A cycle at ``point`` is never shorter than its plan (moves and dwells): the gain search's bound."""
+        return planned(context, replace(run_request, gross_speed=point.gross_speed,
+                                        fine_speed=point.fine_speed)).motion_time_s
+
+    searches = {name: gain_search(request.precision_mm, tuple(candidates[name]), lower_bound=plan_duration_s,
+                                  max_speed=request.max_speed) for name in names}
     total = sum(max_gain_runs(len(candidates[name]), SEARCH_MIN_SPEED, request.max_speed) + 1
                 for name in names) * len(request.seeds)
     with workers.runner(context, total) as runner:

@@ -17,7 +17,7 @@ from csm_pipeline.tune import TUNE_RUNS_FOLDER, TUNE_FILE
 
 # Small enough for the suite: the ideal world, one controller, two bandwidths, speeds up to 2.
 TUNE = ("assembly_task", "--precision", "0.6", "--controller", "computed-torque", "--world", "ideal",
-        "--max-speed", "2", "--jobs", "2", "--bandwidth", "20", "--bandwidth", "max")
+        "--max-speed", "2", "--jobs", "2", "--bandwidth", "max", "--bandwidth", "20")
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +42,11 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
     chosen = entry["bandwidths"][entry["bandwidth"]]
     assert all(not other["met"] or other["cycle_time_s"] >= chosen["cycle_time_s"]  # the best bracket was refined
                for other in entry["bandwidths"].values())
-    refined = [r for r in entry["search_runs"] if r["bandwidth"] != entry["bandwidth"]]
-    assert len(refined) == 4  # the other bandwidth ran its bracket (0.25, 0.5, 1, 2) only
+    first = [r for r in entry["search_runs"] if r["bandwidth"] == "max"]
+    assert {r["gross_speed"] for r in first if r["gross_speed"] == r["fine_speed"]} >= {0.25, 0.5, 1.0, 2.0}
+    others = [r for r in entry["search_runs"] if r["bandwidth"] != entry["bandwidth"]]
+    if entry["bandwidth"] == "max":  # 20 rad/s ran at most its bracket, without points its plan alone rules out
+        assert len(others) <= 4 and all(r["gross_speed"] == r["fine_speed"] for r in others)
     # a fine move starts where the move before it settled: within half the precision during a tune
     tolerances = {t["step"]: t for t in summary["settle_tolerances"]}
     assert tolerances["to pre-grasp"]["tolerance_mm"] == 0.3 and tolerances["to pre-grasp"]["task_tolerance_mm"] == 1.0

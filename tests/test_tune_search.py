@@ -110,3 +110,20 @@ def test_the_gain_search_reports_no_bandwidth_when_none_meets_the_precision():
     result, asked = _drive_gains(gain_search(0.1, ("20", "max")), cells)
     assert result.bandwidth is None and not result.result.met
     assert len(asked) == 2 * len(speed_grid(0.25, MAX_SPEED))
+
+
+def test_the_gain_search_skips_grid_points_a_lower_bound_rules_out():
+    """The first candidate's best ok cycle bounds the others' brackets: a point whose cycle cannot be shorter (its
+    lower bound is not) is never run, and the answer is the one the whole search finds."""
+    cells = {"max": _cell(0.2, 2.6), "20": _cell(1.0, 2.6)}
+
+    def bound(point):
+        return 0.9 * (6.0 / point.gross_speed + 4.0 / point.fine_speed)  # below every cycle of the cells
+
+    pruned, asked = _drive_gains(gain_search(1.0, ("max", "20"), lower_bound=bound), cells)
+    whole, _ = _drive_gains(gain_search(1.0, ("max", "20")), cells)
+    assert pruned.bandwidth == whole.bandwidth == "max" and pruned.result.best == whole.result.best
+    best_bracket = min(o.cycle_time_s for p, o in whole.searches["max"].history[:5] if o.ok(1.0))
+    ran = [p for c, p in asked if c == "20"]
+    assert ran and all(bound(p) < best_bracket for p in ran)
+    assert len(ran) < len(speed_grid(0.25, MAX_SPEED))

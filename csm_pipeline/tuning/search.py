@@ -22,7 +22,7 @@ speeds (``met`` is False). The caller verifies the answer with a fresh run.
 from __future__ import annotations
 
 import math
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 REL_TOL = 0.02
@@ -160,47 +160,57 @@ def gain_search(
     precision_mm: float,
     candidates: tuple[str, ...],
     *,
+    lower_bound: Callable[[Point], float] | None = None,
     min_speed: float = MIN_SPEED,
     max_speed: float = MAX_SPEED,
     rel_tol: float = REL_TOL,
 ) -> Generator[list[tuple[str, Point]], list[Outcome], GainSearchResult]:
-    """The speed search over servo bandwidths: every candidate's bracket in one batch, then the speed search of
-    the candidate whose bracket holds the shortest ok cycle, alone, to its end (points are yielded as
-    (candidate, point) pairs). Refining one candidate instead of all keeps the cost near one speed search's."""
+    """The speed search over servo bandwidths (points are yielded as (candidate, point) pairs):
+
+    1. the first candidate's bracket (the grid of :func:`speed_search`);
+    2. the other candidates' brackets, in one batch, without the grid points whose ``lower_bound`` on the cycle
+       (the plan's own duration: a cycle is never shorter) is no shorter than the best ok cycle so far: they
+       cannot hold the answer;
+    3. the speed search of the candidate whose bracket holds the shortest ok cycle, alone, to its end (points
+       run before are not run again).
+
+    Refining one candidate instead of all keeps the cost near one speed search's."""
     if not candidates or len(set(candidates)) != len(candidates):
         raise ValueError("name each candidate bandwidth once")
-    searches = {c: speed_search(precision_mm, min_speed=min_speed, max_speed=max_speed, rel_tol=rel_tol)
-                for c in candidates}
-    brackets = {c: next(search) for c, search in searches.items()}
-    batch = [(c, point) for c, points in brackets.items() for point in points]
-    outcomes = dict(zip(batch, (yield batch), strict=True))
-    history = {c: [(point, outcomes[c, point]) for point in points] for c, points in brackets.items()}
-    asking, results = {}, {}
-    for c, search in searches.items():
-        try:
-            asking[c] = search.send([outcomes[c, point] for point in brackets[c]])
-        except StopIteration as stop:
-            results[c] = stop.value
-    best = {c: min(o.cycle_time_s for _, o in pairs if o.ok(precision_mm)) for c, pairs in history.items()
-            if any(o.ok(precision_mm) for _, o in pairs)}
-    chosen = min(best, key=lambda c: (best[c], candidates.index(c))) if best else None
-    for c in candidates:
-        if c != chosen and c in asking:
-            searches[c].close()
-            results[c] = _result(history[c], precision_mm, max_speed)
-    if chosen is None:
+    known: dict[tuple[str, Point], Outcome] = {}
+    grid = [Point(g, g) for g in speed_grid(min_speed, max_speed)]
+
+    def best_ok(c: str) -> float | None:
+        cycles = [o.cycle_time_s for (name, _), o in known.items() if name == c and o.ok(precision_mm)]
+        return min(cycles) if cycles else None
+
+    def run(batch: list[tuple[str, Point]]):
+        new = [key for key in dict.fromkeys(batch) if key not in known]
+        if new:
+            known.update(zip(new, (yield new), strict=True))
+
+    yield from run([(candidates[0], point) for point in grid])
+    bound = best_ok(candidates[0])
+    yield from run([(c, point) for c in candidates[1:] for point in grid
+                    if bound is None or lower_bound is None or lower_bound(point) < bound])
+    history = {c: [(p, known[c, p]) for p in grid if (c, p) in known] for c in candidates}
+    results = {c: _result(history[c], precision_mm, max_speed) for c in candidates}
+    best = {c: best_ok(c) for c in candidates if best_ok(c) is not None}
+    if not best:
         return GainSearchResult(None, results[candidates[-1]], results)
-    points = asking.get(chosen)
-    while points is not None:
-        outcomes = yield [(chosen, point) for point in points]
-        try:
-            points = searches[chosen].send(outcomes)
-        except StopIteration as stop:
-            results[chosen], points = stop.value, None
+    chosen = min(best, key=lambda c: (best[c], candidates.index(c)))
+    search = speed_search(precision_mm, min_speed=min_speed, max_speed=max_speed, rel_tol=rel_tol)
+    try:
+        points = next(search)
+        while True:
+            yield from run([(chosen, point) for point in points])
+            points = search.send([known[chosen, point] for point in points])
+    except StopIteration as stop:
+        results[chosen] = stop.value
     return GainSearchResult(chosen, results[chosen], results)
 
 
 def max_gain_runs(candidates: int, min_speed: float, max_speed: float, rel_tol: float = REL_TOL) -> int:
-    """The most points :func:`gain_search` evaluates: every bracket, one candidate's refinement."""
+    """The most points :func:`gain_search` evaluates: every bracket whole, one candidate's refinement."""
     grid = len(speed_grid(min_speed, max_speed))
     return (candidates - 1) * grid + max_runs(min_speed, max_speed, rel_tol)
