@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import select
 import signal
@@ -88,3 +89,54 @@ def isolated_cache(tmp_path_factory) -> Path:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)
+
+
+class Terminal(io.StringIO):
+    """A text stream that says it is a terminal (the progress bars draw only on one)."""
+
+    def isatty(self) -> bool:
+        return True
+
+
+def flexible_link_robot(folder: Path, *, mass: float, radius: float, izz: float, axis: str = "z",
+                        motor_inertia: float, stiffness: float, damping: float, viscous: float = 0.0,
+                        coulomb: float = 0.0, counts: float, gear: float = 1.0, current_hz: float,
+                        effort: float, velocity: float, extra_yaml: str = "", rotor_inertia: float | None = None):
+    """One revolute link on one flexible drive (robot.yaml + URDF in ``folder``): its centre of mass ``radius``
+    out along x, axis "z" (vertical: no gravity torque) or "y" (horizontal); ``extra_yaml``: more robot.yaml
+    lines; ``rotor_inertia``: the URDF's Drake rotor inertia, if any."""
+    from csm_pipeline.robots import load_robot
+
+    rotor = "" if rotor_inertia is None else f"<drake:rotor_inertia>{rotor_inertia}</drake:rotor_inertia>"
+    (folder / "link.urdf").write_text(f"""<?xml version="1.0"?>
+<robot name="one_link" xmlns:drake="http://drake.mit.edu">
+  <link name="base"/>
+  <link name="link">
+    <inertial><origin xyz="{radius} 0 0"/><mass value="{mass}"/>
+      <inertia ixx="{izz}" iyy="{izz}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial>
+  </link>
+  <joint name="j" type="revolute">
+    <parent link="base"/><child link="link"/><axis xyz="{'0 0 1' if axis == 'z' else '0 1 0'}"/>
+    <limit lower="-3" upper="3" velocity="{velocity}" effort="{effort}"/>
+  </joint>
+  <transmission name="t"><type>transmission_interface/SimpleTransmission</type>
+    <joint name="j"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
+    <actuator name="m"/>{rotor}</transmission>
+</robot>
+""")
+    (folder / "robot.yaml").write_text(f"""name: one_link
+title: one flexible link
+model: link.urdf
+source: test
+tool_frame: link
+{extra_yaml}drive:
+  motor_inertia: [{motor_inertia}]
+  stiffness: [{stiffness}]
+  damping: [{damping}]
+  viscous_friction: [{viscous}]
+  coulomb_friction: [{coulomb}]
+  gear_ratio: [{gear}]
+  encoder_counts_per_rev: [{counts}]
+  current_loop_bandwidth_hz: [{current_hz}]
+""")
+    return load_robot(folder / "robot.yaml")

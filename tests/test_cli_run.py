@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import assert_usage_error, interrupt_held, run_cli
+from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
 from csm_pipeline.experiment import RunRequest, run_experiment
 from csm_pipeline.jobs import JobContext, PoolRunner
 
@@ -251,16 +251,11 @@ def test_a_ctrl_c_flagged_just_before_the_wait_for_results_stops_the_command():
         signal.signal(signal.SIGINT, previous)
 
 
-class _Terminal(io.StringIO):
-    def isatty(self) -> bool:
-        return True
-
-
 @pytest.mark.parametrize("tty", [True, False])
 def test_run_progress_shows_the_simulated_time_and_an_eta_on_a_terminal_only(tty):
     from csm_pipeline.cli import _SimulationBar
 
-    stream = _Terminal() if tty else io.StringIO()
+    stream = Terminal() if tty else io.StringIO()
     with _SimulationBar(stream=stream) as bar:
         bar(0.0, 40.0)
         bar(10.0, 40.0)

@@ -11,11 +11,11 @@ import pytest
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
+from conftest import flexible_link_robot
 from csm_pipeline.execution.control_laws import ComputedTorque, ControlLaw
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
 from csm_pipeline.execution.drive_feedforward import COULOMB_SPEED_FRACTION, DRIVE_TERMS, DriveFeedforward
 from csm_pipeline.execution.servo import ServoGains
-from csm_pipeline.robots import load_robot
 from csm_pipeline.world import WorldConfig, build_world
 
 PERIOD_S = 1e-3
@@ -26,43 +26,12 @@ GRAVITY = 9.81
 def one_joint(tmp_path, *, axis: str, stiffness=2000.0, motor_inertia=0.05, viscous=0.0, coulomb=0.0,
               counts=4096.0, gear=100.0):
     """One revolute link on a flexible drive: axis "z" is vertical (no gravity torque), "y" horizontal."""
-    (tmp_path / "link.urdf").write_text(f"""<?xml version="1.0"?>
-<robot name="one_joint" xmlns:drake="http://drake.mit.edu">
-  <link name="base"/>
-  <link name="link">
-    <inertial><origin xyz="{RADIUS} 0 0"/><mass value="{MASS}"/>
-      <inertia ixx="{IZZ}" iyy="{IZZ}" izz="{IZZ}" ixy="0" ixz="0" iyz="0"/></inertial>
-  </link>
-  <joint name="j" type="revolute">
-    <parent link="base"/><child link="link"/><axis xyz="{'0 0 1' if axis == 'z' else '0 1 0'}"/>
-    <limit lower="-3" upper="3" velocity="3" effort="200"/>
-  </joint>
-  <transmission name="t"><type>transmission_interface/SimpleTransmission</type>
-    <joint name="j"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
-    <actuator name="m"/><drake:rotor_inertia>{motor_inertia}</drake:rotor_inertia></transmission>
-</robot>
-""")
-    (tmp_path / "robot.yaml").write_text(f"""name: one_joint
-title: one flexible joint
-model: link.urdf
-source: test
-tool_frame: link
-gravity_mps2: [0.0, 0.0, -{GRAVITY}]
-acceleration_limits: [10.0]
-jerk_limits: [200.0]
-armature: [{motor_inertia}]
-home_q: [0.0]
-drive:
-  motor_inertia: [{motor_inertia}]
-  stiffness: [{stiffness}]
-  damping: [1.0]
-  viscous_friction: [{viscous}]
-  coulomb_friction: [{coulomb}]
-  gear_ratio: [{gear}]
-  encoder_counts_per_rev: [{counts}]
-  current_loop_bandwidth_hz: [1000.0]
-""")
-    return load_robot(tmp_path / "robot.yaml")
+    extra = (f"gravity_mps2: [0.0, 0.0, -{GRAVITY}]\nacceleration_limits: [10.0]\njerk_limits: [200.0]\n"
+             f"armature: [{motor_inertia}]\nhome_q: [0.0]\n")
+    return flexible_link_robot(tmp_path, mass=MASS, radius=RADIUS, izz=IZZ, axis=axis, motor_inertia=motor_inertia,
+                               stiffness=stiffness, damping=1.0, viscous=viscous, coulomb=coulomb, counts=counts,
+                               gear=gear, current_hz=1000.0, effort=200.0, velocity=3.0, extra_yaml=extra,
+                               rotor_inertia=motor_inertia)
 
 
 class _Desired(LeafSystem):

@@ -12,7 +12,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from conftest import assert_usage_error, interrupt_held, run_cli
+from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
 from csm_pipeline.io.report_files import REPORT_FILES
 from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
 
@@ -243,16 +243,11 @@ def test_a_sweep_with_a_fixed_fine_speed_sweeps_the_gross_moves_only(tmp_path):
     assert not (tmp_path / "both").exists()
 
 
-class _Terminal(io.StringIO):
-    def isatty(self) -> bool:
-        return True
-
-
 @pytest.mark.parametrize("tty", [True, False])
 def test_sweep_progress_shows_runs_the_last_job_and_an_eta_on_a_terminal_only(tty):
     from csm_pipeline.cli import _ProgressBar
 
-    stream = _Terminal() if tty else io.StringIO()
+    stream = Terminal() if tty else io.StringIO()
     with _ProgressBar("sweep", stream=stream) as bar:
         bar(0, 4, "")
         bar(1, 4, "speed 1 csm")

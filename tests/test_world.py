@@ -11,6 +11,7 @@ from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
+from conftest import flexible_link_robot
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.experiment import RunRequest
 from csm_pipeline.planning.planner import plan_task
@@ -31,38 +32,9 @@ LINK_INERTIA = MASS * RADIUS**2 + IZZ  # about the vertical joint axis: no gravi
 def one_link_robot(tmp_path, *, motor_inertia=0.05, stiffness=400.0, damping=0.1, viscous=0.0, coulomb=0.0,
                    counts=2.0**20, current_hz=5000.0, effort=40.0):
     """A single vertical-axis revolute link on one flexible drive (robot.yaml + URDF in tmp_path)."""
-    (tmp_path / "link.urdf").write_text(f"""<?xml version="1.0"?>
-<robot name="one_link" xmlns:drake="http://drake.mit.edu">
-  <link name="base"/>
-  <link name="link">
-    <inertial><origin xyz="{RADIUS} 0 0"/><mass value="{MASS}"/>
-      <inertia ixx="{IZZ}" iyy="{IZZ}" izz="{IZZ}" ixy="0" ixz="0" iyz="0"/></inertial>
-  </link>
-  <joint name="j" type="revolute">
-    <parent link="base"/><child link="link"/><axis xyz="0 0 1"/>
-    <limit lower="-3" upper="3" velocity="200" effort="{effort}"/>
-  </joint>
-  <transmission name="t"><type>transmission_interface/SimpleTransmission</type>
-    <joint name="j"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>
-    <actuator name="m"/></transmission>
-</robot>
-""")
-    (tmp_path / "robot.yaml").write_text(f"""name: one_link
-title: one flexible link
-model: link.urdf
-source: test
-tool_frame: link
-drive:
-  motor_inertia: [{motor_inertia}]
-  stiffness: [{stiffness}]
-  damping: [{damping}]
-  viscous_friction: [{viscous}]
-  coulomb_friction: [{coulomb}]
-  gear_ratio: [1.0]
-  encoder_counts_per_rev: [{counts}]
-  current_loop_bandwidth_hz: [{current_hz}]
-""")
-    return load_robot(tmp_path / "robot.yaml")
+    return flexible_link_robot(tmp_path, mass=MASS, radius=RADIUS, izz=IZZ, motor_inertia=motor_inertia,
+                               stiffness=stiffness, damping=damping, viscous=viscous, coulomb=coulomb, counts=counts,
+                               current_hz=current_hz, effort=effort, velocity=200.0)
 
 
 def open_loop(robot, command, duration_s, *, q0=0.0, motor0=0.0, log_period_s=1e-4):
