@@ -334,7 +334,7 @@ def sweep(task, speeds, controllers, levels, lookup, jobs, out_dir, torque_model
 
     with _ProgressBar("sweep") as bar:
         outcome, report, recording = sweeps.execute_sweep(request, out_dir, progress=bar,
-                                                          record=None if no_record else record)
+                                                          record=None if no_record else record, warn=_warn)
     click.echo(f"{outcome.ran} runs done, {outcome.skipped} already saved, in {outcome.directory}")
     click.echo(format_table(throughput_rows(report)))
     click.echo(f"reports: {outcome.directory / 'report.md'}")

@@ -36,7 +36,15 @@ from csm_pipeline.io.run_store import (
     write_json,
 )
 from csm_pipeline.io.sweep_store import job_paths, load_log, log_bytes, save_log_bytes
-from csm_pipeline.jobs import JobContext, Workers, check_table_size, job_workers, prepare_context, simulate_job
+from csm_pipeline.jobs import (
+    JobContext,
+    Workers,
+    check_table_size,
+    job_plan,
+    job_workers,
+    prepare_context,
+    simulate_job,
+)
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -123,9 +131,9 @@ Progress = Callable[[int, int, str], None]  # (runs done, runs in all, the job t
 
 
 def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | None = None,
-              workers: Workers | None = None) -> SweepOutcome:
+              workers: Workers | None = None, warn: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run (or resume) the sweep in ``directory`` on ``workers`` (default: the request's: a local pool, or the
-    cluster at its scheduler)."""
+    cluster at its scheduler); ``warn``: a line per controller whose loop is unstable, before the jobs start."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
@@ -133,17 +141,22 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
-            return run_sweep(request, directory, progress=progress, workers=workers)
+            return run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
     with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)) as directory:
-        return _run_claimed(request, directory, progress, workers)
+        return _run_claimed(request, directory, progress, workers, warn)
 
 
-def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None, workers: Workers) -> SweepOutcome:
+def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None, workers: Workers,
+                 warn: Callable[[str], None] | None) -> SweepOutcome:
     run_request, context = prepare_context(request.run)  # once, before the workers: all get one table
     seeds = request.seeds
     jobs = [(speed, seed, name) for speed in request.speeds for seed in (seeds or (None,))
             for name in request.run.controllers]
     pending = [job for job in jobs if not job_paths(directory, job[0], job[2], job[1]).result.exists()]
+    if pending and warn is not None:  # the servo at the first speed to run (the bandwidths barely move with it)
+        _, _, servo = job_plan(context, replace(run_request, speed=pending[0][0]))
+        for line in servo.warnings(load_robot(context.task.robot).spec.joint_names):
+            warn(line)
     done = len(jobs) - len(pending)
     if progress is not None:
         progress(done, len(jobs), "")
@@ -164,7 +177,8 @@ def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | No
 
 
 def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Progress | None = None,
-                  record: Callable[[SweepOutcome], Path | None] | None = None) -> tuple[SweepOutcome, dict, Path | None]:
+                  record: Callable[[SweepOutcome], Path | None] | None = None,
+                  warn: Callable[[str], None] | None = None) -> tuple[SweepOutcome, dict, Path | None]:
     """The ``sweep`` command: run (or resume) the sweep, then write the combined ``results.json`` and the
     reports (and, for a Monte Carlo sweep, the statistics over the seeds), then ``record(outcome)`` (the
     recording's path) while the directory is still held."""
@@ -174,7 +188,7 @@ def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Prog
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
         with job_directory(directory, "sweep", created=out_dir is None):
-            outcome = run_sweep(request, directory, progress=progress, workers=workers)
+            outcome = run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
             results = {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
                        "speeds": list(request.speeds), "runs": outcome.run_results}
             if outcome.samples is not None:

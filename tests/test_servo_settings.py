@@ -104,3 +104,10 @@ def test_an_old_controller_name_still_runs_with_a_note(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "note: pd-max is pd at --bandwidth max" in result.stderr
     assert "verdict:" in result.stdout and "\npd " in result.stdout
+
+
+def test_a_sweep_warns_of_an_unstable_servo_before_its_jobs(tmp_path):
+    result = run_cli("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--bandwidth", "1e6",
+                     "--world", "ideal", "--levels", "3", "--jobs", "1", "--no-record", "--out", str(tmp_path / "s"))
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "pd at --bandwidth 1e+06: its sampled loop is unstable on" in warnings[0], result.stderr
