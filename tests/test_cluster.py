@@ -175,13 +175,13 @@ def test_a_tune_on_the_cluster_judges_each_point_by_its_95th_percentile(cluster,
     out = tmp_path / "tune"
     result = run_cli("tune", SHORT_TASK, "--precision", "0.001", "--controller", "pd", "--world", "ideal",
                      "--max-speed", "0.5", "--levels", "3", "--model-error-samples", "2", "--scheduler", address,
-                     "--out", str(out), "--json")
+                     "--bandwidth", "max", "--out", str(out), "--json")
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
     assert not entry["met"] and entry["runs"] == 4  # the grid 0.25, 0.5 on seeds 0 and 1
     for run in entry["search_runs"]:
         name = f"gross_{run['gross_speed']!r}_fine_{run['fine_speed']!r}"
-        seeds = [json.loads((out / "tune_runs" / "pd" / name / f"seed_{s}.json").read_text())["metrics"]
+        seeds = [json.loads((out / "tune_runs" / "pd" / "bandwidth_max" / name / f"seed_{s}.json").read_text())["metrics"]
                  for s in (0, 1)]
         passed = [m["success"] for m in seeds]
         assert run["success_rate"] == sum(passed) / 2
