@@ -279,8 +279,8 @@ def run_experiment(request: RunRequest, *, progress: Progress | None = None, job
     simulation, side by side in ``jobs`` local worker processes (default one per core; 1: here, one after
     another). The workers are forked after the plan is made and inherit it; each simulation is a pure function of
     the request, so where it ran changes no number. ``warn``: a line per controller whose loop is unstable,
-    before it is simulated; ``simulated``: called as each simulation ends, with the simulated time done and the
-    plan's total over the controllers."""
+    before it is simulated; ``simulated``: called every ``WATCH_S`` while the simulations run and once at the end,
+    with the simulated time done and the plan's total over the controllers (:func:`_watching`)."""
     from csm_pipeline.jobs import (  # jobs builds on this module
         LocalWorkers,
         controller_job,
