@@ -23,10 +23,12 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from csm_pipeline.experiment import RunRequest, run_experiment
-from csm_pipeline.reports.monte_carlo import statistics
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
+from csm_pipeline.study.statistics import statistics
 from csm_pipeline.reports.run_table import model_code, run_rows
-from csm_pipeline.sweep import SweepRequest, run_sweep
+from csm_pipeline.study.requests import SweepRequest
+from csm_pipeline.study.sweep import run_sweep
 
 
 def table(results: dict) -> None:

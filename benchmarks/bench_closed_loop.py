@@ -48,16 +48,8 @@ from csm_pipeline.execution import controller_system
 from csm_pipeline.execution.control_laws import PAPER_TABLE
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import simulate
-from csm_pipeline.experiment import (
-    ALL_CONTROLLERS,
-    RunRequest,
-    make_law,
-    nominal_inertia,
-    drive_feedforward,
-    servo_settings,
-    simulation_config,
-    table_levels,
-)
+from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest
+from csm_pipeline.study.setup import drive_feedforward, make_law, nominal_inertia, servo_settings, simulation_config, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot

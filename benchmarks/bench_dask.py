@@ -1,7 +1,7 @@
 """The cost of running a sweep on Dask: the same 8 jobs on a 2-worker local Dask cluster vs the local pool.
 
 Starts a scheduler and two one-thread workers on 127.0.0.1 (the ``dask scheduler`` / ``dask worker`` commands,
-the workers with ``--preload csm_pipeline.cluster`` as docs/clusters-and-monte-carlo.md starts them, as
+the workers with ``--preload csm_pipeline.study.cluster`` as docs/clusters-and-monte-carlo.md starts them, as
 subprocesses in this process's session; stopped by their pid at the end), then per repetition (default 3) runs
 one sweep of 8 jobs (``assembly_task``, speeds 1, 2, 3, 4 × csm, pd; default world) into a fresh directory on the
 local pool of 2 processes and on the cluster. Both start cold each time: the pool forks new workers (which inherit this
@@ -36,10 +36,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from csm_pipeline.cluster import connect
-from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import LocalWorkers, prepare_context
-from csm_pipeline.sweep import SweepRequest, run_sweep
+from csm_pipeline.study.cluster import connect
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.workers import LocalWorkers
+from csm_pipeline.study.jobs import prepare_context
+from csm_pipeline.study.requests import SweepRequest
+from csm_pipeline.study.sweep import run_sweep
 
 DASK = Path(sys.executable).with_name("dask")
 WORKERS = 2
@@ -61,7 +63,7 @@ def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
     with Client(scheduler_file=str(scheduler_file), timeout=120) as client:
         servers += [subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host",
                                       "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                                      "--preload", "csm_pipeline.cluster"], **quiet)
+                                      "--preload", "csm_pipeline.study.cluster"], **quiet)
                     for _ in range(WORKERS)]
         client.wait_for_workers(WORKERS, timeout=120)
         return client.scheduler.address, servers

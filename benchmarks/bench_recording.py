@@ -26,7 +26,8 @@ from pathlib import Path
 
 os.environ.setdefault("CI", "true")  # no analytics from Rerun
 
-from csm_pipeline.experiment import ALL_CONTROLLERS, RunRequest, run_experiment  # noqa: E402
+from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest  # noqa: E402
+from csm_pipeline.study.run import run_experiment
 from csm_pipeline.recording import RECORDING_FILE, read_recording, record_run  # noqa: E402
 from csm_pipeline.recording.run import SCENE_RATE_HZ  # noqa: E402
 

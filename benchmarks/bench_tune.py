@@ -19,9 +19,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from csm_pipeline.experiment import RunRequest
-from csm_pipeline.jobs import prepare_context
-from csm_pipeline.tune import TuneRequest, run_tune
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.jobs import prepare_context
+from csm_pipeline.study.requests import TuneRequest
+from csm_pipeline.study.tune import run_tune
 
 CONTROLLERS = ("csm", "csm-1978", "pd", "stanford", "computed-torque")
 

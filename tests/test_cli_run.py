@@ -14,8 +14,10 @@ from pathlib import Path
 import pytest
 
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
-from csm_pipeline.experiment import RunRequest, run_experiment
-from csm_pipeline.jobs import JobContext, PoolRunner
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
+from csm_pipeline.study.jobs import JobContext
+from csm_pipeline.study.workers import PoolRunner
 
 FAST = ("--controller", "csm,computed-torque", "--levels", "4", "--speed", "2.0")
 METRIC_KEYS = {
@@ -253,10 +255,10 @@ def test_a_ctrl_c_flagged_just_before_the_wait_for_results_stops_the_command():
 
 @pytest.mark.parametrize("tty", [True, False])
 def test_run_progress_shows_the_simulated_time_and_an_eta_on_a_terminal_only(tty):
-    from csm_pipeline.cli import _SimulationBar
+    from csm_pipeline.cli import _ProgressBar
 
     stream = Terminal() if tty else io.StringIO()
-    with _SimulationBar(stream=stream) as bar:
+    with _ProgressBar("simulating", stream=stream, simulated=True) as bar:
         bar(0.0, 40.0)
         bar(10.0, 40.0)
         bar(40.0, 40.0)

@@ -12,8 +12,9 @@ import pytest
 
 from conftest import assert_usage_error, run_cli
 from csm_pipeline.execution.servo import BandwidthChoice
-from csm_pipeline.experiment import RunRequest, run_experiment
-from csm_pipeline.tune import TUNE_RUNS_FOLDER, TUNE_FILE
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
+from csm_pipeline.io.run_store import TUNE_FILE, TUNE_RUNS_FOLDER
 
 # Small enough for the suite: the ideal world, one controller, two bandwidths, speeds up to 2.
 TUNE = ("assembly_task", "--precision", "0.6", "--controller", "computed-torque", "--world", "ideal",

@@ -26,7 +26,7 @@ SWEEP = (SHORT_TASK, "--speeds", "2", "--controller", "csm,computed-torque", "--
          "--model-error-samples", "3", "--no-record")
 
 
-PRELOAD = (("--preload", "csm_pipeline.cluster"), ())  # as docs/clusters-and-monte-carlo.md starts workers; the second without
+PRELOAD = (("--preload", "csm_pipeline.study.cluster"), ())  # as docs/clusters-and-monte-carlo.md starts workers; the second without
 
 
 def _stop(process: subprocess.Popen) -> None:
@@ -82,7 +82,7 @@ def test_a_preloaded_worker_has_the_job_code_and_no_profiler_before_its_first_jo
     def job_code_imported() -> bool:  # nested: it travels by value (this test module is not on the workers)
         import sys
 
-        return "csm_pipeline.jobs" in sys.modules and "pydrake.multibody.plant" in sys.modules
+        return "csm_pipeline.study.jobs" in sys.modules and "pydrake.multibody.plant" in sys.modules
 
     def profiled(dask_worker) -> bool:
         return any(name in dask_worker.periodic_callbacks for name in ("profile", "profile-cycle"))
@@ -201,7 +201,7 @@ def test_an_unusable_scheduler_address_is_a_one_line_error_and_writes_nothing(tm
 
 @pytest.mark.parametrize("address", ["tcp://", "nonsense://host:1", "ws://"])
 def test_addresses_dask_cannot_use_are_refused_before_connecting(address):
-    from csm_pipeline import cluster
+    from csm_pipeline.study import cluster
     from csm_pipeline.errors import ClusterError
 
     with pytest.raises(ClusterError, match="not a scheduler address"), cluster.connect(address):
@@ -209,7 +209,7 @@ def test_addresses_dask_cannot_use_are_refused_before_connecting(address):
 
 
 def test_an_unreachable_scheduler_is_an_error_after_the_bounded_wait(monkeypatch):
-    from csm_pipeline import cluster
+    from csm_pipeline.study import cluster
     from csm_pipeline.errors import ClusterError
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 0.5)
@@ -226,9 +226,9 @@ def test_an_unreachable_scheduler_is_an_error_after_the_bounded_wait(monkeypatch
 ])
 def test_bad_cluster_and_monte_carlo_options_are_refused(options, fragment):
     from csm_pipeline.errors import ConfigError
-    from csm_pipeline.experiment import RunRequest
-    from csm_pipeline.sweep import SweepRequest
-    from csm_pipeline.tune import TuneRequest
+    from csm_pipeline.study.requests import RunRequest
+    from csm_pipeline.study.requests import SweepRequest
+    from csm_pipeline.study.requests import TuneRequest
 
     run = RunRequest("assembly_task", model_error=options.pop("model_error", 0.1))
     for request in (SweepRequest(run, **options), TuneRequest(run, 1.0, **options)):
@@ -246,7 +246,7 @@ def test_commands_without_a_scheduler_never_import_dask(tmp_path):
 
 
 def test_workers_on_another_version_are_refused_naming_both(cluster, monkeypatch):
-    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
 
     address, _ = cluster
@@ -279,7 +279,7 @@ def lone_scheduler(tmp_path):
 
 
 def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_scheduler, monkeypatch):
-    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
 
     address, _, _ = lone_scheduler
@@ -291,7 +291,7 @@ def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_sch
 
 
 def test_a_job_whose_workers_keep_dying_stops_with_one_error_naming_it(lone_scheduler):
-    from csm_pipeline import cluster as dask_jobs
+    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
 
     address, start_worker, client = lone_scheduler

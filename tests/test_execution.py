@@ -24,7 +24,9 @@ from csm_pipeline.execution.control_laws import (
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
 from csm_pipeline.world.payload import Payload
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, ServoGains, max_stable_bandwidth, sampled_loop_radius
-from csm_pipeline.experiment import RunRequest, nominal_inertia, run_experiment
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import nominal_inertia
+from csm_pipeline.study.run import run_experiment
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, add_robot_model, load_robot
 from csm_pipeline.table import TableRequest, build_table
@@ -434,7 +436,8 @@ def test_csm_1978_is_the_papers_design_beside_the_best_csm():
     """Every default run lists csm-1978 (the paper's table: M = 8, nearest, float16, θ1 and θ6 dropped) beside
     csm (multilinear on the run's table unless --lookup says otherwise)."""
     from csm_pipeline.execution.control_laws import PAPER_TABLE, PaperConfigurationSpaceMethod
-    from csm_pipeline.experiment import ALL_CONTROLLERS, make_law
+    from csm_pipeline.study.requests import ALL_CONTROLLERS
+    from csm_pipeline.study.setup import make_law
     from csm_pipeline.io.table_store import load_or_build
 
     assert RunRequest("assembly_task").controllers == ALL_CONTROLLERS

@@ -6,8 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from csm_pipeline.reports.monte_carlo import frontier, plot_figure, plot_png, point_statistics, rank, statistics
-from csm_pipeline.tune import outcome_over_seeds
+from csm_pipeline.study.statistics import frontier, point_statistics, rank, statistics
+from csm_pipeline.reports.monte_carlo import plot_figure, plot_png
+from csm_pipeline.study.tune import outcome_over_seeds
 
 
 def _metrics(cycle: float, error: float, success: bool = True, step: str = "lift") -> dict:
@@ -91,7 +92,7 @@ def test_tune_sees_a_point_as_ok_exactly_when_95_percent_of_the_seeds_pass_withi
 
 
 def test_one_job_at_a_time_runs_each_when_its_result_is_asked_for():
-    from csm_pipeline.jobs import InlineRunner
+    from csm_pipeline.study.workers import InlineRunner
 
     ran = []
     with InlineRunner(context=None) as runner:

@@ -19,7 +19,7 @@ from csm_pipeline.execution.control_laws import (
 from csm_pipeline.execution.controller_system import TorqueController
 from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.servo import ServoGains
-from csm_pipeline.experiment import nominal_inertia
+from csm_pipeline.study.setup import nominal_inertia
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.io.table_store import cache_path, load_table, save_table
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics

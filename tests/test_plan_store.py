@@ -146,13 +146,14 @@ def test_the_key_names_everything_the_plan_depends_on():
 
 WARM_RUN = """
 import sys
-from csm_pipeline.experiment import RunRequest, run_experiment
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
 request = RunRequest("assembly_task", 2.0, world="ideal", controllers=("pd",))
 first = run_experiment(request, jobs=1).results
 assert "toppra" in sys.modules, "a cold cache plans"
 for name in [m for m in sys.modules if m == "toppra" or m.startswith(("toppra.", "scipy"))]:
     del sys.modules[name]
-import csm_pipeline.jobs as jobs
+import csm_pipeline.study.jobs as jobs
 jobs._PLANS = jobs._Recent(8)  # forget the plan this process holds: the next run reads the cache
 second = run_experiment(request, jobs=1).results
 assert "toppra" not in sys.modules and not any(m.startswith("scipy") for m in sys.modules), "a warm cache plans"
@@ -180,7 +181,7 @@ def test_a_warm_run_reads_the_plan_and_needs_no_planner(tmp_path, isolated_cache
 def test_a_jobs_plan_is_kept_only_with_the_cache(monkeypatch):
     """The jobs' planner: with the cache on, the first call plans and keeps the plan, the next reads it (the
     planner is not called); with it off (``--no-cache``) nothing is read or kept."""
-    from csm_pipeline import jobs
+    from csm_pipeline.study import jobs
     from csm_pipeline.planning import planner
     from csm_pipeline.robots import load_robot
     from csm_pipeline.tasks import load_task

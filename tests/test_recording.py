@@ -32,7 +32,8 @@ from pydrake.math import RotationMatrix
 
 from csm_pipeline.errors import ConfigError, OutputPathError
 from csm_pipeline.execution.simulate import StepRecord
-from csm_pipeline.experiment import RunRequest, run_experiment
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
 from csm_pipeline.recording import (
     ALIGNED_TIMELINE,
     RECORDING_FILE,

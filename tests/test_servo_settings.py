@@ -11,7 +11,8 @@ import pytest
 from conftest import run_cli
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
-from csm_pipeline.experiment import RunRequest, nominal_inertia, servo_settings, table_levels
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import nominal_inertia, servo_settings, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
-from csm_pipeline.io.report_files import REPORT_FILES
+from csm_pipeline.io.run_store import REPORT_FILES
 from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
 
 HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"

@@ -6,15 +6,7 @@ import math
 
 import pytest
 
-from csm_pipeline.tuning.search import (
-    MAX_SPEED,
-    Outcome,
-    gain_search,
-    max_gain_runs,
-    max_runs,
-    speed_grid,
-    speed_search,
-)
+from csm_pipeline.study.search import DEFAULT_MAX_SPEED as MAX_SPEED, Outcome, gain_search, max_gain_runs, max_runs, speed_grid, speed_search
 
 
 def _drive(search, cell):

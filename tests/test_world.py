@@ -13,7 +13,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from conftest import flexible_link_robot
 from csm_pipeline.errors import ConfigError
-from csm_pipeline.experiment import RunRequest
+from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
@@ -297,7 +297,8 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     import json
     from pathlib import Path
 
-    from csm_pipeline.experiment import RunRequest, run_experiment
+    from csm_pipeline.study.requests import RunRequest
+    from csm_pipeline.study.run import run_experiment
 
     from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
 

@@ -12,15 +12,8 @@ from csm_pipeline.execution.flexible_loop import MAX_MARGIN, JointDrive, gain_ma
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.servo import BandwidthChoice, ServoGains
 from csm_pipeline.execution.simulate import simulate
-from csm_pipeline.experiment import (
-    RunRequest,
-    drive_feedforward,
-    make_law,
-    nominal_inertia,
-    servo_settings,
-    simulation_config,
-    table_levels,
-)
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import drive_feedforward, make_law, nominal_inertia, servo_settings, simulation_config, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot

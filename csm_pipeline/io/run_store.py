@@ -275,3 +275,13 @@ def read_json(path: Path) -> object:
         raise OutputPathError(path, "file not found") from None
     except (OSError, json.JSONDecodeError) as exc:
         raise OutputPathError(path, f"not readable JSON: {exc}") from None
+
+
+RESULTS_FILE = "results.json"  # a run's results, or a sweep's combined ones
+REPORT_FILES = ("report.md", "report.json", "metrics.csv", "cycle_time_vs_precision.png")
+
+
+TUNE_REPORT_FILES = ("tune.md", "tune_runs.png")
+
+
+MONTE_CARLO_FILES = ("monte_carlo.md", "monte_carlo.json", "monte_carlo_runs.csv", "monte_carlo.png")

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from csm_pipeline.io.run_store import read_record
 from csm_pipeline.errors import OutputPathError
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
 from csm_pipeline.io.atomic import write_atomically
-from csm_pipeline.io.run_store import FORMAT_VERSION, write_json
 
 _ARRAY_FIELDS = ("t", "q", "v", "q_measured", "v_measured", "q_d", "v_d", "a_d", "tau", "tau_commanded", "tau_model",
                  "cell", "clamped", "effort_limits", "bandwidth_rad_s")
@@ -75,18 +75,40 @@ def load_log(path: Path) -> SimulationLog:
     return log
 
 
-MONTE_CARLO_FILES = ("monte_carlo.md", "monte_carlo.json", "monte_carlo_runs.csv", "monte_carlo.png")
 
 
-def write_monte_carlo_reports(directory: Path, samples: dict[int, list[dict]]) -> list[Path]:
-    """The statistics over a Monte Carlo sweep's seeds (:mod:`csm_pipeline.reports.monte_carlo`):
-    ``monte_carlo.md``, ``monte_carlo.json``, every seed's figures, ``monte_carlo_runs.csv``, and their plot,
-    ``monte_carlo.png``."""
-    from csm_pipeline.reports.monte_carlo import markdown, plot_png, runs_csv, statistics
 
-    stats = statistics(samples)
-    write_json(directory / "monte_carlo.json", {"format_version": FORMAT_VERSION, **stats})
-    for name, data in (("monte_carlo.md", markdown(stats).encode()), ("monte_carlo_runs.csv", runs_csv(samples).encode()),
-                       ("monte_carlo.png", plot_png(stats, samples))):
-        write_atomically(directory / name, lambda stream, data=data: stream.write(data))
-    return [directory / name for name in MONTE_CARLO_FILES]
+
+def sample_seeds(directory: Path) -> list[int]:
+    """The seeds a Monte Carlo sweep directory holds results of (none: a plain sweep)."""
+    return sorted({int(path.name.removeprefix("seed_")) for path in (directory / "results").glob("speed_*/seed_*")
+                   if path.is_dir() and path.name.removeprefix("seed_").isdigit()})
+
+
+def collect(directory: Path, seed: int | None = None) -> list[dict]:
+    """The saved job results grouped into one run result per speed (the ``results.json`` structure); in a
+    Monte Carlo sweep directory, those of ``seed`` (default: its first seed)."""
+    if seed is None:
+        seeds = sample_seeds(directory)
+        seed = seeds[0] if seeds else None
+    by_speed: dict[float, dict] = {}
+    pattern = "speed_*/*.json" if seed is None else f"speed_*/seed_{int(seed)}/*.json"
+    for path in sorted((directory / "results").glob(pattern)):
+        job = read_record(path)
+        run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
+        run["controllers"][job["controller"]] = job["metrics"]
+    return [by_speed[s] for s in sorted(by_speed)]
+
+
+def collect_samples(directory: Path) -> dict[int, list[dict]] | None:
+    """Every seed's run results of a Monte Carlo sweep directory (None: a plain sweep)."""
+    seeds = sample_seeds(directory)
+    return {seed: collect(directory, seed) for seed in seeds} if seeds else None
+
+
+def logs(directory: Path, run_results: list[dict]) -> dict[tuple[float, str], object]:
+    """The saved tick logs of every (speed, controller) job, for the recording (in a Monte Carlo sweep, the
+    runs' own seed: the first, the only one whose logs are kept)."""
+    seed = (lambda run: run["request"]["seed"]) if sample_seeds(directory) else (lambda run: None)
+    return {(run["speed"], name): load_log(job_paths(directory, run["speed"], name, seed(run)).log)
+            for run in run_results for name in run["controllers"]}

@@ -199,7 +199,7 @@ class Recording:
                       metrics=results.get("controllers"), prefix=speed_prefix(speed) if sweep else "")
 
     def log_outcome(self, outcome, *, sweep: bool = False) -> None:
-        """:meth:`log_run` of a :class:`~csm_pipeline.experiment.RunOutcome`."""
+        """:meth:`log_run` of a :class:`~csm_pipeline.study.run.RunOutcome`."""
         self.log_run(outcome.results, outcome.logs, sweep=sweep)
 
     def log_logs(self, logs: Mapping[str, SimulationLog], *, robot: Robot, task: Task, speed: float,
@@ -340,7 +340,7 @@ def open_recording(path: Path | str, *, application_id: str = APPLICATION_ID, na
 
 def record_run(outcome, path: Path | str, *, spawn: bool = False, connect_url: str | None = None,
                warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
-    """``run``: record one :class:`~csm_pipeline.experiment.RunOutcome` to ``path``; the file's path."""
+    """``run``: record one :class:`~csm_pipeline.study.run.RunOutcome` to ``path``; the file's path."""
     results = outcome.results
     with open_recording(path, name=f"{results['task']} x{results['speed']:g}", spawn=spawn,
                         connect_url=connect_url, warn=warn, scene_rate_hz=scene_rate_hz) as recording:
@@ -353,7 +353,7 @@ def record_sweep(run_results: Sequence[Mapping], logs: Mapping[tuple[float, str]
                  warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
     """``sweep``: record every speed's run under ``/speed_<s>/`` plus the summary; ``run_results`` are the runs'
     ``results.json`` structures (one per speed), ``logs`` the tick logs by (speed, controller) — what
-    :func:`csm_pipeline.sweep.collect` and :func:`csm_pipeline.sweep.logs` return. The file's path."""
+    :func:`csm_pipeline.io.sweep_store.collect` and :func:`csm_pipeline.io.sweep_store.logs` return. The file's path."""
     name = f"{run_results[0]['task']} sweep" if run_results else "sweep"
     with open_recording(path, name=name, spawn=spawn, connect_url=connect_url, warn=warn,
                         scene_rate_hz=scene_rate_hz) as recording:

@@ -10,13 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from csm_pipeline.errors import OutputPathError, excerpt
-from csm_pipeline.io.report_files import write_reports
-from csm_pipeline.io.sweep_store import write_monte_carlo_reports
-from csm_pipeline.io.run_store import directory_lock, read_record
+from csm_pipeline.reports.files import write_monte_carlo_reports, write_reports
+from csm_pipeline.io.run_store import RESULTS_FILE, directory_lock, read_record
+from csm_pipeline.io.sweep_store import collect, collect_samples
 from csm_pipeline.reports.throughput import summary
-from csm_pipeline.sweep import collect, collect_samples
-
-RESULTS_FILE = "results.json"
 
 
 _RUN_KEYS = {"task", "robot", "speed", "controllers", "plan_segments", "table"}

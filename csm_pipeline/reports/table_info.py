@@ -9,6 +9,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from csm_pipeline.progress import Progress
 from csm_pipeline.errors import TableFileError
 from csm_pipeline.io.table_store import (
     cache_path,
@@ -24,7 +25,6 @@ from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy
 
-Progress = Callable[[int, int], None]
 
 
 def describe(table: ConfigurationSpaceTable, robot: Robot, path: Path | None) -> dict:

@@ -22,6 +22,12 @@ def tune_rows(summary: dict) -> list[tuple[str, ...]]:
     return rows
 
 
+def throughput_gain_line(summary: dict) -> str:
+    """csm's throughput gain over each other controller that met the precision ("": none to compare)."""
+    gains = summary["csm_throughput_gain"]
+    return "csm's throughput gain: " + ", ".join(f"{name} {gain:.2f}x" for name, gain in gains.items()) if gains else ""
+
+
 def tune_markdown(summary: dict) -> str:
     lines = [
         f"# Fastest cycle of {summary['task']} on {summary['robot']} at {summary['precision_mm']:g} mm",

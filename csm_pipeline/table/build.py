@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from csm_pipeline.progress import Progress
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
@@ -54,7 +55,6 @@ PROBE_SEED = 17
 # how build workers start: forked ones inherit the slot buffer and write into it; spawned ones send their rows
 START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
 
-Progress = Callable[[int, int], None]
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,21 @@ class TableRequest:
     dtype: str = "float64"
     prune_threshold: float | None = None
     payload: bool = True  # also store the payload terms (:mod:`.payload`)
+
+    @classmethod
+    def from_text(cls, levels: str, dtype: str = "float64", prune_threshold: float | None = None) -> TableRequest:
+        """From ``table --levels`` text: ``M`` or ``M,JOINT=M,...`` (the levels of the named joints' dimensions)."""
+        default, *overrides = levels.split(",")
+        per_joint = {}
+        try:
+            for item in overrides:
+                name, _, value = item.partition("=")
+                per_joint[name.strip()] = int(value)
+            return cls(levels=int(default), per_joint_levels=per_joint or None, dtype=dtype,
+                       prune_threshold=prune_threshold)
+        except ValueError:
+            raise ConfigError("--levels", "levels", levels,
+                              f"must be M or M,JOINT=M,... with integers M in [{MIN_LEVELS}, {MAX_LEVELS}]") from None
 
     def validated(self, joint_names: tuple[str, ...]) -> TableRequest:
         for name, m in {"*": self.levels, **(self.per_joint_levels or {})}.items():

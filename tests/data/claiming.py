@@ -10,8 +10,8 @@ the directory held, whatever the machine's load.
 import os
 import sys
 
-import csm_pipeline.experiment  # noqa: F401  (imported before the barrier: the claim is the race, not imports)
-import csm_pipeline.sweep  # noqa: F401
+import csm_pipeline.study.run  # noqa: F401  (imported before the barrier: the claim is the race, not imports)
+import csm_pipeline.study.sweep  # noqa: F401
 from csm_pipeline.cli import main
 from csm_pipeline.io import run_store
 

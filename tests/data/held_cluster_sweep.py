@@ -11,7 +11,7 @@ import os
 import sys
 import threading
 
-from csm_pipeline import sweep
+from csm_pipeline.study import sweep
 from csm_pipeline.cli import main
 
 FIFO, MARKER, COMPLETED = sys.argv[1:4]

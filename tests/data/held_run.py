@@ -10,7 +10,7 @@ import os
 import sys
 import threading
 
-from csm_pipeline import jobs
+from csm_pipeline.study import run
 from csm_pipeline.cli import main
 
 STARTED_FD = int(sys.argv[1])
@@ -21,6 +21,6 @@ def held_job(context, argument):
     threading.Event().wait()  # until the worker process is stopped
 
 
-jobs.controller_job = held_job  # the run submits it by name; forked workers inherit it
+run.controller_job = held_job  # the job the run submits; forked workers inherit it
 sys.argv = ["csm-pipeline", *sys.argv[2:]]
 main()

@@ -10,7 +10,7 @@ import os
 import sys
 import threading
 
-from csm_pipeline import sweep
+from csm_pipeline.study import sweep
 from csm_pipeline.cli import main
 
 SAVED_FD = int(sys.argv[1])

@@ -1,7 +1,7 @@
 """``csm-pipeline tune``: per controller, the gross and fine speed factors of the shortest cycle that passes
 with the fine moves tracked within a required precision.
 
-Each controller's search (:mod:`csm_pipeline.tuning.search`) asks for batches of (gross, fine) speed pairs;
+Each controller's search (:mod:`.search`) asks for batches of (gross, fine) speed pairs;
 the scheduler here runs the batches of every controller side by side on ``jobs`` worker processes, so both
 cores stay busy while one search bisects. Every run is saved as it finishes
 (``tune_runs/<controller>/gross_<g>_fine_<f>.json``); the same command on the same directory reuses them, so an
@@ -13,7 +13,7 @@ answer.
 20 rad/s; a fixed value above a joint's max is taken at max, so no gain above it is tried; csm-1978 keeps the
 paper's 20 rad/s): every candidate's speed bracket (the first's whole, the others' without the grid points whose
 plan alone lasts as long as the best ok cycle so far), then the speed search of the candidate whose bracket holds
-the shortest ok cycle (:func:`~csm_pipeline.tuning.search.gain_search`). Runs are saved under
+the shortest ok cycle (:func:`~csm_pipeline.study.search.gain_search`). Runs are saved under
 ``tune_runs/<controller>/bandwidth_<b>/``.
 
 **Settling before a fine move**: a fine move starts where the move before it was accepted as settled, so a tune
@@ -21,12 +21,12 @@ at precision P would otherwise measure that move's tolerance (the task's 1 mm pr
 controller. As a cell's in-position zone before a precise move (ABB's ``fine``, KUKA's exact stop), every move a
 fine move follows must settle within ``FINE_ENTRY_FRACTION`` × P (or its own tolerance, if tighter): the fine
 move's own error keeps the rest of P, and the settling time it costs counts in the cycle. The directory remembers what it was started with (``tune_request.json``). The runs go to local worker
-processes or, with ``scheduler``, to the workers of a Dask cluster (:mod:`csm_pipeline.jobs`); this process
+processes or, with ``scheduler``, to the workers of a Dask cluster (:mod:`.workers`, :mod:`.cluster`); this process
 saves each as it comes back.
 
 **Monte Carlo over model error** (``model_error_samples`` K): each point the search asks for runs on K seeded
 worlds (seeds ``seed`` … ``seed`` + K − 1; ``.../gross_<g>_fine_<f>/seed_<n>.json``), and the search sees the
-point through its 95th percentiles (:mod:`csm_pipeline.reports.monte_carlo`, nearest rank, a run that did not
+point through its 95th percentiles (:mod:`.statistics`, nearest rank, a run that did not
 pass counting as +∞): a point is ok when at least 95 % of the seeds pass with their fine-move error within the
 precision, and its cycle time is the 95th-percentile one — the tune answers for 95 % of the arms.
 """
@@ -35,17 +35,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-from csm_pipeline.errors import ConfigError
-from csm_pipeline.execution.control_laws import CSM_1978
+from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, TuneRequest
+from csm_pipeline.progress import Progress
 from csm_pipeline.execution.metrics import run_metrics
-from csm_pipeline.execution.servo import PAPER_BANDWIDTH_RAD_S, BandwidthChoice
+from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.execution.simulate import settle_tolerances
-from csm_pipeline.experiment import RESULTS_FILE, RunRequest
+from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
+    RESULTS_FILE,
     SWEEP_FILE,
     TUNE_FILE,
     TUNE_REQUEST_FILE,
@@ -56,90 +57,19 @@ from csm_pipeline.io.run_store import (
     read_record,
     write_json,
 )
-from csm_pipeline.jobs import (
-    JobContext,
-    JobRunner,
-    Workers,
-    check_table_size,
-    job_workers,
-    planned,
-    prepare_context,
-    simulate_job,
-)
-from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
-from csm_pipeline.reports.monte_carlo import METHOD, PERCENTILE, point_statistics, ranked
+from csm_pipeline.study.cluster import job_workers
+from csm_pipeline.study.jobs import JobContext, check_table_size, planned, prepare_context, simulate_job
+from csm_pipeline.study.workers import JobRunner, Workers
+from csm_pipeline.study.statistics import METHOD, PERCENTILE, point_statistics, ranked
 from csm_pipeline.robots import load_robot
-from csm_pipeline.sweep import check_samples, check_scheduler
 from csm_pipeline.tasks import load_task
 from csm_pipeline.tasks.spec import MoveStep
-from csm_pipeline.tuning.search import MIN_SPEED as SEARCH_MIN_SPEED
-from csm_pipeline.tuning.search import GainSearchResult, Outcome, Point, gain_search, max_gain_runs
+from csm_pipeline.study.search import LOWEST_SPEED, GainSearchResult, Outcome, Point, gain_search, max_gain_runs
 
-DEFAULT_MAX_SPEED = 4.0
 CSM = "csm"
-FINE_ENTRY_FRACTION = 0.5  # of the precision: the settle tolerance of a move a fine move follows
-# the stiffest first: its best cycle bounds which grid points the others must run (gain_search)
-TUNE_BANDWIDTHS = (BandwidthChoice(), BandwidthChoice(None, 0.5),
-                   BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True))
-PAPER_ONLY = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True),)  # csm-1978's one servo
-
-Progress = Callable[[int, int, str], None]  # (runs done, most runs in all, the run that just finished or "")
 
 
-@dataclass(frozen=True)
-class TuneRequest:
-    run: RunRequest  # its speeds are what the search sets
-    precision_mm: float
-    max_speed: float = DEFAULT_MAX_SPEED
-    jobs: int | None = None
-    model_error_samples: int | None = None  # K: every point on seeds run.seed ... run.seed + K - 1
-    scheduler: str | None = None  # a Dask scheduler's address; None: the local process pool
-    bandwidths: tuple[BandwidthChoice, ...] = TUNE_BANDWIDTHS  # the gain axis (each at most max)
 
-    def validated(self) -> TuneRequest:
-        self.run.validated()
-        if not self.bandwidths or len({b.text for b in self.bandwidths}) != len(self.bandwidths):
-            raise ConfigError("tune", "--bandwidth", ", ".join(b.text for b in self.bandwidths),
-                              "name at least one candidate bandwidth, each once")
-        for choice in self.bandwidths:
-            choice.checked()
-        if self.run.gross_speed is not None or self.run.fine_speed is not None:
-            raise ConfigError("tune", "--gross-speed/--fine-speed", (self.run.gross_speed, self.run.fine_speed),
-                              "tune chooses both speeds; give neither")
-        if isinstance(self.precision_mm, bool) or not (math.isfinite(self.precision_mm) and 0 < self.precision_mm <= 100):
-            raise ConfigError("tune", "precision", self.precision_mm, "must be a number of mm in (0, 100]")
-        low = max(MIN_SPEED, SEARCH_MIN_SPEED)
-        if isinstance(self.max_speed, bool) or not (math.isfinite(self.max_speed) and low <= self.max_speed <= MAX_SPEED):
-            raise ConfigError("tune", "max_speed", self.max_speed, f"must be a speed factor in [{low:g}, {MAX_SPEED:g}]")
-        if self.jobs is not None and self.jobs < 1:
-            raise ConfigError("tune", "jobs", self.jobs, "must be >= 1")
-        check_samples(self.model_error_samples, self.run, "tune")
-        check_scheduler(self.scheduler, self.jobs, "tune")
-        return self
-
-    def candidates(self, controller: str) -> tuple[BandwidthChoice, ...]:
-        """The bandwidths ``controller`` is tuned over (csm-1978: the paper's servo alone)."""
-        if controller == CSM_1978:
-            return PAPER_ONLY
-        return tuple(b if b.relative else replace(b, at_most_max=True) for b in self.bandwidths)
-
-    @property
-    def seeds(self) -> tuple[int | None, ...]:
-        """The seeds each point runs on: (None,) for one world (``run.seed``, the plain layout)."""
-        if self.model_error_samples is None:
-            return (None,)
-        return tuple(range(self.run.seed, self.run.seed + self.model_error_samples))
-
-    def identity(self) -> dict:
-        """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
-        run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items()
-               if k not in ("speed", "use_cache", "controllers")}
-        run.pop("bandwidth")  # the candidates are the gain axis
-        identity = {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
-                    "max_speed": self.max_speed, "bandwidths": [b.text for b in self.bandwidths]}
-        if self.model_error_samples is not None:
-            identity["model_error_samples"] = self.model_error_samples
-        return identity
 
 
 @dataclass(frozen=True)
@@ -189,7 +119,7 @@ def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, 
 
     searches = {name: gain_search(request.precision_mm, tuple(candidates[name]), lower_bound=plan_duration_s,
                                   max_speed=request.max_speed) for name in names}
-    total = sum(max_gain_runs(len(candidates[name]), SEARCH_MIN_SPEED, request.max_speed) + 1
+    total = sum(max_gain_runs(len(candidates[name]), LOWEST_SPEED, request.max_speed) + 1
                 for name in names) * len(request.seeds)
     with workers.runner(context, total) as runner:
         state = _Scheduler(run_request, candidates, request.seeds, directory, runner, progress, total)
@@ -203,16 +133,17 @@ def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, 
     return TuneOutcome(directory, summary, state.ran)
 
 
-def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progress | None = None) -> TuneOutcome:
-    """The ``tune`` command: run (or resume) the searches, then write ``tune.json``, ``tune.md`` and the plot."""
-    from csm_pipeline.io.report_files import write_tune_reports
-
+def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progress | None = None,
+                 finish: Callable[[TuneOutcome], object] | None = None) -> TuneOutcome:
+    """The ``tune`` command: run (or resume) the searches and write ``tune.json``, then ``finish(outcome)``
+    (what the command adds: the reports) while the directory is still held."""
     request = request.validated()
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
         with job_directory(directory, "tune", created=out_dir is None):
             outcome = run_tune(request, directory, progress=progress, workers=workers)
-            write_tune_reports(outcome.directory, outcome.summary)
+            if finish is not None:
+                finish(outcome)
     return outcome
 
 
@@ -362,7 +293,7 @@ def _floor(result: GainSearchResult, request: TuneRequest) -> dict:
     friction)."""
     passing = [(b, p, o) for b, search in result.searches.items() for p, o in search.history
                if o.passed and o.fine_max_error_mm is not None]
-    window = f"[{SEARCH_MIN_SPEED:g}, {request.max_speed:g}]"
+    window = f"[{LOWEST_SPEED:g}, {request.max_speed:g}]"
     if not passing:
         return {"best_fine_max_error_mm": None,
                 "reason": f"no run at speeds in {window} passes (some move never settles within its tolerance)"}
@@ -436,7 +367,7 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
         "bandwidths": [b.text for b in request.bandwidths],
         "method": ("per controller and candidate bandwidth (at most max; csm-1978: the paper's 20 rad/s): one speed "
                    "for both kinds of move on the grid "
-                   f"{SEARCH_MIN_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
+                   f"{LOWEST_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
                    "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
                    "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
                    "speed, for the bandwidth whose grid holds the shortest ok cycle; the answer is the ok run with the "

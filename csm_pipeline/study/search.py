@@ -26,8 +26,8 @@ from collections.abc import Callable, Generator
 from dataclasses import dataclass
 
 REL_TOL = 0.02
-MIN_SPEED = 0.25
-MAX_SPEED = 4.0
+LOWEST_SPEED = 0.25
+DEFAULT_MAX_SPEED = 4.0
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,8 @@ def _bisection_steps(ratio: float, rel_tol: float) -> int:
 def speed_search(
     precision_mm: float,
     *,
-    min_speed: float = MIN_SPEED,
-    max_speed: float = MAX_SPEED,
+    min_speed: float = LOWEST_SPEED,
+    max_speed: float = DEFAULT_MAX_SPEED,
     rel_tol: float = REL_TOL,
 ) -> Generator[list[Point], list[Outcome], SearchResult]:
     history: list[tuple[Point, Outcome]] = []
@@ -161,8 +161,8 @@ def gain_search(
     candidates: tuple[str, ...],
     *,
     lower_bound: Callable[[Point], float] | None = None,
-    min_speed: float = MIN_SPEED,
-    max_speed: float = MAX_SPEED,
+    min_speed: float = LOWEST_SPEED,
+    max_speed: float = DEFAULT_MAX_SPEED,
     rel_tol: float = REL_TOL,
 ) -> Generator[list[tuple[str, Point]], list[Outcome], GainSearchResult]:
     """The speed search over servo bandwidths (points are yielded as (candidate, point) pairs):

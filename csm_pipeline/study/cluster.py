@@ -2,14 +2,14 @@
 
 :func:`connect` reaches the scheduler within :data:`CONNECT_TIMEOUT_S` and its first worker within
 :data:`WORKER_WAIT_S` (an unreachable one, one without workers, or workers without this version of
-csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError` line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.jobs.JobContext` (task and tables) to every
+csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError` line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.study.jobs.JobContext` (task and tables) to every
 worker once (``broadcast``), and each job refers to it; a worker that joins later fetches it from a peer.
 Jobs are submitted impure (each runs, none is deduplicated) and collected as they complete. A worker lost
 mid-job is the scheduler's to handle: it reschedules the job on another worker (up to its
 ``distributed.scheduler.allowed-failures``, after which the job is a ``KilledWorker``: one error line). Jobs
 are not retried on an exception: a job is deterministic, so it would fail the same way again.
 
-**Preloading.** Start workers with ``dask worker ADDRESS --preload csm_pipeline.cluster``. Importing this
+**Preloading.** Start workers with ``dask worker ADDRESS --preload csm_pipeline.study.cluster``. Importing this
 module imports the job code (Drake, the planner, the simulator and the table: about 1.4 s on this machine),
 so each worker process pays that when it starts (or is restarted by its nanny), not when a command's first job
 reaches it; and :func:`dask_setup` stops the worker's statistical profiler (see there). Without the preload a
@@ -24,7 +24,8 @@ from contextlib import contextmanager
 
 from csm_pipeline import __version__
 from csm_pipeline.errors import ClusterError, one_line, shorten
-from csm_pipeline.jobs import JobContext, JobRunner, Workers, interrupts_to_this_thread, run_job
+from csm_pipeline.study.jobs import JobContext
+from csm_pipeline.study.workers import JobRunner, LocalWorkers, Workers, interrupts_to_this_thread, run_job
 
 CONNECT_TIMEOUT_S = 10.0  # the longest wait for the scheduler
 WORKER_WAIT_S = 10.0  # then the longest wait for its first worker
@@ -34,7 +35,7 @@ PROFILER_CALLBACKS = ("profile", "profile-cycle")  # a Dask worker's periodic ca
 
 
 def dask_setup(worker) -> None:
-    """Called by Dask on a worker started with ``--preload csm_pipeline.cluster``: stop its statistical
+    """Called by Dask on a worker started with ``--preload csm_pipeline.study.cluster``: stop its statistical
     profiler. Every 10 ms it walks the running job's Python stack, which costs a simulation (deep Python calls
     from Drake's simulator into our systems) about 10 % of its CPU time (measured on a pure-Python job: 1.09 and
     1.12 times the CPU time of the same job outside Dask with the profiler, 1.00 and 1.01 without); it serves
@@ -143,3 +144,15 @@ class DaskRunner(JobRunner):
             self._client.cancel(list(self._futures.values()))
         self._futures.clear()
         self._context.release()
+
+
+@contextmanager
+def job_workers(processes: int | None, scheduler: str | None) -> Iterator[Workers]:
+    """The local pool, or the Dask cluster at ``scheduler`` (connected here: an unreachable one is a
+    :class:`~csm_pipeline.errors.ClusterError` within :data:`~csm_pipeline.study.cluster.CONNECT_TIMEOUT_S` and
+    :data:`~csm_pipeline.study.cluster.WORKER_WAIT_S`)."""
+    if scheduler is None:
+        yield LocalWorkers(processes)
+        return
+    with connect(scheduler) as workers:
+        yield workers

@@ -1,0 +1,5 @@
+"""``python -m csm_pipeline``: the console script."""
+
+from csm_pipeline.cli import main
+
+main()
