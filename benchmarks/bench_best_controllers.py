@@ -23,11 +23,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.reports.run_table import model_code, run_rows
+from csm_pipeline.study.requests import RunRequest, SweepRequest
 from csm_pipeline.study.run import run_experiment
 from csm_pipeline.study.statistics import statistics
-from csm_pipeline.reports.run_table import model_code, run_rows
-from csm_pipeline.study.requests import SweepRequest
 from csm_pipeline.study.sweep import run_sweep
 
 
@@ -47,8 +46,10 @@ def stanford_at_speed_4(jobs: int) -> None:
         m = metrics[name]
         cycle, error = pd["cycle_time_s"] / m["cycle_time_s"], pd["fine_max_error_mm"] / m["fine_max_error_mm"]
         met = m["success"] and pd["success"] and cycle >= 1.3 and error >= 1.3
-        print(f"  {name} against pd: cycle {cycle:.2f}x shorter, fine-move max error {error:.2f}x smaller "
-              f"(target: passes, both >= 1.3x: {'met' if met else 'NOT met'})")
+        print(
+            f"  {name} against pd: cycle {cycle:.2f}x shorter, fine-move max error {error:.2f}x smaller "
+            f"(target: passes, both >= 1.3x: {'met' if met else 'NOT met'})"
+        )
 
 
 def ur5_at_speed_1(jobs: int) -> None:
@@ -69,21 +70,27 @@ def friction_over_seeds(samples: int, jobs: int) -> None:
     for label, run in variants.items():
         start = time.perf_counter()
         with tempfile.TemporaryDirectory() as folder:
-            outcome = run_sweep(SweepRequest(run, speeds=(2.0,), jobs=jobs, model_error_samples=samples),
-                                Path(folder) / "sweep")
+            outcome = run_sweep(
+                SweepRequest(run, speeds=(2.0,), jobs=jobs, model_error_samples=samples), Path(folder) / "sweep"
+            )
         point = statistics(outcome.samples)["points"][0]
         p95[label] = point["fine_max_error_mm"]["p95"]
         terms = model_code(("rigid body", "payload", *run.drive_feedforward))
-        print(f"  csm ({terms}) {label}: passed {point['passed']}/{point['samples']}, fine-move max error median "
-              f"{point['fine_max_error_mm']['median']:.3f} mm, p95 {p95[label]:.3f} mm; cycle median "
-              f"{point['cycle_time_s']['median']:.3f} s, p95 {point['cycle_time_s']['p95']:.3f} s "
-              f"({time.perf_counter() - start:.0f} s)")
+        print(
+            f"  csm ({terms}) {label}: passed {point['passed']}/{point['samples']}, fine-move max error median "
+            f"{point['fine_max_error_mm']['median']:.3f} mm, p95 {p95[label]:.3f} mm; cycle median "
+            f"{point['cycle_time_s']['median']:.3f} s, p95 {point['cycle_time_s']['p95']:.3f} s "
+            f"({time.perf_counter() - start:.0f} s)"
+        )
         if label == "with friction":
             passed_all = point["passed"] == point["samples"]
-    better = p95["with friction"] is not None and (p95["without friction"] is None
-                                                   or p95["with friction"] < p95["without friction"])
-    print(f"  target: passes on every seed, p95 lower with the friction term: "
-          f"{'met' if passed_all and better else 'NOT met'}")
+    better = p95["with friction"] is not None and (
+        p95["without friction"] is None or p95["with friction"] < p95["without friction"]
+    )
+    print(
+        f"  target: passes on every seed, p95 lower with the friction term: "
+        f"{'met' if passed_all and better else 'NOT met'}"
+    )
 
 
 def main() -> None:

@@ -48,12 +48,19 @@ from csm_pipeline.execution import controller_system
 from csm_pipeline.execution.control_laws import PAPER_TABLE
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import simulate
-from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest
-from csm_pipeline.study.setup import drive_feedforward, make_law, nominal_inertia, servo_settings, simulation_config, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.robots.loader import add_robot_model
+from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest
+from csm_pipeline.study.setup import (
+    drive_feedforward,
+    make_law,
+    nominal_inertia,
+    servo_settings,
+    simulation_config,
+    table_levels,
+)
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import WorldConfig, build_world
@@ -117,50 +124,96 @@ def main() -> None:
                 update[name].append(timer.seconds / timer.calls)
         print(f"{profile} world (step {world.time_step_s * 1e6:.0f} us), median of {args.repeat}:")
         for name in ALL_CONTROLLERS:
-            print(f"  {name:>16}: real-time factor {statistics.median(rtf[name]):5.1f}x "
-                  f"(runs {', '.join(f'{r:.1f}' for r in rtf[name])}); controller update "
-                  f"{statistics.median(update[name]) * 1e6:5.1f} us/tick")
+            print(
+                f"  {name:>16}: real-time factor {statistics.median(rtf[name]):5.1f}x "
+                f"(runs {', '.join(f'{r:.1f}' for r in rtf[name])}); controller update "
+                f"{statistics.median(update[name]) * 1e6:5.1f} us/tick"
+            )
         target = 20.0 if profile == "ideal" else 10.0
         floors = [plant_floor(robot, request.period_s, world.time_step_s) for _ in range(args.repeat)]
         floor = statistics.median(floors)
-        print(f"  the floor: the plant alone (held torque, Drake's fixed-step RK2 at {world.time_step_s * 1e6:.0f} us) "
-              f"costs {floor * 1e6:.1f} us per simulated ms (runs {', '.join(f'{f * 1e6:.1f}' for f in floors)}): at "
-              f"most {1e-3 / floor:.1f}x real time with a controller that cost nothing")
+        print(
+            f"  the floor: the plant alone (held torque, Drake's fixed-step RK2 at {world.time_step_s * 1e6:.0f} us) "
+            f"costs {floor * 1e6:.1f} us per simulated ms (runs {', '.join(f'{f * 1e6:.1f}' for f in floors)}): at "
+            f"most {1e-3 / floor:.1f}x real time with a controller that cost nothing"
+        )
         if profile == "realistic":
             stepped = [discrete_plant_floor(robot, request.period_s, world.time_step_s) for _ in range(args.repeat)]
             cheapest = statistics.median(stepped)
-            print(f"  Drake's cheapest step of that plant: its discrete plant (TAMSI, no contact) at "
-                  f"{world.time_step_s * 1e6:.0f} us costs {cheapest * 1e6:.1f} us per simulated ms (runs "
-                  f"{', '.join(f'{f * 1e6:.1f}' for f in stepped)}): at most {1e-3 / cheapest:.1f}x real time before "
-                  f"drives, sensors and controller")
+            print(
+                f"  Drake's cheapest step of that plant: its discrete plant (TAMSI, no contact) at "
+                f"{world.time_step_s * 1e6:.0f} us costs {cheapest * 1e6:.1f} us per simulated ms (runs "
+                f"{', '.join(f'{f * 1e6:.1f}' for f in stepped)}): at most {1e-3 / cheapest:.1f}x real time before "
+                f"drives, sensors and controller"
+            )
         csm = statistics.median(rtf["csm"])
         ratios = [c / t for c, t in zip(update["csm"], update["computed-torque"], strict=True)]
         ratio = statistics.median(ratios)
-        print(f"  csm real-time factor {csm:.1f}x (target >= {target:g}x: {'met' if csm >= target else 'NOT met'}); "
-              f"update csm / computed-torque {ratio:.2f}x (runs {', '.join(f'{r:.2f}' for r in ratios)}; "
-              f"target <= 1.2x: {'met' if ratio <= 1.2 else 'NOT met'})")
-        held = sum(part.values.nbytes + (0 if part._values64 is part.values else part._values64.nbytes)
-                   for part in (*table.tables, *(table.payload.tables if table.payload else ())))
+        print(
+            f"  csm real-time factor {csm:.1f}x (target >= {target:g}x: {'met' if csm >= target else 'NOT met'}); "
+            f"update csm / computed-torque {ratio:.2f}x (runs {', '.join(f'{r:.2f}' for r in ratios)}; "
+            f"target <= 1.2x: {'met' if ratio <= 1.2 else 'NOT met'})"
+        )
+        held = sum(
+            part.values.nbytes + (0 if part._values64 is part.values else part._values64.nbytes)
+            for part in (*table.tables, *(table.payload.tables if table.payload else ()))
+        )
         stored = sum(part.values.nbytes for part in (*table.tables, *(table.payload.tables if table.payload else ())))
-        print(f"  the run's table: {stored / 2**20:.1f} MB stored, {held / 2**20:.1f} MB held while evaluating "
-              f"({'held once' if held == stored else 'NOT held once'})")
+        print(
+            f"  the run's table: {stored / 2**20:.1f} MB stored, {held / 2**20:.1f} MB held while evaluating "
+            f"({'held once' if held == stored else 'NOT held once'})"
+        )
         if profile == "realistic":
-            convergence(plan, robot, task, make_law("csm", robot, table, request.lookup, nominal),
-                        servo.gains("csm", robot.spec.effort_limits), config, world.time_step_s,
-                        drive_feedforward("csm", request, robot, profile))
+            convergence(
+                plan,
+                robot,
+                task,
+                make_law("csm", robot, table, request.lookup, nominal),
+                servo.gains("csm", robot.spec.effort_limits),
+                config,
+                world.time_step_s,
+                drive_feedforward("csm", request, robot, profile),
+            )
 
     # The whole run as a user starts it, in a process of its own, so that its peak memory is its own.
     cli = Path(sys.executable).with_name("csm-pipeline")
     walls: dict[str, list[float]] = {"ideal": [], "realistic": []}
     imports: list[float] = []
     with tempfile.TemporaryDirectory() as scratch:  # a warm cache: the table and the plan made before timing
-        subprocess.run([str(cli), "run", args.task, "--speed", str(args.speed), "--world", "ideal", "--no-record",
-                        "--out", str(Path(scratch) / "run")], check=True, capture_output=True)
+        subprocess.run(
+            [
+                str(cli),
+                "run",
+                args.task,
+                "--speed",
+                str(args.speed),
+                "--world",
+                "ideal",
+                "--no-record",
+                "--out",
+                str(Path(scratch) / "run"),
+            ],
+            check=True,
+            capture_output=True,
+        )
     for _ in range(args.repeat):
         for profile in walls:
             with tempfile.TemporaryDirectory() as scratch:
-                command = [sys.executable, "-X", "importtime", str(cli), "run", args.task, "--speed", str(args.speed),
-                           "--world", profile, "--no-record", "--out", str(Path(scratch) / "run")]
+                command = [
+                    sys.executable,
+                    "-X",
+                    "importtime",
+                    str(cli),
+                    "run",
+                    args.task,
+                    "--speed",
+                    str(args.speed),
+                    "--world",
+                    profile,
+                    "--no-record",
+                    "--out",
+                    str(Path(scratch) / "run"),
+                ]
                 start = time.perf_counter()
                 done = subprocess.run(command, check=True, capture_output=True, text=True)
                 walls[profile].append(time.perf_counter() - start)
@@ -168,21 +221,33 @@ def main() -> None:
                     imports.append(import_seconds(done.stderr))
     for profile, bound in (("ideal", 4.0), ("realistic", 30.0)):
         wall = statistics.median(walls[profile])
-        print(f"whole default run, {profile} world ({len(ALL_CONTROLLERS)} controllers, cached table and plan, --no-record): "
-              f"median {wall:.1f} s wall (runs {', '.join(f'{w:.1f}' for w in walls[profile])}; target <= {bound:g} s: "
-              f"{'met' if wall <= bound else 'NOT met'})")
+        print(
+            f"whole default run, {profile} world ({len(ALL_CONTROLLERS)} controllers, cached table and plan, --no-record): "
+            f"median {wall:.1f} s wall (runs {', '.join(f'{w:.1f}' for w in walls[profile])}; target <= {bound:g} s: "
+            f"{'met' if wall <= bound else 'NOT met'})"
+        )
     peak_gb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 2**20
-    print(f"peak memory of a run's process {peak_gb:.2f} GB (target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})")
+    print(
+        f"peak memory of a run's process {peak_gb:.2f} GB (target <= 1.5 GB: {'met' if peak_gb <= 1.5 else 'NOT met'})"
+    )
     spent = statistics.median(imports)
-    print(f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
-          f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})")
+    print(
+        f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
+        f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})"
+    )
     import_floors = []
     for _ in range(args.repeat):
-        done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {', '.join(SIMULATION_MODULES)}"],
-                              check=True, capture_output=True, text=True)
+        done = subprocess.run(
+            [sys.executable, "-X", "importtime", "-c", f"import {', '.join(SIMULATION_MODULES)}"],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         import_floors.append(import_seconds(done.stderr))
-    print(f"  the floor: a process importing only {', '.join(SIMULATION_MODULES)}: median "
-          f"{statistics.median(import_floors):.2f} s (runs {', '.join(f'{i:.2f}' for i in import_floors)})")
+    print(
+        f"  the floor: a process importing only {', '.join(SIMULATION_MODULES)}: median "
+        f"{statistics.median(import_floors):.2f} s (runs {', '.join(f'{i:.2f}' for i in import_floors)})"
+    )
 
 
 def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
@@ -196,8 +261,15 @@ def plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) 
         ResetIntegratorFromFlags(simulator, "runge_kutta2", step_s)
         world.initialise(simulator.get_mutable_context(), np.asarray(robot.spec.home_q, dtype=float))
 
-    return _held_torque_cost(builder, world.command_input, world.plant.get_state_output_port(world.instance), robot,
-                             period_s, start, duration_s)
+    return _held_torque_cost(
+        builder,
+        world.command_input,
+        world.plant.get_state_output_port(world.instance),
+        robot,
+        period_s,
+        start,
+        duration_s,
+    )
 
 
 def discrete_plant_floor(robot, period_s: float, step_s: float, duration_s: float = 2.0) -> float:
@@ -211,11 +283,21 @@ def discrete_plant_floor(robot, period_s: float, step_s: float, duration_s: floa
     plant.Finalize()
 
     def start(simulator):
-        plant.SetPositions(plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()), instance,
-                           np.asarray(robot.spec.home_q, dtype=float))
+        plant.SetPositions(
+            plant.GetMyMutableContextFromRoot(simulator.get_mutable_context()),
+            instance,
+            np.asarray(robot.spec.home_q, dtype=float),
+        )
 
-    return _held_torque_cost(builder, plant.get_actuation_input_port(instance), plant.get_state_output_port(instance),
-                             robot, period_s, start, duration_s)
+    return _held_torque_cost(
+        builder,
+        plant.get_actuation_input_port(instance),
+        plant.get_state_output_port(instance),
+        robot,
+        period_s,
+        start,
+        duration_s,
+    )
 
 
 def _held_torque_cost(builder, command_input, state_output, robot, period_s: float, start, duration_s: float) -> float:
@@ -233,8 +315,13 @@ def _held_torque_cost(builder, command_input, state_output, robot, period_s: flo
 
 
 # What a run imports to simulate, and no more: the import floor of any run.
-SIMULATION_MODULES = ("numpy", "pydrake.multibody.plant", "pydrake.multibody.parsing", "pydrake.systems.analysis",
-                      "pydrake.systems.primitives")
+SIMULATION_MODULES = (
+    "numpy",
+    "pydrake.multibody.plant",
+    "pydrake.multibody.parsing",
+    "pydrake.systems.analysis",
+    "pydrake.systems.primitives",
+)
 
 FRICTION_PERTURBATIONS = (0.0, 1e-4, -1e-4, 1e-3, -1e-3)  # relative changes of the motors' Coulomb friction
 
@@ -250,20 +337,28 @@ def convergence(plan, robot, task, law, gains, config, step_s: float, feedforwar
     for step in (step_s, step_s / 2):
         errors = []
         for change in FRICTION_PERTURBATIONS:
-            perturbed = replace(robot, spec=replace(robot.spec, drive=replace(
-                drive, coulomb_friction=drive.coulomb_friction * (1.0 + change))))
+            perturbed = replace(
+                robot,
+                spec=replace(
+                    robot.spec, drive=replace(drive, coulomb_friction=drive.coulomb_friction * (1.0 + change))
+                ),
+            )
             log = simulate(plan, perturbed, task, law, gains, replace(config, world_step_s=step), feedforward)
             errors.append(run_metrics(log)["fine_max_error_mm"])
         ensembles.append(errors)
-        print(f"  convergence: csm fine-move max error at {step * 1e6:.1f} us, Coulomb friction x (1 + "
-              f"{', '.join(f'{c:g}' for c in FRICTION_PERTURBATIONS)}): {', '.join(f'{e:.4f}' for e in errors)} mm; "
-              f"mean {statistics.mean(errors):.4f} mm, spread {min(errors):.4f} to {max(errors):.4f} mm")
+        print(
+            f"  convergence: csm fine-move max error at {step * 1e6:.1f} us, Coulomb friction x (1 + "
+            f"{', '.join(f'{c:g}' for c in FRICTION_PERTURBATIONS)}): {', '.join(f'{e:.4f}' for e in errors)} mm; "
+            f"mean {statistics.mean(errors):.4f} mm, spread {min(errors):.4f} to {max(errors):.4f} mm"
+        )
     coarse, fine = (statistics.mean(errors) for errors in ensembles)
     bias = (coarse - fine) / fine
     spread = max((max(errors) - min(errors)) / 2 / statistics.mean(errors) for errors in ensembles)
-    print(f"  the step's bias {100 * bias:+.2f} % of the half step's mean; the ensembles' half-spread up to "
-          f"{100 * spread:.2f} % (target: bias within the spread, or < 1 %: "
-          f"{'met' if abs(bias) <= max(spread, 0.01) else 'NOT met'})")
+    print(
+        f"  the step's bias {100 * bias:+.2f} % of the half step's mean; the ensembles' half-spread up to "
+        f"{100 * spread:.2f} % (target: bias within the spread, or < 1 %: "
+        f"{'met' if abs(bias) <= max(spread, 0.01) else 'NOT met'})"
+    )
 
 
 def import_seconds(importtime: str) -> float:

@@ -37,11 +37,10 @@ import time
 from pathlib import Path
 
 from csm_pipeline.study.cluster import connect
-from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.workers import LocalWorkers
 from csm_pipeline.study.jobs import prepare_context
-from csm_pipeline.study.requests import SweepRequest
+from csm_pipeline.study.requests import RunRequest, SweepRequest
 from csm_pipeline.study.sweep import run_sweep
+from csm_pipeline.study.workers import LocalWorkers
 
 DASK = Path(sys.executable).with_name("dask")
 WORKERS = 2
@@ -58,13 +57,44 @@ def start_cluster(folder: Path) -> tuple[str, list[subprocess.Popen]]:
     # In this process's session, as the pool's workers are: with the kernel's autogroup scheduling a session is
     # one share of a loaded machine, and servers in sessions of their own would get more CPU than the pool.
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
-    servers = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                 "--scheduler-file", str(scheduler_file)], **quiet)]
+    servers = [
+        subprocess.Popen(
+            [
+                str(DASK),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            **quiet,
+        )
+    ]
     with Client(scheduler_file=str(scheduler_file), timeout=120) as client:
-        servers += [subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host",
-                                      "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
-                                      "--preload", "csm_pipeline.study.cluster"], **quiet)
-                    for _ in range(WORKERS)]
+        servers += [
+            subprocess.Popen(
+                [
+                    str(DASK),
+                    "worker",
+                    "--scheduler-file",
+                    str(scheduler_file),
+                    "--host",
+                    "127.0.0.1",
+                    "--nthreads",
+                    "1",
+                    "--nworkers",
+                    "1",
+                    "--no-dashboard",
+                    "--preload",
+                    "csm_pipeline.study.cluster",
+                ],
+                **quiet,
+            )
+            for _ in range(WORKERS)
+        ]
         client.wait_for_workers(WORKERS, timeout=120)
         return client.scheduler.address, servers
 
@@ -135,8 +165,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--world", choices=("ideal", "realistic"), default=None)
     args = parser.parse_args()
-    request = SweepRequest(RunRequest("assembly_task", controllers=("csm", "pd"), world=args.world),
-                           speeds=(1.0, 2.0, 3.0, 4.0))
+    request = SweepRequest(
+        RunRequest("assembly_task", controllers=("csm", "pd"), world=args.world), speeds=(1.0, 2.0, 3.0, 4.0)
+    )
     _, context = prepare_context(request.run)  # the tables, once (into the cache)
     local = LocalWorkers(WORKERS)
     with tempfile.TemporaryDirectory() as folder:
@@ -153,9 +184,12 @@ def main() -> None:
                         dask_run, local_run = timed_sweep(request, cluster, servers[0].pid), timed_sweep(request, local)
                     walls.append((local_run[0], dask_run[0]))
                     cpus.append((local_run[1], dask_run[1]))
-                    print(f"repetition {k + 1}: local pool {local_run[0]:.2f} s, Dask {dask_run[0]:.2f} s, overhead "
-                          f"{100 * (dask_run[0] - local_run[0]) / local_run[0]:+.1f} %; CPU time {local_run[1]:.2f} s, "
-                          f"{dask_run[1]:.2f} s, {100 * (dask_run[1] - local_run[1]) / local_run[1]:+.1f} %", flush=True)
+                    print(
+                        f"repetition {k + 1}: local pool {local_run[0]:.2f} s, Dask {dask_run[0]:.2f} s, overhead "
+                        f"{100 * (dask_run[0] - local_run[0]) / local_run[0]:+.1f} %; CPU time {local_run[1]:.2f} s, "
+                        f"{dask_run[1]:.2f} s, {100 * (dask_run[1] - local_run[1]) / local_run[1]:+.1f} %",
+                        flush=True,
+                    )
         finally:
             stop(servers)
     local_median = statistics.median(w for w, _ in walls)
@@ -164,14 +198,19 @@ def main() -> None:
     per_job = statistics.median((dask - local) * WORKERS / 8 for local, dask in walls)
     cpu_overhead = statistics.median((dask - local) / local for local, dask in cpus)
     cpu_per_job = statistics.median((dask - local) / 8 for local, dask in cpus)
-    print(f"median of {args.repeat}: local pool {local_median:.2f} s, Dask {dask_median:.2f} s for 8 jobs on "
-          f"{WORKERS} workers; overhead (median of the repetitions' ratios) {100 * overhead:+.1f} % of wall time "
-          f"(target <= 10 %: {'met' if overhead <= 0.10 else 'NOT met'}); per-job scheduling overhead "
-          f"{1000 * per_job:+.0f} ms (worker time: (Dask - local) x {WORKERS} / 8); a no-op job's round trip "
-          f"{1000 * trip:.1f} ms; giving the workers the task and tables {1000 * scatter:.0f} ms")
-    print(f"CPU time (less sensitive to a shared machine's load than wall time): median {statistics.median(c for c, _ in cpus):.2f} s "
-          f"local, {statistics.median(c for _, c in cpus):.2f} s Dask; overhead {100 * cpu_overhead:+.1f} %, "
-          f"{1000 * cpu_per_job:+.0f} ms of CPU per job")
+    print(
+        f"median of {args.repeat}: local pool {local_median:.2f} s, Dask {dask_median:.2f} s for 8 jobs on "
+        f"{WORKERS} workers; overhead (median of the repetitions' ratios) {100 * overhead:+.1f} % of wall time "
+        f"(target <= 10 %: {'met' if overhead <= 0.10 else 'NOT met'}); per-job scheduling overhead "
+        f"{1000 * per_job:+.0f} ms (worker time: (Dask - local) x {WORKERS} / 8); a no-op job's round trip "
+        f"{1000 * trip:.1f} ms; giving the workers the task and tables {1000 * scatter:.0f} ms"
+    )
+    print(
+        f"CPU time (less sensitive to a shared machine's load than wall time): median {statistics.median(c for c, _ in cpus):.2f} s "
+        f"local, {statistics.median(c for _, c in cpus):.2f} s Dask; overhead {100 * cpu_overhead:+.1f} %, "
+        f"{1000 * cpu_per_job:+.0f} ms of CPU per job"
+    )
+
 
 if __name__ == "__main__":
     main()

@@ -26,10 +26,10 @@ from pathlib import Path
 
 os.environ.setdefault("CI", "true")  # no analytics from Rerun
 
-from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest  # noqa: E402
-from csm_pipeline.study.run import run_experiment
 from csm_pipeline.recording import RECORDING_FILE, read_recording, record_run  # noqa: E402
 from csm_pipeline.recording.run import SCENE_RATE_HZ  # noqa: E402
+from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest  # noqa: E402
+from csm_pipeline.study.run import run_experiment
 
 TARGET_MB = 12.0
 
@@ -49,8 +49,12 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=2.0)
     parser.add_argument("--controllers", default=",".join(ALL_CONTROLLERS))
     parser.add_argument("--repeats", type=int, default=3, help="recordings written and timed (the median is reported)")
-    parser.add_argument("--scene-rate-hz", type=float, default=SCENE_RATE_HZ,
-                        help=f"the 3D scene's rate (default {SCENE_RATE_HZ:g} Hz, the recording's default)")
+    parser.add_argument(
+        "--scene-rate-hz",
+        type=float,
+        default=SCENE_RATE_HZ,
+        help=f"the 3D scene's rate (default {SCENE_RATE_HZ:g} Hz, the recording's default)",
+    )
     args = parser.parse_args()
     request = RunRequest(args.task, args.speed, controllers=tuple(args.controllers.split(",")))
 
@@ -79,17 +83,25 @@ def main() -> None:
         groups[_group(entity)] += sum(batch.nbytes for batch in batches)
         chunks += len(batches)
     median = statistics.median(times)
-    print(f"recording: {size / 1e6:.2f} MB ({size / ticks:.0f} bytes per control tick), target <= {TARGET_MB:g} MB: "
-          f"{'met' if size / 1e6 <= TARGET_MB else 'NOT met'}")
+    print(
+        f"recording: {size / 1e6:.2f} MB ({size / ticks:.0f} bytes per control tick), target <= {TARGET_MB:g} MB: "
+        f"{'met' if size / 1e6 <= TARGET_MB else 'NOT met'}"
+    )
     samples = sum(log.t.size * ((log.q.shape[1] + log.tau_commanded.shape[1]) * 4 + 8) for log in outcome.logs.values())
-    print(f"  of which the values at every tick (q_actual and effort_ratio in float32, tool_error_mm in float64): "
-          f"{samples / 1e6:.2f} MB ({samples / ticks:.0f} bytes per tick; LZ4 leaves them as they are)")
-    print(f"write time: median {median:.2f} s of {', '.join(f'{t:.2f}' for t in times)} s; "
-          f"{median / ticks * 1e6:.1f} us per tick")
+    print(
+        f"  of which the values at every tick (q_actual and effort_ratio in float32, tool_error_mm in float64): "
+        f"{samples / 1e6:.2f} MB ({samples / ticks:.0f} bytes per tick; LZ4 leaves them as they are)"
+    )
+    print(
+        f"write time: median {median:.2f} s of {', '.join(f'{t:.2f}' for t in times)} s; "
+        f"{median / ticks * 1e6:.1f} us per tick"
+    )
     ratio = median / run
     print(f"ratio write / run = {ratio:.3f} (median write; target <= 0.20: {'met' if ratio <= 0.20 else 'NOT met'})")
-    print(f"decoded temporal data per entity group (MB; {sum(groups.values()) / 1e6:.2f} in all, {chunks} chunks; "
-          f"the file: these LZ4-compressed + static data + schemas):")
+    print(
+        f"decoded temporal data per entity group (MB; {sum(groups.values()) / 1e6:.2f} in all, {chunks} chunks; "
+        f"the file: these LZ4-compressed + static data + schemas):"
+    )
     for name, nbytes in groups.most_common():
         print(f"  {name:<32} {nbytes / 1e6:7.2f}")
 

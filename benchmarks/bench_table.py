@@ -68,7 +68,12 @@ def main() -> None:
     exact = ExactInverseDynamics(robot.plant)
     rnea = pinocchio_rnea(robot)
     if rnea is not None:  # the same torques (a sanity check that the two references time the same thing)
-        gap = np.max(np.abs(np.array([rnea(*s) for s in zip(q[:50], v[:50], a[:50], strict=True)]) - exact.batch(q[:50], v[:50], a[:50])))
+        gap = np.max(
+            np.abs(
+                np.array([rnea(*s) for s in zip(q[:50], v[:50], a[:50], strict=True)])
+                - exact.batch(q[:50], v[:50], a[:50])
+            )
+        )
         print(f"pinocchio.rnea vs Drake on 50 samples: max |difference| {gap:.2e} N·m")
     lookups = {mode: table.lookup(mode) for mode in ("nearest", "multilinear")}
 
@@ -87,8 +92,10 @@ def main() -> None:
 
     candidates = {"drake single": single(exact), "drake loop": batched(exact.batch)}
     if rnea is not None:
-        candidates |= {"rnea single": single(rnea),
-                       "rnea loop": batched(lambda q, v, a: [rnea(*s) for s in zip(q, v, a, strict=True)])}
+        candidates |= {
+            "rnea single": single(rnea),
+            "rnea loop": batched(lambda q, v, a: [rnea(*s) for s in zip(q, v, a, strict=True)]),
+        }
     for mode, lookup in lookups.items():
         candidates |= {f"{mode} single": single(lookup.torque), f"{mode} batched": batched(lookup.torque_batch)}
     times: dict[str, list[float]] = {name: [] for name in candidates}
@@ -109,34 +116,44 @@ def main() -> None:
     def us(name: str) -> str:
         return f"{statistics.median(times[name]) * 1e6:6.2f} us"
 
-    print(f"single sample: Drake CalcInverseDynamics {us('drake single')}"
-          + ("" if rnea is None else f", pinocchio.rnea {us('rnea single')}"))
+    print(
+        f"single sample: Drake CalcInverseDynamics {us('drake single')}"
+        + ("" if rnea is None else f", pinocchio.rnea {us('rnea single')}")
+    )
     for mode, bound in (("nearest", 2.0), ("multilinear", 4.0)):
         line = f"  {mode:>11} single {us(f'{mode} single')}/sample"
         drake, _ = ratio(f"{mode} single", "drake single")
         line += f" = {drake:.2f}x Drake's"
         if rnea is not None:
             value, runs = ratio(f"{mode} single", "rnea single")
-            line += (f", {value:.2f}x rnea's (runs {', '.join(f'{r:.2f}' for r in runs)}; target <= {bound:g}x: "
-                     f"{'met' if value <= bound else 'NOT met'})")
+            line += (
+                f", {value:.2f}x rnea's (runs {', '.join(f'{r:.2f}' for r in runs)}; target <= {bound:g}x: "
+                f"{'met' if value <= bound else 'NOT met'})"
+            )
         print(line)
-    print(f"batched ({args.samples} samples): Drake loop {us('drake loop')}/sample"
-          + ("" if rnea is None else f", Pinocchio loop {us('rnea loop')}/sample"))
+    print(
+        f"batched ({args.samples} samples): Drake loop {us('drake loop')}/sample"
+        + ("" if rnea is None else f", Pinocchio loop {us('rnea loop')}/sample")
+    )
     for mode, bound in (("nearest", 25.0), ("multilinear", 8.0)):
         value, runs = ratio("drake loop", f"{mode} batched")
-        line = (f"  {mode:>11} batched {us(f'{mode} batched')}/sample: {value:5.1f}x cheaper than the Drake loop "
-                f"(runs {', '.join(f'{r:.1f}' for r in runs)}; target >= {bound:g}x: {'met' if value >= bound else 'NOT met'})")
+        line = (
+            f"  {mode:>11} batched {us(f'{mode} batched')}/sample: {value:5.1f}x cheaper than the Drake loop "
+            f"(runs {', '.join(f'{r:.1f}' for r in runs)}; target >= {bound:g}x: {'met' if value >= bound else 'NOT met'})"
+        )
         if rnea is not None:
             line += f", {ratio('rnea loop', f'{mode} batched')[0]:.1f}x the Pinocchio loop"
         print(line)
 
     counts = accounting(table)
     n = table.n
-    corners = max(2 ** part.grid.ndim for part in table.tables)
+    corners = max(2**part.grid.ndim for part in table.tables)
     stored = sum(part.num_stored for part in table.tables)
-    print(f"operations per torque evaluation (multiply-adds, n = {n}): nearest {counts['ops_per_eval']} "
-          f"(the paper's n^3 + 3n^2 = {paper_ops_per_eval(n)}); multilinear adds {corners} x {stored} for "
-          f"interpolating the stored coefficients = {counts['ops_per_eval'] + corners * stored}")
+    print(
+        f"operations per torque evaluation (multiply-adds, n = {n}): nearest {counts['ops_per_eval']} "
+        f"(the paper's n^3 + 3n^2 = {paper_ops_per_eval(n)}); multilinear adds {corners} x {stored} for "
+        f"interpolating the stored coefficients = {counts['ops_per_eval'] + corners * stored}"
+    )
 
     walls = {}
     for payload in (False, True):
@@ -148,9 +165,11 @@ def main() -> None:
         walls[payload] = statistics.median(runs)
         cells = sum(part.grid.num_nodes for part in big.tables)
         what = "with payload terms" if payload else "bare arm"
-        print(f"build M={args.levels}, {what}: {cells} cells in {walls[payload]:.2f} s wall (runs "
-              f"{', '.join(f'{r:.2f}' for r in runs)}) = {cells / walls[payload]:.0f} cells/s"
-              + ("" if payload else f" (target <= 5 s: {'met' if walls[payload] <= 5 else 'NOT met'})"))
+        print(
+            f"build M={args.levels}, {what}: {cells} cells in {walls[payload]:.2f} s wall (runs "
+            f"{', '.join(f'{r:.2f}' for r in runs)}) = {cells / walls[payload]:.0f} cells/s"
+            + ("" if payload else f" (target <= 5 s: {'met' if walls[payload] <= 5 else 'NOT met'})")
+        )
     print(f"payload terms cost {walls[True] / walls[False]:.2f}x the bare arm's build")
 
 

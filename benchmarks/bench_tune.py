@@ -19,9 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.jobs import prepare_context
-from csm_pipeline.study.requests import TuneRequest
+from csm_pipeline.study.requests import RunRequest, TuneRequest
 from csm_pipeline.study.tune import run_tune
 
 CONTROLLERS = ("csm", "csm-1978", "pd", "stanford", "computed-torque")
@@ -51,13 +50,20 @@ def main() -> None:
             busy.append((cpu_seconds() - cpu0) / wall)
         answers = ", ".join(
             f"{name} at {e['bandwidth']} {e['gross_speed']:.3g}/{e['fine_speed']:.3g} {e['cycle_time_s']:.2f} s "
-            f"{e['fine_max_error_mm']:.3f} mm" if e["met"] else f"{name} - (>= {e['best_fine_max_error_mm']} mm)"
-            for name, e in outcome.summary["controllers"].items())
-        print(f"repetition {k + 1}: {wall / 60:.2f} min wall, {outcome.ran} runs, {busy[-1]:.2f} cores busy; {answers}",
-              flush=True)
+            f"{e['fine_max_error_mm']:.3f} mm"
+            if e["met"]
+            else f"{name} - (>= {e['best_fine_max_error_mm']} mm)"
+            for name, e in outcome.summary["controllers"].items()
+        )
+        print(
+            f"repetition {k + 1}: {wall / 60:.2f} min wall, {outcome.ran} runs, {busy[-1]:.2f} cores busy; {answers}",
+            flush=True,
+        )
     median = statistics.median(walls)
-    print(f"median of {args.repeat}: {median / 60:.2f} min wall (target <= 15 min: {'met' if median <= 900 else 'NOT met'}), "
-          f"{statistics.median(busy):.2f} cores busy of {args.jobs}")
+    print(
+        f"median of {args.repeat}: {median / 60:.2f} min wall (target <= 15 min: {'met' if median <= 900 else 'NOT met'}), "
+        f"{statistics.median(busy):.2f} cores busy of {args.jobs}"
+    )
 
 
 if __name__ == "__main__":

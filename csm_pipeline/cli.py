@@ -93,96 +93,202 @@ def _speed_list(ctx, param, text: str) -> tuple[float, ...]:
 
 # The options of more than one command, each declared once.
 _json = click.option("--json", "as_json", is_flag=True, help="Print machine-readable JSON instead of a table.")
-_speed = click.option("--speed", type=float, default=1.0, show_default=True,
-                      help="Speed factor s: velocity limits x s, acceleration x s^2, jerk x s^3; torque limits never "
-                           "scale.")
+_speed = click.option(
+    "--speed",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Speed factor s: velocity limits x s, acceleration x s^2, jerk x s^3; torque limits never scale.",
+)
 _split_speeds = _options(
-    click.option("--gross-speed", type=float, default=None,
-                 help="Speed factor of the gross moves [default: --speed; in a sweep, the swept speed]."),
-    click.option("--fine-speed", type=float, default=None,
-                 help="Speed factor of the fine moves [default: --speed; in a sweep, the swept speed]."),
+    click.option(
+        "--gross-speed",
+        type=float,
+        default=None,
+        help="Speed factor of the gross moves [default: --speed; in a sweep, the swept speed].",
+    ),
+    click.option(
+        "--fine-speed",
+        type=float,
+        default=None,
+        help="Speed factor of the fine moves [default: --speed; in a sweep, the swept speed].",
+    ),
 )
 _torque_model = click.option(
-    "--torque-model", type=click.Choice(TORQUE_MODELS), default=TORQUE_MODELS[0], show_default=True,
+    "--torque-model",
+    type=click.Choice(TORQUE_MODELS),
+    default=TORQUE_MODELS[0],
+    show_default=True,
     help="The planner's torque constraint: Drake's exact inverse dynamics, or the configuration-space table "
-         "(multilinear lookup; levels as for run).")
+    "(multilinear lookup; levels as for run).",
+)
 _controllers = click.option(
-    "--controller", "controllers", default="all", show_default=True, metavar="NAME[,NAME...]",
+    "--controller",
+    "controllers",
+    default="all",
+    show_default=True,
+    metavar="NAME[,NAME...]",
     help=f"{', '.join(ALL_CONTROLLERS)}, or all. csm-1978 is the paper's design (its table M = 8, nearest, 16 bit, "
-         f"and its {PAPER_BANDWIDTH_RAD_S:g} rad/s servo); pd-max is pd at max.")
+    f"and its {PAPER_BANDWIDTH_RAD_S:g} rad/s servo); pd-max is pd at max.",
+)
 _table_choice = _options(
-    click.option("--levels", type=int, default=None,
-                 help=f"Table levels per dimension [default: the most within {DEFAULT_CELL_BUDGET:,} cells: 16 for "
-                      "the Stanford arm, 9 for the UR5]."),
-    click.option("--lookup", type=click.Choice(LOOKUP_MODES), default="multilinear", show_default=True,
-                 help="csm's and stanford's lookup in the run's table (csm-1978 always reads the paper's table "
-                      "nearest)."),
+    click.option(
+        "--levels",
+        type=int,
+        default=None,
+        help=f"Table levels per dimension [default: the most within {DEFAULT_CELL_BUDGET:,} cells: 16 for "
+        "the Stanford arm, 9 for the UR5].",
+    ),
+    click.option(
+        "--lookup",
+        type=click.Choice(LOOKUP_MODES),
+        default="multilinear",
+        show_default=True,
+        help="csm's and stanford's lookup in the run's table (csm-1978 always reads the paper's table nearest).",
+    ),
 )
 _drive_feedforward = click.option(
-    "--drive-feedforward", default=",".join(DRIVE_TERMS), show_default=True, metavar="TERM[,TERM...]|none",
+    "--drive-feedforward",
+    default=",".join(DRIVE_TERMS),
+    show_default=True,
+    metavar="TERM[,TERM...]|none",
     help="Realistic world: what csm and computed-torque add from the datasheet's drives: friction (b v_d + tau_c "
-         "tanh(v_d / v_s)), transmission (the motor setpoint ahead of the link by K^-1 tau_model), or none.")
-_BANDWIDTH_HELP = ("W rad/s for every joint, one per joint, or max: per joint the highest its own sampled loop allows "
-                   f"with a 3 dB gain margin (Fmax: a fraction of it, e.g. 0.5max; {PAPER_BANDWIDTH_RAD_S:g} is the "
-                   f"paper's low-gain servo, which csm-1978 keeps)")
+    "tanh(v_d / v_s)), transmission (the motor setpoint ahead of the link by K^-1 tau_model), or none.",
+)
+_BANDWIDTH_HELP = (
+    "W rad/s for every joint, one per joint, or max: per joint the highest its own sampled loop allows "
+    f"with a 3 dB gain margin (Fmax: a fraction of it, e.g. 0.5max; {PAPER_BANDWIDTH_RAD_S:g} is the "
+    f"paper's low-gain servo, which csm-1978 keeps)"
+)
 _servo = _options(
-    click.option("--bandwidth", default="max", show_default=True, metavar="W|W1,...,Wn|max|Fmax",
-                 help=f"Servo bandwidth of every controller: {_BANDWIDTH_HELP}."),
+    click.option(
+        "--bandwidth",
+        default="max",
+        show_default=True,
+        metavar="W|W1,...,Wn|max|Fmax",
+        help=f"Servo bandwidth of every controller: {_BANDWIDTH_HELP}.",
+    ),
     _drive_feedforward,
 )
 _world = _options(
-    click.option("--world", type=click.Choice(WORLD_PROFILES), default=None,
-                 help="The simulated arm: realistic (flexible drives, friction, motor encoders, delay; the default "
-                      "when the robot states its drives) or ideal (rigid, exact sensing, no delay)."),
-    click.option("--model-error", type=float, default=DEFAULT_MODEL_ERROR, show_default=True,
-                 help="Model error F: the world's link masses and inertias scaled by factors in [1-F, 1+F], centres "
-                      "of mass moved by up to F x the link's extent (seeded by --seed); 0 <= F < 0.5."),
-    click.option("--friction-error", type=float, default=DEFAULT_FRICTION_ERROR, show_default=True,
-                 help="Realistic world: its drives' Coulomb and viscous friction = the datasheet's x factors in "
-                      "[1-F, 1+F] (seeded; --model-error scales stiffness, damping and motor inertia likewise); "
-                      "0 <= F < 1."),
-    click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
-                 help="Seed of the model-error draw (and of the encoder noise, if any)."),
+    click.option(
+        "--world",
+        type=click.Choice(WORLD_PROFILES),
+        default=None,
+        help="The simulated arm: realistic (flexible drives, friction, motor encoders, delay; the default "
+        "when the robot states its drives) or ideal (rigid, exact sensing, no delay).",
+    ),
+    click.option(
+        "--model-error",
+        type=float,
+        default=DEFAULT_MODEL_ERROR,
+        show_default=True,
+        help="Model error F: the world's link masses and inertias scaled by factors in [1-F, 1+F], centres "
+        "of mass moved by up to F x the link's extent (seeded by --seed); 0 <= F < 0.5.",
+    ),
+    click.option(
+        "--friction-error",
+        type=float,
+        default=DEFAULT_FRICTION_ERROR,
+        show_default=True,
+        help="Realistic world: its drives' Coulomb and viscous friction = the datasheet's x factors in "
+        "[1-F, 1+F] (seeded; --model-error scales stiffness, damping and motor inertia likewise); "
+        "0 <= F < 1.",
+    ),
+    click.option(
+        "--seed",
+        type=click.IntRange(min=0),
+        default=0,
+        show_default=True,
+        help="Seed of the model-error draw (and of the encoder noise, if any).",
+    ),
 )
 _payload = _options(
-    click.option("--payload-knowledge", type=click.Choice(PAYLOAD_KNOWLEDGE), default="declared", show_default=True,
-                 help="What the controllers are told of the part at grasp: its declared inertial parameters (csm "
-                      "adds the table's payload terms, stanford their G and J_ii, computed-torque adds the part to "
-                      "its model) or nothing."),
-    click.option("--payload-error", type=float, default=0.0, show_default=True,
-                 help=f"Declared part mass and inertia = the true ones x (1 + F), {ERROR_RANGE[0]:g} < F < "
-                      f"{ERROR_RANGE[1]:g}."),
+    click.option(
+        "--payload-knowledge",
+        type=click.Choice(PAYLOAD_KNOWLEDGE),
+        default="declared",
+        show_default=True,
+        help="What the controllers are told of the part at grasp: its declared inertial parameters (csm "
+        "adds the table's payload terms, stanford their G and J_ii, computed-torque adds the part to "
+        "its model) or nothing.",
+    ),
+    click.option(
+        "--payload-error",
+        type=float,
+        default=0.0,
+        show_default=True,
+        help=f"Declared part mass and inertia = the true ones x (1 + F), {ERROR_RANGE[0]:g} < F < {ERROR_RANGE[1]:g}.",
+    ),
 )
 _cluster = _options(
-    click.option("--jobs", type=click.IntRange(min=1), default=None,
-                 help="Local worker processes [default: one per core; 1: one job after another, here; not with "
-                      "--scheduler]."),
-    click.option("--scheduler", default=None, metavar="ADDRESS",
-                 help="Run the jobs on the workers of the running Dask scheduler at ADDRESS (e.g. "
-                      "tcp://scheduler-host:8786; needs the cluster extra) instead of local worker processes. An "
-                      f"unreachable scheduler is an error after at most {CONNECT_TIMEOUT_S:g} s, a scheduler "
-                      f"without workers after {WORKER_WAIT_S:g} s more. Results are the same as local ones, job "
-                      "for job."),
-    click.option("--model-error-samples", type=int, default=None, metavar="K",
-                 help="Monte Carlo over model error: every point on K seeded worlds, seeds --seed ... --seed+K-1; "
-                      "success rate, median and 95th percentile (nearest rank) per controller and speed."),
+    click.option(
+        "--jobs",
+        type=click.IntRange(min=1),
+        default=None,
+        help="Local worker processes [default: one per core; 1: one job after another, here; not with --scheduler].",
+    ),
+    click.option(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="Run the jobs on the workers of the running Dask scheduler at ADDRESS (e.g. "
+        "tcp://scheduler-host:8786; needs the cluster extra) instead of local worker processes. An "
+        f"unreachable scheduler is an error after at most {CONNECT_TIMEOUT_S:g} s, a scheduler "
+        f"without workers after {WORKER_WAIT_S:g} s more. Results are the same as local ones, job "
+        "for job.",
+    ),
+    click.option(
+        "--model-error-samples",
+        type=int,
+        default=None,
+        metavar="K",
+        help="Monte Carlo over model error: every point on K seeded worlds, seeds --seed ... --seed+K-1; "
+        "success rate, median and 95th percentile (nearest rank) per controller and speed.",
+    ),
 )
-_out = click.option("--out", "out_dir", type=str, default=None, callback=_out_directory,
-                    help="The command's directory [default: a new one under runs/]; a sweep or tune resumes in an "
-                         "existing one.")
+_out = click.option(
+    "--out",
+    "out_dir",
+    type=str,
+    default=None,
+    callback=_out_directory,
+    help="The command's directory [default: a new one under runs/]; a sweep or tune resumes in an existing one.",
+)
 _recording = _options(
     click.option("--spawn", is_flag=True, help="Also open a Rerun viewer on the recording."),
-    click.option("--connect", "connect_url", default=None, metavar="URL",
-                 help="Also stream to a running Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy)."),
+    click.option(
+        "--connect",
+        "connect_url",
+        default=None,
+        metavar="URL",
+        help="Also stream to a running Rerun viewer at URL (e.g. rerun+http://127.0.0.1:9876/proxy).",
+    ),
     click.option("--no-record", is_flag=True, help="Do not write recording.rrd."),
 )
 _table_build = _options(
-    click.option("--levels", default=str(DEFAULT_LEVELS), show_default=True, metavar="M[,JOINT=M...]",
-                 help="Grid levels per table dimension; per-joint overrides after a comma."),
-    click.option("--dtype", type=click.Choice(STORAGE_DTYPES), default=STORAGE_DTYPES[0], show_default=True,
-                 help="Storage dtype of the coefficients."),
-    click.option("--prune", "prune", type=float, default=None, metavar="THRESH",
-                 help="Drop coefficients whose largest torque contribution is below THRESH (N·m)."),
+    click.option(
+        "--levels",
+        default=str(DEFAULT_LEVELS),
+        show_default=True,
+        metavar="M[,JOINT=M...]",
+        help="Grid levels per table dimension; per-joint overrides after a comma.",
+    ),
+    click.option(
+        "--dtype",
+        type=click.Choice(STORAGE_DTYPES),
+        default=STORAGE_DTYPES[0],
+        show_default=True,
+        help="Storage dtype of the coefficients.",
+    ),
+    click.option(
+        "--prune",
+        "prune",
+        type=float,
+        default=None,
+        metavar="THRESH",
+        help="Drop coefficients whose largest torque contribution is below THRESH (N·m).",
+    ),
     click.option("--no-cache", is_flag=True, help="Neither read nor write the table cache."),
     click.option("--jobs", type=click.IntRange(min=1), default=None, help="Worker processes [default: cores]."),
     _json,
@@ -206,8 +312,14 @@ def _note_aliases(controllers: str) -> None:
 
 def _run_request(controllers: str, levels, lookup, bandwidth, drive_feedforward, **options) -> RunRequest:
     """The request of ``run``, ``sweep`` or ``tune`` from its options (an old controller name noted)."""
-    request = RunRequest.from_options(controllers=controllers, levels=levels, lookup=lookup, bandwidth=bandwidth,
-                                      drive_feedforward=drive_feedforward, **options)
+    request = RunRequest.from_options(
+        controllers=controllers,
+        levels=levels,
+        lookup=lookup,
+        bandwidth=bandwidth,
+        drive_feedforward=drive_feedforward,
+        **options,
+    )
     _note_aliases(controllers)
     return request
 
@@ -237,7 +349,9 @@ def robots(robot: tuple[str, ...], as_json: bool) -> None:
         return
     click.echo(format_table(robot_rows(specs)))
     for spec in specs if robot else ():
-        click.echo(f"\n{spec.title} ({spec.name}): tool frame {spec.tool_frame!r}, gravity {list(spec.gravity_mps2)} m/s^2")
+        click.echo(
+            f"\n{spec.title} ({spec.name}): tool frame {spec.tool_frame!r}, gravity {list(spec.gravity_mps2)} m/s^2"
+        )
         click.echo(format_table(joint_limit_rows(spec)))
 
 
@@ -286,19 +400,52 @@ def plan(task: str, speed: float, gross_speed, fine_speed, torque_model: str, as
 @_servo
 @_torque_model
 @_world
-@click.option("--encoder-noise", type=float, default=0.0, show_default=True,
-              help="Ideal world: encoder noise std, rad (m).")
-@click.option("--encoder-resolution", type=float, default=0.0, show_default=True,
-              help="Ideal world: encoder quantisation step, rad (m); 0 = exact.")
+@click.option(
+    "--encoder-noise", type=float, default=0.0, show_default=True, help="Ideal world: encoder noise std, rad (m)."
+)
+@click.option(
+    "--encoder-resolution",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Ideal world: encoder quantisation step, rad (m); 0 = exact.",
+)
 @_payload
-@click.option("--jobs", type=click.IntRange(min=1), default=None,
-              help="Worker processes the controllers' simulations share [default: cores; 1: one after another here].")
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Worker processes the controllers' simulations share [default: cores; 1: one after another here].",
+)
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the table and plan caches.")
 @_out
 @_recording
-def run(task, speed, gross_speed, fine_speed, controllers, levels, lookup, bandwidth, drive_feedforward,
-        torque_model, world, model_error, friction_error, seed, encoder_noise, encoder_resolution, payload_knowledge,
-        payload_error, jobs, no_cache, out_dir, spawn, connect_url, no_record) -> None:
+def run(
+    task,
+    speed,
+    gross_speed,
+    fine_speed,
+    controllers,
+    levels,
+    lookup,
+    bandwidth,
+    drive_feedforward,
+    torque_model,
+    world,
+    model_error,
+    friction_error,
+    seed,
+    encoder_noise,
+    encoder_resolution,
+    payload_knowledge,
+    payload_error,
+    jobs,
+    no_cache,
+    out_dir,
+    spawn,
+    connect_url,
+    no_record,
+) -> None:
     """Plan TASK at --speed and execute it in Drake under each controller; write results.json.
 
     Prints, per controller: success, cycle time (motion + settle waits + dwells), fine-move tracking error
@@ -310,10 +457,26 @@ def run(task, speed, gross_speed, fine_speed, controllers, levels, lookup, bandw
     from csm_pipeline.study.run import execute_run
 
     request = _run_request(
-        controllers, levels, lookup, bandwidth, drive_feedforward, task=task, speed=speed, gross_speed=gross_speed,
-        fine_speed=fine_speed, torque_model=torque_model, world=world, model_error=model_error,
-        friction_error=friction_error, seed=seed, encoder_noise=encoder_noise, encoder_resolution=encoder_resolution,
-        payload_knowledge=payload_knowledge, payload_error=payload_error, use_cache=not no_cache)
+        controllers,
+        levels,
+        lookup,
+        bandwidth,
+        drive_feedforward,
+        task=task,
+        speed=speed,
+        gross_speed=gross_speed,
+        fine_speed=fine_speed,
+        torque_model=torque_model,
+        world=world,
+        model_error=model_error,
+        friction_error=friction_error,
+        seed=seed,
+        encoder_noise=encoder_noise,
+        encoder_resolution=encoder_resolution,
+        payload_knowledge=payload_knowledge,
+        payload_error=payload_error,
+        use_cache=not no_cache,
+    )
     _check_viewer(connect_url)
 
     def finish(outcome, run_dir: Path) -> Path | None:
@@ -325,8 +488,9 @@ def run(task, speed, gross_speed, fine_speed, controllers, levels, lookup, bandw
         return record_run(outcome, run_dir / RECORDING_FILE, spawn=spawn, connect_url=connect_url, warn=_warn)
 
     with _ProgressBar("simulating", simulated=True) as simulated:
-        outcome, run_dir, recording = execute_run(request, out_dir, progress=_say, jobs=jobs, warn=_warn,
-                                                  simulated=simulated, finish=finish)
+        outcome, run_dir, recording = execute_run(
+            request, out_dir, progress=_say, jobs=jobs, warn=_warn, simulated=simulated, finish=finish
+        )
     click.echo(format_table(run_rows(outcome.results)))
     click.echo(LEGEND)
     click.echo(run_verdict(outcome.results))
@@ -337,8 +501,14 @@ def run(task, speed, gross_speed, fine_speed, controllers, levels, lookup, bandw
 
 @cli.command()
 @click.argument("task")
-@click.option("--speeds", default=",".join(f"{s:g}" for s in DEFAULT_SPEEDS), show_default=True,
-              metavar="S[,S...]", callback=_speed_list, help="Speed factors.")
+@click.option(
+    "--speeds",
+    default=",".join(f"{s:g}" for s in DEFAULT_SPEEDS),
+    show_default=True,
+    metavar="S[,S...]",
+    callback=_speed_list,
+    help="Speed factors.",
+)
 @_split_speeds
 @_controllers
 @_table_choice
@@ -349,9 +519,31 @@ def run(task, speed, gross_speed, fine_speed, controllers, levels, lookup, bandw
 @_cluster
 @_out
 @_recording
-def sweep(task, speeds, gross_speed, fine_speed, controllers, levels, lookup, bandwidth, drive_feedforward,
-          torque_model, world, model_error, friction_error, seed, payload_knowledge, payload_error, jobs, scheduler,
-          model_error_samples, out_dir, spawn, connect_url, no_record) -> None:
+def sweep(
+    task,
+    speeds,
+    gross_speed,
+    fine_speed,
+    controllers,
+    levels,
+    lookup,
+    bandwidth,
+    drive_feedforward,
+    torque_model,
+    world,
+    model_error,
+    friction_error,
+    seed,
+    payload_knowledge,
+    payload_error,
+    jobs,
+    scheduler,
+    model_error_samples,
+    out_dir,
+    spawn,
+    connect_url,
+    no_record,
+) -> None:
     """Run TASK at each speed under each controller in parallel; resumable; throughput reports.
 
     Each (speed, controller) result is saved as it finishes; re-running the same command with the same --out
@@ -366,11 +558,25 @@ def sweep(task, speeds, gross_speed, fine_speed, controllers, levels, lookup, ba
     from csm_pipeline.study.sweep import execute_sweep
 
     run_request = _run_request(
-        controllers, levels, lookup, bandwidth, drive_feedforward, task=task, gross_speed=gross_speed,
-        fine_speed=fine_speed, torque_model=torque_model, world=world, model_error=model_error,
-        friction_error=friction_error, seed=seed, payload_knowledge=payload_knowledge, payload_error=payload_error)
-    request = SweepRequest(run=run_request, speeds=speeds, jobs=jobs, model_error_samples=model_error_samples,
-                           scheduler=scheduler)
+        controllers,
+        levels,
+        lookup,
+        bandwidth,
+        drive_feedforward,
+        task=task,
+        gross_speed=gross_speed,
+        fine_speed=fine_speed,
+        torque_model=torque_model,
+        world=world,
+        model_error=model_error,
+        friction_error=friction_error,
+        seed=seed,
+        payload_knowledge=payload_knowledge,
+        payload_error=payload_error,
+    )
+    request = SweepRequest(
+        run=run_request, speeds=speeds, jobs=jobs, model_error_samples=model_error_samples, scheduler=scheduler
+    )
     _check_viewer(connect_url)
 
     def finish(outcome) -> tuple[dict, Path | None]:
@@ -380,8 +586,14 @@ def sweep(task, speeds, gross_speed, fine_speed, controllers, levels, lookup, ba
         from csm_pipeline.recording import RECORDING_FILE, record_sweep
 
         runs = outcome.run_results
-        return summary, record_sweep(runs, logs(outcome.directory, runs), outcome.directory / RECORDING_FILE,
-                                     spawn=spawn, connect_url=connect_url, warn=_warn)
+        return summary, record_sweep(
+            runs,
+            logs(outcome.directory, runs),
+            outcome.directory / RECORDING_FILE,
+            spawn=spawn,
+            connect_url=connect_url,
+            warn=_warn,
+        )
 
     with _ProgressBar("sweep") as bar:
         outcome, (summary, recording) = execute_sweep(request, out_dir, progress=bar, warn=_warn, finish=finish)
@@ -389,8 +601,9 @@ def sweep(task, speeds, gross_speed, fine_speed, controllers, levels, lookup, ba
     click.echo(format_table(throughput_rows(summary)))
     click.echo(f"reports: {outcome.directory / 'report.md'}")
     if outcome.samples is not None:
-        click.echo(f"\nover {len(outcome.samples)} seeded worlds (95th percentile: nearest rank; - : fails on more "
-                   "than 5 %):")
+        click.echo(
+            f"\nover {len(outcome.samples)} seeded worlds (95th percentile: nearest rank; - : fails on more than 5 %):"
+        )
         click.echo(format_table(monte_carlo_rows(statistics(outcome.samples))))
         click.echo(f"statistics: {outcome.directory / 'monte_carlo.md'}")
     if not no_record:
@@ -412,25 +625,56 @@ def report(directory: Path) -> None:
 
 @cli.command()
 @click.argument("task")
-@click.option("--precision", "precision_mm", type=float, required=True, metavar="MM",
-              help="Required fine-move precision: max tool-point tracking error over the fine moves, mm.")
-@click.option("--max-speed", type=float, default=DEFAULT_MAX_SPEED, show_default=True,
-              help="The fastest speed factor tried.")
+@click.option(
+    "--precision",
+    "precision_mm",
+    type=float,
+    required=True,
+    metavar="MM",
+    help="Required fine-move precision: max tool-point tracking error over the fine moves, mm.",
+)
+@click.option(
+    "--max-speed", type=float, default=DEFAULT_MAX_SPEED, show_default=True, help="The fastest speed factor tried."
+)
 @_controllers
 @_table_choice
-@click.option("--bandwidth", "bandwidths", multiple=True, default=tuple(b.text for b in TUNE_BANDWIDTHS),
-              show_default=True, metavar="W|W1,...,Wn|max|Fmax",
-              help=f"A candidate servo bandwidth, {_BANDWIDTH_HELP}; repeat the option for several, the first is "
-                   "bracketed first. Each controller is tuned over them, a fixed value taken at most at max.")
+@click.option(
+    "--bandwidth",
+    "bandwidths",
+    multiple=True,
+    default=tuple(b.text for b in TUNE_BANDWIDTHS),
+    show_default=True,
+    metavar="W|W1,...,Wn|max|Fmax",
+    help=f"A candidate servo bandwidth, {_BANDWIDTH_HELP}; repeat the option for several, the first is "
+    "bracketed first. Each controller is tuned over them, a fixed value taken at most at max.",
+)
 @_drive_feedforward
 @_world
 @_payload
 @_cluster
 @_out
 @click.option("--json", "as_json", is_flag=True, help="Print tune.json instead of a table.")
-def tune(task, precision_mm, max_speed, controllers, levels, lookup, bandwidths, drive_feedforward, world,
-         model_error, friction_error, seed, payload_knowledge, payload_error, jobs, scheduler, model_error_samples,
-         out_dir, as_json) -> None:
+def tune(
+    task,
+    precision_mm,
+    max_speed,
+    controllers,
+    levels,
+    lookup,
+    bandwidths,
+    drive_feedforward,
+    world,
+    model_error,
+    friction_error,
+    seed,
+    payload_knowledge,
+    payload_error,
+    jobs,
+    scheduler,
+    model_error_samples,
+    out_dir,
+    as_json,
+) -> None:
     """For each controller, the gross and fine speed factors of the shortest cycle of TASK that passes with
     the fine moves within --precision; resumable, verified by a fresh run. With --model-error-samples K each
     point runs on K seeded worlds and is judged by its 95th percentile: it must pass within --precision on at
@@ -447,14 +691,32 @@ def tune(task, precision_mm, max_speed, controllers, levels, lookup, bandwidths,
     from csm_pipeline.study.tune import execute_tune
 
     run_request = _run_request(
-        controllers, levels, lookup, None, drive_feedforward, task=task, world=world, model_error=model_error,
-        friction_error=friction_error, seed=seed, payload_knowledge=payload_knowledge, payload_error=payload_error)
-    request = TuneRequest(run=run_request, precision_mm=precision_mm, max_speed=max_speed, jobs=jobs,
-                          model_error_samples=model_error_samples, scheduler=scheduler,
-                          bandwidths=tuple(BandwidthChoice.parse(text) for text in bandwidths))
+        controllers,
+        levels,
+        lookup,
+        None,
+        drive_feedforward,
+        task=task,
+        world=world,
+        model_error=model_error,
+        friction_error=friction_error,
+        seed=seed,
+        payload_knowledge=payload_knowledge,
+        payload_error=payload_error,
+    )
+    request = TuneRequest(
+        run=run_request,
+        precision_mm=precision_mm,
+        max_speed=max_speed,
+        jobs=jobs,
+        model_error_samples=model_error_samples,
+        scheduler=scheduler,
+        bandwidths=tuple(BandwidthChoice.parse(text) for text in bandwidths),
+    )
     with _ProgressBar("tune") as bar:
-        outcome = execute_tune(request, out_dir, progress=bar,
-                               finish=lambda done: write_tune_reports(done.directory, done.summary))
+        outcome = execute_tune(
+            request, out_dir, progress=bar, finish=lambda done: write_tune_reports(done.directory, done.summary)
+        )
     if as_json:
         click.echo(json.dumps(outcome.summary, indent=2))
         return
@@ -473,16 +735,26 @@ def table() -> None:
 @table.command("build")
 @click.argument("robot")
 @_table_build
-@click.option("--out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Also write the table to this new .npz file (an existing file is not overwritten).")
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Also write the table to this new .npz file (an existing file is not overwritten).",
+)
 def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, out) -> None:
     """Build ROBOT's table from Drake and save it (to the cache and/or --out)."""
     from csm_pipeline.reports.table_info import build_table_file, format_table_info
     from csm_pipeline.table import TableRequest
 
     with _ProgressBar("building table") as bar:
-        info = build_table_file(robot, TableRequest.from_text(levels, dtype, prune), out=out, use_cache=not no_cache,
-                                jobs=jobs, progress=bar)
+        info = build_table_file(
+            robot,
+            TableRequest.from_text(levels, dtype, prune),
+            out=out,
+            use_cache=not no_cache,
+            jobs=jobs,
+            progress=bar,
+        )
     click.echo(json.dumps(info, indent=2) if as_json else format_table_info(info))
 
 
@@ -501,11 +773,21 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json) -> 
 
     chosen = levels != str(DEFAULT_LEVELS) or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache
     if names_table_file(robot_or_file) and chosen:
-        raise ConfigError("table info", "options", robot_or_file,
-                          "--levels, --dtype, --prune and --no-cache choose a ROBOT's table; a FILE is read as it is")
+        raise ConfigError(
+            "table info",
+            "options",
+            robot_or_file,
+            "--levels, --dtype, --prune and --no-cache choose a ROBOT's table; a FILE is read as it is",
+        )
     with _ProgressBar("building table") as bar:
-        info = describe(robot_or_file, TableRequest.from_text(levels, dtype, prune), use_cache=not no_cache,
-                        jobs=jobs, progress=bar, on_rebuild=rebuilding)
+        info = describe(
+            robot_or_file,
+            TableRequest.from_text(levels, dtype, prune),
+            use_cache=not no_cache,
+            jobs=jobs,
+            progress=bar,
+            on_rebuild=rebuilding,
+        )
     click.echo(json.dumps(info, indent=2) if as_json else format_table_info(info))
 
 
@@ -534,11 +816,22 @@ class _ProgressBar:
             self._finished = finished
         if self._bar is None:
             if self._simulated:
-                self._bar = click.progressbar(length=self.STEPS, label=f"{self._label} {total:.0f} s", file=stream,
-                                              show_percent=True, show_eta=True)
+                self._bar = click.progressbar(
+                    length=self.STEPS,
+                    label=f"{self._label} {total:.0f} s",
+                    file=stream,
+                    show_percent=True,
+                    show_eta=True,
+                )
             else:
-                self._bar = click.progressbar(length=total, label=self._label, file=stream, show_pos=True,
-                                              show_eta=True, item_show_func=lambda _: self._finished or None)
+                self._bar = click.progressbar(
+                    length=total,
+                    label=self._label,
+                    file=stream,
+                    show_pos=True,
+                    show_eta=True,
+                    item_show_func=lambda _: self._finished or None,
+                )
             self._bar.__enter__()
         position = round(self.STEPS * min(done / total, 1.0)) if self._simulated else done
         self._bar.update(position - self._bar.pos)

@@ -82,6 +82,7 @@ class StrictLoader(yaml.SafeLoader):
 StrictLoader.add_constructor("tag:yaml.org,2002:int", StrictLoader.construct_yaml_int)
 StrictLoader.add_implicit_resolver("tag:yaml.org,2002:float", _YAML12_FLOAT, list("-+0123456789."))
 
+
 def is_existing_file(path: Path) -> bool:
     """``path.is_file()``, False also where the operating system refuses the name (e.g. too long)."""
     try:
@@ -108,8 +109,9 @@ def read_utf8_text(path: Path, max_bytes: int = MAX_INPUT_BYTES) -> str:
     try:
         return data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise ModelFileError(path, f"not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} ({exc.reason}); "
-                                   "save it as UTF-8") from None
+        raise ModelFileError(
+            path, f"not UTF-8 text: byte 0x{data[exc.start]:02x} at offset {exc.start} ({exc.reason}); save it as UTF-8"
+        ) from None
 
 
 def read_yaml_mapping(path: Path) -> dict[str, Any]:
@@ -153,8 +155,11 @@ def check_yaml_structure(text: str) -> None:
     for event in yaml.parse(text, Loader=StrictLoader):
         if isinstance(event, yaml.CollectionStartEvent):
             if len(open_nodes) == MAX_YAML_DEPTH:
-                raise InputLimitError(event.start_mark, f"nesting deeper than {MAX_YAML_DEPTH} levels; at most "
-                                      f"{MAX_YAML_DEPTH} nested lists/mappings allowed")
+                raise InputLimitError(
+                    event.start_mark,
+                    f"nesting deeper than {MAX_YAML_DEPTH} levels; at most "
+                    f"{MAX_YAML_DEPTH} nested lists/mappings allowed",
+                )
             open_nodes.append(_OpenCollection(event.anchor))
             continue
         if isinstance(event, yaml.CollectionEndEvent):
@@ -164,13 +169,18 @@ def check_yaml_structure(text: str) -> None:
             anchor, nodes = event.anchor, 1
         elif isinstance(event, yaml.AliasEvent):
             if any(event.anchor == collection.anchor for collection in open_nodes):
-                raise InputLimitError(event.start_mark, f"alias *{shorten(event.anchor)} inside the node it names; "
-                                      "recursive structures are not allowed")
+                raise InputLimitError(
+                    event.start_mark,
+                    f"alias *{shorten(event.anchor)} inside the node it names; recursive structures are not allowed",
+                )
             anchor, nodes = None, anchor_nodes.get(event.anchor, 1)
             aliases, alias_nodes = aliases + 1, alias_nodes + nodes
             if aliases > MAX_YAML_ALIASES or alias_nodes > MAX_ALIAS_NODES:
-                raise InputLimitError(event.start_mark, f"too many aliases: at most {MAX_YAML_ALIASES} alias uses "
-                                      f"standing for at most {MAX_ALIAS_NODES} nodes in all allowed")
+                raise InputLimitError(
+                    event.start_mark,
+                    f"too many aliases: at most {MAX_YAML_ALIASES} alias uses "
+                    f"standing for at most {MAX_ALIAS_NODES} nodes in all allowed",
+                )
         else:
             continue
         if anchor is not None:
@@ -189,9 +199,7 @@ def _describe(exc: yaml.YAMLError) -> str:
     return f"YAML syntax error{' at ' + where if where else ''}: {shorten(problem, _MAX_PROBLEM_CHARS)}"
 
 
-def check_fields(
-    data: Mapping[str, Any], source: str, prefix: str, required: set[str], optional: set[str]
-) -> None:
+def check_fields(data: Mapping[str, Any], source: str, prefix: str, required: set[str], optional: set[str]) -> None:
     """Every key a string, every required field present, no field outside ``required | optional``."""
     for key in data:
         if not isinstance(key, str):
@@ -220,9 +228,7 @@ def as_path_text(value: Any, source: str, field: str) -> str:
     return text
 
 
-def as_float(
-    value: Any, source: str, field: str, *, positive: bool = False, nonnegative: bool = False
-) -> float:
+def as_float(value: Any, source: str, field: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     """A finite real number: a YAML float, or an int of magnitude at most ``sys.float_info.max``
     (booleans, strings, ``.inf`` and ``.nan`` refused)."""
     if isinstance(value, str):

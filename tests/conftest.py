@@ -45,9 +45,14 @@ def interrupt_held(script: Path, arguments: list[str], signals: int) -> tuple[in
     if ignored:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        process = subprocess.Popen([sys.executable, str(script), str(signal_end), *arguments], stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, env=dict(os.environ, CI="true"), start_new_session=True,
-                                   pass_fds=(signal_end,))
+        process = subprocess.Popen(
+            [sys.executable, str(script), str(signal_end), *arguments],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            env=dict(os.environ, CI="true"),
+            start_new_session=True,
+            pass_fds=(signal_end,),
+        )
     finally:
         if ignored:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -98,10 +103,26 @@ class Terminal(io.StringIO):
         return True
 
 
-def flexible_link_robot(folder: Path, *, mass: float, radius: float, izz: float, axis: str = "z",
-                        motor_inertia: float, stiffness: float, damping: float, viscous: float = 0.0,
-                        coulomb: float = 0.0, counts: float, gear: float = 1.0, current_hz: float,
-                        effort: float, velocity: float, extra_yaml: str = "", rotor_inertia: float | None = None):
+def flexible_link_robot(
+    folder: Path,
+    *,
+    mass: float,
+    radius: float,
+    izz: float,
+    axis: str = "z",
+    motor_inertia: float,
+    stiffness: float,
+    damping: float,
+    viscous: float = 0.0,
+    coulomb: float = 0.0,
+    counts: float,
+    gear: float = 1.0,
+    current_hz: float,
+    effort: float,
+    velocity: float,
+    extra_yaml: str = "",
+    rotor_inertia: float | None = None,
+):
     """One revolute link on one flexible drive (robot.yaml + URDF in ``folder``): its centre of mass ``radius``
     out along x, axis "z" (vertical: no gravity torque) or "y" (horizontal); ``extra_yaml``: more robot.yaml
     lines; ``rotor_inertia``: the URDF's Drake rotor inertia, if any."""
@@ -116,7 +137,7 @@ def flexible_link_robot(folder: Path, *, mass: float, radius: float, izz: float,
       <inertia ixx="{izz}" iyy="{izz}" izz="{izz}" ixy="0" ixz="0" iyz="0"/></inertial>
   </link>
   <joint name="j" type="revolute">
-    <parent link="base"/><child link="link"/><axis xyz="{'0 0 1' if axis == 'z' else '0 1 0'}"/>
+    <parent link="base"/><child link="link"/><axis xyz="{"0 0 1" if axis == "z" else "0 1 0"}"/>
     <limit lower="-3" upper="3" velocity="{velocity}" effort="{effort}"/>
   </joint>
   <transmission name="t"><type>transmission_interface/SimpleTransmission</type>

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline import __version__
 from csm_pipeline.robots import shipped_robot_names
 
@@ -57,8 +57,16 @@ def test_robots_json_shows_the_drives_and_their_resonances_at_home():
     assert result.returncode == 0, result.stderr
     stanford = json.loads(result.stdout)[0]
     joints = [j["name"] for j in stanford["joints"]]
-    assert set(stanford["drive"]) == {"motor_inertia", "stiffness", "damping", "viscous_friction", "coulomb_friction",
-                                      "gear_ratio", "encoder_counts_per_rev", "current_loop_bandwidth_hz"}
+    assert set(stanford["drive"]) == {
+        "motor_inertia",
+        "stiffness",
+        "damping",
+        "viscous_friction",
+        "coulomb_friction",
+        "gear_ratio",
+        "encoder_counts_per_rev",
+        "current_loop_bandwidth_hz",
+    }
     assert all(list(values) == joints for values in stanford["drive"].values())
     assert stanford["drive"]["stiffness"]["joint2"] == 85000.0
     resonance = stanford["lowest_resonance_hz"]
@@ -118,8 +126,10 @@ _ARM = """<?xml version="1.0"?><robot name="r"><link name="base"/>
 <limit lower="{lower}" upper="{upper}" velocity="{velocity}" effort="{effort}"/></joint>
 <transmission name="t"><type>transmission_interface/SimpleTransmission</type><joint name="j1">
 <hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="m"/></transmission></robot>"""
-_FLOATING = ('<link name="mid"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" '
-             'iyz="0"/></inertial></link><joint name="jf" type="floating"><parent link="base"/><child link="mid"/></joint>')
+_FLOATING = (
+    '<link name="mid"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" '
+    'iyz="0"/></inertial></link><joint name="jf" type="floating"><parent link="base"/><child link="mid"/></joint>'
+)
 
 
 @pytest.mark.parametrize(
@@ -136,8 +146,16 @@ _FLOATING = ('<link name="mid"><inertial><mass value="1"/><inertia ixx="0.01" iy
     ],
 )
 def test_semantically_malformed_urdf_is_one_line_error(tmp_path, change, fragments):
-    values = {"mass": 1, "ixx": 0.01, "extra": "", "parent": "base", "lower": -1, "upper": 1, "velocity": 2,
-              "effort": 10} | change
+    values = {
+        "mass": 1,
+        "ixx": 0.01,
+        "extra": "",
+        "parent": "base",
+        "lower": -1,
+        "upper": 1,
+        "velocity": 2,
+        "effort": 10,
+    } | change
     path = tmp_path / "bad.urdf"
     path.write_text(_ARM.format(**values))
     assert_usage_error(run_cli("robots", str(path)), str(path), *fragments)
@@ -150,7 +168,14 @@ def test_the_well_formed_variant_loads(tmp_path):
     assert result.returncode == 0 and result.stderr == "", result.stderr
 
 
-@pytest.mark.parametrize("args", [("run", "assembly_task", "--speed", "abc"), ("table", "info", "ur5", "--dtype", "int8"),
-                                  ("frobnicate",), ("robots", "--bad")])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("run", "assembly_task", "--speed", "abc"),
+        ("table", "info", "ur5", "--dtype", "int8"),
+        ("frobnicate",),
+        ("robots", "--bad"),
+    ],
+)
 def test_click_usage_errors_are_one_line(args):
     assert_usage_error(run_cli(*args), "--help")

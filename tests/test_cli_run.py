@@ -12,17 +12,25 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
+
+from csm_pipeline.study.jobs import JobContext
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.run import run_experiment
-from csm_pipeline.study.jobs import JobContext
 from csm_pipeline.study.workers import PoolRunner
 
 FAST = ("--controller", "csm,computed-torque", "--levels", "4", "--speed", "2.0")
 METRIC_KEYS = {
-    "cycle_time_s", "motion_time_s", "settle_time_s", "success", "fine_max_error_mm", "fine_rms_error_mm",
-    "place_error_mm", "peak_effort_ratio", "saturated_fraction", "steps",
+    "cycle_time_s",
+    "motion_time_s",
+    "settle_time_s",
+    "success",
+    "fine_max_error_mm",
+    "fine_rms_error_mm",
+    "place_error_mm",
+    "peak_effort_ratio",
+    "saturated_fraction",
+    "steps",
 }
 
 
@@ -70,8 +78,9 @@ def test_run_writes_results_json_with_the_documented_schema(finished):
 
 def test_default_run_directories_never_overwrite(tmp_path):
     for _ in range(2):
-        result = run_cli("run", "assembly_task", "--controller", "computed-torque", "--levels", "3", "--speed", "2",
-                         cwd=tmp_path)
+        result = run_cli(
+            "run", "assembly_task", "--controller", "computed-torque", "--levels", "3", "--speed", "2", cwd=tmp_path
+        )
         assert result.returncode == 0, result.stderr
     runs = sorted((tmp_path / "runs").iterdir())
     assert len(runs) == 2 and all((run / "results.json").is_file() for run in runs)
@@ -129,8 +138,19 @@ def test_the_table_can_model_the_planners_torque_constraint(tmp_path):
     """The run's own table (a 4-level one underestimates the waist's inertia enough that the plan it times asks
     more than the waist's torque limit, and the saturated stiff servo swings 0.4 rad past the transfer)."""
     out = tmp_path / "table-planned"
-    result = run_cli("run", "assembly_task", "--controller", "computed-torque", "--speed", "2",
-                     "--torque-model", "table", "--out", str(out), "--no-record")
+    result = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "computed-torque",
+        "--speed",
+        "2",
+        "--torque-model",
+        "table",
+        "--out",
+        str(out),
+        "--no-record",
+    )
     assert result.returncode == 0, result.stderr
     results = json.loads((out / "results.json").read_text())
     assert results["request"]["torque_model"] == "table"
@@ -147,8 +167,7 @@ def test_a_bare_urdf_runs_on_the_ideal_world_and_refuses_the_realistic_one(tmp_p
     task = tmp_path / "bare_task.yaml"
     task.write_text(task_text)
     fast = ("--controller", "computed-torque", "--levels", "3", "--speed", "2", "--no-record")
-    assert_usage_error(run_cli("run", str(task), *fast, "--world", "realistic", "--out", str(tmp_path / "no")),
-                       "drive")
+    assert_usage_error(run_cli("run", str(task), *fast, "--world", "realistic", "--out", str(tmp_path / "no")), "drive")
     assert not (tmp_path / "no").exists()
     result = run_cli("run", str(task), *fast, "--out", str(tmp_path / "ideal"))
     assert result.returncode == 0, result.stderr
@@ -157,8 +176,23 @@ def test_a_bare_urdf_runs_on_the_ideal_world_and_refuses_the_realistic_one(tmp_p
 
 def test_gross_and_fine_speeds_are_recorded_and_checked(tmp_path):
     out = tmp_path / "split"
-    result = run_cli("run", "assembly_task", "--controller", "computed-torque", "--levels", "3", "--speed", "1",
-                     "--fine-speed", "2", "--world", "ideal", "--no-record", "--out", str(out))
+    result = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "computed-torque",
+        "--levels",
+        "3",
+        "--speed",
+        "1",
+        "--fine-speed",
+        "2",
+        "--world",
+        "ideal",
+        "--no-record",
+        "--out",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     results = json.loads((out / "results.json").read_text())
     assert (results["speed"], results["gross_speed"], results["fine_speed"]) == (1.0, 1.0, 2.0)
@@ -195,9 +229,27 @@ def test_an_interrupted_run_stops_its_workers_and_leaves_no_directory(tmp_path):
     """Ctrl-C while every worker is inside a controller's simulation: exit code 130, one line, no worker's
     traceback, and the run directory the command made is gone (nothing was saved in it)."""
     out = tmp_path / "run"
-    code, lines = interrupt_held(HELD_RUN, ["run", "assembly_task", "--speed", "2.0", "--controller", "pd,computed-torque",
-                                            "--levels", "4", "--world", "ideal", "--no-record", "--jobs", "2",
-                                            "--out", str(out)], signals=2)  # both workers inside a simulation
+    code, lines = interrupt_held(
+        HELD_RUN,
+        [
+            "run",
+            "assembly_task",
+            "--speed",
+            "2.0",
+            "--controller",
+            "pd,computed-torque",
+            "--levels",
+            "4",
+            "--world",
+            "ideal",
+            "--no-record",
+            "--jobs",
+            "2",
+            "--out",
+            str(out),
+        ],
+        signals=2,
+    )  # both workers inside a simulation
     assert code == 130, lines
     assert len(lines) == 1 and lines[0].startswith("interrupted"), lines
     assert not out.exists()

@@ -7,13 +7,24 @@ import os
 from pathlib import Path
 
 import pytest
-
 from conftest import assert_usage_error, run_cli
 
 REQUIRED_KEYS = {
-    "table_dims", "levels", "cells", "coefficients_per_cell", "paper_formula_coefficients", "words", "bytes",
-    "ops_per_eval", "paper_ops_per_eval", "accuracy", "payload", "payload_table_dims",
-    "payload_coefficients_per_cell", "payload_words", "payload_bytes",
+    "table_dims",
+    "levels",
+    "cells",
+    "coefficients_per_cell",
+    "paper_formula_coefficients",
+    "words",
+    "bytes",
+    "ops_per_eval",
+    "paper_ops_per_eval",
+    "accuracy",
+    "payload",
+    "payload_table_dims",
+    "payload_coefficients_per_cell",
+    "payload_words",
+    "payload_bytes",
 }
 
 
@@ -116,11 +127,14 @@ LEVELS_COMMANDS = {
 
 
 @pytest.mark.parametrize("command", LEVELS_COMMANDS)
-@pytest.mark.parametrize("levels, fragments", [
-    ("65", ("levels = 65", "[2, 64]")),
-    ("99999999999999999999", ("levels = 99999999999999999999", "[2, 64]")),
-    ("30", ("levels = 30", "GiB", "4 GiB allowed", "levels in [2, 23] fit")),  # the Stanford arm's 4-D tables
-])
+@pytest.mark.parametrize(
+    "levels, fragments",
+    [
+        ("65", ("levels = 65", "[2, 64]")),
+        ("99999999999999999999", ("levels = 99999999999999999999", "[2, 64]")),
+        ("30", ("levels = 30", "GiB", "4 GiB allowed", "levels in [2, 23] fit")),  # the Stanford arm's 4-D tables
+    ],
+)
 def test_levels_beyond_the_bounds_are_one_line_errors_before_anything_is_written(tmp_path, command, levels, fragments):
     out = tmp_path / ("table.npz" if command == "table build" else "out")
     result = run_cli(*LEVELS_COMMANDS[command], "--levels", levels, "--out", str(out), cwd=tmp_path)
@@ -171,8 +185,9 @@ def test_a_write_into_a_read_only_directory_is_a_one_line_error(tmp_path):
     locked.chmod(0o555)
     try:
         out = locked / "table.npz"
-        result = run_cli("table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1",
-                         "--out", str(out))
+        result = run_cli(
+            "table", "build", "stanford_arm", "--levels", "3", "--no-cache", "--jobs", "1", "--out", str(out)
+        )
         assert_usage_error(result, str(out))
         assert list(locked.iterdir()) == []
     finally:

@@ -4,21 +4,35 @@ resolution, and an interrupted tune resumes."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
-from dataclasses import replace
-
 import pytest
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline.execution.servo import BandwidthChoice
+from csm_pipeline.io.run_store import TUNE_FILE, TUNE_RUNS_FOLDER
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.run import run_experiment
-from csm_pipeline.io.run_store import TUNE_FILE, TUNE_RUNS_FOLDER
 
 # Small enough for the suite: the ideal world, one controller, two bandwidths, speeds up to 2.
-TUNE = ("assembly_task", "--precision", "0.6", "--controller", "computed-torque", "--world", "ideal",
-        "--max-speed", "2", "--jobs", "2", "--bandwidth", "max", "--bandwidth", "20")
+TUNE = (
+    "assembly_task",
+    "--precision",
+    "0.6",
+    "--controller",
+    "computed-torque",
+    "--world",
+    "ideal",
+    "--max-speed",
+    "2",
+    "--jobs",
+    "2",
+    "--bandwidth",
+    "max",
+    "--bandwidth",
+    "20",
+)
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +55,10 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
     assert "bisection" in summary["method"]
     assert entry["bandwidth"] in ("20", "max") and set(entry["bandwidths"]) == {"20", "max"}
     chosen = entry["bandwidths"][entry["bandwidth"]]
-    assert all(not other["met"] or other["cycle_time_s"] >= chosen["cycle_time_s"]  # the best bracket was refined
-               for other in entry["bandwidths"].values())
+    assert all(
+        not other["met"] or other["cycle_time_s"] >= chosen["cycle_time_s"]  # the best bracket was refined
+        for other in entry["bandwidths"].values()
+    )
     first = [r for r in entry["search_runs"] if r["bandwidth"] == "max"]
     assert {r["gross_speed"] for r in first if r["gross_speed"] == r["fine_speed"]} >= {0.25, 0.5, 1.0, 2.0}
     others = [r for r in entry["search_runs"] if r["bandwidth"] != entry["bandwidth"]]
@@ -60,9 +76,15 @@ def test_tune_answers_with_a_verified_point_and_its_method(tuned):
 def test_the_answer_re_runs_and_fifteen_percent_faster_fine_moves_break_the_precision(tuned):
     _, summary = tuned
     entry = summary["controllers"]["computed-torque"]
-    base = RunRequest("assembly_task", controllers=("computed-torque",), world="ideal",
-                      gross_speed=entry["gross_speed"], fine_speed=entry["fine_speed"],
-                      bandwidth=BandwidthChoice.parse(entry["bandwidth"]), fine_entry_tolerance_mm=0.3)
+    base = RunRequest(
+        "assembly_task",
+        controllers=("computed-torque",),
+        world="ideal",
+        gross_speed=entry["gross_speed"],
+        fine_speed=entry["fine_speed"],
+        bandwidth=BandwidthChoice.parse(entry["bandwidth"]),
+        fine_entry_tolerance_mm=0.3,
+    )
     again = run_experiment(base).results["controllers"]["computed-torque"]
     assert again["success"] and again["fine_max_error_mm"] <= 0.6
     assert again["cycle_time_s"] == pytest.approx(entry["cycle_time_s"], abs=1e-9)
@@ -90,8 +112,23 @@ def test_a_tune_directory_refuses_other_settings(tuned):
 
 
 def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
-    result = run_cli("tune", "assembly_task", "--precision", "0.001", "--controller", "pd", "--world", "ideal",
-                     "--max-speed", "0.5", "--out", str(tmp_path / "t"), "--json", "--jobs", "1")
+    result = run_cli(
+        "tune",
+        "assembly_task",
+        "--precision",
+        "0.001",
+        "--controller",
+        "pd",
+        "--world",
+        "ideal",
+        "--max-speed",
+        "0.5",
+        "--out",
+        str(tmp_path / "t"),
+        "--json",
+        "--jobs",
+        "1",
+    )
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
     # three bandwidths (20, 0.5max, max), each on the grid 0.25, 0.5
@@ -105,16 +142,19 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
     assert f"'{entry['limiting_step']}'" in entry["reason"]
 
 
-@pytest.mark.parametrize("args, fragment", [
-    (("--precision", "0"), "precision"),
-    (("--precision", "nan"), "precision"),
-    (("--precision", "1", "--max-speed", "500"), "max_speed"),
-    (("--precision", "1", "--max-speed", "0.1"), "max_speed"),
-    (("--precision", "1", "--controller", "fuzzy"), "fuzzy"),
-    (("--precision", "1", "--payload-error", "2"), "payload_error"),
-    (("--precision", "1", "--bandwidth", "max", "--bandwidth", "max"), "each once"),
-    (("--precision", "1", "--bandwidth", "2max"), "2max"),
-])
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (("--precision", "0"), "precision"),
+        (("--precision", "nan"), "precision"),
+        (("--precision", "1", "--max-speed", "500"), "max_speed"),
+        (("--precision", "1", "--max-speed", "0.1"), "max_speed"),
+        (("--precision", "1", "--controller", "fuzzy"), "fuzzy"),
+        (("--precision", "1", "--payload-error", "2"), "payload_error"),
+        (("--precision", "1", "--bandwidth", "max", "--bandwidth", "max"), "each once"),
+        (("--precision", "1", "--bandwidth", "2max"), "2max"),
+    ],
+)
 def test_bad_tune_options_are_one_line_errors(args, fragment):
     assert_usage_error(run_cli("tune", "assembly_task", *args), fragment)
 
@@ -122,10 +162,13 @@ def test_bad_tune_options_are_one_line_errors(args, fragment):
 SHORT_TASK = Path(__file__).parent / "data" / "short_pick_task.yaml"
 
 
-@pytest.mark.parametrize("command", [
-    ("sweep", "--speeds", "2", "--no-record"),
-    ("tune", "--precision", "1"),
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("sweep", "--speeds", "2", "--no-record"),
+        ("tune", "--precision", "1"),
+    ],
+)
 @pytest.mark.parametrize("existing", [None, "empty", "the user's file"])
 def test_a_refusal_found_after_the_claim_leaves_the_directory_as_it_was(tmp_path, command, existing):
     """A target no configuration reaches is found when the first job plans, after the command claimed its
@@ -139,8 +182,21 @@ def test_a_refusal_found_after_the_claim_leaves_the_directory_as_it_was(tmp_path
         out.mkdir()
     if existing == "the user's file":
         (out / "notes.txt").write_text("mine")
-    result = run_cli(command[0], str(task), *command[1:], "--controller", "csm", "--levels", "3", "--world", "ideal",
-                     "--jobs", "1", "--out", str(out))
+    result = run_cli(
+        command[0],
+        str(task),
+        *command[1:],
+        "--controller",
+        "csm",
+        "--levels",
+        "3",
+        "--world",
+        "ideal",
+        "--jobs",
+        "1",
+        "--out",
+        str(out),
+    )
     assert_usage_error(result, "steps[1]", "no configuration within the joint limits reaches it")
     if existing is None:
         assert not out.exists()

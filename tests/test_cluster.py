@@ -12,7 +12,6 @@ import threading
 from pathlib import Path
 
 import pytest
-
 from conftest import assert_usage_error, run_cli
 
 distributed = pytest.importorskip("distributed")
@@ -22,11 +21,26 @@ HELD_CLUSTER_SWEEP = Path(__file__).parent / "data" / "held_cluster_sweep.py"
 # Small but a real Monte Carlo: a short pick (gross and fine moves, a part), one speed, two controllers, three
 # seeded worlds of the ideal world.
 SHORT_TASK = str(Path(__file__).parent / "data" / "short_pick_task.yaml")
-SWEEP = (SHORT_TASK, "--speeds", "2", "--controller", "csm,computed-torque", "--levels", "3", "--world", "ideal",
-         "--model-error-samples", "3", "--no-record")
+SWEEP = (
+    SHORT_TASK,
+    "--speeds",
+    "2",
+    "--controller",
+    "csm,computed-torque",
+    "--levels",
+    "3",
+    "--world",
+    "ideal",
+    "--model-error-samples",
+    "3",
+    "--no-record",
+)
 
 
-PRELOAD = (("--preload", "csm_pipeline.study.cluster"), ())  # as docs/clusters-and-monte-carlo.md starts workers; the second without
+PRELOAD = (
+    ("--preload", "csm_pipeline.study.cluster"),
+    (),
+)  # as docs/clusters-and-monte-carlo.md starts workers; the second without
 
 
 def _stop(process: subprocess.Popen) -> None:
@@ -46,16 +60,54 @@ def cluster(tmp_path_factory):
     folder = tmp_path_factory.mktemp("dask")
     scheduler_file = folder / "scheduler.json"
     env = dict(os.environ, CI="true")
-    servers = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                 "--scheduler-file", str(scheduler_file)], cwd=folder, env=env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    servers = [
+        subprocess.Popen(
+            [
+                str(DASK),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            cwd=folder,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+    ]
     try:
         client = distributed.Client(scheduler_file=str(scheduler_file), timeout=120)  # waits for the file
         for k in range(2):
-            servers.append(subprocess.Popen(
-                [str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host", "127.0.0.1", "--nthreads",
-                 "1", "--nworkers", "1", "--no-dashboard", "--name", f"w{k}", *PRELOAD[k]], cwd=folder, env=env,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+            servers.append(
+                subprocess.Popen(
+                    [
+                        str(DASK),
+                        "worker",
+                        "--scheduler-file",
+                        str(scheduler_file),
+                        "--host",
+                        "127.0.0.1",
+                        "--nthreads",
+                        "1",
+                        "--nworkers",
+                        "1",
+                        "--no-dashboard",
+                        "--name",
+                        f"w{k}",
+                        *PRELOAD[k],
+                    ],
+                    cwd=folder,
+                    env=env,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    start_new_session=True,
+                )
+            )
         client.wait_for_workers(2, timeout=120)
         yield client.scheduler.address, client
         client.close()
@@ -105,7 +157,9 @@ def test_a_sweep_on_the_cluster_saves_the_local_pools_results_file_for_file(clus
     for name in ("results.json", "report.json", "metrics.csv", "monte_carlo.json", "monte_carlo_runs.csv"):
         assert (out / name).read_bytes() == (local_sweep / name).read_bytes(), name
     assert sorted(p.relative_to(out).as_posix() for p in (out / "logs").rglob("*.npz")) == [
-        "logs/speed_2.0/seed_0/computed-torque.npz", "logs/speed_2.0/seed_0/csm.npz"]  # the first seed's only
+        "logs/speed_2.0/seed_0/computed-torque.npz",
+        "logs/speed_2.0/seed_0/csm.npz",
+    ]  # the first seed's only
 
 
 def test_a_worker_killed_mid_sweep_loses_no_job_and_runs_none_twice(cluster, local_sweep, tmp_path):
@@ -114,9 +168,27 @@ def test_a_worker_killed_mid_sweep_loses_no_job_and_runs_none_twice(cluster, loc
     os.mkfifo(fifo)
     out = tmp_path / "killed"
     process = subprocess.Popen(
-        [sys.executable, str(HELD_CLUSTER_SWEEP), str(fifo), str(marker), str(completed), "2.0", "csm", "1",
-         "sweep", *SWEEP, "--out", str(out), "--scheduler", address],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ, CI="true"))
+        [
+            sys.executable,
+            str(HELD_CLUSTER_SWEEP),
+            str(fifo),
+            str(marker),
+            str(completed),
+            "2.0",
+            "csm",
+            "1",
+            "sweep",
+            *SWEEP,
+            "--out",
+            str(out),
+            "--scheduler",
+            address,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, CI="true"),
+    )
     held: list[str] = []
     reader = threading.Thread(target=lambda: held.append(fifo.read_text()), daemon=True)
     reader.start()
@@ -142,8 +214,12 @@ def test_monte_carlo_statistics_match_a_hand_computation_on_the_saved_results(lo
     stats = json.loads((local_sweep / "monte_carlo.json").read_text())
     assert stats["seeds"] == [0, 1, 2] and stats["percentile"] == 95
     for point in stats["points"]:
-        runs = [json.loads((local_sweep / "results" / "speed_2.0" / f"seed_{s}" / f"{point['controller']}.json")
-                           .read_text())["metrics"] for s in range(3)]
+        runs = [
+            json.loads(
+                (local_sweep / "results" / "speed_2.0" / f"seed_{s}" / f"{point['controller']}.json").read_text()
+            )["metrics"]
+            for s in range(3)
+        ]
         assert {r["success"] for r in runs} == {True}, runs  # so nothing counts as +inf here
         assert point["success_rate"] == 1.0 and point["passed"] == 3
         for field in ("cycle_time_s", "fine_max_error_mm"):
@@ -154,8 +230,13 @@ def test_monte_carlo_statistics_match_a_hand_computation_on_the_saved_results(lo
         assert point["fine_max_error_mm"]["p95_seed"] == worst
     for name, front in stats["frontier_p95"].items():  # one speed: the frontier is that speed's point
         point = next(p for p in stats["points"] if p["controller"] == name)
-        assert front == [{"speed": 2.0, "cycle_time_s": point["cycle_time_s"]["p95"],
-                          "fine_max_error_mm": point["fine_max_error_mm"]["p95"]}]
+        assert front == [
+            {
+                "speed": 2.0,
+                "cycle_time_s": point["cycle_time_s"]["p95"],
+                "fine_max_error_mm": point["fine_max_error_mm"]["p95"],
+            }
+        ]
     markdown = (local_sweep / "monte_carlo.md").read_text()
     assert "nearest rank" in markdown and "3/3 (100%)" in markdown
 
@@ -173,16 +254,38 @@ def test_report_regenerates_the_monte_carlo_statistics(local_sweep, tmp_path):
 def test_a_tune_on_the_cluster_judges_each_point_by_its_95th_percentile(cluster, tmp_path):
     address, _ = cluster
     out = tmp_path / "tune"
-    result = run_cli("tune", SHORT_TASK, "--precision", "0.001", "--controller", "pd", "--world", "ideal",
-                     "--max-speed", "0.5", "--levels", "3", "--model-error-samples", "2", "--scheduler", address,
-                     "--bandwidth", "max", "--out", str(out), "--json")
+    result = run_cli(
+        "tune",
+        SHORT_TASK,
+        "--precision",
+        "0.001",
+        "--controller",
+        "pd",
+        "--world",
+        "ideal",
+        "--max-speed",
+        "0.5",
+        "--levels",
+        "3",
+        "--model-error-samples",
+        "2",
+        "--scheduler",
+        address,
+        "--bandwidth",
+        "max",
+        "--out",
+        str(out),
+        "--json",
+    )
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
     assert not entry["met"] and entry["runs"] == 4  # the grid 0.25, 0.5 on seeds 0 and 1
     for run in entry["search_runs"]:
         name = f"gross_{run['gross_speed']!r}_fine_{run['fine_speed']!r}"
-        seeds = [json.loads((out / "tune_runs" / "pd" / "bandwidth_max" / name / f"seed_{s}.json").read_text())["metrics"]
-                 for s in (0, 1)]
+        seeds = [
+            json.loads((out / "tune_runs" / "pd" / "bandwidth_max" / name / f"seed_{s}.json").read_text())["metrics"]
+            for s in (0, 1)
+        ]
         passed = [m["success"] for m in seeds]
         assert run["success_rate"] == sum(passed) / 2
         if all(passed):  # nearest rank of 2: the 95th percentile is the larger
@@ -201,34 +304,35 @@ def test_an_unusable_scheduler_address_is_a_one_line_error_and_writes_nothing(tm
 
 @pytest.mark.parametrize("address", ["tcp://", "nonsense://host:1", "ws://"])
 def test_addresses_dask_cannot_use_are_refused_before_connecting(address):
-    from csm_pipeline.study import cluster
     from csm_pipeline.errors import ClusterError
+    from csm_pipeline.study import cluster
 
     with pytest.raises(ClusterError, match="not a scheduler address"), cluster.connect(address):
         pass
 
 
 def test_an_unreachable_scheduler_is_an_error_after_the_bounded_wait(monkeypatch):
-    from csm_pipeline.study import cluster
     from csm_pipeline.errors import ClusterError
+    from csm_pipeline.study import cluster
 
     monkeypatch.setattr(cluster, "CONNECT_TIMEOUT_S", 0.5)
     with pytest.raises(ClusterError, match="cannot connect"), cluster.connect("tcp://127.0.0.1:9"):
         pass  # port 9 (discard): nothing listens on 127.0.0.1
 
 
-@pytest.mark.parametrize("options, fragment", [
-    ({"jobs": 2, "scheduler": "tcp://127.0.0.1:8786"}, "--jobs"),
-    ({"scheduler": " "}, "give the scheduler's address"),
-    ({"model_error_samples": 0}, "model_error_samples"),
-    ({"model_error_samples": 2.5}, "model_error_samples"),
-    ({"model_error_samples": 3, "model_error": 0.0}, "every seed is the same world"),
-])
+@pytest.mark.parametrize(
+    "options, fragment",
+    [
+        ({"jobs": 2, "scheduler": "tcp://127.0.0.1:8786"}, "--jobs"),
+        ({"scheduler": " "}, "give the scheduler's address"),
+        ({"model_error_samples": 0}, "model_error_samples"),
+        ({"model_error_samples": 2.5}, "model_error_samples"),
+        ({"model_error_samples": 3, "model_error": 0.0}, "every seed is the same world"),
+    ],
+)
 def test_bad_cluster_and_monte_carlo_options_are_refused(options, fragment):
     from csm_pipeline.errors import ConfigError
-    from csm_pipeline.study.requests import RunRequest
-    from csm_pipeline.study.requests import SweepRequest
-    from csm_pipeline.study.requests import TuneRequest
+    from csm_pipeline.study.requests import RunRequest, SweepRequest, TuneRequest
 
     run = RunRequest("assembly_task", model_error=options.pop("model_error", 0.1))
     for request in (SweepRequest(run, **options), TuneRequest(run, 1.0, **options)):
@@ -237,8 +341,10 @@ def test_bad_cluster_and_monte_carlo_options_are_refused(options, fragment):
 
 
 def test_commands_without_a_scheduler_never_import_dask(tmp_path):
-    code = ("import sys; from csm_pipeline import cli, sweep, tune, jobs; from csm_pipeline.reports import directory; "
-            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    code = (
+        "import sys; from csm_pipeline import cli, sweep, tune, jobs; from csm_pipeline.reports import directory; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
+    )
     # not from the source tree (python -c puts the working directory first on the path): the installed package,
     # whose compiled kernel a plain install builds only there
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path)
@@ -246,8 +352,8 @@ def test_commands_without_a_scheduler_never_import_dask(tmp_path):
 
 
 def test_workers_on_another_version_are_refused_naming_both(cluster, monkeypatch):
-    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
+    from csm_pipeline.study import cluster as dask_jobs
 
     address, _ = cluster
     monkeypatch.setattr(dask_jobs, "__version__", "0.0.0+other")  # this side; the workers import the real one
@@ -261,14 +367,47 @@ def lone_scheduler(tmp_path):
     yields (address, a function that starts a one-thread worker on it)."""
     scheduler_file = tmp_path / "scheduler.json"
     env = dict(os.environ, CI="true", DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES="0")
-    quiet = {"cwd": tmp_path, "env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL,
-             "start_new_session": True}
-    servers = [subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                 "--scheduler-file", str(scheduler_file)], **quiet)]
+    quiet = {
+        "cwd": tmp_path,
+        "env": env,
+        "stdout": subprocess.DEVNULL,
+        "stderr": subprocess.DEVNULL,
+        "start_new_session": True,
+    }
+    servers = [
+        subprocess.Popen(
+            [
+                str(DASK),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(scheduler_file),
+            ],
+            **quiet,
+        )
+    ]
 
     def start_worker():
-        servers.append(subprocess.Popen([str(DASK), "worker", "--scheduler-file", str(scheduler_file), "--host",
-                                         "127.0.0.1", "--nthreads", "1", "--no-dashboard"], **quiet))
+        servers.append(
+            subprocess.Popen(
+                [
+                    str(DASK),
+                    "worker",
+                    "--scheduler-file",
+                    str(scheduler_file),
+                    "--host",
+                    "127.0.0.1",
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                ],
+                **quiet,
+            )
+        )
 
     try:
         with distributed.Client(scheduler_file=str(scheduler_file), timeout=120) as client:
@@ -279,8 +418,8 @@ def lone_scheduler(tmp_path):
 
 
 def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_scheduler, monkeypatch):
-    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
+    from csm_pipeline.study import cluster as dask_jobs
 
     address, _, _ = lone_scheduler
     monkeypatch.setattr(dask_jobs, "WORKER_WAIT_S", 0.5)  # no worker ever joins: the wait runs out; connecting
@@ -291,8 +430,8 @@ def test_a_scheduler_without_workers_is_an_error_after_the_bounded_wait(lone_sch
 
 
 def test_a_job_whose_workers_keep_dying_stops_with_one_error_naming_it(lone_scheduler):
-    from csm_pipeline.study import cluster as dask_jobs
     from csm_pipeline.errors import ClusterError
+    from csm_pipeline.study import cluster as dask_jobs
 
     address, start_worker, client = lone_scheduler
     start_worker()

@@ -10,10 +10,9 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import run_cli
 
 from csm_pipeline.io.run_store import LOCK_FILE
-
-from conftest import run_cli
 
 CLAIMING = Path(__file__).parent / "data" / "claiming.py"
 CLAIMANTS = 4
@@ -27,14 +26,31 @@ def _read_one(fd: int) -> bytes:
 
 
 def _files(directory: Path) -> dict[str, bytes]:
-    return {str(path.relative_to(directory)): path.read_bytes() for path in sorted(directory.rglob("*"))
-            if path.is_file()}
+    return {
+        str(path.relative_to(directory)): path.read_bytes() for path in sorted(directory.rglob("*")) if path.is_file()
+    }
 
 
-@pytest.mark.parametrize("command", [
-    ("sweep", "assembly_task", "--speeds", "1", "--controller", "pd", "--levels", "4", "--jobs", "1", "--no-record"),
-    ("run", "assembly_task", "--controller", "pd", "--levels", "4", "--jobs", "1", "--no-record"),
-], ids=["sweep", "run"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        (
+            "sweep",
+            "assembly_task",
+            "--speeds",
+            "1",
+            "--controller",
+            "pd",
+            "--levels",
+            "4",
+            "--jobs",
+            "1",
+            "--no-record",
+        ),
+        ("run", "assembly_task", "--controller", "pd", "--levels", "4", "--jobs", "1", "--no-record"),
+    ],
+    ids=["sweep", "run"],
+)
 def test_of_claimants_started_together_one_wins_and_every_other_gets_the_lock_line(tmp_path, command):
     lone = tmp_path / "lone"
     alone = run_cli(*command, "--out", str(lone))
@@ -49,9 +65,14 @@ def test_of_claimants_started_together_one_wins_and_every_other_gets_the_lock_li
         for _ in range(CLAIMANTS):
             held_read, held_write = os.pipe()
             fds = (ready_write, gate_read, held_write, release_read)
-            process = subprocess.Popen([sys.executable, str(CLAIMING), *map(str, fds), *command, "--out", str(out)],
-                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, pass_fds=fds,
-                                       env=dict(os.environ, CI="true"))
+            process = subprocess.Popen(
+                [sys.executable, str(CLAIMING), *map(str, fds), *command, "--out", str(out)],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+                pass_fds=fds,
+                env=dict(os.environ, CI="true"),
+            )
             os.close(held_write)
             claimants.append((process, held_read))
         for fd in (ready_write, gate_read, release_read):

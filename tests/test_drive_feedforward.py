@@ -8,10 +8,10 @@ import math
 
 import numpy as np
 import pytest
+from conftest import flexible_link_robot
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import BasicVector, DiagramBuilder, LeafSystem
 
-from conftest import flexible_link_robot
 from csm_pipeline.execution.control_laws import ComputedTorque, ControlLaw
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
 from csm_pipeline.execution.drive_feedforward import COULOMB_SPEED_FRACTION, DRIVE_TERMS, DriveFeedforward
@@ -23,15 +23,33 @@ MASS, RADIUS, IZZ = 3.0, 0.3, 0.02
 GRAVITY = 9.81
 
 
-def one_joint(tmp_path, *, axis: str, stiffness=2000.0, motor_inertia=0.05, viscous=0.0, coulomb=0.0,
-              counts=4096.0, gear=100.0):
+def one_joint(
+    tmp_path, *, axis: str, stiffness=2000.0, motor_inertia=0.05, viscous=0.0, coulomb=0.0, counts=4096.0, gear=100.0
+):
     """One revolute link on a flexible drive: axis "z" is vertical (no gravity torque), "y" horizontal."""
-    extra = (f"gravity_mps2: [0.0, 0.0, -{GRAVITY}]\nacceleration_limits: [10.0]\njerk_limits: [200.0]\n"
-             f"armature: [{motor_inertia}]\nhome_q: [0.0]\n")
-    return flexible_link_robot(tmp_path, mass=MASS, radius=RADIUS, izz=IZZ, axis=axis, motor_inertia=motor_inertia,
-                               stiffness=stiffness, damping=1.0, viscous=viscous, coulomb=coulomb, counts=counts,
-                               gear=gear, current_hz=1000.0, effort=200.0, velocity=3.0, extra_yaml=extra,
-                               rotor_inertia=motor_inertia)
+    extra = (
+        f"gravity_mps2: [0.0, 0.0, -{GRAVITY}]\nacceleration_limits: [10.0]\njerk_limits: [200.0]\n"
+        f"armature: [{motor_inertia}]\nhome_q: [0.0]\n"
+    )
+    return flexible_link_robot(
+        tmp_path,
+        mass=MASS,
+        radius=RADIUS,
+        izz=IZZ,
+        axis=axis,
+        motor_inertia=motor_inertia,
+        stiffness=stiffness,
+        damping=1.0,
+        viscous=viscous,
+        coulomb=coulomb,
+        counts=counts,
+        gear=gear,
+        current_hz=1000.0,
+        effort=200.0,
+        velocity=3.0,
+        extra_yaml=extra,
+        rotor_inertia=motor_inertia,
+    )
 
 
 class _Desired(LeafSystem):
@@ -47,16 +65,18 @@ class _Desired(LeafSystem):
         output.SetFromVector([f(t) for f in self._functions])
 
 
-def closed_loop(robot, law: ControlLaw, feedforward: DriveFeedforward | None, desired, duration_s, q0,
-                bandwidth_rad_s=40.0):
+def closed_loop(
+    robot, law: ControlLaw, feedforward: DriveFeedforward | None, desired, duration_s, q0, bandwidth_rad_s=40.0
+):
     """The realistic world (the datasheet's drive, no model error) under ``law`` + servo: link position (true)
     and the controller's telemetry at every tick."""
     builder = DiagramBuilder()
     world = build_world(builder, robot, WorldConfig("realistic", 0.0, 0, friction_error=0.0), PERIOD_S)
     nominal = np.array([MASS * RADIUS**2 + IZZ + robot.spec.armature[0]])
     gains = ServoGains.from_rule(bandwidth_rad_s, 1.0, nominal, robot.spec.effort_limits)
-    controller = builder.AddSystem(TorqueController(law, gains, robot.spec.effort_limits, PERIOD_S,
-                                                    feedforward=feedforward))
+    controller = builder.AddSystem(
+        TorqueController(law, gains, robot.spec.effort_limits, PERIOD_S, feedforward=feedforward)
+    )
     source = builder.AddSystem(_Desired(*desired))
     builder.Connect(world.measurement_output, controller.get_estimated_state_input_port())
     builder.Connect(source.get_output_port(), controller.get_desired_input_port())
@@ -122,7 +142,8 @@ def test_the_controller_applies_the_friction_and_the_transmission_offset(tmp_pat
     controller.get_payload_input_port().FixValue(context, np.zeros(10))
     layout = telemetry_layout(1)
     friction = drive.viscous_friction[0] * v_d + drive.coulomb_friction[0] * math.tanh(
-        v_d / (COULOMB_SPEED_FRACTION * robot.spec.velocity_limits[0]))
+        v_d / (COULOMB_SPEED_FRACTION * robot.spec.velocity_limits[0])
+    )
     pole = math.exp(-30.0 * PERIOD_S)
     offset, integral = 0.0, 0.0
     for tick, torque in enumerate((12.0, 14.0)):

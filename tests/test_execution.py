@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 import yaml
-
+from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -22,16 +22,15 @@ from csm_pipeline.execution.control_laws import (
     StanfordScheme,
 )
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
-from csm_pipeline.world.payload import Payload
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, ServoGains, max_stable_bandwidth, sampled_loop_radius
-from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.setup import nominal_inertia
-from csm_pipeline.study.run import run_experiment
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, add_robot_model, load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
+from csm_pipeline.study.setup import nominal_inertia
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.tasks import load_task
-from pydrake.multibody.plant import MultibodyPlant
+from csm_pipeline.world.payload import Payload
 
 PERIOD_S = 1e-3
 FIRST_SLICE_TASK = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")
@@ -89,7 +88,9 @@ def test_computed_torque_output_is_exact_inverse_dynamics_off_the_grid(robot, ga
     rng = np.random.default_rng(7)
     q = rng.uniform(robot.spec.position_lower, robot.spec.position_upper)
     v, a = rng.normal(size=6), rng.normal(size=6)
-    controller = TorqueController(ComputedTorque(robot.plant, robot.tool_frame.body().name()), gains, np.full(6, 1e6), PERIOD_S)
+    controller = TorqueController(
+        ComputedTorque(robot.plant, robot.tool_frame.body().name()), gains, np.full(6, 1e6), PERIOD_S
+    )
     applied, _ = _tick(controller, np.r_[q, v], np.r_[q, v, a])
     np.testing.assert_allclose(applied, ExactInverseDynamics(robot.plant)(q, v, a), rtol=1e-12, atol=1e-9)
 
@@ -118,9 +119,11 @@ def test_the_servo_integral_accumulates_tick_by_tick_and_is_clamped(robot, gains
     error = np.array([0.5, -0.8, 0.02, 0.4, -0.6, 0.3])
     builder = DiagramBuilder()
     controller = builder.AddSystem(TorqueController(IndependentJointPD(6), gains, robot.spec.effort_limits, PERIOD_S))
-    for port, value in ((controller.get_estimated_state_input_port(), np.r_[q, np.zeros(6)]),
-                        (controller.get_desired_input_port(), np.r_[q + error, np.zeros(12)]),
-                        (controller.get_payload_input_port(), np.zeros(10))):
+    for port, value in (
+        (controller.get_estimated_state_input_port(), np.r_[q, np.zeros(6)]),
+        (controller.get_desired_input_port(), np.r_[q + error, np.zeros(12)]),
+        (controller.get_payload_input_port(), np.zeros(10)),
+    ):
         builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(), port)
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(ticks * PERIOD_S)  # the updates at ticks 0 .. ticks - 1
@@ -131,8 +134,9 @@ def test_the_servo_integral_accumulates_tick_by_tick_and_is_clamped(robot, gains
     np.testing.assert_allclose(telemetry[layout["integral"]], expected_integral, rtol=1e-12)
     commanded = gains.kp * error + gains.ki * expected_integral
     np.testing.assert_allclose(telemetry[layout["tau_commanded"]], commanded, rtol=1e-12)
-    np.testing.assert_allclose(telemetry[layout["tau"]], np.clip(commanded, -robot.spec.effort_limits,
-                                                                  robot.spec.effort_limits), rtol=1e-12)
+    np.testing.assert_allclose(
+        telemetry[layout["tau"]], np.clip(commanded, -robot.spec.effort_limits, robot.spec.effort_limits), rtol=1e-12
+    )
     assert telemetry[layout["t"]][0] == pytest.approx((ticks - 1) * PERIOD_S, abs=1e-15)
     clamped = ticks * PERIOD_S * np.abs(error) > bound
     assert np.any(clamped) == (ticks == 400)  # the longest run reaches the clamp, the others do not
@@ -141,20 +145,47 @@ def test_the_servo_integral_accumulates_tick_by_tick_and_is_clamped(robot, gains
 
 def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
     zeros = np.zeros(6)
-    servo = _servo.make(*(np.ascontiguousarray(x, dtype=float) for x in (gains.kp, gains.kd, gains.ki, gains.kp,
-                                                                         gains.kp, *[zeros] * 6)), PERIOD_S)
+    servo = _servo.make(
+        *(
+            np.ascontiguousarray(x, dtype=float)
+            for x in (gains.kp, gains.kd, gains.ki, gains.kp, gains.kp, *[zeros] * 6)
+        ),
+        PERIOD_S,
+    )
     n = 6
-    good = dict(q=np.zeros(n), x=np.zeros(2 * n), desired=np.zeros(3 * n), tau_model=np.zeros(n),
-                actuation=np.zeros(n), telemetry=np.zeros(10 * n + 3))
+    good = dict(
+        q=np.zeros(n),
+        x=np.zeros(2 * n),
+        desired=np.zeros(3 * n),
+        tau_model=np.zeros(n),
+        actuation=np.zeros(n),
+        telemetry=np.zeros(10 * n + 3),
+    )
 
     def tick(**change):
         values = good | change
-        _servo.tick(servo, values["q"], values["x"], values["desired"], values["tau_model"], 1.0, -1, False, 0.0,
-                    values["actuation"], values["telemetry"])
+        _servo.tick(
+            servo,
+            values["q"],
+            values["x"],
+            values["desired"],
+            values["tau_model"],
+            1.0,
+            -1,
+            False,
+            0.0,
+            values["actuation"],
+            values["telemetry"],
+        )
 
     tick()
-    for name, wrong in (("q", np.zeros(n + 1)), ("x", np.zeros(n)), ("desired", np.zeros(3 * n, dtype=np.float32)),
-                        ("tau_model", np.zeros(2 * n)[::2]), ("telemetry", np.zeros(10 * n))):
+    for name, wrong in (
+        ("q", np.zeros(n + 1)),
+        ("x", np.zeros(n)),
+        ("desired", np.zeros(3 * n, dtype=np.float32)),
+        ("tau_model", np.zeros(2 * n)[::2]),
+        ("telemetry", np.zeros(10 * n)),
+    ):
         with pytest.raises((ValueError, BufferError), match=f"^{name} must be" if name != "tau_model" else None):
             tick(**{name: wrong})
     with pytest.raises(ValueError, match="read-only"):
@@ -164,14 +195,21 @@ def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
     with pytest.raises(ValueError, match="kp: 1 to"):
         _servo.make(*(np.zeros(0) for _ in range(11)), PERIOD_S)
     with pytest.raises(ValueError, match="coulomb_speed"):  # a Coulomb term needs its smooth sign's scale
-        _servo.make(*(np.ascontiguousarray(x, dtype=float) for x in (gains.kp, gains.kd, gains.ki, gains.kp, gains.kp,
-                                                                     zeros, np.ones(6), *[zeros] * 4)), PERIOD_S)
+        _servo.make(
+            *(
+                np.ascontiguousarray(x, dtype=float)
+                for x in (gains.kp, gains.kd, gains.ki, gains.kp, gains.kp, zeros, np.ones(6), *[zeros] * 4)
+            ),
+            PERIOD_S,
+        )
 
 
 def test_stanford_scheme_uses_gravity_diagonal_inertia_and_scheduled_gains(robot, table, gains):
     q, v, a = _node_state(robot, table, np.random.default_rng(3))
     error = np.full(6, 0.01)
-    controller = TorqueController(StanfordScheme(table, "nearest", gains.nominal_inertia), gains, np.full(6, 1e6), PERIOD_S)
+    controller = TorqueController(
+        StanfordScheme(table, "nearest", gains.nominal_inertia), gains, np.full(6, 1e6), PERIOD_S
+    )
     applied, _ = _tick(controller, np.r_[q, v], np.r_[q + error, v, a])
     plant = robot.plant
     context = plant.CreateDefaultContext()
@@ -244,6 +282,7 @@ def test_payload_matches_the_planners_held_part_model(robot):
 
 # ---- whole runs --------------------------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def run_at_speed_2():
     """The bare arm's model terms compared alone: the ideal world (rigid, exact sensing) without model error, no
@@ -251,8 +290,17 @@ def run_at_speed_2():
     fine-move error, set by the unmodelled part, ties computed torque's to 0.2 %), on the first slice's cycle,
     whose fine moves run as fast as the joints allow (the shipped task's guarded fine moves are slow enough
     that every model term tracks them alike)."""
-    return run_experiment(RunRequest(FIRST_SLICE_TASK, 2.0, world="ideal", model_error=0.0, lookup="nearest",
-                                     payload_knowledge="none", bandwidth=PAPER_BANDWIDTH))
+    return run_experiment(
+        RunRequest(
+            FIRST_SLICE_TASK,
+            2.0,
+            world="ideal",
+            model_error=0.0,
+            lookup="nearest",
+            payload_knowledge="none",
+            bandwidth=PAPER_BANDWIDTH,
+        )
+    )
 
 
 # The moves with and without the part meet the same friction only when the drives' friction is the datasheet's:
@@ -265,9 +313,16 @@ SAME_FRICTION = 0.0
 def realistic_run_at_speed_2():
     """The model terms alone at one servo (the paper's 20 rad/s) on the realistic world, no drive feedforward, the
     drives' friction the datasheet's (:data:`SAME_FRICTION`)."""
-    return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "pd", "stanford", "computed-torque"),
-                                     bandwidth=PAPER_BANDWIDTH, drive_feedforward=(), friction_error=SAME_FRICTION))
-
+    return run_experiment(
+        RunRequest(
+            "assembly_task",
+            2.0,
+            controllers=("csm", "pd", "stanford", "computed-torque"),
+            bandwidth=PAPER_BANDWIDTH,
+            drive_feedforward=(),
+            friction_error=SAME_FRICTION,
+        )
+    )
 
 
 @pytest.fixture(scope="module")
@@ -277,7 +332,11 @@ def run_slow():
 
 def test_slow_speed_every_controller_meets_the_tolerances(run_slow):
     for name, metrics in run_slow.results["controllers"].items():
-        assert metrics["success"], (name, metrics["failure"], [s for s in metrics["steps"] if not s.get("success", True)])
+        assert metrics["success"], (
+            name,
+            metrics["failure"],
+            [s for s in metrics["steps"] if not s.get("success", True)],
+        )
         for step in metrics["steps"]:
             if "tolerance_mm" in step:
                 assert step["final_error_mm"] <= step["tolerance_mm"], (name, step)
@@ -303,9 +362,17 @@ def test_on_the_realistic_world_every_model_term_still_beats_none(realistic_run_
 
 @pytest.fixture(scope="module")
 def undeclared_realistic_run_at_speed_2():
-    return run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm", "computed-torque"),
-                                     payload_knowledge="none", bandwidth=PAPER_BANDWIDTH, drive_feedforward=(),
-                                     friction_error=SAME_FRICTION))
+    return run_experiment(
+        RunRequest(
+            "assembly_task",
+            2.0,
+            controllers=("csm", "computed-torque"),
+            payload_knowledge="none",
+            bandwidth=PAPER_BANDWIDTH,
+            drive_feedforward=(),
+            friction_error=SAME_FRICTION,
+        )
+    )
 
 
 def _transfer_and_bare_moves(metrics: dict) -> tuple[float, float]:
@@ -328,14 +395,24 @@ def test_a_declared_part_cuts_the_carrying_error_on_the_ideal_world(name, factor
     part's weight to 0.15 mm)."""
     errors = {}
     for knowledge in ("none", "declared"):
-        run = run_experiment(RunRequest("assembly_task", 2.0, controllers=(name,), world="ideal", model_error=0.0,
-                                        payload_knowledge=knowledge, bandwidth=PAPER_BANDWIDTH))
+        run = run_experiment(
+            RunRequest(
+                "assembly_task",
+                2.0,
+                controllers=(name,),
+                world="ideal",
+                model_error=0.0,
+                payload_knowledge=knowledge,
+                bandwidth=PAPER_BANDWIDTH,
+            )
+        )
         errors[knowledge] = run.results["controllers"][name]["carrying_max_error_mm"]
     assert errors["declared"] * factor < errors["none"], errors
 
 
 def test_a_declared_part_brings_the_carrying_error_down_to_the_worlds_floor(
-        realistic_run_at_speed_2, undeclared_realistic_run_at_speed_2):
+    realistic_run_at_speed_2, undeclared_realistic_run_at_speed_2
+):
     """Realistic world (friction, flexible drives, delay, 10 % link model error, none of them in the controllers;
     the paper's servo):
     told nothing, the transfer tracks about twice as badly as the gross moves without the part; told the part, it
@@ -343,7 +420,9 @@ def test_a_declared_part_brings_the_carrying_error_down_to_the_worlds_floor(
     torque 24.4 → 11.7 mm against 11.9 mm without the part)."""
     for name in ("csm", "computed-torque"):
         declared_held, declared_bare = _transfer_and_bare_moves(realistic_run_at_speed_2.results["controllers"][name])
-        none_held, none_bare = _transfer_and_bare_moves(undeclared_realistic_run_at_speed_2.results["controllers"][name])
+        none_held, none_bare = _transfer_and_bare_moves(
+            undeclared_realistic_run_at_speed_2.results["controllers"][name]
+        )
         assert none_held > 1.8 * none_bare, (name, none_held, none_bare)
         assert declared_held < 1.25 * declared_bare, (name, declared_held, declared_bare)
 
@@ -353,8 +432,17 @@ def test_metrics_are_finite_and_cycle_times_consistent_with_the_plan(run_at_spee
     plan_motion = sum(segment["duration_s"] for segment in results["plan_segments"])
     segments = len(results["plan_segments"])
     for name, m in results["controllers"].items():
-        for key in ("cycle_time_s", "motion_time_s", "settle_time_s", "dwell_time_s", "fine_max_error_mm",
-                    "fine_rms_error_mm", "place_error_mm", "peak_effort_ratio", "saturated_fraction"):
+        for key in (
+            "cycle_time_s",
+            "motion_time_s",
+            "settle_time_s",
+            "dwell_time_s",
+            "fine_max_error_mm",
+            "fine_rms_error_mm",
+            "place_error_mm",
+            "peak_effort_ratio",
+            "saturated_fraction",
+        ):
             assert math.isfinite(m[key]), (name, key)
         assert m["cycle_time_s"] == pytest.approx(m["motion_time_s"] + m["settle_time_s"] + m["dwell_time_s"], abs=1e-9)
         assert m["fine_motion_time_s"] + m["gross_motion_time_s"] == pytest.approx(m["motion_time_s"], abs=1e-9)
@@ -399,8 +487,14 @@ def test_a_heavier_part_raises_pd_errors_and_place_error(tmp_path):
     task = yaml.safe_load(open(load_task("assembly_task").source))
     steps, place = {}, {}
     for scale in (1.0, 4.0, 10.0):
-        heavy = dict(task, part=dict(task["part"], mass_kg=task["part"]["mass_kg"] * scale,
-                                     inertia_kgm2=[x * scale for x in task["part"]["inertia_kgm2"]]))
+        heavy = dict(
+            task,
+            part=dict(
+                task["part"],
+                mass_kg=task["part"]["mass_kg"] * scale,
+                inertia_kgm2=[x * scale for x in task["part"]["inertia_kgm2"]],
+            ),
+        )
         path = tmp_path / f"task_x{scale:g}.yaml"
         path.write_text(yaml.safe_dump(heavy))
         metrics = run_experiment(RunRequest(str(path), 1.0, controllers=("pd",), levels=4)).results["controllers"]["pd"]
@@ -423,7 +517,14 @@ def test_a_runaway_stops_the_run_with_a_divergence_failure(robot, gains):
 
     task = load_task("assembly_task")
     plan = plan_task(task, 2.0)
-    log = simulate(plan, robot, task, ComputedTorque(robot.plant, robot.tool_frame.body().name()), gains, SimulationConfig(divergence_factor=0.2))
+    log = simulate(
+        plan,
+        robot,
+        task,
+        ComputedTorque(robot.plant, robot.tool_frame.body().name()),
+        gains,
+        SimulationConfig(divergence_factor=0.2),
+    )
     metrics = run_metrics(log)
     assert not metrics["success"]
     assert metrics["failure"].startswith("diverged at t = ") and "beyond" in metrics["failure"]
@@ -436,9 +537,9 @@ def test_csm_1978_is_the_papers_design_beside_the_best_csm():
     """Every default run lists csm-1978 (the paper's table: M = 8, nearest, float16, θ1 and θ6 dropped) beside
     csm (multilinear on the run's table unless --lookup says otherwise)."""
     from csm_pipeline.execution.control_laws import PAPER_TABLE, PaperConfigurationSpaceMethod
+    from csm_pipeline.io.table_store import load_or_build
     from csm_pipeline.study.requests import ALL_CONTROLLERS
     from csm_pipeline.study.setup import make_law
-    from csm_pipeline.io.table_store import load_or_build
 
     assert RunRequest("assembly_task").controllers == ALL_CONTROLLERS
     assert ALL_CONTROLLERS.index("csm-1978") == ALL_CONTROLLERS.index("csm") + 1
@@ -453,4 +554,7 @@ def test_csm_1978_is_the_papers_design_beside_the_best_csm():
     assert table["table_dims"] == ["joint2", "joint3", "joint4", "joint5"] and table["levels"] == 8
     assert table["coefficients_per_cell"]["after_pruning"] == 54 and table["words"] == 221184
     assert table["dtype"] == "float16" and table["bytes"] == 2 * 221184
-    assert results["request"]["lookup"] == "multilinear" and results["controllers"]["csm-1978"]["table_clamped_fraction"] is not None
+    assert (
+        results["request"]["lookup"] == "multilinear"
+        and results["controllers"]["csm-1978"]["table_clamped_fraction"] is not None
+    )

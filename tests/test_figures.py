@@ -37,8 +37,10 @@ def test_the_legend_fits_inside_the_image_beside_the_axes(label_chars):
 def test_the_precision_axis_is_labelled_in_plain_millimetres(errors_mm):
     figure, axes, _ = finished(errors_mm, ["csm"])
     low, high = axes.get_ylim()
-    texts = [(tick.get_loc(), tick.label1.get_text()) for tick in (*axes.yaxis.get_major_ticks(),
-                                                                    *axes.yaxis.get_minor_ticks())]
+    texts = [
+        (tick.get_loc(), tick.label1.get_text())
+        for tick in (*axes.yaxis.get_major_ticks(), *axes.yaxis.get_minor_ticks())
+    ]
     shown = [(loc, text) for loc, text in texts if low <= loc <= high and text]
     assert len(shown) >= 2  # a span under a decade still reads off the axis
     for loc, text in shown:

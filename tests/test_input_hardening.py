@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline.config import MAX_YAML_BYTES, MAX_YAML_DEPTH, StrictLoader
 from csm_pipeline.errors import MAX_EXCERPT_CHARS, ConfigError, CsmPipelineError, excerpt
 from csm_pipeline.robots.description import read_robot_yaml, resolve_robot
@@ -48,31 +48,47 @@ def _replace(old: str, new: str) -> Callable[[str], str]:
     def change(text: str) -> str:
         assert old in text
         return text.replace(old, new, 1)
+
     return change
 
 
 # (what is wrong, how GOOD becomes the bad file, fragments the one-line message must contain)
 BAD_TASKS: list[tuple[str, Callable[[str], str | bytes], tuple[str, ...]]] = [
-    ("not UTF-8", lambda t: t.replace("hardening", "hard\xffening").encode("latin-1"),
-     ("not UTF-8", "0xff", f"offset {GOOD.index('hardening') + 4}")),
+    (
+        "not UTF-8",
+        lambda t: t.replace("hardening", "hard\xffening").encode("latin-1"),
+        ("not UTF-8", "0xff", f"offset {GOOD.index('hardening') + 4}"),
+    ),
     ("UTF-16", lambda t: t.encode("utf-16"), ("not UTF-8", "offset 0")),
     ("too large", lambda t: t + "#" * MAX_YAML_BYTES + "\n", ("larger than 1 MiB",)),
     ("deep lists", _replace("title: hardening", f"title: {'[' * 10_000}"), ("line 2", "nesting deeper than 32")),
-    ("deep mappings", _replace("title: hardening", "title: " + "{a: " * 40 + "1" + "}" * 40),
-     ("line 2", "nesting deeper than 32")),
+    (
+        "deep mappings",
+        _replace("title: hardening", "title: " + "{a: " * 40 + "1" + "}" * 40),
+        ("line 2", "nesting deeper than 32"),
+    ),
     ("just too deep", _replace("title: hardening", f"title: {_nested(MAX_YAML_DEPTH)}"), ("nesting deeper",)),
     ("duplicate top-level key", lambda t: t + "steps: [{type: grasp}]\n", ("line 9", "duplicate key 'steps'")),
-    ("duplicate step key", _replace("{type: grasp}", "{type: grasp, type: release}"),
-     ("line 7", "duplicate key 'type'")),
+    (
+        "duplicate step key",
+        _replace("{type: grasp}", "{type: grasp, type: release}"),
+        ("line 7", "duplicate key 'type'"),
+    ),
     ("alias bomb", _replace("title: hardening", f"title: {_laughs(9, 9)}"), ("line 2", "too many aliases")),
     ("wide alias bomb", _replace("title: hardening", f"title: {_laughs(40, 2)}"), ("line 2", "too many aliases")),
     ("recursive alias", _replace("title: hardening", "title: &x [a, *x]"), ("line 2", "recursive")),
-    ("python object tag", _replace("title: hardening", "title: !!python/object/apply:os.system [touch pwned]"),
-     ("line 2", "could not determine a constructor")),
+    (
+        "python object tag",
+        _replace("title: hardening", "title: !!python/object/apply:os.system [touch pwned]"),
+        ("line 2", "could not determine a constructor"),
+    ),
     ("invalid date", _replace("title: hardening", "title: 2001-13-45"), ("line 2", "not a valid timestamp")),
     ("over-long integer", _replace("mass_kg: 0.5", f"mass_kg: 1{'0' * 5000}"), ("line 4", "integer of 5001")),
-    ("integer beyond a float", _replace("mass_kg: 0.5", f"mass_kg: 1{'0' * 400}"),
-     ("part.mass_kg", "magnitude at most 1.798e+308")),
+    (
+        "integer beyond a float",
+        _replace("mass_kg: 0.5", f"mass_kg: 1{'0' * 400}"),
+        ("part.mass_kg", "magnitude at most 1.798e+308"),
+    ),
     ("float beyond a float", _replace("mass_kg: 0.5", "mass_kg: 1e400"), ("part.mass_kg", "inf", "finite")),
     (".inf", _replace("tolerance_mm: 2.0", "tolerance_mm: .inf"), ("steps[0].tolerance_mm", "finite")),
     (".nan", _replace("mass_kg: 0.5", "mass_kg: .nan"), ("part.mass_kg", "finite")),
@@ -84,20 +100,35 @@ BAD_TASKS: list[tuple[str, Callable[[str], str | bytes], tuple[str, ...]]] = [
     ("robot path over-long", _replace("robot: ur5", f"robot: {'a' * 5000}.urdf"), ("robot", "at most 1024")),
     ("robot path name too long", _replace("robot: ur5", f"robot: {'a' * 300}.urdf"), ("robot", "too long")),
     ("robot path with a newline", _replace("robot: ur5", 'robot: "a\\nb.urdf"'), ("robot", "one-line path")),
-    ("far target", _replace("p_WT: [0.45, 0.25, 0.15]", "p_WT: [45, 0.25, 0.15]"),
-     ("steps[0].target.p_WT", "within 10 m")),
+    (
+        "far target",
+        _replace("p_WT: [0.45, 0.25, 0.15]", "p_WT: [45, 0.25, 0.15]"),
+        ("steps[0].target.p_WT", "within 10 m"),
+    ),
     ("far tool point", _replace("p_FT: [0.0, 0.0, 0.15]", "p_FT: [0.0, 0.0, 15]"), ("tool.p_FT", "within 10 m")),
     ("far centre of mass", _replace("p_TP: [0, 0, 0.03]", "p_TP: [1e300, 1e300, 0]"), ("part.p_TP", "within 10 m")),
-    ("angle out of range", _replace("rpy_deg: [180, 0, -90]", "rpy_deg: [180, 0, -9e9]"),
-     ("steps[0].target.rpy_deg[2]", "[-360, 360] deg")),
+    (
+        "angle out of range",
+        _replace("rpy_deg: [180, 0, -90]", "rpy_deg: [180, 0, -9e9]"),
+        ("steps[0].target.rpy_deg[2]", "[-360, 360] deg"),
+    ),
     ("mass above range", _replace("mass_kg: 0.5", "mass_kg: 5e3"), ("part.mass_kg", "5000.0", "(0, 1000] kg")),
     ("zero mass", _replace("mass_kg: 0.5", "mass_kg: 0"), ("part.mass_kg", "> 0")),
-    ("inertia above range", _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[1e308, 1e308, 1e308"),
-     ("part.inertia_kgm2[0]", "[-1000, 1000] kg m^2")),
-    ("negative moment", _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[-1.0e-4, 1.0e-4, 5.0e-5"),
-     ("part.inertia_kgm2", "principal moments >= 0")),
-    ("triangle inequality", _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[1.0e-4, 1.0e-4, 5.0e-3"),
-     ("part.inertia_kgm2", "at most the sum of the other two")),
+    (
+        "inertia above range",
+        _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[1e308, 1e308, 1e308"),
+        ("part.inertia_kgm2[0]", "[-1000, 1000] kg m^2"),
+    ),
+    (
+        "negative moment",
+        _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[-1.0e-4, 1.0e-4, 5.0e-5"),
+        ("part.inertia_kgm2", "principal moments >= 0"),
+    ),
+    (
+        "triangle inequality",
+        _replace("[1.0e-4, 1.0e-4, 5.0e-5", "[1.0e-4, 1.0e-4, 5.0e-3"),
+        ("part.inertia_kgm2", "at most the sum of the other two"),
+    ),
 ]
 
 
@@ -144,18 +175,36 @@ def test_a_nesting_at_the_limit_loads(tmp_path):
 
 
 def test_a_few_small_aliases_are_allowed(tmp_path):
-    text = GOOD.replace("rpy_deg: [180, 0, -90]}}\n  - {type: grasp}",
-                        "rpy_deg: &down [180, 0, -90]}}\n  - {type: move, kind: gross, tolerance_mm: 2.0, "
-                        "target: {p_WT: [0.45, 0.2, 0.15], rpy_deg: *down}}\n  - {type: grasp}")
+    text = GOOD.replace(
+        "rpy_deg: [180, 0, -90]}}\n  - {type: grasp}",
+        "rpy_deg: &down [180, 0, -90]}}\n  - {type: move, kind: gross, tolerance_mm: 2.0, "
+        "target: {p_WT: [0.45, 0.2, 0.15], rpy_deg: *down}}\n  - {type: grasp}",
+    )
     task = load_task(_write(tmp_path, text))
     assert task.steps[0].target.rpy_deg == task.steps[1].target.rpy_deg == (180.0, 0.0, -90.0)
 
 
 @pytest.mark.parametrize(
     "text, value",
-    [("6e-1", 0.6), ("2e-1", 0.2), ("1e3", 1000.0), ("+1E+2", 100.0), ("5.", 5.0), ("-.5", -0.5), ("1.0e-3", 1e-3),
-     ("12", 12), ("-7", -7), ("0x10", 16), ("1_000", 1000),
-     ("peg", "peg"), ("e3", "e3"), ("1e", "1e"), ("2e-1x", "2e-1x"), ("'1e3'", "1e3"), ("1.2.3", "1.2.3")],
+    [
+        ("6e-1", 0.6),
+        ("2e-1", 0.2),
+        ("1e3", 1000.0),
+        ("+1E+2", 100.0),
+        ("5.", 5.0),
+        ("-.5", -0.5),
+        ("1.0e-3", 1e-3),
+        ("12", 12),
+        ("-7", -7),
+        ("0x10", 16),
+        ("1_000", 1000),
+        ("peg", "peg"),
+        ("e3", "e3"),
+        ("1e", "1e"),
+        ("2e-1x", "2e-1x"),
+        ("'1e3'", "1e3"),
+        ("1.2.3", "1.2.3"),
+    ],
 )
 def test_yaml_1_2_floats_are_numbers_ints_stay_ints_names_stay_strings(text, value):
     read = yaml.load(f"v: {text}", Loader=StrictLoader)["v"]  # noqa: S506 - a SafeLoader
@@ -163,8 +212,11 @@ def test_yaml_1_2_floats_are_numbers_ints_stay_ints_names_stay_strings(text, val
 
 
 def test_exponent_forms_load_as_task_quantities(tmp_path):
-    task = load_task(_write(tmp_path, GOOD.replace("mass_kg: 0.5", "mass_kg: 5e-1").replace("tolerance_mm: 2.0",
-                                                                                           "tolerance_mm: 2e0", 1)))
+    task = load_task(
+        _write(
+            tmp_path, GOOD.replace("mass_kg: 0.5", "mass_kg: 5e-1").replace("tolerance_mm: 2.0", "tolerance_mm: 2e0", 1)
+        )
+    )
     assert task.part.mass_kg == 0.5 and task.steps[0].tolerance_mm == 2.0
 
 
@@ -198,15 +250,23 @@ BAD_ROBOTS: list[tuple[str, Callable[[str], str | bytes], tuple[str, ...]]] = [
     ("too large", lambda t: t + "#" * MAX_YAML_BYTES, ("larger than",)),
     ("deep", lambda t: t + f"x: {'[' * 10_000}\n", ("nesting deeper than 32",)),
     ("duplicate key", lambda t: t + "tool_frame: hand\n", ("duplicate key 'tool_frame'",)),
-    ("alias bomb", lambda t: t.replace("title: Stanford (Scheinman) arm", f"title: {_laughs(9, 9)}"),
-     ("too many aliases",)),
-    ("integer beyond a float", lambda t: t.replace("-9.81]", f"-9{'0' * 400}]"),
-     ("gravity_mps2[2]", "magnitude at most")),
+    (
+        "alias bomb",
+        lambda t: t.replace("title: Stanford (Scheinman) arm", f"title: {_laughs(9, 9)}"),
+        ("too many aliases",),
+    ),
+    (
+        "integer beyond a float",
+        lambda t: t.replace("-9.81]", f"-9{'0' * 400}]"),
+        ("gravity_mps2[2]", "magnitude at most"),
+    ),
     ("gravity in mm/s²", lambda t: t.replace("-9.81]", "-9810]"), ("gravity_mps2", "-9810", "at most 100 m/s²")),
-    ("model path with a newline", lambda t: t.replace("model: stanford_arm.urdf", 'model: "a\\nb.urdf"'),
-     ("model", "one-line path")),
-    ("model name too long", lambda t: t.replace("model: stanford_arm.urdf", f"model: {'m' * 300}.urdf"),
-     ("too long",)),
+    (
+        "model path with a newline",
+        lambda t: t.replace("model: stanford_arm.urdf", 'model: "a\\nb.urdf"'),
+        ("model", "one-line path"),
+    ),
+    ("model name too long", lambda t: t.replace("model: stanford_arm.urdf", f"model: {'m' * 300}.urdf"), ("too long",)),
 ]
 
 
@@ -243,8 +303,39 @@ def test_cli_robots_refuses_a_duplicate_key_in_one_line(robot_folder):
 
 # ---- seeded mutation fuzzing of the shipped files -----------------------------------------------------------
 
-_SYNTAX = ["[", "]", "{", "}", ":", ": ", "- ", ",", "&a ", "*a", "!!", "!!python/object:os.system ", "'", '"',
-           "\t", "\n", "#", "? ", "|", ">", "%", "@", "`", "\\", "<<: ", "1e400", "0x", ".inf", "~", "\x00", "\xff"]
+_SYNTAX = [
+    "[",
+    "]",
+    "{",
+    "}",
+    ":",
+    ": ",
+    "- ",
+    ",",
+    "&a ",
+    "*a",
+    "!!",
+    "!!python/object:os.system ",
+    "'",
+    '"',
+    "\t",
+    "\n",
+    "#",
+    "? ",
+    "|",
+    ">",
+    "%",
+    "@",
+    "`",
+    "\\",
+    "<<: ",
+    "1e400",
+    "0x",
+    ".inf",
+    "~",
+    "\x00",
+    "\xff",
+]
 
 
 def _body_start(data: bytes) -> int:
@@ -266,7 +357,7 @@ def _mutate(data: bytes, rng: random.Random) -> bytes:
         operation = rng.choices(("set", "insert", "repeat", "truncate"), weights=(3, 4, 3, 1))[0]
         if operation == "set":
             byte = rng.randrange(256) if rng.random() < 0.25 else rng.randrange(32, 127)
-            data = data[:at] + bytes([byte]) + data[at + 1:]
+            data = data[:at] + bytes([byte]) + data[at + 1 :]
         elif operation == "insert":
             data = data[:at] + rng.choice(_SYNTAX).encode() + data[at:]
         elif operation == "repeat":

@@ -49,8 +49,9 @@ def test_every_body_of_the_chain(robot):
         points = ToolPointKinematics(plant, robot.model_instance, frame, np.array([0.01, 0.02, 0.03])).points(q)
         for row, point in zip(q[:5], points[:5], strict=True):
             plant.SetPositions(context, row)
-            expected = plant.CalcPointsPositions(context, frame, np.array([[0.01], [0.02], [0.03]]),
-                                                 plant.world_frame())[:, 0]
+            expected = plant.CalcPointsPositions(
+                context, frame, np.array([[0.01], [0.02], [0.03]]), plant.world_frame()
+            )[:, 0]
             np.testing.assert_allclose(point, expected, rtol=0.0, atol=1e-12)
 
 
@@ -61,8 +62,12 @@ def _two_link_plant(second_joint: str) -> tuple[MultibodyPlant, object]:
     upper = plant.AddRigidBody("upper", instance, inertia)
     lower = plant.AddRigidBody("lower", instance, inertia)
     plant.AddJoint(RevoluteJoint("shoulder", plant.world_frame(), upper.body_frame(), [0.0, 0.0, 1.0]))
-    F = plant.AddFrame(FixedOffsetFrame("F", upper.body_frame(), RigidTransform(RollPitchYaw(0.1, 0.2, 0.3), [0, 0, 0.5])))
-    M = plant.AddFrame(FixedOffsetFrame("M", lower.body_frame(), RigidTransform(RollPitchYaw(-0.4, 0.0, 0.7), [0.1, 0, 0])))
+    F = plant.AddFrame(
+        FixedOffsetFrame("F", upper.body_frame(), RigidTransform(RollPitchYaw(0.1, 0.2, 0.3), [0, 0, 0.5]))
+    )
+    M = plant.AddFrame(
+        FixedOffsetFrame("M", lower.body_frame(), RigidTransform(RollPitchYaw(-0.4, 0.0, 0.7), [0.1, 0, 0]))
+    )
     if second_joint == "ball":
         plant.AddJoint(BallRpyJoint("elbow", F, M))
     else:

@@ -52,8 +52,10 @@ def import_graph(root: Path, package: str) -> dict[str, set[str]]:
                 if node.level:
                     here = name.split(".") if is_package else name.split(".")[:-1]
                     base = ".".join(here[: len(here) - node.level + 1] + ([base] if base else []))
-                targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules_or_compiled else base
-                           for alias in node.names]
+                targets = [
+                    f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules_or_compiled else base
+                    for alias in node.names
+                ]
             else:
                 continue
             for target in targets:
@@ -79,8 +81,9 @@ def layer_of(module: str, layers=LAYERS) -> int:
 
 def upward_imports(graph: dict[str, set[str]], layers=LAYERS) -> list[str]:
     """``a -> b`` for every import of a higher layer's module."""
-    return sorted(f"{a} -> {b}" for a, targets in graph.items() for b in targets
-                  if layer_of(b, layers) > layer_of(a, layers))
+    return sorted(
+        f"{a} -> {b}" for a, targets in graph.items() for b in targets if layer_of(b, layers) > layer_of(a, layers)
+    )
 
 
 def circles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -142,22 +145,45 @@ def _plant(root: Path, files: dict[str, str]) -> Path:
 PLANTED_LAYERS = (("pkg.low",), ("pkg.mid",), ("pkg.top",))
 
 
-@pytest.mark.parametrize("files, circle", [
-    ({"low.py": "import pkg.mid\n", "mid.py": "from pkg import low\n", "top.py": ""}, ["pkg.low", "pkg.mid"]),
-    ({"low.py": "", "mid.py": "def f():\n    from pkg.top import g\n", "top.py": "from pkg.mid import f\n"},
-     ["pkg.mid", "pkg.top"]),  # through a function-level import
-    ({"low.py": "", "mid/__init__.py": "", "mid/a.py": "from . import b\n", "mid/b.py": "from .a import x\n",
-      "top.py": ""}, ["pkg.mid.a", "pkg.mid.b"]),  # within one layer, relative imports
-], ids=["module-level", "function-level", "relative"])
+@pytest.mark.parametrize(
+    "files, circle",
+    [
+        ({"low.py": "import pkg.mid\n", "mid.py": "from pkg import low\n", "top.py": ""}, ["pkg.low", "pkg.mid"]),
+        (
+            {"low.py": "", "mid.py": "def f():\n    from pkg.top import g\n", "top.py": "from pkg.mid import f\n"},
+            ["pkg.mid", "pkg.top"],
+        ),  # through a function-level import
+        (
+            {
+                "low.py": "",
+                "mid/__init__.py": "",
+                "mid/a.py": "from . import b\n",
+                "mid/b.py": "from .a import x\n",
+                "top.py": "",
+            },
+            ["pkg.mid.a", "pkg.mid.b"],
+        ),  # within one layer, relative imports
+    ],
+    ids=["module-level", "function-level", "relative"],
+)
 def test_a_planted_circle_is_found(tmp_path, files, circle):
     graph = import_graph(_plant(tmp_path, {"__init__.py": "", **files}), "pkg")
     assert circles(graph) == [circle]
 
 
 def test_a_planted_upward_import_is_found(tmp_path):
-    graph = import_graph(_plant(tmp_path, {"__init__.py": "", "low.py": "def f():\n    import pkg.top\n",
-                                           "mid.py": "from pkg.low import f\n", "top.py": ""}),
-                         "pkg")
+    graph = import_graph(
+        _plant(
+            tmp_path,
+            {
+                "__init__.py": "",
+                "low.py": "def f():\n    import pkg.top\n",
+                "mid.py": "from pkg.low import f\n",
+                "top.py": "",
+            },
+        ),
+        "pkg",
+    )
     layers = (("pkg",), *PLANTED_LAYERS)
     assert circles(graph) == []
     assert upward_imports(graph, layers) == ["pkg.low -> pkg.top"]

@@ -6,20 +6,34 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from csm_pipeline.study.statistics import frontier, point_statistics, rank, statistics
 from csm_pipeline.reports.monte_carlo import plot_figure, plot_png
+from csm_pipeline.study.statistics import frontier, point_statistics, rank, statistics
 from csm_pipeline.study.tune import outcome_over_seeds
 
 
 def _metrics(cycle: float, error: float, success: bool = True, step: str = "lift") -> dict:
-    return {"success": success, "cycle_time_s": cycle, "fine_max_error_mm": error,
-            "steps": [{"kind": "fine", "name": step, "max_error_mm": error}]}
+    return {
+        "success": success,
+        "cycle_time_s": cycle,
+        "fine_max_error_mm": error,
+        "steps": [{"kind": "fine", "name": step, "max_error_mm": error}],
+    }
 
 
-@pytest.mark.parametrize("count, percent, expected", [
-    (20, 95, 19), (10, 95, 10), (100, 95, 95), (101, 95, 96), (3, 95, 3), (1, 95, 1),
-    (20, 50, 10), (21, 50, 11), (2, 50, 1),
-])
+@pytest.mark.parametrize(
+    "count, percent, expected",
+    [
+        (20, 95, 19),
+        (10, 95, 10),
+        (100, 95, 95),
+        (101, 95, 96),
+        (3, 95, 3),
+        (1, 95, 1),
+        (20, 50, 10),
+        (21, 50, 11),
+        (2, 50, 1),
+    ],
+)
 def test_nearest_rank_is_the_smallest_rank_at_or_below_which_p_percent_lie(count, percent, expected):
     assert rank(count, percent) == expected
     assert expected / count >= percent / 100 > (expected - 1) / count  # at least p %, and the smallest such
@@ -46,18 +60,30 @@ def test_twenty_seeds_with_one_failure_reach_the_95th_percentile_and_two_do_not(
 
 
 def test_the_frontier_keeps_the_speeds_no_other_beats_in_both():
-    points = [{"speed": s, "cycle_time_s": {"p95": c}, "fine_max_error_mm": {"p95": e}}
-              for s, c, e in ((1.0, 12.0, 0.5), (2.0, 10.0, 0.9), (3.0, 10.5, 1.2), (4.0, 9.0, None))]
-    assert frontier(points) == [{"speed": 2.0, "cycle_time_s": 10.0, "fine_max_error_mm": 0.9},
-                                {"speed": 1.0, "cycle_time_s": 12.0, "fine_max_error_mm": 0.5}]
+    points = [
+        {"speed": s, "cycle_time_s": {"p95": c}, "fine_max_error_mm": {"p95": e}}
+        for s, c, e in ((1.0, 12.0, 0.5), (2.0, 10.0, 0.9), (3.0, 10.5, 1.2), (4.0, 9.0, None))
+    ]
+    assert frontier(points) == [
+        {"speed": 2.0, "cycle_time_s": 10.0, "fine_max_error_mm": 0.9},
+        {"speed": 1.0, "cycle_time_s": 12.0, "fine_max_error_mm": 0.5},
+    ]
 
 
 def _two_controllers_four_seeds() -> dict[int, list[dict]]:
     """Speeds 1 and 2 on seeds 0-3: csm passes everywhere; pd fails on seed 3."""
+
     def run(speed, seed):
-        return {"task": "t", "robot": "r", "speed": speed, "world": {"profile": "ideal", "model_error": 0.1},
-                "controllers": {"csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
-                                "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3)}}
+        return {
+            "task": "t",
+            "robot": "r",
+            "speed": speed,
+            "world": {"profile": "ideal", "model_error": 0.1},
+            "controllers": {
+                "csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
+                "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3),
+            },
+        }
 
     return {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
 
@@ -74,8 +100,7 @@ def test_statistics_group_the_seeds_per_controller_and_speed():
 
 
 def test_tune_sees_a_point_as_ok_exactly_when_95_percent_of_the_seeds_pass_within_the_precision():
-    runs = {seed: _metrics(10.0 + seed, 0.5 + 0.01 * seed, step="lift" if seed < 19 else "touch")
-            for seed in range(20)}
+    runs = {seed: _metrics(10.0 + seed, 0.5 + 0.01 * seed, step="lift" if seed < 19 else "touch") for seed in range(20)}
     outcome = outcome_over_seeds(runs)
     assert outcome.passed and outcome.samples == 20 and outcome.success_rate == 1.0
     assert outcome.fine_max_error_mm == pytest.approx(0.68) and outcome.cycle_time_s == 28.0  # the 19th of 20

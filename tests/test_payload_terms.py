@@ -10,6 +10,7 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.tree import RotationalInertia, SpatialInertia
 
+from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import (
     ComputedTorque,
     ConfigurationSpaceMethod,
@@ -19,14 +20,13 @@ from csm_pipeline.execution.control_laws import (
 from csm_pipeline.execution.controller_system import TorqueController
 from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.servo import ServoGains
-from csm_pipeline.study.setup import nominal_inertia
-from csm_pipeline.errors import ConfigError
 from csm_pipeline.io.table_store import cache_path, load_table, save_table
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, load_robot, shipped_robot_names
 from csm_pipeline.robots.dynamics import spatial_inertia
 from csm_pipeline.robots.inertial_parameters import from_central, transform, unpack
 from csm_pipeline.robots.pinocchio_reference import pinocchio_model
+from csm_pipeline.study.setup import nominal_inertia
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy, random_states, torque_error
 from csm_pipeline.tasks import Part, load_task
@@ -41,9 +41,12 @@ def _random_part(rng) -> Part:
     principal = rng.uniform(1.0, 2.0, size=3) * 1e-3
     R = RotationMatrix(RollPitchYaw(rng.uniform(-np.pi, np.pi, size=3))).matrix()
     central = R @ np.diag(principal) @ R.T
-    return Part("probe", float(rng.uniform(0.3, 2.0)),
-                (central[0, 0], central[1, 1], central[2, 2], central[0, 1], central[0, 2], central[1, 2]),
-                tuple(rng.uniform(-0.05, 0.05, size=3)))
+    return Part(
+        "probe",
+        float(rng.uniform(0.3, 2.0)),
+        (central[0, 0], central[1, 1], central[2, 2], central[0, 1], central[0, 2], central[1, 2]),
+        tuple(rng.uniform(-0.05, 0.05, size=3)),
+    )
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
@@ -71,6 +74,7 @@ def _within_limits(robot, q):
 
 # ---- inertial parameters --------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_parameter_transform_matches_drakes_shift_and_reexpress(seed):
     rng = np.random.default_rng(seed)
@@ -94,8 +98,10 @@ def test_part_parameters_are_the_welded_parts_spatial_inertia(robot):
     pi_B = part_parameters(tool, np.zeros(3), part)
     X_BF = tool.GetFixedPoseInBodyFrame()
     expected = SpatialInertia.MakeFromCentralInertia(
-        part.mass_kg, X_BF.multiply(np.asarray(part.p_TP)),
-        RotationalInertia(*part.inertia_kgm2).ReExpress(X_BF.rotation()))
+        part.mass_kg,
+        X_BF.multiply(np.asarray(part.p_TP)),
+        RotationalInertia(*part.inertia_kgm2).ReExpress(X_BF.rotation()),
+    )
     np.testing.assert_allclose(spatial_inertia(pi_B).CopyToFullMatrix6(), expected.CopyToFullMatrix6(), atol=1e-14)
 
 
@@ -105,6 +111,7 @@ def _central_matrix(part: Part) -> np.ndarray:
 
 
 # ---- the table's payload terms against independent references --------------------------------------
+
 
 @pytest.mark.parametrize("mode", ["nearest", "multilinear"])
 @pytest.mark.parametrize("seed", [4, 5])
@@ -133,8 +140,9 @@ def _pinocchio_with_part(robot, part: Part):
     held = model.copy()
     frame = held.frames[held.getFrameId(robot.spec.tool_frame)]
     X_JT = frame.placement  # tool frame in the frame of its parent joint
-    part_inertia = pin.Inertia(part.mass_kg, X_JT.act(np.asarray(part.p_TP)),
-                               X_JT.rotation @ _central_matrix(part) @ X_JT.rotation.T)
+    part_inertia = pin.Inertia(
+        part.mass_kg, X_JT.act(np.asarray(part.p_TP)), X_JT.rotation @ _central_matrix(part) @ X_JT.rotation.T
+    )
     held.inertias[frame.parentJoint] = held.inertias[frame.parentJoint] + part_inertia
     return model, held, order
 
@@ -154,8 +162,9 @@ def test_payload_torque_at_nodes_equals_pinocchios_rnea_with_the_part(robot, tab
         q_p, v_p, a_p = (np.empty(model.nq) for _ in range(3))
         q_p[order], v_p[order], a_p[order] = q, v, a
         expected = (pin.rnea(held, held_data, q_p, v_p, a_p) - pin.rnea(model, data, q_p, v_p, a_p))[order]
-        np.testing.assert_allclose(lookup.payload_torque(q, v, a, pi_B), expected, rtol=1e-8,
-                                   atol=1e-8 * np.max(np.abs(expected)))
+        np.testing.assert_allclose(
+            lookup.payload_torque(q, v, a, pi_B), expected, rtol=1e-8, atol=1e-8 * np.max(np.abs(expected))
+        )
 
 
 def test_payload_error_off_the_grid_falls_with_the_levels_and_multilinear_beats_nearest():
@@ -210,6 +219,7 @@ def test_payload_terms_do_not_depend_on_the_last_joint_in_its_parent_frame(robot
 
 # ---- accounting and storage ---------------------------------------------------------------------
 
+
 def test_bare_arm_accounting_is_unchanged_by_the_payload_terms(robot):
     with_payload = accounting(build_table(robot, TableRequest(levels=3), jobs=1))
     bare = accounting(build_table(robot, TableRequest(levels=3, payload=False), jobs=1))
@@ -234,8 +244,10 @@ def test_payload_terms_survive_a_file_round_trip_and_have_their_own_cache_key(ro
     pi_B = part_parameters(robot.tool_frame, np.zeros(3), _random_part(rng))
     q = rng.uniform(robot.spec.position_lower, robot.spec.position_upper)
     v, a = rng.normal(size=q.size), rng.normal(size=q.size)
-    np.testing.assert_array_equal(loaded.lookup("multilinear").payload_torque(q, v, a, pi_B),
-                                  table.lookup("multilinear").payload_torque(q, v, a, pi_B))
+    np.testing.assert_array_equal(
+        loaded.lookup("multilinear").payload_torque(q, v, a, pi_B),
+        table.lookup("multilinear").payload_torque(q, v, a, pi_B),
+    )
     assert cache_path(robot, TableRequest(levels=4)) != cache_path(robot, TableRequest(levels=4, payload=False))
     bare = build_table(robot, TableRequest(levels=2, payload=False), jobs=1)
     save_table(bare, tmp_path / "b.npz", str(robot.spec.model_path))
@@ -245,6 +257,7 @@ def test_payload_terms_survive_a_file_round_trip_and_have_their_own_cache_key(ro
 
 
 # ---- the controllers and a declared part ---------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def stanford():
@@ -276,8 +289,9 @@ def test_laws_with_a_declared_part_at_a_node(stanford, stanford_table, seed):
     np.testing.assert_allclose(ct.evaluate(scratch, q_off, v, a, pi_B)[0], welded(q_off, v, a), rtol=1e-10, atol=1e-10)
     np.testing.assert_allclose(ct.evaluate(scratch, q_off, v, a, None)[0], bare(q_off, v, a), rtol=1e-10, atol=1e-10)
     paper = PaperConfigurationSpaceMethod(stanford_table)
-    np.testing.assert_array_equal(paper.evaluate(paper.make_scratch(), q, v, a, pi_B)[0],
-                                  paper.evaluate(paper.make_scratch(), q, v, a, None)[0])
+    np.testing.assert_array_equal(
+        paper.evaluate(paper.make_scratch(), q, v, a, pi_B)[0], paper.evaluate(paper.make_scratch(), q, v, a, None)[0]
+    )
     stanford_law = StanfordScheme(stanford_table, "nearest", np.ones(6))
     tau_held, schedule_held, cell_held, _ = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, pi_B)
     tau_bare, schedule_bare, cell_bare, _ = stanford_law.evaluate(stanford_law.make_scratch(), q, v, a, None)
@@ -316,8 +330,10 @@ def test_controller_reads_the_declared_part_from_its_payload_port(stanford, stan
     np.testing.assert_allclose(torques[2], held(q, zero, zero), atol=1e-9)
 
 
-@pytest.mark.parametrize("knowledge, error", [("known", 0.0), ("declared", -0.5), ("declared", 1.0),
-                                               ("declared", float("nan")), ("declared", True)])
+@pytest.mark.parametrize(
+    "knowledge, error",
+    [("known", 0.0), ("declared", -0.5), ("declared", 1.0), ("declared", float("nan")), ("declared", True)],
+)
 def test_payload_knowledge_refuses_bad_values(knowledge, error):
     with pytest.raises(ConfigError):
         PayloadKnowledge(knowledge, error).checked()
@@ -345,8 +361,9 @@ def test_turning_polynomial_is_the_rotation_of_the_parameters(robot, table, seed
         q = np.zeros(table.n)
         q[frame.joint] = angle
         s, c = np.sin(angle), np.cos(angle)
-        np.testing.assert_allclose(np.array([1.0, s, c, s * s, s * c, c * c]) @ turning, frame.turn(pi_M, q),
-                                   rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(
+            np.array([1.0, s, c, s * s, s * c, c * c]) @ turning, frame.turn(pi_M, q), rtol=1e-12, atol=1e-15
+        )
 
 
 @pytest.mark.parametrize("mode", ["nearest", "multilinear"])
@@ -361,10 +378,12 @@ def test_fused_single_sample_torque_with_a_part_is_the_sum_of_the_coefficient_te
         bare, held = reference.coefficients(q[k]), reference.payload_coefficients(q[k], pi_B)
         terms = [c.G + c.J @ a[k] + np.einsum("ijk,j,k->i", c.C, v[k], v[k]) for c in (bare, held)]
         scale = np.max(np.abs(terms[0]))
-        np.testing.assert_allclose(lookup.torque_with_payload(q[k], v[k], a[k], pi_B), terms[0] + terms[1],
-                                   rtol=1e-10, atol=1e-12 * scale)
-        np.testing.assert_allclose(lookup.payload_torque(q[k], v[k], a[k], pi_B), terms[1], rtol=1e-10,
-                                   atol=1e-12 * scale)
+        np.testing.assert_allclose(
+            lookup.torque_with_payload(q[k], v[k], a[k], pi_B), terms[0] + terms[1], rtol=1e-10, atol=1e-12 * scale
+        )
+        np.testing.assert_allclose(
+            lookup.payload_torque(q[k], v[k], a[k], pi_B), terms[1], rtol=1e-10, atol=1e-12 * scale
+        )
         gravity, diagonal = lookup.payload_gravity_and_diagonal(q[k], pi_B)
         np.testing.assert_allclose(gravity, held.G, rtol=1e-10, atol=1e-12 * scale)
         np.testing.assert_allclose(diagonal, np.diagonal(held.J), rtol=1e-10, atol=1e-12 * scale)

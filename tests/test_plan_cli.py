@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 import pytest
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
 
@@ -41,8 +41,9 @@ def test_plan_json_has_the_documented_fields(plan_json):
         np.testing.assert_allclose(limits["acceleration"], spec.acceleration_limits * 4.0)
         np.testing.assert_allclose(limits["jerk"], spec.jerk_limits * 8.0)
         np.testing.assert_allclose(limits["effort"], spec.effort_limits * 0.8)
-    assert data["motion_time_s"] == pytest.approx(clock + sum(
-        e["duration_s"] for e in data["events"] if e["t_start_s"] >= clock - 1e-12))
+    assert data["motion_time_s"] == pytest.approx(
+        clock + sum(e["duration_s"] for e in data["events"] if e["t_start_s"] >= clock - 1e-12)
+    )
 
 
 def test_plan_json_samples_rebuild_the_path(plan_json):

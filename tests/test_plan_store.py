@@ -61,8 +61,9 @@ def test_constant_acceleration_timing_is_toppras(seed):
     curve = PiecewiseCubic.from_spline(path.cspl)
     np.testing.assert_allclose(curve(s), theirs(t, 0), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(curve(s, 1) * sd[:, None], theirs(t, 1), rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(curve(s, 2) * (sd**2)[:, None] + curve(s, 1) * sdd[:, None], theirs(t, 2),
-                               rtol=1e-12, atol=1e-10)
+    np.testing.assert_allclose(
+        curve(s, 2) * (sd**2)[:, None] + curve(s, 1) * sdd[:, None], theirs(t, 2), rtol=1e-12, atol=1e-10
+    )
 
 
 def test_timing_refuses_negative_speeds():
@@ -85,14 +86,20 @@ def test_a_plan_read_back_is_the_plan_written(plan, tmp_path):
     path = tmp_path / "plan.npz"
     save_plan(plan, path)
     back = load_plan(path, _models(plan))
-    assert {type(s) for s in back.segments} == {GrossSegment, FineSegment} and all(isinstance(e, Event) for e in back.events)
+    assert {type(s) for s in back.segments} == {GrossSegment, FineSegment} and all(
+        isinstance(e, Event) for e in back.events
+    )
     assert back.to_dict() == plan.to_dict()  # every duration, target, limit, peak and 100 Hz sample
     t = np.arange(0.0, plan.motion_time_s + 0.5, 1e-3)
     for ours, theirs in zip(back.sample(t), plan.sample(t), strict=True):
         np.testing.assert_array_equal(ours, theirs)  # the trajectories at every control tick, to the bit
     for ours, theirs in zip(back.segments, plan.segments, strict=True):
         assert ours.inverse_dynamics is theirs.inverse_dynamics  # the moves' torque models given back
-        assert (ours.name, ours.duration_s, ours.bound_duration_s) == (theirs.name, theirs.duration_s, theirs.bound_duration_s)
+        assert (ours.name, ours.duration_s, ours.bound_duration_s) == (
+            theirs.name,
+            theirs.duration_s,
+            theirs.bound_duration_s,
+        )
 
 
 @pytest.mark.parametrize("damage", ["truncated", "not_a_zip", "other_format", "wrong_type"])
@@ -138,8 +145,12 @@ def test_a_cache_that_cannot_be_written_still_gives_the_plan(plan, tmp_path):
 def test_the_key_names_everything_the_plan_depends_on():
     base = dict(context="task|digest|model|16|True", gross=2.0, fine=2.0, torque_model="exact")
     keys = {plan_store.plan_key(**base)}
-    for change in (dict(context="task|other|model|16|True"), dict(gross=2.5), dict(fine=1.0),
-                   dict(torque_model="table")):
+    for change in (
+        dict(context="task|other|model|16|True"),
+        dict(gross=2.5),
+        dict(fine=1.0),
+        dict(torque_model="table"),
+    ):
         keys.add(plan_store.plan_key(**(base | change)))
     assert len(keys) == 5 and plan_store.plan_key(**base) in keys
 
@@ -171,8 +182,9 @@ def test_a_warm_run_reads_the_plan_and_needs_no_planner(tmp_path, isolated_cache
     tables.mkdir(parents=True, exist_ok=True)
     (tmp_path / "cache" / "csm-pipeline" / "tables").symlink_to(tables)
     env = os.environ | {"XDG_CACHE_HOME": str(tmp_path / "cache")}
-    done = subprocess.run([sys.executable, "-c", WARM_RUN], cwd=tmp_path, env=env, capture_output=True, text=True,
-                          timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-c", WARM_RUN], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "ok"
     assert len(list((tmp_path / "cache" / "csm-pipeline" / "plans").glob("assembly_task-*.npz"))) == 1
@@ -181,9 +193,9 @@ def test_a_warm_run_reads_the_plan_and_needs_no_planner(tmp_path, isolated_cache
 def test_a_jobs_plan_is_kept_only_with_the_cache(monkeypatch):
     """The jobs' planner: with the cache on, the first call plans and keeps the plan, the next reads it (the
     planner is not called); with it off (``--no-cache``) nothing is read or kept."""
-    from csm_pipeline.study import jobs
     from csm_pipeline.planning import planner
     from csm_pipeline.robots import load_robot
+    from csm_pipeline.study import jobs
     from csm_pipeline.tasks import load_task
 
     task = load_task("assembly_task")

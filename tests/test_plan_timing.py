@@ -53,7 +53,8 @@ class IndependentDynamics:
         if with_part:
             part = task.part
             body = self.plant.AddRigidBody(
-                "test_part", self.plant.AddModelInstance("test_part"),
+                "test_part",
+                self.plant.AddModelInstance("test_part"),
                 SpatialInertia.MakeFromCentralInertia(part.mass_kg, np.zeros(3), RotationalInertia(*part.inertia_kgm2)),
             )
             self.plant.WeldFrames(frame, body.body_frame(), RigidTransform(np.add(task.tool.p_FT, part.p_TP)))
@@ -206,7 +207,9 @@ def test_a_fine_move_that_cannot_hold_still_within_the_torque_limit_names_its_st
     task = load_task("assembly_task")
     pre_grasp = plan_task(task, 1.0).segments[0].target.q
     weak = dataclasses.replace(
-        task, start=JointTarget(q=tuple(pre_grasp)), steps=(task.steps[1],),
+        task,
+        start=JointTarget(q=tuple(pre_grasp)),
+        steps=(task.steps[1],),
         limits=dataclasses.replace(task.limits, effort_fraction=0.1),
     )
     with pytest.raises(PlanningError) as info:
@@ -297,12 +300,17 @@ def test_held_part_adds_its_weight_to_the_torque_model(plans):
     for q in (held.target.q, np.array(robot.spec.home_q)):
         robot.plant.SetPositions(context, q)
         J = robot.plant.CalcJacobianTranslationalVelocity(
-            context, JacobianWrtVariable.kV, robot.tool_frame, np.add(task.tool.p_FT, task.part.p_TP),
-            robot.plant.world_frame(), robot.plant.world_frame(),
+            context,
+            JacobianWrtVariable.kV,
+            robot.tool_frame,
+            np.add(task.tool.p_FT, task.part.p_TP),
+            robot.plant.world_frame(),
+            robot.plant.world_frame(),
         )
         expected = J.T @ np.array([0.0, 0.0, task.part.mass_kg * 9.81])
-        np.testing.assert_allclose(held.inverse_dynamics(q, zero, zero) - free.inverse_dynamics(q, zero, zero),
-                                   expected, atol=1e-9)
+        np.testing.assert_allclose(
+            held.inverse_dynamics(q, zero, zero) - free.inverse_dynamics(q, zero, zero), expected, atol=1e-9
+        )
 
 
 def test_a_custom_inverse_dynamics_model_is_used_for_the_torque_constraint(plans):
@@ -368,7 +376,8 @@ def test_pose_targets_and_via_points_are_reached(plans, task):
     def pose(q):
         robot.plant.SetPositions(context, q)
         return robot.plant.CalcRelativeTransform(context, robot.plant.world_frame(), frame) @ RigidTransform(
-            np.array(spec.tool.p_FT))
+            np.array(spec.tool.p_FT)
+        )
 
     for segment in plan.segments:
         step = spec.steps[segment.step_index]
@@ -383,7 +392,9 @@ def test_pose_targets_and_via_points_are_reached(plans, task):
     np.testing.assert_allclose(plan.segments[-1].target.q, robot.spec.home_q, atol=1e-12)
 
 
-@pytest.mark.parametrize("length_m, limits", [(0.04, (0.2, 2.0, 40.0)), (0.003, (0.5, 1.0, 5.0)), (0.1, (0.05, 3.0, 100.0))])
+@pytest.mark.parametrize(
+    "length_m, limits", [(0.04, (0.2, 2.0, 40.0)), (0.003, (0.5, 1.0, 5.0)), (0.1, (0.05, 3.0, 100.0))]
+)
 def test_jerk_profile_reproduces_ruckig(length_m, limits):
     """The copied-out profile equals Ruckig's own evaluation (at_time) across the move."""
     from ruckig import InputParameter, Ruckig, Trajectory

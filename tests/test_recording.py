@@ -32,8 +32,6 @@ from pydrake.math import RotationMatrix
 
 from csm_pipeline.errors import ConfigError, OutputPathError
 from csm_pipeline.execution.simulate import StepRecord
-from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.run import run_experiment
 from csm_pipeline.recording import (
     ALIGNED_TIMELINE,
     RECORDING_FILE,
@@ -49,6 +47,8 @@ from csm_pipeline.recording.alignment import aligned_step_starts, aligned_time_i
 from csm_pipeline.recording.run import PATH_RATE_HZ, PLAN_TOLERANCE, SCENE_RATE_HZ, held_values, scene_ticks
 from csm_pipeline.recording.scene import KinematicChain, RobotScene, quaternions_xyzw
 from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.run import run_experiment
 from csm_pipeline.tasks import load_task
 
 CONTROLLERS = ("computed-torque", "pd")
@@ -127,9 +127,16 @@ def test_joint_series_are_one_entity_per_quantity_with_a_series_per_joint(record
         np.testing.assert_array_equal(q, log.q.astype(np.float32))  # (ticks, 6): one series per joint, float32
         # holding each plan row gives this controller's setpoint at every tick
         np.testing.assert_allclose(held_values(t_d, q_d, t), log.q_d, rtol=0, atol=PLAN_TOLERANCE)
-        assert f"{base}/q_desired" not in contents.entities and f"/world/{name}/tool_point/desired" not in contents.entities
+        assert (
+            f"{base}/q_desired" not in contents.entities
+            and f"/world/{name}/tool_point/desired" not in contents.entities
+        )
         assert contents.static[f"{base}/q_actual"]["SeriesLines:names"] == [f"{name} {j} actual" for j in JOINTS]
-    for quantity, width in (("q_actual", pa.float32()), ("effort_ratio", pa.float32()), ("tool_error_mm", pa.float64())):
+    for quantity, width in (
+        ("q_actual", pa.float32()),
+        ("effort_ratio", pa.float32()),
+        ("tool_error_mm", pa.float64()),
+    ):
         for batch in contents.temporal[f"/controllers/pd/{quantity}"]:  # the study's precision in double
             assert batch.schema.field("Scalars:scalars").type == pa.list_(width), (quantity, batch.schema)
     per_joint = [e for e in contents.entities if "/joint" in e.split("/controllers/")[-1]]
@@ -197,11 +204,13 @@ def test_sim_time_of_every_row_follows_from_the_step_log(recorded, outcome):
     _, contents, _ = recorded
     for name in CONTROLLERS:
         t_sim, texts = contents.component(f"/controllers/{name}/steps", "TextLog:text", timeline=TIMELINE)
-        t_aligned, texts_aligned = contents.component(f"/controllers/{name}/steps", "TextLog:text",
-                                                      timeline=ALIGNED_TIMELINE)
+        t_aligned, texts_aligned = contents.component(
+            f"/controllers/{name}/steps", "TextLog:text", timeline=ALIGNED_TIMELINE
+        )
         assert texts == texts_aligned
-        start = np.array([re.match(r"step \d+ \S+ '[^']*': (start |\d+\.\d+ s$)", text[0]) is not None
-                          for text in texts])  # each step's first entry, at its start
+        start = np.array(
+            [re.match(r"step \d+ \S+ '[^']*': (start |\d+\.\d+ s$)", text[0]) is not None for text in texts]
+        )  # each step's first entry, at its start
         assert start.sum() == len(outcome.logs[name].steps)
         a, offset = t_aligned[start], t_aligned[start] - t_sim[start]
         rows, _ = _ticks(contents, f"/controllers/{name}/q_actual")
@@ -219,8 +228,9 @@ def test_a_controller_told_something_else_keeps_its_own_setpoints(outcome, tmp_p
     for name in CONTROLLERS:  # whichever way each is stored, every controller's setpoints are in the file
         own = f"/controllers/{name}/q_desired"
         t, q_d = contents.scalars(own if own in contents.entities else "/plan/q_desired", timeline=ALIGNED_TIMELINE)
-        np.testing.assert_allclose(held_values(t, q_d, _aligned(outcome, name)), logs[name].q_d, rtol=0,
-                                   atol=PLAN_TOLERANCE)
+        np.testing.assert_allclose(
+            held_values(t, q_d, _aligned(outcome, name)), logs[name].q_d, rtol=0, atol=PLAN_TOLERANCE
+        )
 
 
 def test_steps_and_metrics(recorded, outcome):
@@ -232,7 +242,9 @@ def test_steps_and_metrics(recorded, outcome):
         assert len(texts) == 3 * moves + (len(log.steps) - moves) + (log.failure is not None)
         assert texts[0][0].startswith("step 0 gross 'to pre-grasp': start")
         insert = next(step for step in log.steps if step.name == "insert")
-        hits = [k for k, text in enumerate(texts) if text[0].startswith(f"step {insert.step_index} fine 'insert': start")]
+        hits = [
+            k for k, text in enumerate(texts) if text[0].startswith(f"step {insert.step_index} fine 'insert': start")
+        ]
         assert len(hits) == 1 and t[hits[0]] == pytest.approx(insert.t_start_s, abs=1e-9)
         document = contents.static[f"/controllers/{name}/metrics"]["TextDocument:text"][0]
         assert f"| cycle_time_s | {outcome.results['controllers'][name]['cycle_time_s']:.4g} |" in document
@@ -270,8 +282,9 @@ def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, ou
     _, contents, _ = recorded
     task = load_task("assembly_task")
     log = outcome.logs["computed-torque"]
-    t, translations = contents.component("/world/computed-torque/part", "Transform3D:translation",
-                                         timeline=ALIGNED_TIMELINE)
+    t, translations = contents.component(
+        "/world/computed-torque/part", "Transform3D:translation", timeline=ALIGNED_TIMELINE
+    )
     grasp = next(s for s in log.steps if s.kind == "grasp")
     release = next(s for s in log.steps if s.kind == "release")
     period = 1.0 / SCENE_RATE_HZ
@@ -285,8 +298,9 @@ def test_part_follows_the_tool_and_fixture_sits_at_the_place_target(recorded, ou
     assert "Cylinders3D:radii" in contents.static["/world/computed-torque/part"]
     fixture = contents.static["/world/fixture"]
     insert = next(s for s in log.steps if s.name == "insert")
-    np.testing.assert_allclose(fixture["Transform3D:translation"][0],
-                               insert.p_target_W + np.array([0.0, 0.0, -task.part.p_TP[2]]), atol=1e-5)
+    np.testing.assert_allclose(
+        fixture["Transform3D:translation"][0], insert.p_target_W + np.array([0.0, 0.0, -task.part.p_TP[2]]), atol=1e-5
+    )
     assert len(fixture["Boxes3D:half_sizes"]) == 5
 
 
@@ -305,8 +319,13 @@ def test_summary_holds_the_reports_plot_and_table(recorded, outcome):
 
 def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
     """Two speeds (the second a relabelled copy of the first, with halved cycle times) in one recording."""
-    faster = dict(outcome.results, speed=3.0, controllers={
-        name: dict(m, cycle_time_s=m["cycle_time_s"] / 2) for name, m in outcome.results["controllers"].items()})
+    faster = dict(
+        outcome.results,
+        speed=3.0,
+        controllers={
+            name: dict(m, cycle_time_s=m["cycle_time_s"] / 2) for name, m in outcome.results["controllers"].items()
+        },
+    )
     logs = {(speed, name): log for speed in (2.0, 3.0) for name, log in outcome.logs.items()}
     path = record_sweep([outcome.results, faster], logs, tmp_path / RECORDING_FILE, warn=pytest.fail)
     contents = read_recording(path)
@@ -382,7 +401,8 @@ def silent_server():
 
 
 def test_a_server_that_takes_the_connection_but_never_answers_gets_one_warning_and_the_file(
-        outcome, tmp_path, silent_server, capfd):
+    outcome, tmp_path, silent_server, capfd
+):
     url = f"rerun+http://127.0.0.1:{silent_server}/proxy"  # a stalled or foreign service: Rerun's sink would block
     warnings: list[str] = []
     path = record_run(outcome, tmp_path / RECORDING_FILE, connect_url=url, warn=warnings.append)
@@ -407,7 +427,9 @@ def stalling_viewer():
                 connection, _ = listener.accept()
                 held.append(connection)
                 preface = b""
-                while len(preface) < len(HTTP2_PREFACE) and (chunk := connection.recv(len(HTTP2_PREFACE) - len(preface))):
+                while len(preface) < len(HTTP2_PREFACE) and (
+                    chunk := connection.recv(len(HTTP2_PREFACE) - len(preface))
+                ):
                     preface += chunk
                 connection.sendall(HTTP2_EMPTY_SETTINGS)
         except OSError:  # the test shut the sockets down
@@ -428,7 +450,8 @@ HTTP2_EMPTY_SETTINGS = bytes([0, 0, 0, 0x4, 0, 0, 0, 0, 0])  # length 0, type SE
 
 
 def test_a_viewer_that_stalls_after_the_handshake_costs_a_bounded_wait_one_warning_and_never_the_file(
-        outcome, tmp_path, stalling_viewer):
+    outcome, tmp_path, stalling_viewer
+):
     from csm_pipeline.recording.stream import VIEWER_WAIT_S
 
     url = f"rerun+http://127.0.0.1:{stalling_viewer}/proxy"
@@ -511,8 +534,13 @@ def test_vectorised_forward_kinematics_matches_drake(rng):
 
 
 def test_quaternions_match_drake(rng):
-    rotations = [RotationMatrix.MakeXRotation(np.pi), RotationMatrix.MakeYRotation(np.pi),
-                 RotationMatrix.MakeZRotation(np.pi), RotationMatrix.MakeZRotation(-np.pi / 2), RotationMatrix()]
+    rotations = [
+        RotationMatrix.MakeXRotation(np.pi),
+        RotationMatrix.MakeYRotation(np.pi),
+        RotationMatrix.MakeZRotation(np.pi),
+        RotationMatrix.MakeZRotation(-np.pi / 2),
+        RotationMatrix(),
+    ]
     for _ in range(50):
         axis = rng.normal(size=3)
         rotations.append(RotationMatrix(AngleAxis(rng.uniform(-np.pi, np.pi), axis / np.linalg.norm(axis))))
@@ -525,8 +553,11 @@ def test_quaternions_match_drake(rng):
 
 def test_recording_module_is_the_only_rerun_importer():
     root = Path(__file__).resolve().parents[1] / "csm_pipeline"
-    importers = {p.relative_to(root).parts[0] for p in root.rglob("*.py")
-                 if "import rerun" in p.read_text() or "from rerun" in p.read_text()}
+    importers = {
+        p.relative_to(root).parts[0]
+        for p in root.rglob("*.py")
+        if "import rerun" in p.read_text() or "from rerun" in p.read_text()
+    }
     assert importers <= {"recording"}, importers
 
 
@@ -544,19 +575,24 @@ def test_aligned_time_gives_each_step_the_span_of_its_slowest_controller():
     """Two controllers, same motions (1 s, then a 0.5 s dwell), settling 0.2 s vs 0.6 s on the first move."""
     fast = (_step(0, 0.0, 1.0, 1.2), _step(1, 1.2, 1.2, 1.7, "dwell"))
     slow = (_step(0, 0.0, 1.0, 1.6), _step(1, 1.6, 1.6, 2.1, "dwell"))
-    logs = {name: SimpleNamespace(steps=steps, t=np.arange(0.0, steps[-1].t_end_s + 1e-9, 0.1))
-            for name, steps in (("fast", fast), ("slow", slow))}
+    logs = {
+        name: SimpleNamespace(steps=steps, t=np.arange(0.0, steps[-1].t_end_s + 1e-9, 0.1))
+        for name, steps in (("fast", fast), ("slow", slow))
+    }
     starts = aligned_step_starts(logs)
     np.testing.assert_allclose(starts, [0.0, 1.6, 2.1])
     aligned = aligned_times(logs["fast"].t, fast, starts)
-    np.testing.assert_allclose(aligned, [0, .1, .2, .3, .4, .5, .6, .7, .8, .9, 1.0, 1.1, 1.6, 1.7, 1.8, 1.9, 2.0, 2.1],
-                               atol=1e-12)  # the tick at 1.2 s starts the dwell, at 1.6 s on the aligned axis
+    np.testing.assert_allclose(
+        aligned, [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.6, 1.7, 1.8, 1.9, 2.0, 2.1], atol=1e-12
+    )  # the tick at 1.2 s starts the dwell, at 1.6 s on the aligned axis
     np.testing.assert_allclose(aligned_times(logs["slow"].t, slow, starts), logs["slow"].t, atol=1e-12)
     assert aligned_time_in_step(1.2, fast[0], starts) == pytest.approx(1.2)  # a step's end stays in that step
 
 
 VIEWER_BINARY = Path(rr.__file__).resolve().parents[1] / "rerun_cli" / "rerun"
-VIEWER_REQUIRED = os.environ.get("CSM_PIPELINE_REQUIRE_VIEWER") == "1"  # set by .ci/run: a viewer that cannot start fails
+VIEWER_REQUIRED = (
+    os.environ.get("CSM_PIPELINE_REQUIRE_VIEWER") == "1"
+)  # set by .ci/run: a viewer that cannot start fails
 VIEWER_LOAD_TIMEOUT_S = 120.0
 
 
@@ -578,10 +614,22 @@ def headless_viewer(tmp_path):
     log_path = tmp_path / "viewer.log"
     with open(log_path, "wb") as log:
         process = subprocess.Popen(
-            [str(VIEWER_BINARY), "--headless", "--bind", "127.0.0.1", "--port", str(port), "--window-size", "1920x1080",
-             "--hide-welcome-screen"],
-            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env=dict(os.environ, RUST_LOG="error"))  # no log toasts over the views
+            [
+                str(VIEWER_BINARY),
+                "--headless",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--window-size",
+                "1920x1080",
+                "--hide-welcome-screen",
+            ],
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            env=dict(os.environ, RUST_LOG="error"),
+        )  # no log toasts over the views
     try:
         deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
         while True:  # wait until the viewer answers (or has exited)
@@ -618,7 +666,7 @@ def _viewer_log_gist(log_path) -> str:
     else the end of its log."""
     lines = log_path.read_text(errors="replace").splitlines()
     panic = next((k for k, line in enumerate(lines) if "panicked at" in line), None)
-    return " ".join(lines[panic:panic + 2]).strip() if panic is not None else " ".join(lines)[-400:]
+    return " ".join(lines[panic : panic + 2]).strip() if panic is not None else " ".join(lines)[-400:]
 
 
 def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, headless_viewer, tmp_path):
@@ -632,8 +680,12 @@ def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, hea
     while True:  # wait until loaded: nothing loading, the recording's timelines in, every stored view shown
         state = headless_viewer.get_state()
         recording = next((r for r in state.recordings if r.store_id == opened.store_ids[0]), None)
-        if (not state.loading and recording is not None and recording.timelines
-                and {(v.view_class, v.name) for v in state.views} == stored):
+        if (
+            not state.loading
+            and recording is not None
+            and recording.timelines
+            and {(v.view_class, v.name) for v in state.views} == stored
+        ):
             break
         assert time.monotonic() < deadline, f"not loaded after {VIEWER_LOAD_TIMEOUT_S:g} s: {state}"
         time.sleep(0.1)

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline.config import MAX_INPUT_BYTES
 from csm_pipeline.errors import ModelFileError
 from csm_pipeline.robots import load_robot
@@ -64,10 +64,12 @@ def _joint(name: str, parent: str, child: str, kind: str = "revolute") -> str:
     """A joint, and for a moving one the limits and transmission the loader requires."""
     if kind == "fixed":
         return f'<joint name="{name}" type="fixed"><parent link="{parent}"/><child link="{child}"/></joint>'
-    return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/>'
-            '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>'
-            f'<transmission name="t_{name}"><type>transmission_interface/SimpleTransmission</type><joint name="{name}">'
-            f'<hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="m_{name}"/></transmission>')
+    return (
+        f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>'
+        f'<transmission name="t_{name}"><type>transmission_interface/SimpleTransmission</type><joint name="{name}">'
+        f'<hardwareInterface>EffortJointInterface</hardwareInterface></joint><actuator name="m_{name}"/></transmission>'
+    )
 
 
 def _urdf(tmp_path: Path, *parts: str, name: str = "model.urdf") -> Path:
@@ -82,21 +84,34 @@ _ARM = (_link("base"), _link("a"), _joint("j1", "base", "a"))
 # --- one kinematic tree -------------------------------------------------------------------------------
 
 _NOT_A_TREE = {
-    "link child of two joints": ((_link("b"), _joint("j2", "a", "b"), _joint("j3", "base", "b")),
-                                 ("'b'", "'j2'", "'j3'", "kinematic loop")),
+    "link child of two joints": (
+        (_link("b"), _joint("j2", "a", "b"), _joint("j3", "base", "b")),
+        ("'b'", "'j2'", "'j3'", "kinematic loop"),
+    ),
     "two joints between the same links": ((_joint("j2", "base", "a"),), ("'a'", "'j1'", "'j2'", "kinematic loop")),
     "a joint back to the base": ((_joint("j2", "a", "base"),), ("closed chain", "'j1'", "'j2'", "'base'")),
-    "closed chain off the tree": ((_link("b"), _link("c"), _link("d"), _joint("j2", "b", "c"), _joint("j3", "c", "d"),
-                                   _joint("j4", "d", "b")), ("closed chain", "'j2'", "'j3'", "'j4'", "'b'")),
+    "closed chain off the tree": (
+        (_link("b"), _link("c"), _link("d"), _joint("j2", "b", "c"), _joint("j3", "c", "d"), _joint("j4", "d", "b")),
+        ("closed chain", "'j2'", "'j3'", "'j4'", "'b'"),
+    ),
     "joint to a missing link": ((_joint("j2", "a", "nosuch"),), ("'j2'", "'nosuch'", "does not exist")),
     "joint from a missing link": ((_link("b"), _joint("j2", "ghost", "b")), ("'j2'", "'ghost'", "does not exist")),
     "joint without a child": (('<joint name="j2" type="fixed"><parent link="a"/></joint>',), ("'j2'", "no child")),
     "a link defined twice": ((_link("a"),), ("'a'", "defined twice")),
     "second root link": ((_link("other"),), ("2 kinematic trees", "'base'", "'other'")),
-    "second root beside a tree on the world": ((_link("world", ""), _joint("jw", "world", "base", "fixed"), _link("other")),
-                                               ("'base' (joined to the world)", "'other' (no parent joint)")),
-    "two trees on the world": ((_link("world", ""), _joint("jw", "world", "base", "fixed"), _link("other"),
-                                _joint("jo", "world", "other", "fixed")), ("'base'", "'other'", "one root link")),
+    "second root beside a tree on the world": (
+        (_link("world", ""), _joint("jw", "world", "base", "fixed"), _link("other")),
+        ("'base' (joined to the world)", "'other' (no parent joint)"),
+    ),
+    "two trees on the world": (
+        (
+            _link("world", ""),
+            _joint("jw", "world", "base", "fixed"),
+            _link("other"),
+            _joint("jo", "world", "other", "fixed"),
+        ),
+        ("'base'", "'other'", "one root link"),
+    ),
 }
 
 
@@ -112,7 +127,9 @@ def test_a_urdf_kinematic_loop_is_one_line_through_the_cli(tmp_path):
 
 def test_many_root_links_are_named_in_a_bounded_message(tmp_path):
     long_name = "x" * 5000
-    _refused(_urdf(tmp_path, *_ARM, *(_link(f"{long_name}{k}") for k in range(50))), "51 kinematic trees", "and 48 more")
+    _refused(
+        _urdf(tmp_path, *_ARM, *(_link(f"{long_name}{k}") for k in range(50))), "51 kinematic trees", "and 48 more"
+    )
 
 
 @pytest.mark.parametrize("on_world", [False, True], ids=["free base", "base joined to the world"])
@@ -125,8 +142,10 @@ def test_a_single_tree_loads_with_its_base_welded(tmp_path, on_world):
 
 def test_an_sdf_that_is_not_one_tree_is_refused_as_parsed(tmp_path):
     links = "".join(f'<link name="{n}"><inertial><mass>1</mass></inertial></link>' for n in ("base", "a", "b", "c"))
-    joints = "".join(f'<joint name="{n}" type="fixed"><parent>{p}</parent><child>{c}</child></joint>'
-                     for n, p, c in (("j1", "base", "a"), ("j2", "a", "b"), ("j3", "b", "c"), ("j4", "base", "c")))
+    joints = "".join(
+        f'<joint name="{n}" type="fixed"><parent>{p}</parent><child>{c}</child></joint>'
+        for n, p, c in (("j1", "base", "a"), ("j2", "a", "b"), ("j3", "b", "c"), ("j4", "base", "c"))
+    )
     path = tmp_path / "loop.sdf"
     path.write_text(f'<?xml version="1.0"?><sdf version="1.9"><model name="r">{links}{joints}</model></sdf>')
     _refused(path, "'c'", "'j3'", "'j4'", "kinematic loop")
@@ -139,10 +158,12 @@ def _sdf(tmp_path: Path, *, inertial: str = "<mass>1</mass>", limit: str = "", v
     """A one-joint SDF arm: ``base`` and ``l1`` (with ``inertial``, ``visual``), revolute ``j1`` with ``limit``."""
     limits = "<lower>-1</lower><upper>1</upper><velocity>2</velocity><effort>10</effort>"
     path = tmp_path / "arm.sdf"
-    path.write_text(f'<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="base"/>'
-                    f'<link name="l1"><inertial>{inertial}</inertial>{visual}</link>'
-                    f'<joint name="j1" type="revolute"><parent>base</parent><child>l1</child>'
-                    f'<axis><xyz>0 0 1</xyz><limit>{limit or limits}</limit></axis></joint></model></sdf>')
+    path.write_text(
+        f'<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="base"/>'
+        f'<link name="l1"><inertial>{inertial}</inertial>{visual}</link>'
+        f'<joint name="j1" type="revolute"><parent>base</parent><child>l1</child>'
+        f"<axis><xyz>0 0 1</xyz><limit>{limit or limits}</limit></axis></joint></model></sdf>"
+    )
     return path
 
 
@@ -156,8 +177,10 @@ _BAD_SDF = {
     "negative moment": ({"inertial": f"<mass>1</mass>{_inertia(-0.01, 0.01, 0.0)}"}, ("'l1'", "ixx -0.01", "triangle")),
     "default inertia, massless": ({"inertial": "<mass>0</mass>"}, ("'l1'", "massless")),
     "mass not a number": ({"inertial": "<mass>heavy</mass>"}, ("'l1'", "'heavy'", "a number")),
-    "lower above upper": ({"limit": "<lower>1</lower><upper>-1</upper><velocity>2</velocity><effort>10</effort>"},
-                          ("'j1'", "lower 1 > upper -1", "lower <= upper")),
+    "lower above upper": (
+        {"limit": "<lower>1</lower><upper>-1</upper><velocity>2</velocity><effort>10</effort>"},
+        ("'j1'", "lower 1 > upper -1", "lower <= upper"),
+    ),
     "negative velocity": ({"limit": "<velocity>-2</velocity><effort>10</effort>"}, ("'j1'", "<velocity> = -2", "> 0")),
     "unlimited effort": ({"limit": "<velocity>2</velocity><effort>-1</effort>"}, ("'j1'", "<effort> = -1", "no limit")),
 }
@@ -175,8 +198,10 @@ def test_a_valid_sdf_loads(tmp_path):
 
 def test_drake_s_own_parse_error_is_one_bounded_line(tmp_path):
     path = tmp_path / "bad.sdf"
-    path.write_text('<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="a"/>'
-                    f'<joint name="j" type="fixed"><parent>a</parent><child>{"q" * 5000}</child></joint></model></sdf>')
+    path.write_text(
+        '<?xml version="1.0"?><sdf version="1.9"><model name="r"><link name="a"/>'
+        f'<joint name="j" type="fixed"><parent>a</parent><child>{"q" * 5000}</child></joint></model></sdf>'
+    )
     _refused(path, "...")
 
 
@@ -209,7 +234,9 @@ def test_a_urdf_mesh_that_does_not_resolve_to_a_file_is_refused(tmp_path, filena
 
 
 def test_a_huge_missing_mesh_name_is_cut_short(tmp_path):
-    _refused(_urdf(tmp_path, _link("base"), _with_mesh("m" * 100_000 + ".obj"), _joint("j1", "base", "a")), "'a'", "...")
+    _refused(
+        _urdf(tmp_path, _link("base"), _with_mesh("m" * 100_000 + ".obj"), _joint("j1", "base", "a")), "'a'", "..."
+    )
 
 
 def test_a_missing_sdf_mesh_is_refused(tmp_path):
@@ -228,7 +255,7 @@ def test_meshes_that_exist_load_by_relative_path_and_file_uri(tmp_path):
     mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
     robot = load_robot(_urdf(tmp_path, _link("base"), _with_mesh("meshes/a.obj"), _joint("j1", "base", "a")))
     assert robot.spec.num_joints == 1
-    visual = '<visual name="v"><geometry><mesh><uri>file://{}</uri></mesh></geometry></visual>'.format(mesh)
+    visual = f'<visual name="v"><geometry><mesh><uri>file://{mesh}</uri></mesh></geometry></visual>'
     assert load_robot(_sdf(tmp_path, visual=visual)).spec.num_joints == 1
 
 
@@ -241,9 +268,10 @@ def test_the_shipped_robots_load_with_every_mesh_resolved(name):
     assert robot.spec.num_joints == 6 and robot.plant.num_positions() == 6
 
 
-
 def test_a_joint_with_a_huge_name_and_no_actuator_is_named_in_a_bounded_line(tmp_path):
     name = "j" * 5000
-    joint = (f'<joint name="{name}" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>'
-             '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>')
+    joint = (
+        f'<joint name="{name}" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/>'
+        '<limit lower="-1" upper="1" velocity="2" effort="10"/></joint>'
+    )
     _refused(_urdf(tmp_path, *_ARM, _link("b"), joint), "'jjjj", "...", "has no actuator")

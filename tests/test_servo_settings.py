@@ -7,15 +7,15 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
+
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
-from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.setup import nominal_inertia, servo_settings, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import nominal_inertia, servo_settings, table_levels
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.model_error import DRIVE_FACTORS, draw_drive_perturbation
@@ -23,10 +23,17 @@ from csm_pipeline.world.task_analysis import analyse_task_world
 from csm_pipeline.world.truth import WorldConfig, truth_plant
 
 
-@pytest.mark.parametrize("text, fixed, fraction", [
-    ("max", None, 1.0), ("MAX", None, 1.0), ("0.5max", None, 0.5), (" 0.25 max", None, 0.25),
-    ("20", (20.0,), None), ("20,30,40,50,60,70", (20.0, 30.0, 40.0, 50.0, 60.0, 70.0), None),
-])
+@pytest.mark.parametrize(
+    "text, fixed, fraction",
+    [
+        ("max", None, 1.0),
+        ("MAX", None, 1.0),
+        ("0.5max", None, 0.5),
+        (" 0.25 max", None, 0.25),
+        ("20", (20.0,), None),
+        ("20,30,40,50,60,70", (20.0, 30.0, 40.0, 50.0, 60.0, 70.0), None),
+    ],
+)
 def test_bandwidth_choices_parse_as_written(text, fixed, fraction):
     choice = BandwidthChoice.parse(text)
     assert (choice.per_joint_rad_s, choice.fraction_of_max) == (fixed, fraction)
@@ -58,8 +65,9 @@ def test_the_worlds_drives_are_drawn_around_the_datasheet_and_seeded():
         np.testing.assert_array_equal(factors, draw_drive_perturbation(6, 0.1, 0.3, seed=4).factors[name])
     assert not np.array_equal(draw.factors["stiffness"], draw_drive_perturbation(6, 0.1, 0.3, 5).factors["stiffness"])
     truth = truth_plant(robot, WorldConfig("realistic", 0.1, 4, friction_error=0.3))
-    np.testing.assert_allclose(truth.drive.coulomb_friction,
-                               robot.spec.drive.coulomb_friction * draw.factors["coulomb_friction"], rtol=1e-15)
+    np.testing.assert_allclose(
+        truth.drive.coulomb_friction, robot.spec.drive.coulomb_friction * draw.factors["coulomb_friction"], rtol=1e-15
+    )
     # the links' draw is its own stream: the same whatever the friction error
     same_links = truth_plant(robot, WorldConfig("realistic", 0.1, 4, friction_error=0.0))
     assert [p.to_dict() for p in same_links.perturbations] == [p.to_dict() for p in truth.perturbations]
@@ -81,34 +89,89 @@ def test_max_comes_from_the_datasheet_not_from_the_world():
 
 
 def test_csm_1978_keeps_the_papers_servo_and_pd_max_is_pd_at_max():
-    request = RunRequest.from_options(task="assembly_task", controllers="csm-1978,pd-max", levels=None,
-                                      bandwidth="0.5max")
+    request = RunRequest.from_options(
+        task="assembly_task", controllers="csm-1978,pd-max", levels=None, bandwidth="0.5max"
+    )
     assert request.controllers == ("csm-1978", "pd") and request.bandwidth == BandwidthChoice(None, 0.5)
     assert PAPER_BANDWIDTH.per_joint_rad_s == (20.0,)
 
 
 def test_an_unstable_servo_is_warned_of_before_the_run_naming_its_joints(tmp_path):
-    result = run_cli("run", "assembly_task", "--controller", "pd", "--bandwidth", "1e6", "--world", "ideal",
-                     "--levels", "3", "--no-record", "--out", str(tmp_path / "r"))
+    result = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "pd",
+        "--bandwidth",
+        "1e6",
+        "--world",
+        "ideal",
+        "--levels",
+        "3",
+        "--no-record",
+        "--out",
+        str(tmp_path / "r"),
+    )
     warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1, result.stderr
     assert "pd at --bandwidth 1e+06: its sampled loop is unstable on" in warnings[0]
     assert all(name in warnings[0] for name in load_robot("stanford_arm").spec.joint_names)
-    calm = run_cli("run", "assembly_task", "--controller", "pd", "--world", "ideal", "--levels", "3", "--no-record",
-                   "--out", str(tmp_path / "calm"))
+    calm = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "pd",
+        "--world",
+        "ideal",
+        "--levels",
+        "3",
+        "--no-record",
+        "--out",
+        str(tmp_path / "calm"),
+    )
     assert calm.returncode == 0 and "warning:" not in calm.stderr
 
 
 def test_an_old_controller_name_still_runs_with_a_note(tmp_path):
-    result = run_cli("run", "assembly_task", "--controller", "pd-max", "--world", "ideal", "--levels", "3",
-                     "--no-record", "--out", str(tmp_path / "r"))
+    result = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "pd-max",
+        "--world",
+        "ideal",
+        "--levels",
+        "3",
+        "--no-record",
+        "--out",
+        str(tmp_path / "r"),
+    )
     assert result.returncode == 0, result.stderr
     assert "note: pd-max is pd at --bandwidth max" in result.stderr
     assert "verdict:" in result.stdout and "\npd " in result.stdout
 
 
 def test_a_sweep_warns_of_an_unstable_servo_before_its_jobs(tmp_path):
-    result = run_cli("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--bandwidth", "1e6",
-                     "--world", "ideal", "--levels", "3", "--jobs", "1", "--no-record", "--out", str(tmp_path / "s"))
+    result = run_cli(
+        "sweep",
+        "assembly_task",
+        "--speeds",
+        "2",
+        "--controller",
+        "pd",
+        "--bandwidth",
+        "1e6",
+        "--world",
+        "ideal",
+        "--levels",
+        "3",
+        "--jobs",
+        "1",
+        "--no-record",
+        "--out",
+        str(tmp_path / "s"),
+    )
     warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
-    assert len(warnings) == 1 and "pd at --bandwidth 1e+06: its sampled loop is unstable on" in warnings[0], result.stderr
+    assert len(warnings) == 1 and "pd at --bandwidth 1e+06: its sampled loop is unstable on" in warnings[0], (
+        result.stderr
+    )

@@ -169,19 +169,38 @@ def test_source_tables_are_the_published_ones() -> None:
     pi = math.pi
     np.testing.assert_array_equal(
         gen.DH,
-        [[0, 0.412, 0, -pi / 2], [0, 0.154, 0, pi / 2], [-pi / 2, 0, 0, 0],
-         [0, 0, 0, -pi / 2], [0, 0, 0, pi / 2], [0, 0.263, 0, 0]],
+        [
+            [0, 0.412, 0, -pi / 2],
+            [0, 0.154, 0, pi / 2],
+            [-pi / 2, 0, 0, 0],
+            [0, 0, 0, -pi / 2],
+            [0, 0, 0, pi / 2],
+            [0, 0.263, 0, 0],
+        ],
     )
     assert gen.JOINT_TYPES == ("revolute", "revolute", "prismatic", "revolute", "revolute", "revolute")
     np.testing.assert_array_equal(gen.MASS, [9.29, 5.01, 4.25, 1.08, 0.63, 0.51])
     np.testing.assert_array_equal(gen.ARMATURE, [0.953, 2.193, 0.782, 0.106, 0.097, 0.020])
-    printed_com = [[0, .0175, -.1105], [0, -1.054, 0], [0, 0, -6.447], [0, .092, -.054], [0, 0, .566], [0, 0, 1.554]]
-    printed_inertia = [[.276, .255, .071], [.108, .018, .100], [2.51, 2.51, .006],
-                       [.002, .001, .001], [.003, .003, .0004], [.013, .013, .0003]]
+    printed_com = [
+        [0, 0.0175, -0.1105],
+        [0, -1.054, 0],
+        [0, 0, -6.447],
+        [0, 0.092, -0.054],
+        [0, 0, 0.566],
+        [0, 0, 1.554],
+    ]
+    printed_inertia = [
+        [0.276, 0.255, 0.071],
+        [0.108, 0.018, 0.100],
+        [2.51, 2.51, 0.006],
+        [0.002, 0.001, 0.001],
+        [0.003, 0.003, 0.0004],
+        [0.013, 0.013, 0.0003],
+    ]
     np.testing.assert_array_equal(gen.COM_AS_PRINTED, printed_com)
     np.testing.assert_array_equal(gen.INERTIA_AS_PRINTED, printed_inertia)
     # C1: r2, r3, r5, r6 are centimetres
-    np.testing.assert_allclose(gen.COM, np.array(printed_com) * np.array([1, .01, .01, 1, .01, .01])[:, None])
+    np.testing.assert_allclose(gen.COM, np.array(printed_com) * np.array([1, 0.01, 0.01, 1, 0.01, 0.01])[:, None])
     # C2: only link 4's Ixx changed
     changed = np.argwhere(gen.INERTIA != np.array(printed_inertia))
     assert changed.tolist() == [[3, 0]]
@@ -190,8 +209,17 @@ def test_source_tables_are_the_published_ones() -> None:
 
 def test_robot_yaml_schema_and_values(robot_yaml: dict, arm: Arm) -> None:
     assert list(robot_yaml) == [
-        "name", "title", "model", "source", "tool_frame", "gravity_mps2",
-        "acceleration_limits", "jerk_limits", "armature", "home_q", "drive",
+        "name",
+        "title",
+        "model",
+        "source",
+        "tool_frame",
+        "gravity_mps2",
+        "acceleration_limits",
+        "jerk_limits",
+        "armature",
+        "home_q",
+        "drive",
     ]
     assert robot_yaml["name"] == "stanford_arm"
     assert (MODEL_DIR / robot_yaml["model"]).resolve() == URDF.resolve()

@@ -11,10 +11,9 @@ from pathlib import Path
 import matplotlib.image
 import numpy as np
 import pytest
-
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
-from csm_pipeline.io.run_store import REPORT_FILES
-from csm_pipeline.io.run_store import LOCK_FILE, directory_lock
+
+from csm_pipeline.io.run_store import LOCK_FILE, REPORT_FILES, directory_lock
 
 HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"
 
@@ -25,8 +24,20 @@ SWEEP = ("--speeds", "1.5,2", "--controller", "computed-torque,pd", "--levels", 
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "r"
     # at the paper's 20 rad/s pd misses the transfer's settle: the reports' failure case
-    result = run_cli("run", "assembly_task", "--controller", "csm,pd", "--levels", "4", "--speed", "2", "--bandwidth",
-                     "20", "--out", str(out))
+    result = run_cli(
+        "run",
+        "assembly_task",
+        "--controller",
+        "csm,pd",
+        "--levels",
+        "4",
+        "--speed",
+        "2",
+        "--bandwidth",
+        "20",
+        "--out",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     return out
 
@@ -77,10 +88,16 @@ def test_report_states_one_precision_and_the_cycle_split_saturation_failures_and
     report = json.loads((run_dir / "report.json").read_text())
     markdown = (run_dir / "report.md").read_text()
     assert markdown.count("**Precision** (one definition throughout") == 1 and "within tolerance" not in markdown
-    assert "`rerun recording.rrd`" in markdown and "- payload: The part (peg" in markdown and "world: **realistic**" in markdown
+    assert (
+        "`rerun recording.rrd`" in markdown
+        and "- payload: The part (peg" in markdown
+        and "world: **realistic**" in markdown
+    )
     for name, m in results["controllers"].items():
-        row = (f"| 2 | 2 / 2 | {name} | {m['cycle_time_s']:.3f} | {m['motion_time_s']:.3f} | {m['settle_time_s']:.3f} | "
-               f"{m['dwell_time_s']:.3f} |")
+        row = (
+            f"| 2 | 2 / 2 | {name} | {m['cycle_time_s']:.3f} | {m['motion_time_s']:.3f} | {m['settle_time_s']:.3f} | "
+            f"{m['dwell_time_s']:.3f} |"
+        )
         assert row in markdown, row
         assert f"{m['peak_effort_ratio']:.2f}" in markdown.split(row)[1].splitlines()[0]
         if m["failure"]:
@@ -130,7 +147,8 @@ def test_sweep_covers_every_speed_and_controller(complete_sweep):
     report = json.loads((complete_sweep / "report.json").read_text())
     assert report["speeds"] == [1.5, 2.0]
     assert {(r["speed"], r["controller"]) for r in report["rows"]} == {
-        (s, c) for s in (1.5, 2.0) for c in ("computed-torque", "pd")}
+        (s, c) for s in (1.5, 2.0) for c in ("computed-torque", "pd")
+    }
     assert set(report["time_optimal_bound_s"]) == {"1.5", "2.0"}
     for row in report["rows"]:
         assert row["cycle_time_s"] >= report["time_optimal_bound_s"][str(row["speed"])] - 1e-9
@@ -139,8 +157,11 @@ def test_sweep_covers_every_speed_and_controller(complete_sweep):
 def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete_sweep):
     out = tmp_path / "interrupted"
     free = out / "results" / "speed_1.5" / "computed-torque.json"  # the one job that may finish
-    code, lines = interrupt_held(HELD_SWEEP, ["1.5", "computed-torque", "sweep", "assembly_task", *SWEEP, "--out", str(out),
-                                              "--jobs", "2"], signals=1)  # once the free job's result is saved
+    code, lines = interrupt_held(
+        HELD_SWEEP,
+        ["1.5", "computed-torque", "sweep", "assembly_task", *SWEEP, "--out", str(out), "--jobs", "2"],
+        signals=1,
+    )  # once the free job's result is saved
     assert code == 130, lines
     assert len(lines) == 1 and lines[0].startswith("interrupted:"), lines  # no worker's traceback
     assert sorted((out / "results").glob("*/*.json")) == [free]
@@ -158,17 +179,24 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete
     assert (out / "metrics.csv").read_text() == (complete_sweep / "metrics.csv").read_text()
 
 
-@pytest.mark.parametrize("command", [
-    ("run", "assembly_task", "--controller", "pd", "--levels", "4", "--no-record"),
-    ("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--levels", "4"),
-    ("tune", "assembly_task", "--precision", "1", "--controller", "pd", "--levels", "4"),
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("run", "assembly_task", "--controller", "pd", "--levels", "4", "--no-record"),
+        ("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--levels", "4"),
+        ("tune", "assembly_task", "--precision", "1", "--controller", "pd", "--levels", "4"),
+    ],
+)
 def test_a_directory_another_job_holds_is_refused(tmp_path, command):
     out = tmp_path / "busy"
     out.mkdir()
     with directory_lock(out, "sweep"):
-        assert_usage_error(run_cli(*command, "--out", str(out)), str(out), "in use by another csm-pipeline job",
-                           f"sweep, pid {os.getpid()}")
+        assert_usage_error(
+            run_cli(*command, "--out", str(out)),
+            str(out),
+            "in use by another csm-pipeline job",
+            f"sweep, pid {os.getpid()}",
+        )
         assert sorted(p.name for p in out.iterdir()) == [LOCK_FILE]
     assert list(out.iterdir()) == []
 
@@ -180,13 +208,19 @@ def test_a_lock_file_its_dead_owner_left_is_no_obstacle(tmp_path):
     assert not (tmp_path / LOCK_FILE).exists()
 
 
-@pytest.mark.parametrize("change, fragment", [
-    (lambda r: r.pop("format_version"), "format_version None"),
-    (lambda r: r.update(format_version=0), "format_version 0"),
-    (lambda r: next(iter(r["controllers"].values())).update(cycle_time_s="fast"), "not what this csm-pipeline writes"),
-    (lambda r: next(iter(r["controllers"].values())).pop("success"), "not what this csm-pipeline writes"),
-    (lambda r: r.update(controllers={"pd": [1, 2]}), "not a csm-pipeline results file"),
-])
+@pytest.mark.parametrize(
+    "change, fragment",
+    [
+        (lambda r: r.pop("format_version"), "format_version None"),
+        (lambda r: r.update(format_version=0), "format_version 0"),
+        (
+            lambda r: next(iter(r["controllers"].values())).update(cycle_time_s="fast"),
+            "not what this csm-pipeline writes",
+        ),
+        (lambda r: next(iter(r["controllers"].values())).pop("success"), "not what this csm-pipeline writes"),
+        (lambda r: r.update(controllers={"pd": [1, 2]}), "not a csm-pipeline results file"),
+    ],
+)
 def test_report_on_results_of_another_version_or_shape_is_a_one_line_error(tmp_path, run_dir, change, fragment):
     results = json.loads((run_dir / "results.json").read_text())
     change(results)
@@ -196,8 +230,9 @@ def test_report_on_results_of_another_version_or_shape_is_a_one_line_error(tmp_p
 
 
 def test_resuming_with_other_settings_is_refused(complete_sweep):
-    result = run_cli("sweep", "assembly_task", "--speeds", "1.5", "--controller", "pd", "--levels", "4",
-                     "--out", str(complete_sweep))
+    result = run_cli(
+        "sweep", "assembly_task", "--speeds", "1.5", "--controller", "pd", "--levels", "4", "--out", str(complete_sweep)
+    )
     assert_usage_error(result, "sweep.json")
 
 
@@ -225,20 +260,51 @@ def test_report_reads_a_sweep_results_json_without_its_folders(tmp_path, complet
 
 def test_a_sweep_never_takes_over_a_run_directory(run_dir):
     before = (run_dir / "results.json").read_bytes()
-    assert_usage_error(run_cli("sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--levels", "4",
-                               "--out", str(run_dir)), "results.json")
+    assert_usage_error(
+        run_cli(
+            "sweep", "assembly_task", "--speeds", "2", "--controller", "pd", "--levels", "4", "--out", str(run_dir)
+        ),
+        "results.json",
+    )
     assert (run_dir / "results.json").read_bytes() == before
 
 
 def test_a_sweep_with_a_fixed_fine_speed_sweeps_the_gross_moves_only(tmp_path):
     out = tmp_path / "fine-fixed"
-    result = run_cli("sweep", "assembly_task", "--speeds", "1,2", "--fine-speed", "1.5", "--controller", "pd",
-                     "--levels", "3", "--world", "ideal", "--jobs", "1", "--no-record", "--out", str(out))
+    result = run_cli(
+        "sweep",
+        "assembly_task",
+        "--speeds",
+        "1,2",
+        "--fine-speed",
+        "1.5",
+        "--controller",
+        "pd",
+        "--levels",
+        "3",
+        "--world",
+        "ideal",
+        "--jobs",
+        "1",
+        "--no-record",
+        "--out",
+        str(out),
+    )
     assert result.returncode == 0, result.stderr
     runs = json.loads((out / "results.json").read_text())["runs"]
     assert [(r["speed"], r["gross_speed"], r["fine_speed"]) for r in runs] == [(1.0, 1.0, 1.5), (2.0, 2.0, 1.5)]
-    both = run_cli("sweep", "assembly_task", "--speeds", "1,2", "--gross-speed", "1", "--fine-speed", "2",
-                   "--out", str(tmp_path / "both"))
+    both = run_cli(
+        "sweep",
+        "assembly_task",
+        "--speeds",
+        "1,2",
+        "--gross-speed",
+        "1",
+        "--fine-speed",
+        "2",
+        "--out",
+        str(tmp_path / "both"),
+    )
     assert_usage_error(both, "--gross-speed/--fine-speed")
     assert not (tmp_path / "both").exists()
 
@@ -259,12 +325,17 @@ def test_sweep_progress_shows_runs_the_last_job_and_an_eta_on_a_terminal_only(tt
     assert "sweep" in text and "2/4" in text and "speed 1 pd" in text
 
 
-@pytest.mark.parametrize("command, recorder", [
-    (("sweep", "assembly_task", *SWEEP, "--jobs", "1"), "record_sweep"),  # resumed: every run already saved
-    (("run", "assembly_task", "--controller", "pd", "--levels", "4", "--jobs", "1"), "record_run"),
-], ids=["sweep", "run"])
-def test_the_recording_is_written_while_the_job_still_holds_its_directory(tmp_path, complete_sweep, monkeypatch,
-                                                                          command, recorder):
+@pytest.mark.parametrize(
+    "command, recorder",
+    [
+        (("sweep", "assembly_task", *SWEEP, "--jobs", "1"), "record_sweep"),  # resumed: every run already saved
+        (("run", "assembly_task", "--controller", "pd", "--levels", "4", "--jobs", "1"), "record_run"),
+    ],
+    ids=["sweep", "run"],
+)
+def test_the_recording_is_written_while_the_job_still_holds_its_directory(
+    tmp_path, complete_sweep, monkeypatch, command, recorder
+):
     import shutil
 
     from click.testing import CliRunner

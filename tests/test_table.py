@@ -9,8 +9,8 @@ import pytest
 
 from csm_pipeline.robots import ExactInverseDynamics, load_robot, shipped_robot_names
 from csm_pipeline.table import TableRequest, build_table, detect_dependence
-from csm_pipeline.table.accounting import accounting, accuracy, paper_ops_per_eval, random_states
 from csm_pipeline.table import build as build_module
+from csm_pipeline.table.accounting import accounting, accuracy, paper_ops_per_eval, random_states
 from csm_pipeline.table.coefficients import SlotLayout, gravity_term, velocity_coefficients_upper
 from csm_pipeline.table.payload import PayloadEvaluator, payload_frame
 
@@ -100,8 +100,9 @@ def test_detected_independence_matches_perturbation(robot, seed):
     def terms(q, v):
         plant.SetPositions(context, q)
         plant.SetVelocities(context, v)
-        return gravity_term(plant, context), np.concatenate([plant.CalcMassMatrix(context).ravel(),
-                                                             plant.CalcBiasTerm(context)])
+        return gravity_term(plant, context), np.concatenate(
+            [plant.CalcMassMatrix(context).ravel(), plant.CalcBiasTerm(context)]
+        )
 
     for joint in range(spec.num_joints):
         g_change = jc_change = 0.0
@@ -151,7 +152,10 @@ def test_pruning_drops_only_small_contributions(stanford, threshold):
     report = accounting(pruned)
     assert report["pruned"] > 0
     assert report["pruned_max_contribution"] < threshold
-    assert report["coefficients_per_cell"]["after_pruning"] == report["coefficients_per_cell"]["after_duplicates"] - report["pruned"]
+    assert (
+        report["coefficients_per_cell"]["after_pruning"]
+        == report["coefficients_per_cell"]["after_duplicates"] - report["pruned"]
+    )
     # Within the limits, the torque changes by at most the sum of the dropped contributions.
     q, v, a = random_states(stanford, 100, seed=5)
     difference = np.abs(pruned.lookup().torque_batch(q, v, a) - full.lookup().torque_batch(q, v, a))
@@ -217,14 +221,16 @@ def test_polarising_only_the_live_pairs_gives_the_full_polarisation(robot, rng):
     dropped = np.flatnonzero(live & (rows != cols))[0]
     for qi, reference in zip(q, full, strict=True):
         plant.SetPositions(context, qi)
-        np.testing.assert_allclose(velocity_coefficients_upper(plant, context, layout, live), reference,
-                                   rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(
+            velocity_coefficients_upper(plant, context, layout, live), reference, rtol=0, atol=1e-12 * scale
+        )
         narrowed = live.copy()
         narrowed[dropped] = False
         partial = velocity_coefficients_upper(plant, context, layout, narrowed)
         assert np.all(partial[:, dropped] == 0.0)
-        np.testing.assert_allclose(np.delete(partial, dropped, axis=1), np.delete(reference, dropped, axis=1),
-                                   rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(
+            np.delete(partial, dropped, axis=1), np.delete(reference, dropped, axis=1), rtol=0, atol=1e-12 * scale
+        )
         assert np.all(plant.GetVelocities(context) == 0.0)
 
 
@@ -298,7 +304,7 @@ def test_slots_stored_as_zero_or_duplicate_hold_off_the_grid(robot, levels, rng)
             plant.SetPositions(context, qi)
             exact = np.concatenate([gravity_term(plant, context), plant.CalcMassMatrix(context)[layout.pairs]])
             exact = np.concatenate([exact, velocity_coefficients_upper(plant, context, layout).ravel()])
-            local = exact[part.slot_start:part.slot_stop]
+            local = exact[part.slot_start : part.slot_stop]
             reduction = part.reduction
             scale = max(np.max(np.abs(local)), 1e-12)
             zeros = reduction.slot_source < 0
@@ -310,8 +316,10 @@ def test_slots_stored_as_zero_or_duplicate_hold_off_the_grid(robot, levels, rng)
 
 
 def test_reduction_counts_do_not_depend_on_the_levels(robot):
-    counts = {levels: accounting(build_table(robot, TableRequest(levels=levels), jobs=1))["coefficients_per_cell"]
-              for levels in (3, 4, 5)}
+    counts = {
+        levels: accounting(build_table(robot, TableRequest(levels=levels), jobs=1))["coefficients_per_cell"]
+        for levels in (3, 4, 5)
+    }
     assert counts[3] == counts[4] == counts[5], counts
 
 
@@ -324,15 +332,18 @@ def test_single_sample_path_equals_the_vectorised_path_off_the_grid(robot, coars
     q[:5] += 0.5 * (robot.spec.position_upper - robot.spec.position_lower)  # some outside: clamped
     batch_lookup, single, control = (coarse_table.lookup(mode) for _ in range(3))
     coefficients = batch_lookup.coefficients(q)
-    expected = (coefficients.G + np.einsum("nij,nj->ni", coefficients.J, a)
-                + np.einsum("nijk,nj,nk->ni", coefficients.C, v, v))
-    np.testing.assert_allclose(batch_lookup.torque_batch(q, v, a), expected, rtol=1e-12,
-                               atol=1e-12 * np.max(np.abs(expected)))
+    expected = (
+        coefficients.G + np.einsum("nij,nj->ni", coefficients.J, a) + np.einsum("nijk,nj,nk->ni", coefficients.C, v, v)
+    )
+    np.testing.assert_allclose(
+        batch_lookup.torque_batch(q, v, a), expected, rtol=1e-12, atol=1e-12 * np.max(np.abs(expected))
+    )
     cell_grid = max(coarse_table.tables, key=lambda part: part.grid.ndim).grid
     cells, outside = cell_grid.nearest(q)
     for k in range(q.shape[0]):
-        np.testing.assert_allclose(single.torque(q[k], v[k], a[k]), expected[k], rtol=1e-12,
-                                   atol=1e-12 * np.max(np.abs(expected[k])))
+        np.testing.assert_allclose(
+            single.torque(q[k], v[k], a[k]), expected[k], rtol=1e-12, atol=1e-12 * np.max(np.abs(expected[k]))
+        )
         gravity, diagonal = single.gravity_and_diagonal(q[k].copy())  # equal values share the stencil
         np.testing.assert_allclose(gravity, coefficients.G[k], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(diagonal, np.diagonal(coefficients.J[k]), rtol=1e-12, atol=1e-15)
@@ -407,8 +418,13 @@ def test_the_compiled_kernel_refuses_vectors_of_the_wrong_size_or_type(coarse_ta
     q, v, a = random_states(robot, 4, seed=3)
     plan, _ = lookup._kernel_plan(True, False)
     good = (q[0], v[0], a[0], np.ones(1), np.empty(6))
-    for position, bad, name in ((1, v[0][:3], "v"), (0, q[0].astype(np.float32), "q"), (4, np.empty(5), "out"),
-                                (4, np.empty(6)[::-1], None), (3, np.ones(2), "p")):  # None: not contiguous
+    for position, bad, name in (
+        (1, v[0][:3], "v"),
+        (0, q[0].astype(np.float32), "q"),
+        (4, np.empty(5), "out"),
+        (4, np.empty(6)[::-1], None),
+        (3, np.ones(2), "p"),
+    ):  # None: not contiguous
         arguments = list(good)
         arguments[position] = bad
         with pytest.raises((ValueError, BufferError), match=name and f"^{name} must be"):

@@ -42,7 +42,9 @@ def test_round_trip_is_exact(robot, table, saved):
         np.testing.assert_array_equal(a.reduction.slot_sign, b.reduction.slot_sign)
     q, v, a = random_states(robot, 50, seed=4)
     for mode in ("nearest", "multilinear"):
-        np.testing.assert_array_equal(table.lookup(mode).torque_batch(q, v, a), loaded.lookup(mode).torque_batch(q, v, a))
+        np.testing.assert_array_equal(
+            table.lookup(mode).torque_batch(q, v, a), loaded.lookup(mode).torque_batch(q, v, a)
+        )
 
 
 def test_loading_against_another_model_names_both_hashes(tmp_path, robot, saved):
@@ -64,7 +66,7 @@ def test_damaged_files_raise_table_file_error(saved, robot, damage):
         data = data[: len(data) // 2]
     elif damage == "flip":
         middle = len(data) // 2
-        data[middle:middle + 8] = bytes(b ^ 0xFF for b in data[middle:middle + 8])
+        data[middle : middle + 8] = bytes(b ^ 0xFF for b in data[middle : middle + 8])
     elif damage == "empty":
         data = bytearray()
     else:
@@ -165,23 +167,29 @@ def _rewrite(path, damage) -> None:
 
 def _set(name, index, value):
     """A damage writing ``value`` at ``index`` of array ``name``."""
+
     def damage(header, arrays):
         arrays[name] = arrays[name].copy()
         arrays[name][index] = value
+
     return damage
 
 
 def _replace(name, change):
     """A damage replacing array ``name`` by ``change(array)``."""
+
     def damage(header, arrays):
         arrays[name] = change(arrays[name])
+
     return damage
 
 
 def _edit_part(key, change):
     """A damage replacing the first arm table's metadata entry ``key`` by ``change(entry)``."""
+
     def damage(header, arrays):
         header["tables"][0][key] = change(header["tables"][0][key])
+
     return damage
 
 
@@ -341,6 +349,7 @@ def test_of_writers_racing_for_one_new_file_exactly_one_writes_it(tmp_path, monk
     from csm_pipeline.io import atomic
 
     if not hard_links:
+
         def no_hard_links(*args, **kwargs):
             raise OSError(errno.EPERM, "Operation not permitted")
 
@@ -354,6 +363,7 @@ def test_of_writers_racing_for_one_new_file_exactly_one_writes_it(tmp_path, monk
         def content(stream) -> None:
             stream.write(f"writer {index}".encode())
             barrier.wait()
+
         try:
             atomic.write_atomically(target, content, replace=False)
             outcomes[index] = "wrote"

@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import assert_usage_error, run_cli
+
 from csm_pipeline.errors import ConfigError, CsmPipelineError, TaskNotFoundError
 from csm_pipeline.planning import plan_task
 from csm_pipeline.tasks import GraspStep, HomeTarget, JointTarget, MoveStep, PoseTarget, load_task, shipped_task_names
@@ -35,8 +35,21 @@ def test_shipped_tasks_load_with_the_documented_steps():
     task = load_task("assembly_task")
     assert task.robot == "stanford_arm" and task.part is not None and 0.5 <= task.part.mass_kg <= 1.0
     kinds = [s.kind if isinstance(s, MoveStep) else type(s).__name__ for s in task.steps]
-    assert kinds == ["gross", "fine", "fine", "GraspStep", "DwellStep", "fine", "gross", "fine", "fine",
-                     "ReleaseStep", "DwellStep", "fine", "gross"]
+    assert kinds == [
+        "gross",
+        "fine",
+        "fine",
+        "GraspStep",
+        "DwellStep",
+        "fine",
+        "gross",
+        "fine",
+        "fine",
+        "ReleaseStep",
+        "DwellStep",
+        "fine",
+        "gross",
+    ]
     transfer, insert = task.steps[6], task.steps[8]
     assert len(transfer.via) == 1 and insert.tolerance_mm < 1.0 and insert.name == "insert"
     # guarded fine moves: every fine move is speed-capped, contact and insertion the slowest
@@ -67,7 +80,12 @@ def test_tasks_command_lists_shipped_tasks():
     assert [t["name"] for t in listed] == shipped_task_names()
     stanford = next(t for t in listed if t["name"] == "assembly_task")
     assert stanford["robot"] == "stanford_arm" and stanford["step_counts"] == {
-        "gross": 3, "fine": 6, "grasp": 1, "release": 1, "dwell": 2}
+        "gross": 3,
+        "fine": 6,
+        "grasp": 1,
+        "release": 1,
+        "dwell": 2,
+    }
 
 
 BAD_FILES = [
@@ -81,31 +99,68 @@ BAD_FILES = [
     ("unknown move kind", "kind: fine", "kind: medium", ("steps[1].kind", "'medium'", "gross, fine")),
     ("unknown step field", "{type: grasp}", "{type: grasp, force_n: 20}", ("steps[2].force_n", "unknown field")),
     ("via on a fine move", "kind: fine,", "kind: fine, via: [home],", ("steps[1].via", "gross moves only")),
-    ("speed cap on a gross move", "kind: gross,", "kind: gross, speed_limit_mm_s: 20,",
-     ("steps[0].speed_limit_mm_s", "fine moves only")),
-    ("speed cap out of range", "kind: fine,", "kind: fine, speed_limit_mm_s: 1.0e+5,",
-     ("steps[1].speed_limit_mm_s", "100000.0", "(0, 5000] mm/s")),
+    (
+        "speed cap on a gross move",
+        "kind: gross,",
+        "kind: gross, speed_limit_mm_s: 20,",
+        ("steps[0].speed_limit_mm_s", "fine moves only"),
+    ),
+    (
+        "speed cap out of range",
+        "kind: fine,",
+        "kind: fine, speed_limit_mm_s: 1.0e+5,",
+        ("steps[1].speed_limit_mm_s", "100000.0", "(0, 5000] mm/s"),
+    ),
     ("speed cap not positive", "kind: fine,", "kind: fine, speed_limit_mm_s: 0,", ("steps[1].speed_limit_mm_s", "0")),
     ("target not a mapping", "target: home", "target: 42", ("steps[3].target", "42")),
     ("release without grasp", "{type: grasp}", "{type: release}", ("steps[2].type", "'release'", "no part")),
     ("negative mass", "mass_kg: 0.5", "mass_kg: -0.5", ("part.mass_kg", "-0.5", "> 0")),
-    ("endless dwell", "{type: grasp}", "{type: grasp}\n  - {type: dwell, duration_s: 1.0e+9}",
-     ("steps[3].duration_s", "1000000000.0", "at most 60 s")),
-    ("tolerance out of range", "tolerance_mm: 1.0", "tolerance_mm: 5.0e+4", ("steps[1].tolerance_mm", "[0.001, 100] mm")),
+    (
+        "endless dwell",
+        "{type: grasp}",
+        "{type: grasp}\n  - {type: dwell, duration_s: 1.0e+9}",
+        ("steps[3].duration_s", "1000000000.0", "at most 60 s"),
+    ),
+    (
+        "tolerance out of range",
+        "tolerance_mm: 1.0",
+        "tolerance_mm: 5.0e+4",
+        ("steps[1].tolerance_mm", "[0.001, 100] mm"),
+    ),
     ("impossible inertia", "[1.0e-4, 1.0e-4, 5.0e-5", "[1.0e-4, 1.0e-4, 5.0e-3", ("part.inertia_kgm2", "physically")),
     ("unknown robot", "robot: ur5", "robot: ur99", ("robot", "'ur99'", "stanford_arm")),
     ("effort fraction", "steps:\n", "limits: {effort_fraction: 1.5}\nsteps:\n", ("limits.effort_fraction", "1.5")),
-    ("limit above robot", "steps:\n", "limits: {velocity_limits: [9, 1, 1, 1, 1, 1]}\nsteps:\n",
-     ("limits.velocity_limits[0]", "9", "must not exceed")),
-    ("effort too small", "steps:\n", "limits: {effort_fraction: 0.1}\nsteps:\n",
-     ("steps[0]", "TOPP-RA found no feasible timing", "holding the arm still", "shoulder_lift_joint")),
+    (
+        "limit above robot",
+        "steps:\n",
+        "limits: {velocity_limits: [9, 1, 1, 1, 1, 1]}\nsteps:\n",
+        ("limits.velocity_limits[0]", "9", "must not exceed"),
+    ),
+    (
+        "effort too small",
+        "steps:\n",
+        "limits: {effort_fraction: 0.1}\nsteps:\n",
+        ("steps[0]", "TOPP-RA found no feasible timing", "holding the arm still", "shoulder_lift_joint"),
+    ),
     ("q of wrong length", "target: home", "target: {q: [0, 1]}", ("steps[3].target.q", "one entry per joint (6)")),
-    ("q outside limits", "target: home", "target: {q: [0, -1.5, 4.0, -1.5, -1.5, 0]}",
-     ("steps[3]", "q=[0, -1.5, 4, -1.5, -1.5, 0]", "elbow_joint = 4", "outside its limits")),
-    ("unreachable target", "p_WT: [0.45, 0.25, 0.15]", "p_WT: [1.45, 0.25, 0.15]",
-     ("steps[0]", "p_WT=[1.45, 0.25, 0.15]", "no configuration within the joint limits reaches it")),
-    ("unreachable fine line", "p_WT: [0.45, 0.25, 0.12]", "p_WT: [0.45, 0.25, -0.9]",
-     ("steps[1]", "p_WT=[0.45, 0.25, -0.9]", "along the line")),
+    (
+        "q outside limits",
+        "target: home",
+        "target: {q: [0, -1.5, 4.0, -1.5, -1.5, 0]}",
+        ("steps[3]", "q=[0, -1.5, 4, -1.5, -1.5, 0]", "elbow_joint = 4", "outside its limits"),
+    ),
+    (
+        "unreachable target",
+        "p_WT: [0.45, 0.25, 0.15]",
+        "p_WT: [1.45, 0.25, 0.15]",
+        ("steps[0]", "p_WT=[1.45, 0.25, 0.15]", "no configuration within the joint limits reaches it"),
+    ),
+    (
+        "unreachable fine line",
+        "p_WT: [0.45, 0.25, 0.12]",
+        "p_WT: [0.45, 0.25, -0.9]",
+        ("steps[1]", "p_WT=[0.45, 0.25, -0.9]", "along the line"),
+    ),
 ]
 
 

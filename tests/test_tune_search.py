@@ -6,7 +6,15 @@ import math
 
 import pytest
 
-from csm_pipeline.study.search import DEFAULT_MAX_SPEED as MAX_SPEED, Outcome, gain_search, max_gain_runs, max_runs, speed_grid, speed_search
+from csm_pipeline.study.search import DEFAULT_MAX_SPEED as MAX_SPEED
+from csm_pipeline.study.search import (
+    Outcome,
+    gain_search,
+    max_gain_runs,
+    max_runs,
+    speed_grid,
+    speed_search,
+)
 
 
 def _drive(search, cell):
@@ -24,9 +32,14 @@ def _drive(search, cell):
 def _cell(error_per_speed_mm: float, gross_settles_below: float):
     """Fine error grows linearly with the fine speed; the gross moves settle below a speed; cycle time falls
     with both speeds."""
+
     def cell(gross: float, fine: float) -> Outcome:
-        return Outcome(passed=gross <= gross_settles_below, fine_max_error_mm=error_per_speed_mm * fine,
-                       cycle_time_s=6.0 / gross + 4.0 / fine)
+        return Outcome(
+            passed=gross <= gross_settles_below,
+            fine_max_error_mm=error_per_speed_mm * fine,
+            cycle_time_s=6.0 / gross + 4.0 / fine,
+        )
+
     return cell
 
 
@@ -56,6 +69,7 @@ def test_the_search_reports_hitting_the_speed_cap():
 def test_a_non_monotonic_error_is_bracketed_by_the_whole_grid():
     """An error that is bad at 1 but good again above (a resonance at 1): the grid still finds the fast ok speed,
     here the cap."""
+
     def cell(gross, fine):
         error = 5.0 if 0.8 < fine < 1.2 else 0.2 * fine
         return Outcome(True, error, 6.0 / gross + 4.0 / fine)

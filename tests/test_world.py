@@ -7,34 +7,61 @@ import math
 
 import numpy as np
 import pytest
+from conftest import flexible_link_robot
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
-from conftest import flexible_link_robot
 from csm_pipeline.errors import ConfigError
-from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import WorldConfig, _kernel, build_world
 from csm_pipeline.world.model_error import draw_perturbations, link_extents, perturbed
 from csm_pipeline.world.sensors import MotorEncoders
 from csm_pipeline.world.task_analysis import analyse_task_world
-from csm_pipeline.world.truth import (MIN_STEPS_PER_PERIOD, MODE_STEP, drive_mode_frequencies, integration_step,
-                                      truth_plant)
+from csm_pipeline.world.truth import (
+    MIN_STEPS_PER_PERIOD,
+    MODE_STEP,
+    drive_mode_frequencies,
+    integration_step,
+    truth_plant,
+)
 
 PERIOD_S = 1e-3
 MASS, RADIUS, IZZ = 2.0, 0.25, 0.01
 LINK_INERTIA = MASS * RADIUS**2 + IZZ  # about the vertical joint axis: no gravity torque
 
 
-def one_link_robot(tmp_path, *, motor_inertia=0.05, stiffness=400.0, damping=0.1, viscous=0.0, coulomb=0.0,
-                   counts=2.0**20, current_hz=5000.0, effort=40.0):
+def one_link_robot(
+    tmp_path,
+    *,
+    motor_inertia=0.05,
+    stiffness=400.0,
+    damping=0.1,
+    viscous=0.0,
+    coulomb=0.0,
+    counts=2.0**20,
+    current_hz=5000.0,
+    effort=40.0,
+):
     """A single vertical-axis revolute link on one flexible drive (robot.yaml + URDF in tmp_path)."""
-    return flexible_link_robot(tmp_path, mass=MASS, radius=RADIUS, izz=IZZ, motor_inertia=motor_inertia,
-                               stiffness=stiffness, damping=damping, viscous=viscous, coulomb=coulomb, counts=counts,
-                               current_hz=current_hz, effort=effort, velocity=200.0)
+    return flexible_link_robot(
+        tmp_path,
+        mass=MASS,
+        radius=RADIUS,
+        izz=IZZ,
+        motor_inertia=motor_inertia,
+        stiffness=stiffness,
+        damping=damping,
+        viscous=viscous,
+        coulomb=coulomb,
+        counts=counts,
+        current_hz=current_hz,
+        effort=effort,
+        velocity=200.0,
+    )
 
 
 def open_loop(robot, command, duration_s, *, q0=0.0, motor0=0.0, log_period_s=1e-4):
@@ -174,14 +201,18 @@ class StepDrive:
         self.motor_inertia = np.asarray(motor_inertia, dtype=float)
 
 
-@pytest.mark.parametrize("period_s, stiffness, motor_inertia, link_inertia", [
-    (1e-3, [400.0], [0.05], [0.135]),              # soft: the step is set by the minimum steps a period
-    (1e-3, [2.0e5, 5.0e4], [0.02, 0.3], [0.05, 1.0]),  # stiff: set by the fastest mode
-    (2e-3, [1.0e6], [0.01], [0.02]),
-    (5e-4, [3.0e4, 3.0e4], [0.1, 0.1], [0.5, 2.0]),
-])
+@pytest.mark.parametrize(
+    "period_s, stiffness, motor_inertia, link_inertia",
+    [
+        (1e-3, [400.0], [0.05], [0.135]),  # soft: the step is set by the minimum steps a period
+        (1e-3, [2.0e5, 5.0e4], [0.02, 0.3], [0.05, 1.0]),  # stiff: set by the fastest mode
+        (2e-3, [1.0e6], [0.01], [0.02]),
+        (5e-4, [3.0e4, 3.0e4], [0.1, 0.1], [0.5, 2.0]),
+    ],
+)
 def test_world_step_is_the_longest_power_of_two_division_of_the_period_that_resolves_modes_and_stick_slip(
-        period_s, stiffness, motor_inertia, link_inertia):
+    period_s, stiffness, motor_inertia, link_inertia
+):
     """The step resolves the drive's fastest free mode (ω h <= MODE_STEP) and the motors' stick-slip (at least
     MIN_STEPS_PER_PERIOD steps a period: at 4, csm's fine-move error on the default run read 3 % low), divides
     the period by a power of two, and is the longest such step: twice it breaks one of those bounds."""
@@ -232,10 +263,12 @@ def test_the_compiled_world_steps_refuse_arrays_of_the_wrong_size():
     motor, memory = np.zeros(2 * n), np.zeros(3 * n + 1)
     _kernel.step(drives, 4, 4e-4, np.zeros(n), np.zeros(n), motor, memory)  # a tick: the command is read
     _kernel.step(drives, 5, 5e-4, np.zeros(n), None, motor, memory)  # between ticks it is not
-    for name, arguments in (("impulse", (np.zeros(n + 1), None, motor, memory)),
-                            ("command", (np.zeros(n), np.zeros(n - 1), motor, memory)),
-                            ("motor", (np.zeros(n), None, np.zeros(3 * n), memory)),
-                            ("memory", (np.zeros(n), None, motor, np.zeros(2 * n + 1)))):
+    for name, arguments in (
+        ("impulse", (np.zeros(n + 1), None, motor, memory)),
+        ("command", (np.zeros(n), np.zeros(n - 1), motor, memory)),
+        ("motor", (np.zeros(n), None, np.zeros(3 * n), memory)),
+        ("memory", (np.zeros(n), None, motor, np.zeros(2 * n + 1))),
+    ):
         index = 8 if name == "command" else 5
         with pytest.raises(ValueError, match=f"^{name} must be a contiguous float64 array of"):
             _kernel.step(drives, index, index * 1e-4, *arguments)
@@ -297,25 +330,36 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     import json
     from pathlib import Path
 
+    from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
     from csm_pipeline.study.requests import RunRequest
     from csm_pipeline.study.run import run_experiment
-
-    from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
 
     reference = json.loads((Path(__file__).parent / "data" / "ideal_world_assembly_speed2.json").read_text())
     task = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # the regression's cycle
     # then every controller ran the paper's 20 rad/s servo and pd-max was pd at max: two runs now
     results = {}
-    for bandwidth, names in ((PAPER_BANDWIDTH, ("csm", "pd", "stanford", "computed-torque")), (BandwidthChoice(), ("pd",))):
-        request = RunRequest(task, reference["speed"], controllers=names, lookup=reference["lookup"], world="ideal",
-                             model_error=0.0, payload_knowledge="none", bandwidth=bandwidth)
+    for bandwidth, names in (
+        (PAPER_BANDWIDTH, ("csm", "pd", "stanford", "computed-torque")),
+        (BandwidthChoice(), ("pd",)),
+    ):
+        request = RunRequest(
+            task,
+            reference["speed"],
+            controllers=names,
+            lookup=reference["lookup"],
+            world="ideal",
+            model_error=0.0,
+            payload_knowledge="none",
+            bandwidth=bandwidth,
+        )
         results[bandwidth.text] = run_experiment(request).results
     low, high = results["20"], results["max"]
     assert low["world"]["profile"] == "ideal" and low["world"]["link_perturbations"] == []
     # max comes from eigenvalues of sampled loop matrices (LAPACK): the same to round-off across numpy builds, not
     # bit for bit (346.3665332690009 and ...0097 seen)
     assert high["servo"]["controllers"]["pd"]["bandwidth_rad_s"] == pytest.approx(
-        [reference["pd_max_bandwidth_rad_s"]] * 6, rel=1e-12, abs=0)
+        [reference["pd_max_bandwidth_rad_s"]] * 6, rel=1e-12, abs=0
+    )
     measured = low["controllers"] | {"pd-max": high["controllers"]["pd"]}
     for name, expected in reference["controllers"].items():
         got = measured[name]
@@ -327,13 +371,14 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
         # tick, and the closed loop carries them through thousands of ticks (1e-11 seen)
         times = ("cycle_time_s", "motion_time_s", "settle_time_s", "dwell_time_s")
         assert got["success"] == expected["success"], name
-        assert ({key: round(got[key] / request.period_s) for key in times}
-                == {key: round(expected[key] / request.period_s) for key in times}), name
+        assert {key: round(got[key] / request.period_s) for key in times} == {
+            key: round(expected[key] / request.period_s) for key in times
+        }, name
         for key in times:
             assert got[key] == pytest.approx(expected[key], rel=0.0, abs=1e-9), (name, key)
         ticks = round(expected["cycle_time_s"] / request.period_s)
         assert got["saturated_fraction"] == pytest.approx(
-            expected["saturated_fraction"], rel=0.0, abs=expected["saturated_fraction"] / ticks + 1e-15), name
+            expected["saturated_fraction"], rel=0.0, abs=expected["saturated_fraction"] / ticks + 1e-15
+        ), name
         for key in set(expected) - {"success", "saturated_fraction", *times}:
             assert got[key] == pytest.approx(expected[key], rel=1e-10, abs=0.0), (name, key)
-

@@ -12,11 +12,18 @@ from csm_pipeline.execution.flexible_loop import MAX_MARGIN, JointDrive, gain_ma
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.servo import BandwidthChoice, ServoGains
 from csm_pipeline.execution.simulate import simulate
-from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.setup import drive_feedforward, make_law, nominal_inertia, servo_settings, simulation_config, table_levels
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import (
+    drive_feedforward,
+    make_law,
+    nominal_inertia,
+    servo_settings,
+    simulation_config,
+    table_levels,
+)
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
@@ -36,8 +43,15 @@ def _simulated_growth(joint: JointDrive, bandwidth: float, nominal: float, gain:
     def f(x, u):
         tm, wm, q, wl, tau = x
         spring = joint.stiffness * (tm - q) + joint.damping * (wm - wl)
-        return np.array([wm, (tau - spring - joint.viscous_friction * wm) / joint.motor_inertia, wl,
-                         spring / joint.link_inertia, wc * (u - tau)])
+        return np.array(
+            [
+                wm,
+                (tau - spring - joint.viscous_friction * wm) / joint.motor_inertia,
+                wl,
+                spring / joint.link_inertia,
+                wc * (u - tau),
+            ]
+        )
 
     x = np.array([1e-3, 0.0, 1e-3, 0.0, 0.0])
     integral, u_applied, theta_previous, v_hat = 0.0, 0.0, x[0], 0.0
@@ -60,12 +74,15 @@ def _simulated_growth(joint: JointDrive, bandwidth: float, nominal: float, gain:
     return max(sizes[-500:]) / max(sizes[:500])
 
 
-@pytest.mark.parametrize("joint, nominal", [
-    (JointDrive(0.953, 20.0, 8.0e4, 127.0, 5.8, 2 * np.pi * 1000), 1.68),  # Stanford waist, boom out; gains at home
-    (JointDrive(0.953, 0.73, 8.0e4, 127.0, 5.8, 2 * np.pi * 1000), 1.68),  # Stanford waist, boom up
-    (JointDrive(0.782, 7.1, 6.3e4, 67.0, 20.0, 2 * np.pi * 1000), 7.25),  # Stanford boom (kg, N/m)
-    (JointDrive(0.07, 0.017, 4.7e3, 0.9, 1.5, 2 * np.pi * 2000), 0.087),  # UR5 wrist 3
-])
+@pytest.mark.parametrize(
+    "joint, nominal",
+    [
+        (JointDrive(0.953, 20.0, 8.0e4, 127.0, 5.8, 2 * np.pi * 1000), 1.68),  # Stanford waist, boom out; gains at home
+        (JointDrive(0.953, 0.73, 8.0e4, 127.0, 5.8, 2 * np.pi * 1000), 1.68),  # Stanford waist, boom up
+        (JointDrive(0.782, 7.1, 6.3e4, 67.0, 20.0, 2 * np.pi * 1000), 7.25),  # Stanford boom (kg, N/m)
+        (JointDrive(0.07, 0.017, 4.7e3, 0.9, 1.5, 2 * np.pi * 2000), 0.087),  # UR5 wrist 3
+    ],
+)
 def test_loop_analysis_agrees_with_a_time_domain_simulation_on_both_sides_of_the_margin(joint, nominal):
     bandwidth = 20.0
     margin = gain_margin(bandwidth, 1.0, nominal, [joint], PERIOD_S, ALPHA)
@@ -103,8 +120,9 @@ def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
     assert np.all(over.gain_margin < 1.0) and over.unstable_joints() == list(range(6))
 
 
-@pytest.mark.parametrize("name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True),
-                                                              ("stanford", False, False)])
+@pytest.mark.parametrize(
+    "name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True), ("stanford", False, False)]
+)
 def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, fails_above):
     """On the realistic world pd and csm at max settle the task; at 1.5 × max the loop rings and the run fails.
     Stanford's schedule raises its gains where the link is heaviest, which its motor-side loop cannot afford, so
@@ -119,8 +137,15 @@ def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, f
     runs = {}
     for factor in (1.0, 1.5):
         gains = ServoGains.from_rule(factor * bandwidth, request.damping, nominal, robot.spec.effort_limits)
-        log = simulate(plan, robot, task, law, gains, simulation_config(request, robot, world),
-                       drive_feedforward(name, request, robot, world.config.profile))
+        log = simulate(
+            plan,
+            robot,
+            task,
+            law,
+            gains,
+            simulation_config(request, robot, world),
+            drive_feedforward(name, request, robot, world.config.profile),
+        )
         ringing = np.sqrt(np.mean(np.diff(log.v, axis=0) ** 2, axis=0))  # tick-to-tick link speed change
         runs[factor] = (run_metrics(log), ringing)
     (best, ringing_best), (faster, ringing_faster) = runs[1.0], runs[1.5]
@@ -130,8 +155,9 @@ def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, f
         assert not faster["success"] and ("did not settle" in faster["failure"] or "diverged" in faster["failure"])
 
 
-@pytest.mark.parametrize("stiffness, motor_inertia, bandwidth", [(900.0, 0.05, 40.0), (4000.0, 0.2, 40.0),
-                                                                (4000.0, 0.02, 20.0)])
+@pytest.mark.parametrize(
+    "stiffness, motor_inertia, bandwidth", [(900.0, 0.05, 40.0), (4000.0, 0.2, 40.0), (4000.0, 0.02, 20.0)]
+)
 def test_loop_analysis_predicts_the_simulated_worlds_stability_margin(tmp_path, stiffness, motor_inertia, bandwidth):
     """The analysis against the world itself (drives, encoders, delay, current loop, controller system): one
     flexible joint under the servo at 0.9 × and 1.1 × the predicted gain margin decays and grows."""
@@ -140,15 +166,23 @@ def test_loop_analysis_predicts_the_simulated_worlds_stability_margin(tmp_path, 
     from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+    from test_world import LINK_INERTIA, one_link_robot
 
     from csm_pipeline.execution.control_laws import IndependentJointPD
     from csm_pipeline.execution.controller_system import TorqueController
     from csm_pipeline.world import WorldConfig, build_world
-    from test_world import LINK_INERTIA, one_link_robot
 
     damping, viscous, current_hz = 0.5, 0.05, 2000.0
-    robot = one_link_robot(tmp_path, motor_inertia=motor_inertia, stiffness=stiffness, damping=damping,
-                           viscous=viscous, counts=2.0**40, current_hz=current_hz, effort=1e6)
+    robot = one_link_robot(
+        tmp_path,
+        motor_inertia=motor_inertia,
+        stiffness=stiffness,
+        damping=damping,
+        viscous=viscous,
+        counts=2.0**40,
+        current_hz=current_hz,
+        effort=1e6,
+    )
     joint = JointDrive(motor_inertia, LINK_INERTIA, stiffness, damping, viscous, 2 * np.pi * current_hz)
     nominal = motor_inertia + LINK_INERTIA
     margin = gain_margin(bandwidth, 1.0, nominal, [joint], PERIOD_S, ALPHA)
@@ -163,8 +197,9 @@ def test_loop_analysis_predicts_the_simulated_worlds_stability_margin(tmp_path, 
         world = build_world(builder, robot, WorldConfig("realistic", 0.0, 0), PERIOD_S, step_s=PERIOD_S / 32)
         controller = builder.AddSystem(TorqueController(IndependentJointPD(1), gains, np.array([1e6]), PERIOD_S))
         builder.Connect(world.measurement_output, controller.get_estimated_state_input_port())
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(3))).get_output_port(),
-                        controller.get_desired_input_port())
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(np.zeros(3))).get_output_port(), controller.get_desired_input_port()
+        )
         builder.Connect(controller.get_actuation_output_port(), world.command_input)
         log = LogVectorOutput(world.plant.get_state_output_port(world.instance), builder, PERIOD_S)
         simulator = Simulator(builder.Build())

@@ -143,8 +143,9 @@ class _ModelWithPart:
         self._held: np.ndarray | None = None
 
     def hold(self, body: str, payload: np.ndarray | None) -> None:
-        if payload is self._held or (payload is not None and self._held is not None
-                                     and np.array_equal(payload, self._held)):
+        if payload is self._held or (
+            payload is not None and self._held is not None and np.array_equal(payload, self._held)
+        ):
             return
         self.dynamics.set_payload(body, payload)
         self._held = None if payload is None else payload.copy()

@@ -33,8 +33,13 @@ def telemetry_layout(n: int) -> dict[str, slice]:
     names = ("q", "v", "q_d", "v_d", "a_d", "tau", "tau_commanded", "tau_model")
     layout = {name: slice(k * n, (k + 1) * n) for k, name in enumerate(names)}
     base = len(names) * n
-    layout |= {"cell": slice(base, base + 1), "clamped": slice(base + 1, base + 2), "t": slice(base + 2, base + 3),
-               "integral": slice(base + 3, base + 3 + n), "transmission_offset": slice(base + 3 + n, base + 3 + 2 * n)}
+    layout |= {
+        "cell": slice(base, base + 1),
+        "clamped": slice(base + 1, base + 2),
+        "t": slice(base + 2, base + 3),
+        "integral": slice(base + 3, base + 3 + n),
+        "transmission_offset": slice(base + 3 + n, base + 3 + 2 * n),
+    }
     return layout
 
 
@@ -71,10 +76,25 @@ class TorqueController(LeafSystem):
         self._actuation_group, self._telemetry_group = int(self._actuation_state), int(self._telemetry_state)
         feedforward = DriveFeedforward.none(n) if feedforward is None else feedforward
         self.feedforward = feedforward
-        self._servo = _servo.make(*(np.ascontiguousarray(np.broadcast_to(values, (n,)), dtype=float) for values in (
-            gains.kp, gains.kd, gains.ki, integral_bound, self._limits, feedforward.viscous, feedforward.coulomb,
-            feedforward.coulomb_speed, feedforward.compliance, feedforward.motor_inertia,
-            feedforward.offset_pole(gains.bandwidth_rad_s, self._period_s))), self._period_s)
+        self._servo = _servo.make(
+            *(
+                np.ascontiguousarray(np.broadcast_to(values, (n,)), dtype=float)
+                for values in (
+                    gains.kp,
+                    gains.kd,
+                    gains.ki,
+                    integral_bound,
+                    self._limits,
+                    feedforward.viscous,
+                    feedforward.coulomb,
+                    feedforward.coulomb_speed,
+                    feedforward.compliance,
+                    feedforward.motor_inertia,
+                    feedforward.offset_pole(gains.bandwidth_rad_s, self._period_s),
+                )
+            ),
+            self._period_s,
+        )
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self._actuation = self.DeclareStateOutputPort("actuation", self._actuation_state)
         self._telemetry = self.DeclareStateOutputPort("telemetry", self._telemetry_state)
@@ -114,9 +134,21 @@ class TorqueController(LeafSystem):
         payload = self._payload.Eval(context) if self._payload.HasValue(context) else None
         if payload is not None and not payload[0] > 0.0:
             payload = None
-        tau_model, schedule, cell, clamped = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
+        tau_model, schedule, cell, clamped = self._law.evaluate(
+            scratch, q, desired[n : 2 * n], desired[2 * n :], payload
+        )
         # the servo, the saturation and the telemetry in one compiled step; the telemetry it writes into starts
         # as this state's copy, whose last n values are the last tick's ∫e
-        _servo.tick(self._servo, q, x, desired, tau_model, schedule, cell, clamped, t,
-                    discrete_state.get_mutable_value(self._actuation_group),
-                    discrete_state.get_mutable_value(self._telemetry_group))
+        _servo.tick(
+            self._servo,
+            q,
+            x,
+            desired,
+            tau_model,
+            schedule,
+            cell,
+            clamped,
+            t,
+            discrete_state.get_mutable_value(self._actuation_group),
+            discrete_state.get_mutable_value(self._telemetry_group),
+        )

@@ -59,8 +59,9 @@ class DriveFeedforward:
         return cls(zeros, zeros, zeros, zeros, zeros)
 
     @classmethod
-    def from_datasheet(cls, drive: DriveParameters, velocity_limits: np.ndarray,
-                       terms: tuple[str, ...]) -> DriveFeedforward:
+    def from_datasheet(
+        cls, drive: DriveParameters, velocity_limits: np.ndarray, terms: tuple[str, ...]
+    ) -> DriveFeedforward:
         check_drive_terms(terms)
         n = drive.num_joints
         off = np.zeros(n)
@@ -93,6 +94,10 @@ class DriveFeedforward:
 def check_drive_terms(terms: tuple[str, ...]) -> tuple[str, ...]:
     unknown = [t for t in terms if t not in DRIVE_TERMS]
     if unknown or len(set(terms)) != len(terms):
-        raise ConfigError("--drive-feedforward", "drive_feedforward", ",".join(terms),
-                          f"allowed: a comma list of {', '.join(DRIVE_TERMS)} (each once), or none")
+        raise ConfigError(
+            "--drive-feedforward",
+            "drive_feedforward",
+            ",".join(terms),
+            f"allowed: a comma list of {', '.join(DRIVE_TERMS)} (each once), or none",
+        )
     return terms

@@ -36,5 +36,7 @@ class Encoder:
     def measure(self, q: np.ndarray, tick: int) -> np.ndarray:
         measured = q + self._noise[tick % TABLE_TICKS]
         resolution = np.asarray(self.resolution, dtype=float)
-        quantised = np.where(resolution > 0, np.round(measured / np.where(resolution > 0, resolution, 1.0)) * resolution, measured)
+        quantised = np.where(
+            resolution > 0, np.round(measured / np.where(resolution > 0, resolution, 1.0)) * resolution, measured
+        )
         return quantised

@@ -78,15 +78,23 @@ def _expm(matrix: np.ndarray) -> np.ndarray:
 @lru_cache(maxsize=256)
 def _plant(joint: JointDrive, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact ZOH discretisation (A, B) of the continuous plant, state [θ_m, ω_m, q, ω_l, τ_m]."""
-    Jm, Jl, K, D, b, wc = (joint.motor_inertia, joint.link_inertia, joint.stiffness, joint.damping,
-                           joint.viscous_friction, joint.current_corner_rad_s)
-    A = np.array([
-        [0.0, 1.0, 0.0, 0.0, 0.0],
-        [-K / Jm, -(D + b) / Jm, K / Jm, D / Jm, 1.0 / Jm],
-        [0.0, 0.0, 0.0, 1.0, 0.0],
-        [K / Jl, D / Jl, -K / Jl, -D / Jl, 0.0],
-        [0.0, 0.0, 0.0, 0.0, -wc],
-    ])
+    Jm, Jl, K, D, b, wc = (
+        joint.motor_inertia,
+        joint.link_inertia,
+        joint.stiffness,
+        joint.damping,
+        joint.viscous_friction,
+        joint.current_corner_rad_s,
+    )
+    A = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0, 0.0],
+            [-K / Jm, -(D + b) / Jm, K / Jm, D / Jm, 1.0 / Jm],
+            [0.0, 0.0, 0.0, 1.0, 0.0],
+            [K / Jl, D / Jl, -K / Jl, -D / Jl, 0.0],
+            [0.0, 0.0, 0.0, 0.0, -wc],
+        ]
+    )
     B = np.array([0.0, 0.0, 0.0, 0.0, wc])
     augmented = np.zeros((6, 6))
     augmented[:5, :5] = A * period_s
@@ -95,8 +103,15 @@ def _plant(joint: JointDrive, period_s: float) -> tuple[np.ndarray, np.ndarray]:
     return exponential[:5, :5], exponential[:5, 5]
 
 
-def loop_matrix(bandwidth_rad_s: float, damping: float, nominal_inertia: float, joint: JointDrive, period_s: float,
-                alpha: float, gain: float = 1.0) -> np.ndarray:
+def loop_matrix(
+    bandwidth_rad_s: float,
+    damping: float,
+    nominal_inertia: float,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    gain: float = 1.0,
+) -> np.ndarray:
     """The loop's one-period transition matrix (9 × 9), gains from the rule at ``nominal_inertia`` × ``gain``."""
     w, T = bandwidth_rad_s, period_s
     kp = gain * nominal_inertia * w**2
@@ -123,20 +138,36 @@ def loop_radius(bandwidth_rad_s, damping, nominal_inertia, joint, period_s, alph
     return float(np.max(np.abs(np.linalg.eigvals(matrix))))
 
 
-def gain_margin(bandwidth_rad_s, damping, nominal_inertia, joints: list[JointDrive], period_s, alpha,
-                scheduled: bool = False) -> float:
+def gain_margin(
+    bandwidth_rad_s, damping, nominal_inertia, joints: list[JointDrive], period_s, alpha, scheduled: bool = False
+) -> float:
     """Smallest over ``joints`` (the same joint at several link inertias) of the factor g at which the loop
     turns unstable (inf if none below 1e4; 0 if it is unstable as it is)."""
-    return gain_margin_of(lambda g: all(loop_radius(bandwidth_rad_s, damping, j.gain_inertia(nominal_inertia, scheduled),
-                                                    j, period_s, alpha, g) < 1.0 for j in joints))
+    return gain_margin_of(
+        lambda g: all(
+            loop_radius(bandwidth_rad_s, damping, j.gain_inertia(nominal_inertia, scheduled), j, period_s, alpha, g)
+            < 1.0
+            for j in joints
+        )
+    )
 
 
-def sampled_limit(damping, nominal_inertia, joints: list[JointDrive], period_s, alpha,
-                  margin: float = GAIN_MARGIN, scheduled: bool = False) -> float:
+def sampled_limit(
+    damping,
+    nominal_inertia,
+    joints: list[JointDrive],
+    period_s,
+    alpha,
+    margin: float = GAIN_MARGIN,
+    scheduled: bool = False,
+) -> float:
     """Highest bandwidth (rad/s) at which every one of ``joints`` keeps the gain margin ``margin``."""
+
     def stable(w):
-        return all(loop_radius(w, damping, j.gain_inertia(nominal_inertia, scheduled), j, period_s, alpha, margin)
-                   < 1.0 for j in joints)
+        return all(
+            loop_radius(w, damping, j.gain_inertia(nominal_inertia, scheduled), j, period_s, alpha, margin) < 1.0
+            for j in joints
+        )
 
     low, high = 0.0, 1.0
     while stable(high):
@@ -149,14 +180,28 @@ def sampled_limit(damping, nominal_inertia, joints: list[JointDrive], period_s, 
     return low
 
 
-def max_bandwidth(damping: float, nominal_inertia: np.ndarray, joints: list[list[JointDrive]], period_s: float,
-                  alpha: float, scheduled: bool = False) -> np.ndarray:
+def max_bandwidth(
+    damping: float,
+    nominal_inertia: np.ndarray,
+    joints: list[list[JointDrive]],
+    period_s: float,
+    alpha: float,
+    scheduled: bool = False,
+) -> np.ndarray:
     """Per joint (rad/s): :func:`sampled_limit` with the margin ``MAX_MARGIN``."""
-    out = np.array([sampled_limit(damping, float(nominal_inertia[i]), variants, period_s, alpha, MAX_MARGIN, scheduled)
-                    for i, variants in enumerate(joints)])
+    out = np.array(
+        [
+            sampled_limit(damping, float(nominal_inertia[i]), variants, period_s, alpha, MAX_MARGIN, scheduled)
+            for i, variants in enumerate(joints)
+        ]
+    )
     if np.any(out <= 0.0):
         k = int(np.flatnonzero(out <= 0.0)[0])
-        raise ConfigError("servo", f"max (joint {k})", 0.0,
-                          "no bandwidth keeps this joint's sampled loop stable with a 3 dB margin: check its drive "
-                          "section (motor inertia, stiffness, damping) against the control period")
+        raise ConfigError(
+            "servo",
+            f"max (joint {k})",
+            0.0,
+            "no bandwidth keeps this joint's sampled loop stable with a 3 dB margin: check its drive "
+            "section (motor inertia, stiffness, damping) against the control period",
+        )
     return out

@@ -46,7 +46,9 @@ def run_metrics(log: SimulationLog) -> dict:
     carrying_errors = tracking_mm[carrying]
 
     place = _place_step(log.steps)
-    place_error = next((s["final_error_mm"] for s in steps if place is not None and s["step"] == place.step_index), None)
+    place_error = next(
+        (s["final_error_mm"] for s in steps if place is not None and s["step"] == place.step_index), None
+    )
     ratio = np.abs(log.tau_commanded) / log.effort_limits
     table_ticks = log.cell >= 0
     return {
@@ -82,8 +84,12 @@ def _composition(log: SimulationLog, moves: list[StepRecord]) -> dict[str, float
         return {"fine": 0.0, "gross": 0.0, "dwell": 0.0, "settle": 0.0}
     dwell = sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)
     settle = sum(s.t_end_s - s.t_move_end_s for s in moves)
-    return {"fine": _motion_time(moves, "fine") / cycle, "gross": _motion_time(moves, "gross") / cycle,
-            "dwell": float(dwell) / cycle, "settle": float(settle) / cycle}
+    return {
+        "fine": _motion_time(moves, "fine") / cycle,
+        "gross": _motion_time(moves, "gross") / cycle,
+        "dwell": float(dwell) / cycle,
+        "settle": float(settle) / cycle,
+    }
 
 
 def _cycle_time(log: SimulationLog) -> float:
@@ -119,8 +125,13 @@ def _place_step(steps: tuple[StepRecord, ...]) -> StepRecord | None:
 
 
 def _step_metrics(log: SimulationLog, step: StepRecord, tracking_mm: np.ndarray) -> dict:
-    record = {"step": step.step_index, "name": step.name, "kind": step.kind,
-              "t_start_s": step.t_start_s, "t_end_s": step.t_end_s}
+    record = {
+        "step": step.step_index,
+        "name": step.name,
+        "kind": step.kind,
+        "t_start_s": step.t_start_s,
+        "t_end_s": step.t_end_s,
+    }
     if step.kind not in MOVE_KINDS:
         return record | {"duration_s": step.t_end_s - step.t_start_s}
     phase = tracking_mm[_during(log.t, step.t_start_s, step.t_move_end_s)]

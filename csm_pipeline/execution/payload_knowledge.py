@@ -61,7 +61,11 @@ def _fixed_pose(robot: Robot, hand_frame, body_frame, where: str):
         plant.SetPositions(context, np.asarray(q, dtype=float))
         poses.append(body_frame.CalcPose(context, hand_frame))
     if not poses[0].IsNearlyEqualTo(poses[1], 1e-9):
-        raise ConfigError(where, "tool.frame", body_frame.body().name(),
-                          f"a declared part must be held by {robot.spec.name}'s hand body "
-                          f"{hand_frame.body().name()!r} or a body welded to it")
+        raise ConfigError(
+            where,
+            "tool.frame",
+            body_frame.body().name(),
+            f"a declared part must be held by {robot.spec.name}'s hand body "
+            f"{hand_frame.body().name()!r} or a body welded to it",
+        )
     return poses[0]

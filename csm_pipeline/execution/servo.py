@@ -68,8 +68,13 @@ class BandwidthChoice:
         if self.per_joint_rad_s is None:
             f = self.fraction_of_max
             if isinstance(f, bool) or not isinstance(f, (int, float)) or not (np.isfinite(f) and 0.0 < f <= 1.0):
-                raise ConfigError(option, "bandwidth", self.text, "a fraction of max must be in (0, 1]: gains above "
-                                  "max leave the loop less than its stated gain margin")
+                raise ConfigError(
+                    option,
+                    "bandwidth",
+                    self.text,
+                    "a fraction of max must be in (0, 1]: gains above "
+                    "max leave the loop less than its stated gain margin",
+                )
         elif not self.per_joint_rad_s or not all(np.isfinite(w) and w > 0 for w in self.per_joint_rad_s):
             raise ConfigError(option, "bandwidth", self.text, "must be finite numbers > 0 (rad/s), or max")
         return self
@@ -89,8 +94,9 @@ class BandwidthChoice:
         if self.per_joint_rad_s is None:
             return self.fraction_of_max * np.broadcast_to(np.asarray(max_rad_s, dtype=float), (num_joints,)).copy()
         if len(self.per_joint_rad_s) not in (1, num_joints):
-            raise ConfigError("--bandwidth", "bandwidth", self.text,
-                              f"give one value for every joint or one per joint ({num_joints})")
+            raise ConfigError(
+                "--bandwidth", "bandwidth", self.text, f"give one value for every joint or one per joint ({num_joints})"
+            )
         fixed = np.broadcast_to(np.asarray(self.per_joint_rad_s, dtype=float), (num_joints,)).copy()
         return np.minimum(fixed, max_rad_s) if self.at_most_max else fixed
 
@@ -112,14 +118,19 @@ class ServoGains:
 
     @classmethod
     def from_rule(
-        cls, bandwidth_rad_s: float | np.ndarray, damping: float, nominal_inertia: np.ndarray,
+        cls,
+        bandwidth_rad_s: float | np.ndarray,
+        damping: float,
+        nominal_inertia: np.ndarray,
         effort_limits: np.ndarray,
     ) -> ServoGains:
         """``bandwidth_rad_s``: one ω for every joint, or one per joint."""
         J = np.asarray(nominal_inertia, dtype=float)
         w = np.broadcast_to(np.asarray(bandwidth_rad_s, dtype=float), J.shape).copy()
         if not np.all(np.isfinite(w) & (w > 0)):
-            raise ConfigError("servo", "bandwidth", np.asarray(bandwidth_rad_s).tolist(), "must be finite numbers > 0 (rad/s)")
+            raise ConfigError(
+                "servo", "bandwidth", np.asarray(bandwidth_rad_s).tolist(), "must be finite numbers > 0 (rad/s)"
+            )
         if not (np.isfinite(damping) and damping > 0):
             raise ConfigError("servo", "damping", damping, "must be a finite number > 0")
         kp = J * w**2

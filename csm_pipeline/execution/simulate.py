@@ -32,15 +32,15 @@ from csm_pipeline.execution.controller_system import TorqueController, telemetry
 from csm_pipeline.execution.drive_feedforward import DriveFeedforward
 from csm_pipeline.execution.encoder import Encoder
 from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
-from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
-from csm_pipeline.world.payload import Payload
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.execution.trajectory_source import PlanPhases
 from csm_pipeline.planning.plan import Event, Plan
 from csm_pipeline.robots import Robot
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.robots.kinematics import ToolPointKinematics
 from csm_pipeline.tasks import Task
 from csm_pipeline.world import World, WorldConfig, build_world
+from csm_pipeline.world.payload import Payload
 from csm_pipeline.world.truth import check_world_step
 
 
@@ -121,12 +121,19 @@ class SimulationLog:
     payload_mass_kg: float
     tool_points: dict = field(default_factory=dict)  # "actual", "desired": (K, 3) tool points (m)
 
+
 DIVERGENCE_CHECK_S = 0.1
 
 
 def simulate(
-    plan: Plan, robot: Robot, task: Task, law: ControlLaw, gains: ServoGains, config: SimulationConfig,
-    feedforward: DriveFeedforward | None = None, progress: Callable[[float], None] | None = None,
+    plan: Plan,
+    robot: Robot,
+    task: Task,
+    law: ControlLaw,
+    gains: ServoGains,
+    config: SimulationConfig,
+    feedforward: DriveFeedforward | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> SimulationLog:
     """``feedforward``: the controller's drive feedforward (None: none); ``progress``: called with the simulated
     time (s) as the run goes on (every ``DIVERGENCE_CHECK_S`` of it at most)."""
@@ -163,8 +170,17 @@ def simulate(
     payload = Payload(plant, tool, p_FT, task.part) if task.part is not None else None
     declaration = config.payload.declared(robot, task)  # what the robot program tells the controller at grasp
     declared_value = declared.get_mutable_source_value(declared.GetMyMutableContextFromRoot(root))
-    executive = _Executive(simulator, world, plant_context, tool, p_FT, config.divergence_factor * robot.spec.velocity_limits,
-                           period, config.settle_check_ticks, progress)
+    executive = _Executive(
+        simulator,
+        world,
+        plant_context,
+        tool,
+        p_FT,
+        config.divergence_factor * robot.spec.velocity_limits,
+        period,
+        config.settle_check_ticks,
+        progress,
+    )
 
     steps: list[StepRecord] = []
     unsettled: str | None = None  # the first move that timed out (the run goes on)
@@ -194,17 +210,32 @@ def simulate(
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
         tolerance_mm = tolerances[index]
-        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s,
-                                   int(np.ceil(config.settle_timeout_s / period - 1e-9)))
+        settled = executive.settle(
+            p_target, tolerance_mm, config.settle_speed_mm_s, int(np.ceil(config.settle_timeout_s / period - 1e-9))
+        )
         if executive.failure is not None:
             break
         p_final, _ = executive.tool_point_and_speed()
         final_error_mm = float(1e3 * np.linalg.norm(p_final - p_target))
-        steps.append(StepRecord(item.step_index, item.name, item.kind, t0, t_move_end, root.get_time(), settled,
-                                tolerance_mm, p_target, final_error_mm))
+        steps.append(
+            StepRecord(
+                item.step_index,
+                item.name,
+                item.kind,
+                t0,
+                t_move_end,
+                root.get_time(),
+                settled,
+                tolerance_mm,
+                p_target,
+                final_error_mm,
+            )
+        )
         if not settled and unsettled is None:
-            unsettled = (f"step {item.step_index} ({item.name}) did not settle within {config.settle_timeout_s:g} s: "
-                         f"final error {final_error_mm:.3g} mm, tolerance {tolerance_mm:g} mm")
+            unsettled = (
+                f"step {item.step_index} ({item.name}) did not settle within {config.settle_timeout_s:g} s: "
+                f"final error {final_error_mm:.3g} mm, tolerance {tolerance_mm:g} mm"
+            )
 
     rows = logger.FindLog(root).data().T
     layout = telemetry_layout(n)
@@ -215,10 +246,18 @@ def simulate(
     log = SimulationLog(
         controller=law.name,
         t=columns["t"][:, 0],
-        q=true_state[:, :n], v=true_state[:, n:], q_measured=columns["q"], v_measured=columns["v"],
-        q_d=columns["q_d"], v_d=columns["v_d"], a_d=columns["a_d"],
-        tau=columns["tau"], tau_commanded=columns["tau_commanded"], tau_model=columns["tau_model"],
-        cell=columns["cell"][:, 0].astype(np.int64), clamped=columns["clamped"][:, 0] > 0.5,
+        q=true_state[:, :n],
+        v=true_state[:, n:],
+        q_measured=columns["q"],
+        v_measured=columns["v"],
+        q_d=columns["q_d"],
+        v_d=columns["v_d"],
+        a_d=columns["a_d"],
+        tau=columns["tau"],
+        tau_commanded=columns["tau_commanded"],
+        tau_model=columns["tau_model"],
+        cell=columns["cell"][:, 0].astype(np.int64),
+        clamped=columns["clamped"][:, 0] > 0.5,
         steps=tuple(steps),
         failure=executive.failure or unsettled,
         effort_limits=robot.spec.effort_limits,
@@ -248,7 +287,9 @@ def _at_ticks(state_log, tick_times: np.ndarray) -> np.ndarray:
     data = state_log.data().T
     unique_times, first = np.unique(times, return_index=True)
     index = np.searchsorted(unique_times, tick_times - 1e-12)
-    if np.any(index >= unique_times.size) or np.any(np.abs(unique_times[np.minimum(index, unique_times.size - 1)] - tick_times) > 1e-9):
+    if np.any(index >= unique_times.size) or np.any(
+        np.abs(unique_times[np.minimum(index, unique_times.size - 1)] - tick_times) > 1e-9
+    ):
         raise RuntimeError("plant state log does not hold every control tick")
     return data[first[index]].copy()
 
@@ -261,8 +302,18 @@ class _Executive:
     events, so the integrator never takes a sliver of a step to meet a stop that floating-point sums of
     durations would have put a rounding error away from a tick."""
 
-    def __init__(self, simulator, world: World, plant_context, tool, p_FT, limit_speed, period_s, settle_check_ticks,
-                 progress: Callable[[float], None] | None = None):
+    def __init__(
+        self,
+        simulator,
+        world: World,
+        plant_context,
+        tool,
+        p_FT,
+        limit_speed,
+        period_s,
+        settle_check_ticks,
+        progress: Callable[[float], None] | None = None,
+    ):
         self._simulator = simulator
         self._world = world
         plant = world.plant
@@ -290,8 +341,10 @@ class _Executive:
         for what, speeds in (("joint", v), ("motor", motor)):
             if speeds is not None and not np.all(np.abs(speeds) <= self._limit_speed):  # also false for NaN
                 k = int(np.flatnonzero(~(np.abs(speeds) <= self._limit_speed))[0])
-                self.failure = (f"diverged at t = {self._simulator.get_context().get_time():.3f} s: {what} {k} "
-                                f"speed {speeds[k]:.3g} beyond {self._limit_speed[k]:.3g}")
+                self.failure = (
+                    f"diverged at t = {self._simulator.get_context().get_time():.3f} s: {what} {k} "
+                    f"speed {speeds[k]:.3g} beyond {self._limit_speed[k]:.3g}"
+                )
                 break
         return self.failure is None
 

@@ -61,8 +61,11 @@ def write_atomically(path: Path, write: Callable[[IO[bytes]], None], *, replace:
             _move_without_replacing(temporary, path)
     except FileExistsError:
         Path(temporary).unlink(missing_ok=True)
-        raise OutputPathError(path, "already exists (it appeared while this file was written) and is not "
-                                    "overwritten: choose another name or remove it first") from None
+        raise OutputPathError(
+            path,
+            "already exists (it appeared while this file was written) and is not "
+            "overwritten: choose another name or remove it first",
+        ) from None
     except OSError as exc:
         Path(temporary).unlink(missing_ok=True)
         raise OutputPathError(path, f"cannot write: {exc.strerror or exc}") from None

@@ -40,10 +40,24 @@ PLAN_FORMAT = 1
 PLAN_SUFFIX = ".npz"
 PLANNING_LIBRARIES = ("drake", "numpy", "ruckig", "scipy", "toppra")
 # The dataclasses a plan is made of: what a plan file may name.
-_TYPES = {cls.__name__: cls for cls in (
-    Plan, GrossSegment, FineSegment, Event, ReachedTarget, ScaledLimits, GrossTrajectory, FineTrajectory,
-    PiecewiseCubic, ConstantAccelerationTiming, LinePath, PathLimits, JerkProfile,
-)}
+_TYPES = {
+    cls.__name__: cls
+    for cls in (
+        Plan,
+        GrossSegment,
+        FineSegment,
+        Event,
+        ReachedTarget,
+        ScaledLimits,
+        GrossTrajectory,
+        FineTrajectory,
+        PiecewiseCubic,
+        ConstantAccelerationTiming,
+        LinePath,
+        PathLimits,
+        JerkProfile,
+    )
+}
 _ATTACHED = "inverse_dynamics"  # the one field of a segment that is attached on reading, not stored
 
 
@@ -105,8 +119,9 @@ def load_plan(path: Path, models: Callable[[bool], Callable]) -> Plan:
     return plan
 
 
-def load_or_plan(path: Path, make: Callable[[], Plan], models: Callable[[bool], Callable], *,
-                 use_cache: bool = True) -> Plan:
+def load_or_plan(
+    path: Path, make: Callable[[], Plan], models: Callable[[bool], Callable], *, use_cache: bool = True
+) -> Plan:
     """The plan cached at ``path``, or ``make()`` saved there (unless ``use_cache`` is off); a cached file that
     cannot be read is planned again and replaced. A cache that cannot be written (a cluster worker's read-only
     home, a full disk) only costs the next command its planning: the plan is returned all the same."""
@@ -132,8 +147,9 @@ def _encode(value: object, arrays: dict[str, np.ndarray]) -> object:
     if isinstance(value, RigidTransform):
         return {"transform": _encode(value.GetAsMatrix4(), arrays)}
     if dataclasses.is_dataclass(value) and type(value).__name__ in _TYPES:
-        fields = {f.name: _encode(getattr(value, f.name), arrays) for f in dataclasses.fields(value)
-                  if f.name != _ATTACHED}
+        fields = {
+            f.name: _encode(getattr(value, f.name), arrays) for f in dataclasses.fields(value) if f.name != _ATTACHED
+        }
         return {"type": type(value).__name__, "fields": fields}
     if isinstance(value, (tuple, list)):
         return {"tuple": [_encode(item, arrays) for item in value]}

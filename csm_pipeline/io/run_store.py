@@ -71,12 +71,15 @@ def claim_directory(directory: Path, marker: str, identity: dict, kind: str, for
         previous = read_record(path)
         if previous != identity:
             field, old, new = _first_difference(previous, identity)
-            raise ConfigError(str(path), field, new, f"this directory's {kind} was started with {old!r}; use another --out")
+            raise ConfigError(
+                str(path), field, new, f"this directory's {kind} was started with {old!r}; use another --out"
+            )
         return
     for name in foreign:
         if (directory / name).exists():
-            raise OutputPathError(directory, f"holds {name}; a {kind} never takes over another job's directory, "
-                                             "use another --out")
+            raise OutputPathError(
+                directory, f"holds {name}; a {kind} never takes over another job's directory, use another --out"
+            )
     write_json(path, identity)
 
 
@@ -104,8 +107,11 @@ def read_record(path: Path) -> dict:
     if not isinstance(data, dict):
         raise OutputPathError(path, f"not a csm-pipeline file: a JSON {type(data).__name__}, not an object")
     if data.get("format_version") != FORMAT_VERSION:
-        raise OutputPathError(path, f"format_version {excerpt(data.get('format_version'))}: this csm-pipeline reads "
-                                    f"format {FORMAT_VERSION} only; re-run the job that wrote it (in another directory)")
+        raise OutputPathError(
+            path,
+            f"format_version {excerpt(data.get('format_version'))}: this csm-pipeline reads "
+            f"format {FORMAT_VERSION} only; re-run the job that wrote it (in another directory)",
+        )
     return data
 
 
@@ -149,8 +155,9 @@ def _lock(directory: Path, job: str) -> int | None:
             os.close(handle)
             if exc.errno not in (errno.EAGAIN, errno.EACCES):
                 raise OutputPathError(path, f"cannot lock: {exc.strerror}") from None
-            raise OutputPathError(directory, f"in use by another csm-pipeline job ({owner}); wait for it to finish "
-                                             "or use another --out") from None
+            raise OutputPathError(
+                directory, f"in use by another csm-pipeline job ({owner}); wait for it to finish or use another --out"
+            ) from None
         if _same_file(handle, path):  # not a lock file its previous holder removed just now
             break
         os.close(handle)
@@ -243,7 +250,9 @@ def job_directory(directory: Path, job: str, *, created: bool = False) -> Iterat
 
 
 @contextmanager
-def claimed_directory(directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]) -> Iterator[Path]:
+def claimed_directory(
+    directory: Path, marker: str, identity: dict, kind: str, foreign: tuple[str, ...]
+) -> Iterator[Path]:
     """Hold ``directory`` for a resumable job (a sweep, a tune; :func:`job_directory`), claim it
     (:func:`claim_directory`), and delete the hidden temporary files (``.<name>.<random>.tmp``) an interrupted
     run of the same job left anywhere under it. Yields the directory.

@@ -13,13 +13,28 @@ from pathlib import Path
 
 import numpy as np
 
-from csm_pipeline.io.run_store import read_record
 from csm_pipeline.errors import OutputPathError
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
 from csm_pipeline.io.atomic import write_atomically
+from csm_pipeline.io.run_store import read_record
 
-_ARRAY_FIELDS = ("t", "q", "v", "q_measured", "v_measured", "q_d", "v_d", "a_d", "tau", "tau_commanded", "tau_model",
-                 "cell", "clamped", "effort_limits", "bandwidth_rad_s")
+_ARRAY_FIELDS = (
+    "t",
+    "q",
+    "v",
+    "q_measured",
+    "v_measured",
+    "q_d",
+    "v_d",
+    "a_d",
+    "tau",
+    "tau_commanded",
+    "tau_model",
+    "cell",
+    "clamped",
+    "effort_limits",
+    "bandwidth_rad_s",
+)
 
 
 @dataclass(frozen=True)
@@ -33,8 +48,9 @@ def job_paths(directory: Path, speed: float, controller: str, seed: int | None =
     folder = f"speed_{float(speed)!r}"  # repr: distinct speeds never share a folder
     if seed is not None:
         folder = f"{folder}/seed_{int(seed)}"
-    return JobPaths(directory / "results" / folder / f"{controller}.json",
-                    directory / "logs" / folder / f"{controller}.npz")
+    return JobPaths(
+        directory / "results" / folder / f"{controller}.json", directory / "logs" / folder / f"{controller}.npz"
+    )
 
 
 def save_log_bytes(path: Path, data: bytes) -> None:
@@ -46,10 +62,19 @@ def log_bytes(log: SimulationLog) -> bytes:
     """The log as the ``.npz`` file's bytes (compressed)."""
     arrays = {name: getattr(log, name) for name in _ARRAY_FIELDS}
     arrays |= {f"tool_{k}": v for k, v in log.tool_points.items()}
-    steps = [{f.name: (getattr(s, f.name).tolist() if isinstance(getattr(s, f.name), np.ndarray) else getattr(s, f.name))
-              for f in fields(StepRecord)} for s in log.steps]
-    meta = {"controller": log.controller, "failure": log.failure, "payload_mass_kg": log.payload_mass_kg,
-            "steps": steps}
+    steps = [
+        {
+            f.name: (getattr(s, f.name).tolist() if isinstance(getattr(s, f.name), np.ndarray) else getattr(s, f.name))
+            for f in fields(StepRecord)
+        }
+        for s in log.steps
+    ]
+    meta = {
+        "controller": log.controller,
+        "failure": log.failure,
+        "payload_mass_kg": log.payload_mass_kg,
+        "steps": steps,
+    }
     arrays["meta"] = np.array(json.dumps(meta))
     buffer = io.BytesIO()
     np.savez_compressed(buffer, **arrays)
@@ -68,21 +93,25 @@ def load_log(path: Path) -> SimulationLog:
         for s in meta["steps"]
     )
     log = SimulationLog(
-        controller=meta["controller"], steps=steps, failure=meta["failure"],
-        payload_mass_kg=meta["payload_mass_kg"], **{name: arrays[name] for name in _ARRAY_FIELDS},
+        controller=meta["controller"],
+        steps=steps,
+        failure=meta["failure"],
+        payload_mass_kg=meta["payload_mass_kg"],
+        **{name: arrays[name] for name in _ARRAY_FIELDS},
     )
     log.tool_points.update({k.removeprefix("tool_"): v for k, v in arrays.items() if k.startswith("tool_")})
     return log
 
 
-
-
-
-
 def sample_seeds(directory: Path) -> list[int]:
     """The seeds a Monte Carlo sweep directory holds results of (none: a plain sweep)."""
-    return sorted({int(path.name.removeprefix("seed_")) for path in (directory / "results").glob("speed_*/seed_*")
-                   if path.is_dir() and path.name.removeprefix("seed_").isdigit()})
+    return sorted(
+        {
+            int(path.name.removeprefix("seed_"))
+            for path in (directory / "results").glob("speed_*/seed_*")
+            if path.is_dir() and path.name.removeprefix("seed_").isdigit()
+        }
+    )
 
 
 def collect(directory: Path, seed: int | None = None) -> list[dict]:
@@ -110,5 +139,8 @@ def logs(directory: Path, run_results: list[dict]) -> dict[tuple[float, str], ob
     """The saved tick logs of every (speed, controller) job, for the recording (in a Monte Carlo sweep, the
     runs' own seed: the first, the only one whose logs are kept)."""
     seed = (lambda run: run["request"]["seed"]) if sample_seeds(directory) else (lambda run: None)
-    return {(run["speed"], name): load_log(job_paths(directory, run["speed"], name, seed(run)).log)
-            for run in run_results for name in run["controllers"]}
+    return {
+        (run["speed"], name): load_log(job_paths(directory, run["speed"], name, seed(run)).log)
+        for run in run_results
+        for name in run["controllers"]
+    }

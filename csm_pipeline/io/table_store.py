@@ -26,11 +26,9 @@ from csm_pipeline.io.table_validation import check_contents
 from csm_pipeline.robots import Robot
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.grid import Grid
-from csm_pipeline.table.reduction import Reduction
 from csm_pipeline.table.payload_frame import PayloadFrame
+from csm_pipeline.table.reduction import Reduction
 from csm_pipeline.table.table import CoefficientTable, ConfigurationSpaceTable, PayloadTerms, TableMetadata
-
-
 
 TABLE_SUFFIX = ".npz"  # what names a table file (not a robot) to ``table info``
 
@@ -44,11 +42,15 @@ def check_new_table_file(path: Path) -> None:
     """Refuse, as :class:`OutputPathError`, an output path ``table info`` could not read back as a table file,
     or one that already exists (a table file is never overwritten)."""
     if not names_table_file(path):
-        raise OutputPathError(path, f"a table file's name must end in {TABLE_SUFFIX} (what table info reads as a "
-                                    f"file), e.g. {path.name}{TABLE_SUFFIX}")
+        raise OutputPathError(
+            path,
+            f"a table file's name must end in {TABLE_SUFFIX} (what table info reads as a "
+            f"file), e.g. {path.name}{TABLE_SUFFIX}",
+        )
     if path.exists() or path.is_symlink():
-        raise OutputPathError(path, "already exists; a table file is not overwritten: choose another name "
-                                    "or remove it first")
+        raise OutputPathError(
+            path, "already exists; a table file is not overwritten: choose another name or remove it first"
+        )
 
 
 def default_cache_dir() -> Path:
@@ -78,7 +80,9 @@ def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str, *,
         "prune_threshold": meta.prune_threshold,
         "dtype_added_rel_rms": meta.dtype_added_rel_rms,
         "tables": [_part_header(part) for part in table.tables],
-        "payload": None if table.payload is None else {
+        "payload": None
+        if table.payload is None
+        else {
             "frame": table.payload.frame.to_dict(),
             "tables": [_part_header(part) for part in table.payload.tables],
         },
@@ -126,8 +130,9 @@ def load_table(path: Path, robot: Robot | None = None) -> ConfigurationSpaceTabl
     parts = _read_parts(header["tables"], arrays, "t")
     payload = None
     if header["payload"] is not None:
-        payload = PayloadTerms(PayloadFrame.from_dict(header["payload"]["frame"]),
-                               _read_parts(header["payload"]["tables"], arrays, "p"))
+        payload = PayloadTerms(
+            PayloadFrame.from_dict(header["payload"]["frame"]), _read_parts(header["payload"]["tables"], arrays, "p")
+        )
     metadata = TableMetadata(
         robot_name=header["robot_name"],
         model_sha256=header["model_sha256"],
@@ -153,10 +158,17 @@ def _read_parts(headers: list[dict], arrays: dict[str, np.ndarray], prefix: str)
             pruned=int(t["pruned"]),
             pruned_max_contribution=float(t["pruned_max_contribution"]),
         )
-        grid = Grid(tuple(t["joints"]), tuple(float(x) for x in t["lower"]), tuple(float(x) for x in t["upper"]),
-                    tuple(t["levels"]))
-        parts.append(CoefficientTable(t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]),
-                                      arrays[f"{prefix}{k}_values"], reduction))
+        grid = Grid(
+            tuple(t["joints"]),
+            tuple(float(x) for x in t["lower"]),
+            tuple(float(x) for x in t["upper"]),
+            tuple(t["levels"]),
+        )
+        parts.append(
+            CoefficientTable(
+                t["name"], grid, int(t["slot_start"]), int(t["slot_stop"]), arrays[f"{prefix}{k}_values"], reduction
+            )
+        )
     return tuple(parts)
 
 

@@ -21,8 +21,18 @@ from csm_pipeline.table.table import STORAGE_DTYPES
 
 PART_ARRAYS = ("values", "stored_slots", "slot_source", "slot_sign")
 LIMIT_ARRAYS = ("velocity_limits", "acceleration_limits")
-HEADER_KEYS = ("format_version", "robot_name", "robot_source", "model_sha256", "joint_names", "dtype",
-               "prune_threshold", "dtype_added_rel_rms", "tables", "payload")
+HEADER_KEYS = (
+    "format_version",
+    "robot_name",
+    "robot_source",
+    "model_sha256",
+    "joint_names",
+    "dtype",
+    "prune_threshold",
+    "dtype_added_rel_rms",
+    "tables",
+    "payload",
+)
 _LAYOUTS = (("GJC",), ("G", "JC"))  # the tables of one family: one, or gravity and inertia/velocity apart
 
 
@@ -41,6 +51,7 @@ def check_contents(path: Path, header: object, arrays: dict[str, np.ndarray]) ->
 
 # ---- metadata --------------------------------------------------------------------------------------------
 
+
 def _check_header(header: object) -> None:
     if not isinstance(header, dict):
         raise _Problem("metadata is not a mapping: not a csm-pipeline table file")
@@ -55,8 +66,12 @@ def _check_header(header: object) -> None:
     if header["dtype"] not in STORAGE_DTYPES:
         raise _Problem(f"metadata dtype = {excerpt(header['dtype'])}: allowed: {', '.join(STORAGE_DTYPES)}")
     names = header["joint_names"]
-    if not (isinstance(names, list) and names and all(isinstance(name, str) for name in names)
-            and len(set(names)) == len(names)):
+    if not (
+        isinstance(names, list)
+        and names
+        and all(isinstance(name, str) for name in names)
+        and len(set(names)) == len(names)
+    ):
         raise _Problem(f"metadata joint_names = {excerpt(names)}: must be a non-empty list of distinct names")
     if header["prune_threshold"] is not None:
         _number(header["prune_threshold"], "metadata prune_threshold", positive=True)
@@ -90,26 +105,45 @@ def _check_family(tables: object, where: str, prefix: str, n: int, total_slots: 
     names = tuple(t.get("name") for t in tables)
     allowed = [tuple(prefix + name for name in layout) for layout in _LAYOUTS]
     if names not in allowed:
-        raise _Problem(f"metadata {where} names {list(names)}: allowed: "
-                       + " or ".join(str(list(layout)) for layout in allowed))
+        raise _Problem(
+            f"metadata {where} names {list(names)}: allowed: " + " or ".join(str(list(layout)) for layout in allowed)
+        )
     stop = 0
     for k, table in enumerate(tables):
         _check_part(table, f"{where}[{k}]", n)
         if table["slot_start"] != stop:
-            raise _Problem(f"metadata {where}[{k}].slot_start = {excerpt(table['slot_start'])}: must be {stop} "
-                           "(the tables' slot ranges follow one another)")
+            raise _Problem(
+                f"metadata {where}[{k}].slot_start = {excerpt(table['slot_start'])}: must be {stop} "
+                "(the tables' slot ranges follow one another)"
+            )
         stop = table["slot_stop"]
         if stop <= table["slot_start"]:
             raise _Problem(f"metadata {where}[{k}].slot_stop = {excerpt(stop)}: must exceed slot_start")
     if stop != total_slots:
-        raise _Problem(f"metadata {where}[{len(tables) - 1}].slot_stop = {excerpt(stop)}: must be {total_slots} "
-                       f"(all slots of {n} joints)")
+        raise _Problem(
+            f"metadata {where}[{len(tables) - 1}].slot_stop = {excerpt(stop)}: must be {total_slots} "
+            f"(all slots of {n} joints)"
+        )
 
 
 def _check_part(table: dict, where: str, n: int) -> None:
     """One table's grid and bookkeeping entries."""
-    absent = [key for key in ("joints", "lower", "upper", "levels", "slot_start", "slot_stop", "nonzero", "unique",
-                              "pruned", "pruned_max_contribution") if key not in table]
+    absent = [
+        key
+        for key in (
+            "joints",
+            "lower",
+            "upper",
+            "levels",
+            "slot_start",
+            "slot_stop",
+            "nonzero",
+            "unique",
+            "pruned",
+            "pruned_max_contribution",
+        )
+        if key not in table
+    ]
     if absent:
         raise _Problem(f"metadata {where} lacks {excerpt(absent[0])}")
     joints = table["joints"]
@@ -121,14 +155,18 @@ def _check_part(table: dict, where: str, n: int) -> None:
         raise _Problem(f"metadata {where}.joints = {excerpt(joints)}: must be distinct joint indices")
     for key in ("lower", "upper", "levels"):
         if not isinstance(table[key], list) or len(table[key]) != len(joints):
-            raise _Problem(f"metadata {where}.{key} = {excerpt(table[key])}: must be a list of {len(joints)} "
-                           "(one per joint of the grid)")
+            raise _Problem(
+                f"metadata {where}.{key} = {excerpt(table[key])}: must be a list of {len(joints)} "
+                "(one per joint of the grid)"
+            )
     for i, (lower, upper, levels) in enumerate(zip(table["lower"], table["upper"], table["levels"], strict=True)):
         _number(lower, f"metadata {where}.lower[{i}]", minimum=-math.inf)
         _number(upper, f"metadata {where}.upper[{i}]", minimum=-math.inf)
         if not lower < upper:
-            raise _Problem(f"metadata {where}: lower[{i}] = {excerpt(lower)} >= upper[{i}] = {excerpt(upper)}: "
-                           "a grid's lower bound must be below its upper bound")
+            raise _Problem(
+                f"metadata {where}: lower[{i}] = {excerpt(lower)} >= upper[{i}] = {excerpt(upper)}: "
+                "a grid's lower bound must be below its upper bound"
+            )
         _integer(levels, f"metadata {where}.levels[{i}]", MIN_LEVELS, MAX_LEVELS)
     for key in ("slot_start", "slot_stop", "nonzero", "unique", "pruned"):
         _integer(table[key], f"metadata {where}.{key}", 0, None)
@@ -151,7 +189,9 @@ def _check_frame(frame: object, n: int) -> None:
         except (TypeError, ValueError):
             raise _Problem(f"metadata payload.frame.{key} = {excerpt(frame[key])}: must be numbers") from None
         if value.shape != shape or not np.all(np.isfinite(value)):
-            raise _Problem(f"metadata payload.frame.{key} = {excerpt(frame[key])}: must be finite numbers of shape {shape}")
+            raise _Problem(
+                f"metadata payload.frame.{key} = {excerpt(frame[key])}: must be finite numbers of shape {shape}"
+            )
 
 
 def _integer(value: object, where: str, low: int, high: int | None) -> None:
@@ -172,21 +212,26 @@ def _number(value: object, where: str, *, minimum: float = 0.0, positive: bool =
 
 # ---- arrays ----------------------------------------------------------------------------------------------
 
+
 def _check_arrays(header: dict, arrays: dict[str, np.ndarray]) -> None:
     n = len(header["joint_names"])
     families = [("t", header["tables"])]
     if header["payload"] is not None:
         families.append(("p", header["payload"]["tables"]))
-    names = [*LIMIT_ARRAYS, *(f"{prefix}{k}_{a}" for prefix, tables in families
-                              for k in range(len(tables)) for a in PART_ARRAYS)]
+    names = [
+        *LIMIT_ARRAYS,
+        *(f"{prefix}{k}_{a}" for prefix, tables in families for k in range(len(tables)) for a in PART_ARRAYS),
+    ]
     missing = [name for name in names if name not in arrays]
     if missing:
         raise _Problem(f"missing array {missing[0]}")
     for name in LIMIT_ARRAYS:
         limits = _array(arrays, name, "f", (n,))
         if not np.all(np.isfinite(limits) & (limits > 0)):
-            raise _Problem(f"array {name}: value {_first_bad(limits, ~(np.isfinite(limits) & (limits > 0)))}: "
-                           "limits must be finite numbers > 0")
+            raise _Problem(
+                f"array {name}: value {_first_bad(limits, ~(np.isfinite(limits) & (limits > 0)))}: "
+                "limits must be finite numbers > 0"
+            )
     for prefix, tables in families:
         for k, table in enumerate(tables):
             _check_part_arrays(arrays, f"{prefix}{k}", table, header["dtype"])
@@ -200,29 +245,38 @@ def _check_part_arrays(arrays: dict[str, np.ndarray], name: str, table: dict, dt
     values = arrays[f"{name}_values"]
     expected = (math.prod(table["levels"]), num_stored)
     if values.shape != expected or str(values.dtype) != dtype:
-        raise _Problem(f"array {name}_values has shape {values.shape} {values.dtype}; the metadata says "
-                       f"{expected} {dtype} (grid nodes x stored coefficients)")
+        raise _Problem(
+            f"array {name}_values has shape {values.shape} {values.dtype}; the metadata says "
+            f"{expected} {dtype} (grid nodes x stored coefficients)"
+        )
     finite = np.isfinite(values)
     if not finite.all():
         raise _Problem(f"array {name}_values: value {_first_bad(values, ~finite)}: coefficients must be finite")
-    if num_stored and not (np.all(stored_slots >= 0) and np.all(stored_slots < num_slots)
-                           and np.all(np.diff(stored_slots) > 0)):
+    if num_stored and not (
+        np.all(stored_slots >= 0) and np.all(stored_slots < num_slots) and np.all(np.diff(stored_slots) > 0)
+    ):
         raise _Problem(f"array {name}_stored_slots: must be increasing slot indices in [0, {num_slots})")
     slot_source = _array(arrays, f"{name}_slot_source", "i", (num_slots,))
     outside = (slot_source < -1) | (slot_source >= num_stored)
     if outside.any():
-        raise _Problem(f"array {name}_slot_source: index {_first_bad(slot_source, outside)} is outside "
-                       f"[-1, {num_stored}) (-1 for a zero slot, else a stored column)")
+        raise _Problem(
+            f"array {name}_slot_source: index {_first_bad(slot_source, outside)} is outside "
+            f"[-1, {num_stored}) (-1 for a zero slot, else a stored column)"
+        )
     if not np.array_equal(slot_source[stored_slots], np.arange(num_stored)):
-        raise _Problem(f"array {name}_slot_source: disagrees with {name}_stored_slots "
-                       "(each stored column must be read by the slot it holds)")
+        raise _Problem(
+            f"array {name}_slot_source: disagrees with {name}_stored_slots "
+            "(each stored column must be read by the slot it holds)"
+        )
     slot_sign = _array(arrays, f"{name}_slot_sign", "f", (num_slots,))
     unsigned = (slot_sign != 1.0) & (slot_sign != -1.0)
     if unsigned.any():
         raise _Problem(f"array {name}_slot_sign: value {_first_bad(slot_sign, unsigned)}: signs must be 1 or -1")
     if num_stored != table["unique"] - table["pruned"] or not table["unique"] <= table["nonzero"] <= num_slots:
-        raise _Problem(f"metadata of {name}: nonzero {table['nonzero']}, unique {table['unique']}, pruned "
-                       f"{table['pruned']} disagree with {num_stored} stored of {num_slots} slots")
+        raise _Problem(
+            f"metadata of {name}: nonzero {table['nonzero']}, unique {table['unique']}, pruned "
+            f"{table['pruned']} disagree with {num_stored} stored of {num_slots} slots"
+        )
 
 
 def _array(arrays: dict[str, np.ndarray], name: str, kind: str, shape: tuple[int, ...] | None) -> np.ndarray:

@@ -154,7 +154,9 @@ class JerkProfile:
         column = lambda name: np.concatenate([np.asarray(getattr(phase, name), dtype=float)[:-1] for phase in phases])
         return cls(
             t_start=np.concatenate([[0.0], np.cumsum(durations)[:-1]]),
-            p=column("p"), v=column("v"), a=column("a"),
+            p=column("p"),
+            v=column("v"),
+            a=column("a"),
             j=np.concatenate([np.asarray(phase.j, dtype=float) for phase in phases]),
             duration_s=float(trajectory.duration),
         )
@@ -244,7 +246,10 @@ def path_limits(line: LinePath, limits: ScaledLimits, tool_speed_m_s: float | No
 
 
 def time_fine_move(
-    line: LinePath, limits: ScaledLimits, inverse_dynamics: InverseDynamics, joint_names: tuple[str, ...],
+    line: LinePath,
+    limits: ScaledLimits,
+    inverse_dynamics: InverseDynamics,
+    joint_names: tuple[str, ...],
     tool_speed_m_s: float | None = None,
 ) -> FineTrajectory:
     """Rest-to-rest, jerk-limited profile of s from 0 to the line's length (Ruckig), time-optimal under the
@@ -261,8 +266,12 @@ def time_fine_move(
         bounds = _torque_limited(length, kinematic, torque, budget)
         profile = _ruckig(length, bounds)
     return FineTrajectory(
-        line=line, path_limits=bounds, kinematic_limits=kinematic, profile=profile,
-        duration_s=profile.duration_s, bound_duration_s=_bound_duration(length, torque, limits.effort),
+        line=line,
+        path_limits=bounds,
+        kinematic_limits=kinematic,
+        profile=profile,
+        duration_s=profile.duration_s,
+        bound_duration_s=_bound_duration(length, torque, limits.effort),
     )
 
 
@@ -333,8 +342,9 @@ def _minimise(duration: Callable[[float], float], upper: float) -> float:
         if f < best_value:
             best, best_value = x, f
     if not math.isfinite(best_value):
-        raise InfeasibleMotionError("no torque-feasible timing along the line: the torque limit leaves no margin "
-                                    "for acceleration")
+        raise InfeasibleMotionError(
+            "no torque-feasible timing along the line: the torque limit leaves no margin for acceleration"
+        )
     return best
 
 

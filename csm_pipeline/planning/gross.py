@@ -119,8 +119,12 @@ def time_gross_move(
     bound = _toppra([_torque_constraint(inverse_dynamics, limits.effort)], path, grid)
     if bound is None:
         raise InfeasibleMotionError("TOPP-RA found no torque-limited parameterisation for the lower bound")
-    return GrossTrajectory(path=PiecewiseCubic.from_spline(path.cspl), timing=timed, duration_s=timed.duration_s,
-                           bound_duration_s=bound.duration_s)
+    return GrossTrajectory(
+        path=PiecewiseCubic.from_spline(path.cspl),
+        timing=timed,
+        duration_s=timed.duration_s,
+        bound_duration_s=bound.duration_s,
+    )
 
 
 def _torque_constraint(
@@ -129,7 +133,9 @@ def _torque_constraint(
     import toppra.constraint
 
     return toppra.constraint.JointTorqueConstraint(
-        inverse_dynamics, np.column_stack([-effort, effort]), np.zeros(len(effort)),
+        inverse_dynamics,
+        np.column_stack([-effort, effort]),
+        np.zeros(len(effort)),
         discretization_scheme=toppra.constraint.DiscretizationType.Interpolation,
     )
 
@@ -147,7 +153,10 @@ def _toppra(constraints: list, path: toppra.SplineInterpolator, grid: np.ndarray
 
 
 def _infeasible_reason(
-    path: toppra.SplineInterpolator, grid: np.ndarray, inverse_dynamics: InverseDynamics, limits: ScaledLimits,
+    path: toppra.SplineInterpolator,
+    grid: np.ndarray,
+    inverse_dynamics: InverseDynamics,
+    limits: ScaledLimits,
     joint_names: tuple[str, ...],
 ) -> str:
     zero = np.zeros(path.dof)

@@ -73,7 +73,9 @@ def scale_limits(spec: RobotSpec, task: Task, speed: float) -> ScaledLimits:
         if above.size:
             k = int(above[0])
             raise ConfigError(
-                task.source, f"{field}[{k}]", values[k],
+                task.source,
+                f"{field}[{k}]",
+                values[k],
                 f"must not exceed the robot's limit {robot_values[k]:g} for {spec.joint_names[k]}",
             )
         nominal[key] = np.asarray(values, dtype=float)

@@ -68,9 +68,7 @@ def plan_line(
     offset = X_WT_end.translation() - p_start
     length = float(np.linalg.norm(offset))
     if length < MIN_LINE_LENGTH_M:
-        raise InfeasibleMotionError(
-            f"a fine move must move the tool point; this line is {length * 1e3:.4f} mm long"
-        )
+        raise InfeasibleMotionError(f"a fine move must move the tool point; this line is {length * 1e3:.4f} mm long")
     direction = offset / length
     q_start_quat = X_WT_start.rotation().ToQuaternion()
     q_end_quat = X_WT_end.rotation().ToQuaternion()
@@ -105,8 +103,13 @@ def plan_line(
         )
     measured = _interval_deviations(spline, s_knots, p_start, direction, kinematics, MEASURES_PER_INTERVAL)
     return LinePath(
-        p_start=p_start, direction=direction, length_m=length, s_knots=s_knots, q_knots=q_knots,
-        max_deviation_m=float(measured.max()), spline=PiecewiseCubic.from_spline(spline.cspl),
+        p_start=p_start,
+        direction=direction,
+        length_m=length,
+        s_knots=s_knots,
+        q_knots=q_knots,
+        max_deviation_m=float(measured.max()),
+        spline=PiecewiseCubic.from_spline(spline.cspl),
     )
 
 
@@ -118,8 +121,12 @@ def _solve(kinematics: ToolKinematics, X_WT: RigidTransform, seed: np.ndarray, s
 
 
 def _interval_deviations(
-    spline, s_knots: np.ndarray, p_start: np.ndarray, direction: np.ndarray,
-    kinematics: ToolKinematics, per_interval: int,
+    spline,
+    s_knots: np.ndarray,
+    p_start: np.ndarray,
+    direction: np.ndarray,
+    kinematics: ToolKinematics,
+    per_interval: int,
 ) -> np.ndarray:
     """The largest line deviation of the spline inside each knot interval."""
     fractions = np.arange(1, per_interval) / per_interval

@@ -131,8 +131,11 @@ class Event:
 
     def to_dict(self) -> dict:
         return {
-            "step": self.step_index, "kind": self.kind, "name": self.name,
-            "t_start_s": self.t_start_s, "duration_s": self.duration_s,
+            "step": self.step_index,
+            "kind": self.kind,
+            "name": self.name,
+            "t_start_s": self.t_start_s,
+            "duration_s": self.duration_s,
         }
 
 
@@ -148,8 +151,11 @@ class SegmentPeaks:
     def to_dict(self) -> dict:
         return {
             quantity: {"ratio": ratio, "joint": joint}
-            for quantity, (ratio, joint) in
-            (("velocity", self.velocity), ("acceleration", self.acceleration), ("torque", self.torque))
+            for quantity, (ratio, joint) in (
+                ("velocity", self.velocity),
+                ("acceleration", self.acceleration),
+                ("torque", self.torque),
+            )
         }
 
 
@@ -251,8 +257,13 @@ class Plan:
             if outside.any():
                 sample, joint = np.argwhere(outside)[0]
                 raise LimitViolationError(
-                    self.source, segment.step_index, quantity, self.joint_names[joint], float(t[sample]),
-                    float(values[sample, joint]), float(limit[joint]),
+                    self.source,
+                    segment.step_index,
+                    quantity,
+                    self.joint_names[joint],
+                    float(t[sample]),
+                    float(values[sample, joint]),
+                    float(limit[joint]),
                 )
         return SegmentPeaks(
             step_index=segment.step_index,

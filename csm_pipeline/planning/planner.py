@@ -43,8 +43,13 @@ from csm_pipeline.tasks import (
 _BRANCH_TOLERANCE = 1e-4
 
 
-def plan_task(task: Task | str | Path, speed: float = 1.0, inverse_dynamics: InverseDynamics | None = None, *,
-              fine_speed: float | None = None) -> Plan:
+def plan_task(
+    task: Task | str | Path,
+    speed: float = 1.0,
+    inverse_dynamics: InverseDynamics | None = None,
+    *,
+    fine_speed: float | None = None,
+) -> Plan:
     """Plan ``task`` (a :class:`Task`, a shipped task name or a task file path): gross moves at speed factor
     ``speed``, fine moves at ``fine_speed`` (default: ``speed``).
 
@@ -81,8 +86,16 @@ def plan_task(task: Task | str | Path, speed: float = 1.0, inverse_dynamics: Inv
         clock += duration
 
     plan = Plan(
-        task=task.name, source=task.source, robot=robot.spec.name, joint_names=robot.spec.joint_names,
-        speed=speed, fine_speed=fine_speed, limits=limits, q_start=q_start, segments=tuple(segments), events=tuple(events),
+        task=task.name,
+        source=task.source,
+        robot=robot.spec.name,
+        joint_names=robot.spec.joint_names,
+        speed=speed,
+        fine_speed=fine_speed,
+        limits=limits,
+        q_start=q_start,
+        segments=tuple(segments),
+        events=tuple(events),
     )
     plan.verify()
     return plan
@@ -91,8 +104,14 @@ def plan_task(task: Task | str | Path, speed: float = 1.0, inverse_dynamics: Inv
 class _Planner:
     """Geometry and timing of one task's moves; failures become errors naming the step and its target."""
 
-    def __init__(self, task: Task, robot: Robot, gross_limits: ScaledLimits, fine_limits: ScaledLimits,
-                 kinematics: ToolKinematics):
+    def __init__(
+        self,
+        task: Task,
+        robot: Robot,
+        gross_limits: ScaledLimits,
+        fine_limits: ScaledLimits,
+        kinematics: ToolKinematics,
+    ):
         self.task = task
         self.spec = robot.spec
         self.limits = {"gross": gross_limits, "fine": fine_limits}
@@ -135,15 +154,23 @@ class _Planner:
             waypoints.append(self.resolve(via, waypoints[-1], f"{field}.via[{k}]", index))
         limits = self.limits[step.kind]
         common = dict(
-            step_index=index, name=step.name, t_start_s=clock, tolerance_mm=step.tolerance_mm, limits=limits,
-            holding_part=holding, inverse_dynamics=dynamics,
+            step_index=index,
+            name=step.name,
+            t_start_s=clock,
+            tolerance_mm=step.tolerance_mm,
+            limits=limits,
+            holding_part=holding,
+            inverse_dynamics=dynamics,
         )
         try:
             if step.kind == "gross":
                 waypoints.append(self._resolve(step.target, waypoints[-1], f"{field}.target"))
                 timing = time_gross_move(np.array(waypoints), limits, dynamics, self.spec.joint_names)
                 return GrossSegment(
-                    **common, duration_s=timing.duration_s, target=self._reached(waypoints[-1]), trajectory=timing,
+                    **common,
+                    duration_s=timing.duration_s,
+                    target=self._reached(waypoints[-1]),
+                    trajectory=timing,
                     bound_duration_s=timing.bound_duration_s,
                 )
             X_WT_end = self._fine_end_pose(step.target, q, field)
@@ -155,8 +182,12 @@ class _Planner:
             cap = None if step.speed_limit_mm_s is None else 1e-3 * step.speed_limit_mm_s * limits.speed
             timing = time_fine_move(line, limits, dynamics, self.spec.joint_names, cap)
             return FineSegment(
-                **common, duration_s=timing.duration_s, target=self._reached(q_end), trajectory=timing,
-                bound_duration_s=timing.bound_duration_s, line_deviation_mm=line.max_deviation_m * 1e3,
+                **common,
+                duration_s=timing.duration_s,
+                target=self._reached(q_end),
+                trajectory=timing,
+                bound_duration_s=timing.bound_duration_s,
+                line_deviation_mm=line.max_deviation_m * 1e3,
             )
         except InfeasibleMotionError as exc:
             raise PlanningError(self.task.source, index, step.target.describe(), exc.reason) from None

@@ -41,9 +41,12 @@ def _scene_view(run: RunLayout) -> rrb.Spatial3DView:
     hidden = {f"{p}/world/{c}/robot": rrb.EntityBehavior(visible=False) for c in run.controllers[1:]}
     return rrb.Spatial3DView(
         name=f"3D: {run.controllers[0]} arm; tool paths of all" if run.controllers else "3D",
-        origin=f"{p}/world", contents=[f"+ {p}/world/**"], overrides=hidden,
-        eye_controls=rrb.EyeControls3D(kind="Orbital", position=eye.tolist(), look_target=center.tolist(),
-                                       eye_up=[0.0, 0.0, 1.0]),
+        origin=f"{p}/world",
+        contents=[f"+ {p}/world/**"],
+        overrides=hidden,
+        eye_controls=rrb.EyeControls3D(
+            kind="Orbital", position=eye.tolist(), look_target=center.tolist(), eye_up=[0.0, 0.0, 1.0]
+        ),
     )
 
 
@@ -52,8 +55,8 @@ def _error_view(run: RunLayout) -> rrb.TimeSeriesView:
     top = ERROR_RANGE_FACTOR * run.max_tolerance_mm
     return rrb.TimeSeriesView(
         name=f"tool-point error (mm) vs settle tolerance, y 0–{top:g} mm (zoom out for gross moves)",
-        origin=f"{p}/", contents=[f"+ {p}/controllers/{c}/tool_error_mm" for c in run.controllers]
-        + [f"+ {p}/steps/tolerance_mm"],
+        origin=f"{p}/",
+        contents=[f"+ {p}/controllers/{c}/tool_error_mm" for c in run.controllers] + [f"+ {p}/steps/tolerance_mm"],
         axis_y=rrb.ScalarAxis(range=(0.0, top), zoom_lock=False),
         plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
     )
@@ -63,8 +66,8 @@ def _effort_view(run: RunLayout) -> rrb.TimeSeriesView:
     p = run.prefix
     return rrb.TimeSeriesView(
         name="commanded torque / limit, every joint, coloured by controller (beyond ±1: saturated)",
-        origin=f"{p}/", contents=[f"+ {p}/controllers/{c}/effort_ratio" for c in run.controllers]
-        + [f"+ {p}/limits/effort_ratio"],
+        origin=f"{p}/",
+        contents=[f"+ {p}/controllers/{c}/effort_ratio" for c in run.controllers] + [f"+ {p}/limits/effort_ratio"],
         axis_y=rrb.ScalarAxis(range=EFFORT_RANGE, zoom_lock=False),
         plot_legend=rrb.PlotLegend(visible=False),
     )
@@ -72,15 +75,20 @@ def _effort_view(run: RunLayout) -> rrb.TimeSeriesView:
 
 def _run_view(run: RunLayout) -> rrb.Container:
     name = f"speed {run.speed:g}" if run.prefix else "run"
-    return rrb.Horizontal(_scene_view(run), rrb.Vertical(_error_view(run), _effort_view(run), row_shares=[1.2, 1.0]),
-                          column_shares=[1.0, 1.6], name=name)
+    return rrb.Horizontal(
+        _scene_view(run),
+        rrb.Vertical(_error_view(run), _effort_view(run), row_shares=[1.2, 1.0]),
+        column_shares=[1.0, 1.6],
+        name=name,
+    )
 
 
 def default_blueprint(runs: Sequence[RunLayout]) -> rrb.Blueprint:
     summary = rrb.Horizontal(
         rrb.Spatial2DView(name="cycle time vs precision (the report's plot)", origin="/summary/cycle_vs_precision"),
         rrb.TextDocumentView(name="metrics (report.md's tables)", origin="/summary/table"),
-        column_shares=[1.0, 1.6], name="summary",
+        column_shares=[1.0, 1.6],
+        name="summary",
     )
     top = _run_view(runs[0]) if len(runs) == 1 else rrb.Tabs(*[_run_view(run) for run in runs], name="runs")
     return rrb.Blueprint(

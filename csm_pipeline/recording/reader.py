@@ -36,7 +36,9 @@ class RecordingContents:
         return set(self.static) | set(self.temporal)
 
     def _rows(self, entity: str, component: str, timeline: str) -> tuple[np.ndarray, pa.ChunkedArray]:
-        batches = [b for b in self.temporal.get(entity, []) if timeline in b.schema.names and component in b.schema.names]
+        batches = [
+            b for b in self.temporal.get(entity, []) if timeline in b.schema.names and component in b.schema.names
+        ]
         if not batches:
             return np.zeros(0), pa.chunked_array([], type=pa.null())
         times = [b.column(timeline) for b in batches]
@@ -101,8 +103,11 @@ def read_recording(path: Path | str) -> RecordingContents:
     return RecordingContents(path, recordings[0].application_id, len(blueprints), dict(static), dict(temporal), views)
 
 
-_VIEW_FIELDS = {"ViewBlueprint:class_identifier": "kind", "ViewBlueprint:display_name": "name",
-                "ViewBlueprint:space_origin": "origin"}
+_VIEW_FIELDS = {
+    "ViewBlueprint:class_identifier": "kind",
+    "ViewBlueprint:display_name": "name",
+    "ViewBlueprint:space_origin": "origin",
+}
 
 
 def _views(chunks) -> list[dict[str, str]]:

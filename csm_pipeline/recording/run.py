@@ -83,20 +83,29 @@ def _scalars(rec: rr.RecordingStream, path: str, times, values: np.ndarray, sing
         return
     rows, width = values.shape[0], (values.shape[1] if values.ndim == 2 else 1)
     array = pa.array(values.astype(np.float32).ravel(), type=pa.float32())
-    rec.send_columns(path, indexes=times, columns=[
-        rr.ComponentColumn(_SCALARS, rr.AnyBatchValue(_SCALARS, array), lengths=np.full(rows, width))])
+    rec.send_columns(
+        path,
+        indexes=times,
+        columns=[rr.ComponentColumn(_SCALARS, rr.AnyBatchValue(_SCALARS, array), lengths=np.full(rows, width))],
+    )
 
 
-def _style(rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5, aggregation: str | None = None) -> None:
+def _style(
+    rec: rr.RecordingStream, path: str, names, colors, width: float = 1.5, aggregation: str | None = None
+) -> None:
     """Series names, colours, widths; ``aggregation`` where points are denser than pixels: ``MinMax`` keeps each
     pixel's extremes (a one-tick spike stays visible), ``Off`` draws every point (the tolerance's step edges)."""
     names = [names] if isinstance(names, str) else list(names)
-    rec.log(path, rr.SeriesLines(names=names, colors=list(colors), widths=[width] * len(names),
-                                 aggregation_policy=aggregation), static=True)
+    rec.log(
+        path,
+        rr.SeriesLines(names=names, colors=list(colors), widths=[width] * len(names), aggregation_policy=aggregation),
+        static=True,
+    )
 
 
-def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray,
-                     single: bool = False) -> None:
+def _aligned_scalars(
+    rec: rr.RecordingStream, path: str, t: np.ndarray, aligned: np.ndarray, values: np.ndarray, single: bool = False
+) -> None:
     """A 1 kHz series on ``aligned_time``, plus a NaN row wherever the aligned axis pauses this controller (it
     finished a step before the slowest one), so the plot breaks there instead of drawing a line across the pause.
     The rows are the ticks, in order; their simulation time is their step's start (the step log) plus the offset."""
@@ -108,18 +117,36 @@ def _aligned_scalars(rec: rr.RecordingStream, path: str, t: np.ndarray, aligned:
         _scalars(rec, path, _aligned(aligned[pauses] + 0.5 * dt[pauses]), gaps, single)
 
 
-def log_run_entities(rec: rr.RecordingStream, prefix: str, speed: float, logs: Mapping[str, SimulationLog], robot: Robot,
-                     task: Task, scene: RobotScene, metrics: Mapping[str, Mapping] | None,
-                     scene_rate_hz: float = SCENE_RATE_HZ) -> RunLayout:
+def log_run_entities(
+    rec: rr.RecordingStream,
+    prefix: str,
+    speed: float,
+    logs: Mapping[str, SimulationLog],
+    robot: Robot,
+    task: Task,
+    scene: RobotScene,
+    metrics: Mapping[str, Mapping] | None,
+    scene_rate_hz: float = SCENE_RATE_HZ,
+) -> RunLayout:
     joints = tuple(j.name for j in robot.spec.joints)
     starts = aligned_step_starts(logs)
     aligned = {name: aligned_times(log.t, log.steps, starts) for name, log in logs.items()}
     own_plan = _log_plan(rec, prefix, logs, aligned, joints, scene_rate_hz)
     for name, log in logs.items():
-        _log_controller_series(rec, f"{prefix}/controllers/{name}", name, log, joints, aligned[name], starts,
-                               (metrics or {}).get(name), name in own_plan)
-        _log_controller_world(rec, f"{prefix}/world/{name}", name, log, aligned[name], task, scene, scene_rate_hz,
-                              name in own_plan)
+        _log_controller_series(
+            rec,
+            f"{prefix}/controllers/{name}",
+            name,
+            log,
+            joints,
+            aligned[name],
+            starts,
+            (metrics or {}).get(name),
+            name in own_plan,
+        )
+        _log_controller_world(
+            rec, f"{prefix}/world/{name}", name, log, aligned[name], task, scene, scene_rate_hz, name in own_plan
+        )
     _log_steps_and_limits(rec, prefix, logs, starts, robot)
     # the first controller that got to the release places the fixture
     any(_log_fixture(rec, f"{prefix}/world/fixture", log, task, scene) for log in logs.values())
@@ -154,8 +181,14 @@ def held_values(kept_t: np.ndarray, kept: np.ndarray, t: np.ndarray) -> np.ndarr
     return kept[np.clip(np.searchsorted(kept_t, np.asarray(t) + PLAN_TIME_EPS_S, side="right") - 1, 0, None)]
 
 
-def _log_plan(rec, prefix: str, logs: Mapping[str, SimulationLog], aligned: Mapping[str, np.ndarray],
-              joints: Sequence[str], rate_hz: float) -> set[str]:
+def _log_plan(
+    rec,
+    prefix: str,
+    logs: Mapping[str, SimulationLog],
+    aligned: Mapping[str, np.ndarray],
+    joints: Sequence[str],
+    rate_hz: float,
+) -> set[str]:
     """What every controller of the run was told to do, stored once on ``aligned_time``: ``<P>/plan/q_desired``
     (the setpoints at their changes) and, for the 3D scene, ``<P>/world/plan/tool_point`` (the desired tool point
     at the scene rate) and ``<P>/world/plan/tool_path`` (static). Each step's rows come from the controller that
@@ -188,19 +221,36 @@ def _log_plan(rec, prefix: str, logs: Mapping[str, SimulationLog], aligned: Mapp
     _scalars(rec, f"{prefix}/plan/q_desired", _aligned(t[held]), q_d[held])
     _style(rec, f"{prefix}/plan/q_desired", [f"{j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
     path = scene_ticks(t, max(rate_hz, PATH_RATE_HZ))
-    rec.log(f"{prefix}/world/plan/tool_path", rr.LineStrips3D([p_d[path]], colors=[DESIRED_COLOR], radii=[0.0015]),
-            static=True)
+    rec.log(
+        f"{prefix}/world/plan/tool_path",
+        rr.LineStrips3D([p_d[path]], colors=[DESIRED_COLOR], radii=[0.0015]),
+        static=True,
+    )
     ticks = scene_ticks(t, rate_hz)
-    rec.send_columns(f"{prefix}/world/plan/tool_point", indexes=_aligned(t[ticks]),
-                     columns=rr.Points3D.columns(positions=p_d[ticks]))
-    rec.log(f"{prefix}/world/plan/tool_point", rr.Points3D.from_fields(colors=[DESIRED_COLOR], radii=[0.006]),
-            static=True)
-    return {name for name, log in logs.items()
-            if not np.allclose(held_values(t[held], q_d[held], aligned[name]), log.q_d, rtol=0, atol=PLAN_TOLERANCE)}
+    rec.send_columns(
+        f"{prefix}/world/plan/tool_point", indexes=_aligned(t[ticks]), columns=rr.Points3D.columns(positions=p_d[ticks])
+    )
+    rec.log(
+        f"{prefix}/world/plan/tool_point", rr.Points3D.from_fields(colors=[DESIRED_COLOR], radii=[0.006]), static=True
+    )
+    return {
+        name
+        for name, log in logs.items()
+        if not np.allclose(held_values(t[held], q_d[held], aligned[name]), log.q_d, rtol=0, atol=PLAN_TOLERANCE)
+    }
 
 
-def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints: Sequence[str], aligned: np.ndarray,
-                           starts: np.ndarray, metrics: Mapping | None, own_plan: bool) -> None:
+def _log_controller_series(
+    rec,
+    base: str,
+    name: str,
+    log: SimulationLog,
+    joints: Sequence[str],
+    aligned: np.ndarray,
+    starts: np.ndarray,
+    metrics: Mapping | None,
+    own_plan: bool,
+) -> None:
     color = controller_color(name)
     # joint positions: one entity per quantity, one series per joint (not in the default views)
     if own_plan:  # setpoints that differ from the run's plan
@@ -208,7 +258,9 @@ def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints
         _scalars(rec, f"{base}/q_desired", _aligned(aligned[held]), log.q_d[held])
         _style(rec, f"{base}/q_desired", [f"{name} {j} desired" for j in joints], [DESIRED_COLOR] * len(joints), 1.0)
     _aligned_scalars(rec, f"{base}/q_actual", log.t, aligned, log.q, single=True)
-    _style(rec, f"{base}/q_actual", [f"{name} {j} actual" for j in joints], [_joint_color(k) for k in range(len(joints))])
+    _style(
+        rec, f"{base}/q_actual", [f"{name} {j} actual" for j in joints], [_joint_color(k) for k in range(len(joints))]
+    )
     # commanded torque as a fraction of the effort limit (the applied torque is this clipped to [-1, 1])
     _aligned_scalars(rec, f"{base}/effort_ratio", log.t, aligned, log.tau_commanded / log.effort_limits, single=True)
     _style(rec, f"{base}/effort_ratio", [f"{name} {j}" for j in joints], [color] * len(joints), 1.0, "MinMax")
@@ -223,16 +275,30 @@ def _log_controller_series(rec, base: str, name: str, log: SimulationLog, joints
 
     texts, levels, at, at_aligned = _step_annotations(log, starts)
     if texts:
-        rec.send_columns(f"{base}/steps", indexes=_times(np.asarray(at), np.asarray(at_aligned)),
-                         columns=rr.TextLog.columns(text=texts, level=levels))
+        rec.send_columns(
+            f"{base}/steps",
+            indexes=_times(np.asarray(at), np.asarray(at_aligned)),
+            columns=rr.TextLog.columns(text=texts, level=levels),
+        )
     if metrics is not None:
-        rec.log(f"{base}/metrics", rr.TextDocument(controller_markdown(name, metrics), media_type="text/markdown"),
-                static=True)
+        rec.log(
+            f"{base}/metrics",
+            rr.TextDocument(controller_markdown(name, metrics), media_type="text/markdown"),
+            static=True,
+        )
 
 
 def _joint_color(j: int) -> tuple[int, int, int]:
-    return [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
-            (227, 119, 194), (127, 127, 127)][j % 8]
+    return [
+        (31, 119, 180),
+        (255, 127, 14),
+        (44, 160, 44),
+        (214, 39, 40),
+        (148, 103, 189),
+        (140, 86, 75),
+        (227, 119, 194),
+        (127, 127, 127),
+    ][j % 8]
 
 
 def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str], list[str], list[float], list[float]]:
@@ -246,12 +312,23 @@ def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str]
 
         if step.kind in MOVE_KINDS:
             row(step.t_start_s, 0, f"{label}: start (tolerance {step.tolerance_mm:g} mm)")
-            row(step.t_move_end_s, 1, f"{label}: trajectory done after {step.t_move_end_s - step.t_start_s:.3f} s, settling")
-            done = (f"settled within {step.tolerance_mm:g} mm" if step.settled
-                    else f"NOT settled within {step.tolerance_mm:g} mm (timeout)")
+            row(
+                step.t_move_end_s,
+                1,
+                f"{label}: trajectory done after {step.t_move_end_s - step.t_start_s:.3f} s, settling",
+            )
+            done = (
+                f"settled within {step.tolerance_mm:g} mm"
+                if step.settled
+                else f"NOT settled within {step.tolerance_mm:g} mm (timeout)"
+            )
             final = "" if step.final_error_mm is None else f", {step.final_error_mm:.3f} mm from the target"
-            row(step.t_end_s, 2, f"{label}: {done} after {step.t_end_s - step.t_move_end_s:.3f} s{final}",
-                "INFO" if step.settled else "WARN")
+            row(
+                step.t_end_s,
+                2,
+                f"{label}: {done} after {step.t_end_s - step.t_move_end_s:.3f} s{final}",
+                "INFO" if step.settled else "WARN",
+            )
         else:
             row(step.t_start_s, 0, f"{label}: {step.t_end_s - step.t_start_s:.3f} s")
     if log.failure is not None:
@@ -276,10 +353,15 @@ def _fmt(value) -> str:
 def controller_markdown(name: str, metrics: Mapping) -> str:
     """One controller's metrics (every scalar of its results entry) and its per-step table."""
     lines = [f"# {name}", "", "| metric | value |", "|---|---|"]
-    lines += [f"| {key} | {_fmt(value)} |" for key, value in metrics.items()
-              if key not in ("steps", "composition", "bandwidth_rad_s")]
+    lines += [
+        f"| {key} | {_fmt(value)} |"
+        for key, value in metrics.items()
+        if key not in ("steps", "composition", "bandwidth_rad_s")
+    ]
     if metrics.get("bandwidth_rad_s") is not None:
-        lines.append("| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics["bandwidth_rad_s"]) + " |")
+        lines.append(
+            "| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics["bandwidth_rad_s"]) + " |"
+        )
     if metrics.get("steps"):
         lines += ["", *step_table(metrics["steps"])]
     return "\n".join(lines)
@@ -288,7 +370,9 @@ def controller_markdown(name: str, metrics: Mapping) -> str:
 # --- what every controller of a run shares: the steps on the aligned axis, the torque limits ----------------------
 
 
-def _log_steps_and_limits(rec, prefix: str, logs: Mapping[str, SimulationLog], starts: np.ndarray, robot: Robot) -> None:
+def _log_steps_and_limits(
+    rec, prefix: str, logs: Mapping[str, SimulationLog], starts: np.ndarray, robot: Robot
+) -> None:
     """``<P>/steps/tolerance_mm``: each move's settle tolerance over its span on the aligned axis, dropping to 0 at
     every step boundary (so the boundaries show as ticks); ``<P>/steps/names``: a text entry per step start;
     ``<P>/limits/effort_ratio``: the ±1 lines of the torque view; ``<P>/limits/effort``: the limits (static)."""
@@ -304,25 +388,40 @@ def _log_steps_and_limits(rec, prefix: str, logs: Mapping[str, SimulationLog], s
         tolerance = step.tolerance_mm if step.tolerance_mm is not None else 0.0
         t += [starts[index], starts[index] + PAUSE_STEP_S, starts[index + 1] - PAUSE_STEP_S]
         value += [0.0, tolerance, tolerance]
-        names.append(f"step {index} {step.kind} '{step.name}'"
-                     + (f" (tolerance {step.tolerance_mm:g} mm)" if step.tolerance_mm is not None else ""))
+        names.append(
+            f"step {index} {step.kind} '{step.name}'"
+            + (f" (tolerance {step.tolerance_mm:g} mm)" if step.tolerance_mm is not None else "")
+        )
     t.append(starts[-1])
     value.append(0.0)
     aligned = [rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(np.array(t)))]
     _scalars(rec, f"{prefix}/steps/tolerance_mm", aligned, np.array(value))
-    _style(rec, f"{prefix}/steps/tolerance_mm", "settle tolerance (0 at step boundaries)", [TOLERANCE_COLOR], 1.5, "Off")
-    rec.send_columns(f"{prefix}/steps/names",
-                     indexes=[rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(starts[sorted(steps)]))],
-                     columns=rr.TextLog.columns(text=names, level=["INFO"] * len(names)))
+    _style(
+        rec, f"{prefix}/steps/tolerance_mm", "settle tolerance (0 at step boundaries)", [TOLERANCE_COLOR], 1.5, "Off"
+    )
+    rec.send_columns(
+        f"{prefix}/steps/names",
+        indexes=[rr.TimeColumn(ALIGNED_TIMELINE, duration=_nanos(starts[sorted(steps)]))],
+        columns=rr.TextLog.columns(text=names, level=["INFO"] * len(names)),
+    )
 
-    t_end = max(float(log.t[-1]) for log in logs.values() if log.t.size) if any(l.t.size for l in logs.values()) else 0.0
+    t_end = (
+        max(float(log.t[-1]) for log in logs.values() if log.t.size) if any(l.t.size for l in logs.values()) else 0.0
+    )
     ends = _times(np.array([0.0, t_end]), np.array([0.0, starts[-1]]))
     _scalars(rec, f"{prefix}/limits/effort_ratio", ends, np.array([[1.0, -1.0], [1.0, -1.0]]))
     _style(rec, f"{prefix}/limits/effort_ratio", ["effort limit", "-effort limit"], [LIMIT_COLOR] * 2, 2.0)
     limits = next(iter(logs.values())).effort_limits
     units = ["N m" if j.kind == "revolute" else "N" for j in robot.spec.joints]
-    rec.log(f"{prefix}/limits/effort", rr.AnyValues(joint=[j.name for j in robot.spec.joints],
-                                                    effort_limit=np.asarray(limits, dtype=float), unit=units), static=True)
+    rec.log(
+        f"{prefix}/limits/effort",
+        rr.AnyValues(
+            joint=[j.name for j in robot.spec.joints], effort_limit=np.asarray(limits, dtype=float), unit=units
+        ),
+        static=True,
+    )
+
+
 # --- the 3D world per controller ------------------------------------------------------------------------------------
 
 
@@ -344,8 +443,17 @@ def scene_ticks(t: np.ndarray, rate_hz: float) -> np.ndarray:
     return ticks if ticks[-1] == t.size - 1 else np.append(ticks, t.size - 1)
 
 
-def _log_controller_world(rec, base: str, name: str, log: SimulationLog, aligned: np.ndarray, task: Task,
-                          scene: RobotScene, rate_hz: float, own_plan: bool) -> None:
+def _log_controller_world(
+    rec,
+    base: str,
+    name: str,
+    log: SimulationLog,
+    aligned: np.ndarray,
+    task: Task,
+    scene: RobotScene,
+    rate_hz: float,
+    own_plan: bool,
+) -> None:
     color = controller_color(name)
     if log.t.size == 0:
         return
@@ -366,10 +474,14 @@ def _log_controller_world(rec, base: str, name: str, log: SimulationLog, aligned
     if own_plan:  # a desired path that differs from the run's plan
         paths.append(("desired", log.tool_points["desired"], DESIRED_COLOR))
     for which, points, point_color in paths:
-        rec.log(f"{base}/tool_path/{which}", rr.LineStrips3D([points[path]], colors=[point_color], radii=[0.0015]),
-                static=True)
-        rec.send_columns(f"{base}/tool_point/{which}", indexes=times,
-                         columns=rr.Points3D.columns(positions=points[ticks]))
+        rec.log(
+            f"{base}/tool_path/{which}",
+            rr.LineStrips3D([points[path]], colors=[point_color], radii=[0.0015]),
+            static=True,
+        )
+        rec.send_columns(
+            f"{base}/tool_point/{which}", indexes=times, columns=rr.Points3D.columns(positions=points[ticks])
+        )
         rec.log(f"{base}/tool_point/{which}", rr.Points3D.from_fields(colors=[point_color], radii=[0.006]), static=True)
 
     if task.part is not None:
@@ -384,8 +496,9 @@ def _held_interval(steps: Sequence[StepRecord], t_end: float) -> tuple[float, fl
     return grasp.t_start_s, (release.t_start_s if release is not None else t_end)
 
 
-def _log_part(rec, path: str, log: SimulationLog, aligned: np.ndarray, task: Task, X_WF: np.ndarray,
-              ticks: np.ndarray) -> None:
+def _log_part(
+    rec, path: str, log: SimulationLog, aligned: np.ndarray, task: Task, X_WF: np.ndarray, ticks: np.ndarray
+) -> None:
     """The part sits at its grasp pose until the grasp, rides with the tool frame until the release, then stays."""
     held = _held_interval(log.steps, float(log.t[-1]))
     if held is None:
@@ -431,15 +544,21 @@ def _log_fixture(rec, path: str, log: SimulationLog, task: Task, scene: RobotSce
     shape = part_shape(task.part)
     centers, half_sizes = fixture_boxes(shape, float(np.linalg.norm(travel)))
     color = [int(255 * c) for c in FIXTURE_RGBA]
-    rec.log(path, _static_transform(X_fixture),
-            rr.Boxes3D(centers=centers, half_sizes=half_sizes, colors=[color], fill_mode="solid"), static=True)
+    rec.log(
+        path,
+        _static_transform(X_fixture),
+        rr.Boxes3D(centers=centers, half_sizes=half_sizes, colors=[color], fill_mode="solid"),
+        static=True,
+    )
     return True
 
 
 # --- the summary of all runs --------------------------------------------------------------------------------------
 
 
-def log_summary(rec: rr.RecordingStream, runs: Sequence[RunLayout], plot_png: bytes | None, table_markdown: str) -> None:
+def log_summary(
+    rec: rr.RecordingStream, runs: Sequence[RunLayout], plot_png: bytes | None, table_markdown: str
+) -> None:
     """``/summary/cycle_vs_precision``: the report's cycle-time-versus-precision plot (an encoded PNG, real axes);
     ``/summary/table``: the metrics table of every run (markdown)."""
     if plot_png is not None:

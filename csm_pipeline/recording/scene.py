@@ -54,11 +54,15 @@ class RobotScene:
         self._default_tool = robot.spec.tool_frame
         self.visuals, skipped = _visuals(plant, scene_graph.model_inspector())
         if skipped:
-            warn(f"{robot.spec.name}: {len(skipped)} visual mesh(es) left out of the recording (no STL/OBJ/glTF "
-                 f"version found): {', '.join(sorted(set(skipped)))}")
+            warn(
+                f"{robot.spec.name}: {len(skipped)} visual mesh(es) left out of the recording (no STL/OBJ/glTF "
+                f"version found): {', '.join(sorted(set(skipped)))}"
+            )
         with_geometry = {v.body for v in self.visuals}
         welded = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
-        bodies = [plant.get_body(i) for i in plant.GetBodyIndices(self._instance) if plant.get_body(i).name() in with_geometry]
+        bodies = [
+            plant.get_body(i) for i in plant.GetBodyIndices(self._instance) if plant.get_body(i).name() in with_geometry
+        ]
         self.moving = [b for b in bodies if b.index() not in welded]
         self.fixed = [b for b in bodies if b.index() in welded]
         self._chain = _checked_chain(plant, self._context)
@@ -208,14 +212,23 @@ def _visuals(plant, inspector) -> tuple[list[Visual], list[str]]:
         if isinstance(shape, Box):
             archetype = rr.Boxes3D(half_sizes=[0.5 * shape.size()], colors=[color], fill_mode="solid")
         elif isinstance(shape, Cylinder):
-            archetype = rr.Cylinders3D(lengths=[shape.length()], radii=[shape.radius()], colors=[color], fill_mode="solid")
+            archetype = rr.Cylinders3D(
+                lengths=[shape.length()], radii=[shape.radius()], colors=[color], fill_mode="solid"
+            )
         elif isinstance(shape, Sphere):
             archetype = rr.Ellipsoids3D(half_sizes=[[shape.radius()] * 3], colors=[color], fill_mode="solid")
         elif isinstance(shape, Ellipsoid):
-            archetype = rr.Ellipsoids3D(half_sizes=[[shape.a(), shape.b(), shape.c()]], colors=[color], fill_mode="solid")
+            archetype = rr.Ellipsoids3D(
+                half_sizes=[[shape.a(), shape.b(), shape.c()]], colors=[color], fill_mode="solid"
+            )
         elif isinstance(shape, Capsule):
-            archetype = rr.Capsules3D(lengths=[shape.length()], radii=[shape.radius()],
-                                      translations=[[0.0, 0.0, -0.5 * shape.length()]], colors=[color], fill_mode="solid")
+            archetype = rr.Capsules3D(
+                lengths=[shape.length()],
+                radii=[shape.radius()],
+                translations=[[0.0, 0.0, -0.5 * shape.length()]],
+                colors=[color],
+                fill_mode="solid",
+            )
         elif isinstance(shape, Mesh | Convex):
             source = shape.source()
             path = _mesh_file(Path(source.path())) if source.is_path() else None
@@ -273,13 +286,17 @@ def fixture_boxes(shape: PartShape, depth_m: float) -> tuple[np.ndarray, np.ndar
     top, bottom = shape.length / 2 - depth_m, shape.length / 2 + HOLE_CLEARANCE_M
     zc, hz = (top + bottom) / 2, max((bottom - top) / 2, 1e-4)
     centers = [
-        [hx + wall / 2, 0.0, zc], [-hx - wall / 2, 0.0, zc],
-        [0.0, hy + wall / 2, zc], [0.0, -hy - wall / 2, zc],
+        [hx + wall / 2, 0.0, zc],
+        [-hx - wall / 2, 0.0, zc],
+        [0.0, hy + wall / 2, zc],
+        [0.0, -hy - wall / 2, zc],
         [0.0, 0.0, bottom + FIXTURE_FLOOR_M / 2],
     ]
     half_sizes = [
-        [wall / 2, hy + wall, hz], [wall / 2, hy + wall, hz],
-        [hx, wall / 2, hz], [hx, wall / 2, hz],
+        [wall / 2, hy + wall, hz],
+        [wall / 2, hy + wall, hz],
+        [hx, wall / 2, hz],
+        [hx, wall / 2, hz],
         [hx + wall, hy + wall, FIXTURE_FLOOR_M / 2],
     ]
     return np.array(centers), np.array(half_sizes)
@@ -305,20 +322,28 @@ def quaternions_xyzw(R: np.ndarray) -> np.ndarray:
         r = R[rows]
         if case == 0:
             s = 2.0 * np.sqrt(1.0 + trace[rows])
-            q[rows] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
-                                (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)
+            q[rows] = np.stack(
+                [(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s, (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s],
+                axis=1,
+            )
         elif case == 1:
             s = 2.0 * np.sqrt(1.0 + r[:, 0, 0] - r[:, 1, 1] - r[:, 2, 2])
-            q[rows] = np.stack([0.25 * s, (r[:, 0, 1] + r[:, 1, 0]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s,
-                                (r[:, 2, 1] - r[:, 1, 2]) / s], axis=1)
+            q[rows] = np.stack(
+                [0.25 * s, (r[:, 0, 1] + r[:, 1, 0]) / s, (r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 2, 1] - r[:, 1, 2]) / s],
+                axis=1,
+            )
         elif case == 2:
             s = 2.0 * np.sqrt(1.0 + r[:, 1, 1] - r[:, 0, 0] - r[:, 2, 2])
-            q[rows] = np.stack([(r[:, 0, 1] + r[:, 1, 0]) / s, 0.25 * s, (r[:, 1, 2] + r[:, 2, 1]) / s,
-                                (r[:, 0, 2] - r[:, 2, 0]) / s], axis=1)
+            q[rows] = np.stack(
+                [(r[:, 0, 1] + r[:, 1, 0]) / s, 0.25 * s, (r[:, 1, 2] + r[:, 2, 1]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s],
+                axis=1,
+            )
         else:
             s = 2.0 * np.sqrt(1.0 + r[:, 2, 2] - r[:, 0, 0] - r[:, 1, 1])
-            q[rows] = np.stack([(r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 1, 2] + r[:, 2, 1]) / s, 0.25 * s,
-                                (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
+            q[rows] = np.stack(
+                [(r[:, 0, 2] + r[:, 2, 0]) / s, (r[:, 1, 2] + r[:, 2, 1]) / s, 0.25 * s, (r[:, 1, 0] - r[:, 0, 1]) / s],
+                axis=1,
+            )
     q *= np.where(q[:, 3:4] < 0, -1.0, 1.0)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     return q.reshape(*shape, 4)

@@ -74,8 +74,12 @@ def check_viewer_url(url: str) -> str:
     except ValueError:
         port_ok = False
     if parts.scheme not in URL_SCHEMES or not parts.hostname or parts.path != "/proxy" or not port_ok:
-        raise ConfigError("recording", "connect_url", url,
-                          f"allowed: {'|'.join(URL_SCHEMES)}://HOST[:PORT]/proxy, e.g. {DEFAULT_VIEWER_URL}")
+        raise ConfigError(
+            "recording",
+            "connect_url",
+            url,
+            f"allowed: {'|'.join(URL_SCHEMES)}://HOST[:PORT]/proxy, e.g. {DEFAULT_VIEWER_URL}",
+        )
     return url
 
 
@@ -113,8 +117,18 @@ def _receive(connection: socket.socket, size: int) -> bytes:
 class Recording:
     """One ``.rrd`` file being written (see :func:`open_recording`). Use as a context manager."""
 
-    def __init__(self, path: Path, *, application_id: str, name: str | None, spawn: bool, connect_url: str | None,
-                 warn: Warn, scene_rate_hz: float, enabled: bool):
+    def __init__(
+        self,
+        path: Path,
+        *,
+        application_id: str,
+        name: str | None,
+        spawn: bool,
+        connect_url: str | None,
+        warn: Warn,
+        scene_rate_hz: float,
+        enabled: bool,
+    ):
         self.path = Path(path)
         self.result: Path | None = None
         self.viewer_urls: list[str] = []
@@ -162,13 +176,19 @@ class Recording:
     def _spawn(self, stream: rr.RecordingStream) -> str | None:
         """Start a viewer listening on the default port (reuses one already there); its URL, or None."""
         if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            self._warn(f"cannot spawn a Rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset); "
-                       f"recording to {self.path} only")
+            self._warn(
+                f"cannot spawn a Rerun viewer: no display (DISPLAY/WAYLAND_DISPLAY unset); "
+                f"recording to {self.path} only"
+            )
             return None
         executable = Path(sys.executable).with_name("rerun")
         try:
-            rr.spawn(port=DEFAULT_VIEWER_PORT, connect=False, recording=stream,
-                     executable_path=str(executable) if executable.is_file() else None)
+            rr.spawn(
+                port=DEFAULT_VIEWER_PORT,
+                connect=False,
+                recording=stream,
+                executable_path=str(executable) if executable.is_file() else None,
+            )
         except Exception as exc:  # no executable, no display, ...: the file is still written
             self._warn(f"could not spawn a Rerun viewer ({exc}); recording to {self.path} only")
             return None
@@ -191,19 +211,34 @@ class Recording:
         speed = float(results["speed"])
         prefix = speed_prefix(speed) if sweep else ""
         if results.get("world") and self._stream is not None:
-            self._stream.log(f"{prefix}/about_world", rr.TextDocument(world_text(results), media_type="text/markdown"),
-                             static=True)
+            self._stream.log(
+                f"{prefix}/about_world", rr.TextDocument(world_text(results), media_type="text/markdown"), static=True
+            )
         if self._stream is not None:
             self._results.append(results)
-        self.log_logs(logs, robot=self._robot(task.robot), task=task, speed=speed,
-                      metrics=results.get("controllers"), prefix=speed_prefix(speed) if sweep else "")
+        self.log_logs(
+            logs,
+            robot=self._robot(task.robot),
+            task=task,
+            speed=speed,
+            metrics=results.get("controllers"),
+            prefix=speed_prefix(speed) if sweep else "",
+        )
 
     def log_outcome(self, outcome, *, sweep: bool = False) -> None:
         """:meth:`log_run` of a :class:`~csm_pipeline.study.run.RunOutcome`."""
         self.log_run(outcome.results, outcome.logs, sweep=sweep)
 
-    def log_logs(self, logs: Mapping[str, SimulationLog], *, robot: Robot, task: Task, speed: float,
-                 metrics: Mapping[str, Mapping] | None = None, prefix: str = "") -> None:
+    def log_logs(
+        self,
+        logs: Mapping[str, SimulationLog],
+        *,
+        robot: Robot,
+        task: Task,
+        speed: float,
+        metrics: Mapping[str, Mapping] | None = None,
+        prefix: str = "",
+    ) -> None:
         """The lower-level form of :meth:`log_run`: logs by controller name, the robot and task they ran."""
         if self._stream is None:
             return
@@ -214,8 +249,11 @@ class Recording:
         key = (robot.spec.name, robot.spec.content_sha256)
         if key not in self._scenes:
             self._scenes[key] = RobotScene(robot, self._warn)
-        self._runs.append(log_run_entities(self._stream, prefix, speed, logs, robot, task, self._scenes[key], metrics,
-                                           self._scene_rate_hz))
+        self._runs.append(
+            log_run_entities(
+                self._stream, prefix, speed, logs, robot, task, self._scenes[key], metrics, self._scene_rate_hz
+            )
+        )
 
     def _robot(self, name: str) -> Robot:
         if name not in self._robots:
@@ -271,7 +309,9 @@ class Recording:
     def __enter__(self) -> Recording:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if exc_type is None:
             self.close()
         else:
@@ -297,11 +337,21 @@ def _send_to_viewers(path: Path, urls: list[str], warn: Warn) -> None:
     command = [sys.executable, "-P", str(Path(__file__).with_name("viewer_stream.py")), str(path), *urls]
     viewers = ", ".join(urls)
     try:
-        done = subprocess.run(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                              text=True, errors="replace", timeout=VIEWER_WAIT_S, check=False)
+        done = subprocess.run(
+            command,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            errors="replace",
+            timeout=VIEWER_WAIT_S,
+            check=False,
+        )
     except subprocess.TimeoutExpired:  # run() has killed the child and reaped it
-        warn(f"the Rerun viewer at {viewers} did not take the recording within {VIEWER_WAIT_S:g} s (stalled?); "
-             f"stopped streaming to it, the recording is in {path}")
+        warn(
+            f"the Rerun viewer at {viewers} did not take the recording within {VIEWER_WAIT_S:g} s (stalled?); "
+            f"stopped streaming to it, the recording is in {path}"
+        )
         return
     except OSError as exc:
         warn(f"could not start streaming to the Rerun viewer at {viewers} ({exc.strerror}); the recording is in {path}")
@@ -323,9 +373,17 @@ def _check_complete(path: Path) -> None:
             raise RecordingError(path, f"incomplete recording: {exc}") from None
 
 
-def open_recording(path: Path | str, *, application_id: str = APPLICATION_ID, name: str | None = None,
-                   spawn: bool = False, connect_url: str | None = None, warn: Warn = print_warning,
-                   scene_rate_hz: float = SCENE_RATE_HZ, enabled: bool = True) -> Recording:
+def open_recording(
+    path: Path | str,
+    *,
+    application_id: str = APPLICATION_ID,
+    name: str | None = None,
+    spawn: bool = False,
+    connect_url: str | None = None,
+    warn: Warn = print_warning,
+    scene_rate_hz: float = SCENE_RATE_HZ,
+    enabled: bool = True,
+) -> Recording:
     """Start a recording to ``path`` (normally ``<run dir>/recording.rrd``, :data:`RECORDING_FILE`).
 
     ``spawn``: also start a viewer (port 9876) and stream to it; ``connect_url``: also stream to a running
@@ -334,29 +392,58 @@ def open_recording(path: Path | str, *, application_id: str = APPLICATION_ID, na
     that does nothing (``--no-record``). ``scene_rate_hz``: the rate the 3D scene is logged at (default
     30 Hz; the time series are always every control tick). ``name``: the recording's name in the viewer.
     """
-    return Recording(Path(path), application_id=application_id, name=name, spawn=spawn, connect_url=connect_url,
-                     warn=warn, scene_rate_hz=scene_rate_hz, enabled=enabled)
+    return Recording(
+        Path(path),
+        application_id=application_id,
+        name=name,
+        spawn=spawn,
+        connect_url=connect_url,
+        warn=warn,
+        scene_rate_hz=scene_rate_hz,
+        enabled=enabled,
+    )
 
 
-def record_run(outcome, path: Path | str, *, spawn: bool = False, connect_url: str | None = None,
-               warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
+def record_run(
+    outcome,
+    path: Path | str,
+    *,
+    spawn: bool = False,
+    connect_url: str | None = None,
+    warn: Warn = print_warning,
+    scene_rate_hz: float = SCENE_RATE_HZ,
+) -> Path | None:
     """``run``: record one :class:`~csm_pipeline.study.run.RunOutcome` to ``path``; the file's path."""
     results = outcome.results
-    with open_recording(path, name=f"{results['task']} x{results['speed']:g}", spawn=spawn,
-                        connect_url=connect_url, warn=warn, scene_rate_hz=scene_rate_hz) as recording:
+    with open_recording(
+        path,
+        name=f"{results['task']} x{results['speed']:g}",
+        spawn=spawn,
+        connect_url=connect_url,
+        warn=warn,
+        scene_rate_hz=scene_rate_hz,
+    ) as recording:
         recording.log_outcome(outcome)
     return recording.result
 
 
-def record_sweep(run_results: Sequence[Mapping], logs: Mapping[tuple[float, str], SimulationLog],
-                 path: Path | str, *, spawn: bool = False, connect_url: str | None = None,
-                 warn: Warn = print_warning, scene_rate_hz: float = SCENE_RATE_HZ) -> Path | None:
+def record_sweep(
+    run_results: Sequence[Mapping],
+    logs: Mapping[tuple[float, str], SimulationLog],
+    path: Path | str,
+    *,
+    spawn: bool = False,
+    connect_url: str | None = None,
+    warn: Warn = print_warning,
+    scene_rate_hz: float = SCENE_RATE_HZ,
+) -> Path | None:
     """``sweep``: record every speed's run under ``/speed_<s>/`` plus the summary; ``run_results`` are the runs'
     ``results.json`` structures (one per speed), ``logs`` the tick logs by (speed, controller) — what
     :func:`csm_pipeline.io.sweep_store.collect` and :func:`csm_pipeline.io.sweep_store.logs` return. The file's path."""
     name = f"{run_results[0]['task']} sweep" if run_results else "sweep"
-    with open_recording(path, name=name, spawn=spawn, connect_url=connect_url, warn=warn,
-                        scene_rate_hz=scene_rate_hz) as recording:
+    with open_recording(
+        path, name=name, spawn=spawn, connect_url=connect_url, warn=warn, scene_rate_hz=scene_rate_hz
+    ) as recording:
         for run in run_results:
             speed = run["speed"]
             recording.log_run(run, {c: logs[(speed, c)] for c in run["controllers"] if (speed, c) in logs}, sweep=True)

@@ -10,11 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from csm_pipeline.errors import OutputPathError, excerpt
-from csm_pipeline.reports.files import write_monte_carlo_reports, write_reports
 from csm_pipeline.io.run_store import RESULTS_FILE, directory_lock, read_record
 from csm_pipeline.io.sweep_store import collect, collect_samples
+from csm_pipeline.reports.files import write_monte_carlo_reports, write_reports
 from csm_pipeline.reports.throughput import summary
-
 
 _RUN_KEYS = {"task", "robot", "speed", "controllers", "plan_segments", "table"}
 
@@ -33,9 +32,16 @@ def saved_run_results(directory: Path) -> list[dict]:
         raise OutputPathError(directory, "holds no finished results yet")
     for run in runs:
         missing = sorted(_RUN_KEYS - run.keys()) if isinstance(run, dict) else sorted(_RUN_KEYS)
-        if (missing or not isinstance(run["controllers"], dict) or not run["controllers"]
-                or not all(isinstance(m, dict) for m in run["controllers"].values())):
-            raise OutputPathError(directory / RESULTS_FILE, f"not a csm-pipeline results file (lacks {missing[0] if missing else 'controllers'!r})")
+        if (
+            missing
+            or not isinstance(run["controllers"], dict)
+            or not run["controllers"]
+            or not all(isinstance(m, dict) for m in run["controllers"].values())
+        ):
+            raise OutputPathError(
+                directory / RESULTS_FILE,
+                f"not a csm-pipeline results file (lacks {missing[0] if missing else 'controllers'!r})",
+            )
     return runs
 
 
@@ -49,12 +55,14 @@ def saved_samples(directory: Path) -> dict[int, list[dict]] | None:
     try:
         return {int(sample["seed"]): sample["runs"] for sample in saved["samples"]}
     except (KeyError, TypeError, ValueError) as exc:
-        raise OutputPathError(directory / RESULTS_FILE, f"not a csm-pipeline results file ('samples': "
-                                                        f"{type(exc).__name__})") from None
+        raise OutputPathError(
+            directory / RESULTS_FILE, f"not a csm-pipeline results file ('samples': {type(exc).__name__})"
+        ) from None
 
 
-def report_directory(directory: Path, run_results: list[dict] | None = None,
-                     samples: dict[int, list[dict]] | None = None) -> tuple[dict, list[Path]]:
+def report_directory(
+    directory: Path, run_results: list[dict] | None = None, samples: dict[int, list[dict]] | None = None
+) -> tuple[dict, list[Path]]:
     """Write report.md, report.json, metrics.csv and the plot into ``directory`` (and a Monte Carlo sweep's
     statistics over ``samples``); return the summary."""
     with directory_lock(directory, "report"):
@@ -69,6 +77,8 @@ def report_directory(directory: Path, run_results: list[dict] | None = None,
         except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:  # a field of the wrong shape
             if not saved:
                 raise
-            raise OutputPathError(directory, f"its saved results are not what this csm-pipeline writes "
-                                             f"({type(exc).__name__}: {excerpt(str(exc))})") from None
+            raise OutputPathError(
+                directory,
+                f"its saved results are not what this csm-pipeline writes ({type(exc).__name__}: {excerpt(str(exc))})",
+            ) from None
         return result, paths

@@ -31,12 +31,31 @@ from csm_pipeline.reports.run_table import bandwidth_range
 from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM
 from csm_pipeline.reports.world import payload_line, world_lines
 
-CSV_COLUMNS = ("speed", "gross_speed", "fine_speed", "controller", "cycle_time_s", "cycles_per_hour", "motion_time_s",
-               "settle_time_s", "dwell_time_s", "fine_max_error_mm", "fine_rms_error_mm", "place_error_mm",
-               "peak_effort_ratio", "saturated_fraction", "success", "meets_tolerance", "failure")
+CSV_COLUMNS = (
+    "speed",
+    "gross_speed",
+    "fine_speed",
+    "controller",
+    "cycle_time_s",
+    "cycles_per_hour",
+    "motion_time_s",
+    "settle_time_s",
+    "dwell_time_s",
+    "fine_max_error_mm",
+    "fine_rms_error_mm",
+    "place_error_mm",
+    "peak_effort_ratio",
+    "saturated_fraction",
+    "success",
+    "meets_tolerance",
+    "failure",
+)
 MOVE_KINDS = ("gross", "fine")
 CONTROLLER_COLORS = {  # RGB, the same in the recording's views and the report's plot
-    "csm": (31, 119, 180), "csm-1978": (23, 190, 207), "pd": (255, 127, 14), "stanford": (44, 160, 44),
+    "csm": (31, 119, 180),
+    "csm-1978": (23, 190, 207),
+    "pd": (255, 127, 14),
+    "stanford": (44, 160, 44),
     "computed-torque": (214, 39, 40),
 }
 _OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)]
@@ -45,6 +64,7 @@ _OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)
 def controller_color(name: str) -> tuple[int, int, int]:
     return CONTROLLER_COLORS.get(name) or _OTHER_COLORS[sum(map(ord, name)) % len(_OTHER_COLORS)]
 
+
 PRECISION_DEFINITION = (
     "**Precision** (one definition throughout, the one `tune --precision` bounds): a run's fine-move max "
     "tool-point tracking error (`fine_max_error_mm`), the largest distance between the desired and the actual "
@@ -52,11 +72,14 @@ PRECISION_DEFINITION = (
     "its settle tolerance (the task file's `tolerance_mm`: where the move must end, tool point within that "
     "distance of its target and slower than 5 mm/s) before the 2 s timeout — the settling counts in the cycle "
     "time; it **meets precision P** when it passes and its precision is at most P mm. Settle tolerances bound "
-    "where a move ends, not how closely it is tracked, so a passing run's precision may exceed them.")
-RECORDING_LINE = ("Recording: `rerun recording.rrd` in this directory (the Rerun 0.41 viewer, e.g. the `rerun` of "
-                  "the environment csm-pipeline is installed in; a run made with `--no-record` has none). Its default "
-                  "layout shows the tool-point error and torque/limit of every controller on `aligned_time` (each "
-                  "step starts at the same instant for all controllers), the 3D scene, this report's plot and table.")
+    "where a move ends, not how closely it is tracked, so a passing run's precision may exceed them."
+)
+RECORDING_LINE = (
+    "Recording: `rerun recording.rrd` in this directory (the Rerun 0.41 viewer, e.g. the `rerun` of "
+    "the environment csm-pipeline is installed in; a run made with `--no-record` has none). Its default "
+    "layout shows the tool-point error and torque/limit of every controller on `aligned_time` (each "
+    "step starts at the same instant for all controllers), the 3D scene, this report's plot and table."
+)
 
 
 def _num(value, spec: str = ".3f") -> str:
@@ -84,9 +107,11 @@ def _motion_lines(rows: list[dict]) -> list[str]:
         motions = [r["motion_time_s"] for r in at]
         if len(at) > 1 and max(motions) - min(motions) < 1e-3:
             fastest, slowest = min(at, key=lambda r: r["settle_time_s"]), max(at, key=lambda r: r["settle_time_s"])
-            lines.append(f"- speed {speed:g}: the motion takes {motions[0]:.3f} s for every controller that ran the whole task, so "
-                         f"the cycles differ by settling alone ({fastest['settle_time_s']:.3f} s for "
-                         f"{fastest['controller']} to {slowest['settle_time_s']:.3f} s for {slowest['controller']})")
+            lines.append(
+                f"- speed {speed:g}: the motion takes {motions[0]:.3f} s for every controller that ran the whole task, so "
+                f"the cycles differ by settling alone ({fastest['settle_time_s']:.3f} s for "
+                f"{fastest['controller']} to {slowest['settle_time_s']:.3f} s for {slowest['controller']})"
+            )
     return ["", *lines] if lines else []
 
 
@@ -96,17 +121,21 @@ def _saturation_lines(rows: list[dict]) -> list[str]:
         return ["No controller commanded more than its torque limits (peak |τ|/limit ≤ 1 everywhere)."]
     lines = ["Torque commanded beyond the actuators' limits (clipped to the limit before it is applied):", ""]
     for r in sorted(over, key=lambda r: -r["peak_effort_ratio"]):
-        lines.append(f"- **{r['controller']}** at speed {r['speed']:g}: up to {r['peak_effort_ratio']:.2f}× the limit; "
-                     f"some actuator saturated on {_pct(r['saturated_fraction'])} of the control ticks")
+        lines.append(
+            f"- **{r['controller']}** at speed {r['speed']:g}: up to {r['peak_effort_ratio']:.2f}× the limit; "
+            f"some actuator saturated on {_pct(r['saturated_fraction'])} of the control ticks"
+        )
     return lines
 
 
 def results_table(rows: list[dict]) -> list[str]:
     """The per speed × controller table of report.md (and of the recording's summary)."""
-    lines = ["| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
-             "precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result | model | "
-             "bandwidth (rad/s) |",
-             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|---|---:|"]
+    lines = [
+        "| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
+        "precision (mm) | fine RMS (mm) | place (mm) | peak \\|τ\\|/limit | saturated | result | model | "
+        "bandwidth (rad/s) |",
+        "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|---|---:|",
+    ]
     for row in rows:
         peak = row.get("peak_effort_ratio")
         bandwidth = row.get("bandwidth_rad_s") or ()
@@ -118,46 +147,74 @@ def results_table(rows: list[dict]) -> list[str]:
             f"{_num(peak, '.2f')}{' **saturates**' if peak is not None and peak > 1.0 else ''} | "
             f"{_pct(row.get('saturated_fraction'))} | {verdict(row)} | "
             f"{', '.join(row.get('model_terms') or ()) or 'none'} | "
-            f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} |")
+            f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} |"
+        )
     failures = [r for r in rows if not r["meets_tolerance"]]
     if failures:
         lines += ["", "Why runs did not pass:", ""]
-        lines += [f"- {r['controller']} at speed {r['speed']:g}: {r.get('failure') or 'no steps were run'}" for r in failures]
+        lines += [
+            f"- {r['controller']} at speed {r['speed']:g}: {r.get('failure') or 'no steps were run'}" for r in failures
+        ]
     return lines
 
 
 def step_table(steps) -> list[str]:
     """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
-    lines = ["| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
-             "|---:|---|---|---:|---:|---:|---:|---:|:---:|"]
+    lines = [
+        "| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
+        "|---:|---|---|---:|---:|---:|---:|---:|:---:|",
+    ]
     for s in steps:
         moved = s.get("kind") in MOVE_KINDS
         duration = s.get("duration_s", s["t_end_s"] - s["t_start_s"])
-        lines.append(f"| {s['step']} | {s['kind']} | {s['name']} | {duration:.3f} | "
-                     f"{'' if s.get('tolerance_mm') is None else format(s['tolerance_mm'], 'g')} | "
-                     f"{_num(s.get('max_error_mm')) if moved else ''} | {_num(s.get('final_error_mm')) if moved else ''} | "
-                     f"{_num(s.get('settle_time_s')) if moved else ''} | "
-                     f"{('yes' if s.get('success') else '**no**') if moved else ''} |")
+        lines.append(
+            f"| {s['step']} | {s['kind']} | {s['name']} | {duration:.3f} | "
+            f"{'' if s.get('tolerance_mm') is None else format(s['tolerance_mm'], 'g')} | "
+            f"{_num(s.get('max_error_mm')) if moved else ''} | {_num(s.get('final_error_mm')) if moved else ''} | "
+            f"{_num(s.get('settle_time_s')) if moved else ''} | "
+            f"{('yes' if s.get('success') else '**no**') if moved else ''} |"
+        )
     return lines
 
 
 def recording_summary_markdown(summary: dict) -> str:
     """The recording's summary document: the definitions, the results table, saturation, per-step tables."""
-    lines = [f"# {summary['task']} on {summary['robot']}", "", PRECISION_DEFINITION, "",
-             *results_table(summary["rows"]), "", *_saturation_lines(summary["rows"]), "",
-             "## Run conditions", "", *world_lines(summary), "", payload_line(summary.get("payload")), "",
-             *_per_step_sections(summary["rows"], "##")]
+    lines = [
+        f"# {summary['task']} on {summary['robot']}",
+        "",
+        PRECISION_DEFINITION,
+        "",
+        *results_table(summary["rows"]),
+        "",
+        *_saturation_lines(summary["rows"]),
+        "",
+        "## Run conditions",
+        "",
+        *world_lines(summary),
+        "",
+        payload_line(summary.get("payload")),
+        "",
+        *_per_step_sections(summary["rows"], "##"),
+    ]
     return "\n".join(lines) + "\n"
 
 
 def _per_step_sections(rows: list[dict], level: str) -> list[str]:
-    lines = [f"{level} Per step", "",
-             "Per controller, every step of the task: max tracking is over the move's trajectory, final is the tool "
-             "point's distance from the target when the step ended, settle the hold after the trajectory.", ""]
+    lines = [
+        f"{level} Per step",
+        "",
+        "Per controller, every step of the task: max tracking is over the move's trajectory, final is the tool "
+        "point's distance from the target when the step ended, settle the hold after the trajectory.",
+        "",
+    ]
     for row in rows:
         if row.get("steps"):
-            lines += [f"{level}# {row['controller']}, speed {row['speed']:g} ({verdict(row)})", "",
-                      *step_table(row["steps"]), ""]
+            lines += [
+                f"{level}# {row['controller']}, speed {row['speed']:g} ({verdict(row)})",
+                "",
+                *step_table(row["steps"]),
+                "",
+            ]
     return lines
 
 
@@ -169,7 +226,8 @@ def markdown(summary: dict) -> str:
         f"# {summary['task']} on {summary['robot']}",
         "",
         f"Speeds {', '.join(f'{s:g}' for s in summary['speeds'])}. Settle tolerances of the fine moves (mm): "
-        + ", ".join(f"{name} {tol:g}" for name, tol in summary["tolerances_mm"].items()) + ".",
+        + ", ".join(f"{name} {tol:g}" for name, tol in summary["tolerances_mm"].items())
+        + ".",
         "",
         PRECISION_DEFINITION,
         "",
@@ -190,56 +248,109 @@ def markdown(summary: dict) -> str:
     ]
     if table.get("payload"):
         held = table["payload_coefficients_per_cell"]
-        lines.append(f"- payload terms (G, J, C_i per inertial parameter of a held part): dimensions "
-                     f"{', '.join(table['payload_table_dims'])}; {held['after_symmetry']} coefficients per cell after "
-                     f"symmetry, {held['after_pruning']} stored; {table['payload_words']} words, "
-                     f"{table['payload_bytes']} bytes")
-    lines += ["", "## Cycle time and precision", "",
-              "Cycle = motion (the planned trajectories, the same for every controller at a speed) + settle (holding "
-              "each move's last setpoint until within its settle tolerance) + dwell (gripper).", "",
-              *results_table(rows), *_motion_lines(rows), "", "## Saturation", "", *_saturation_lines(rows)]
-    lines += ["", "## Where the cycle goes", "",
-              "Shares of each cycle: fine motion, gross motion, dwells (gripper), settling after the moves.", "",
-              "| speed | controller | fine | gross | dwell | settle |", "|---:|---|---:|---:|---:|---:|"]
+        lines.append(
+            f"- payload terms (G, J, C_i per inertial parameter of a held part): dimensions "
+            f"{', '.join(table['payload_table_dims'])}; {held['after_symmetry']} coefficients per cell after "
+            f"symmetry, {held['after_pruning']} stored; {table['payload_words']} words, "
+            f"{table['payload_bytes']} bytes"
+        )
+    lines += [
+        "",
+        "## Cycle time and precision",
+        "",
+        "Cycle = motion (the planned trajectories, the same for every controller at a speed) + settle (holding "
+        "each move's last setpoint until within its settle tolerance) + dwell (gripper).",
+        "",
+        *results_table(rows),
+        *_motion_lines(rows),
+        "",
+        "## Saturation",
+        "",
+        *_saturation_lines(rows),
+    ]
+    lines += [
+        "",
+        "## Where the cycle goes",
+        "",
+        "Shares of each cycle: fine motion, gross motion, dwells (gripper), settling after the moves.",
+        "",
+        "| speed | controller | fine | gross | dwell | settle |",
+        "|---:|---|---:|---:|---:|---:|",
+    ]
     for row in rows:
         share = row.get("composition")
         if share:
-            lines.append(f"| {row['speed']:g} | {row['controller']} | {share['fine']:.0%} | {share['gross']:.0%} | "
-                         f"{share['dwell']:.0%} | {share['settle']:.0%} |")
-    lines += ["", "## Best throughput of passing runs", "",
-              "Each controller's passing run with the most cycles/h, at whatever precision it reached:", "",
-              "| controller | speed | cycles/h | cycle (s) | precision (mm) |", "|---|---:|---:|---:|---:|"]
+            lines.append(
+                f"| {row['speed']:g} | {row['controller']} | {share['fine']:.0%} | {share['gross']:.0%} | "
+                f"{share['dwell']:.0%} | {share['settle']:.0%} |"
+            )
+    lines += [
+        "",
+        "## Best throughput of passing runs",
+        "",
+        "Each controller's passing run with the most cycles/h, at whatever precision it reached:",
+        "",
+        "| controller | speed | cycles/h | cycle (s) | precision (mm) |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for name, best in summary["best_throughput"].items():
         if best is None:
             lines.append(f"| {name} | – | no passing run | – | – |")
         else:
-            lines.append(f"| {name} | {best['speed']:g} | {best['cycles_per_hour']:.0f} | {best['cycle_time_s']:.3f} | "
-                         f"{_num(best['fine_max_error_mm'])} |")
-    lines += ["", "CSM throughput over the other's, best passing run of each (each at its own precision; at equal "
-              "precision see the next section):", ""]
+            lines.append(
+                f"| {name} | {best['speed']:g} | {best['cycles_per_hour']:.0f} | {best['cycle_time_s']:.3f} | "
+                f"{_num(best['fine_max_error_mm'])} |"
+            )
+    lines += [
+        "",
+        "CSM throughput over the other's, best passing run of each (each at its own precision; at equal "
+        "precision see the next section):",
+        "",
+    ]
     for other, gain in summary["csm_gain_at_equal_precision"].items():
-        lines.append(f"- over {other}: " + (f"{gain:.2f}×" if gain is not None else
-                                            "undefined (one of the two never passes)"))
+        lines.append(
+            f"- over {other}: " + (f"{gain:.2f}×" if gain is not None else "undefined (one of the two never passes)")
+        )
     at_precision = summary["throughput_at_precision"]
     controllers = list(next(iter(at_precision.values())).keys()) if at_precision else []
-    lines += ["", "## Throughput at equal precision", "",
-              "Best cycles/h of each controller's runs that meet precision P (pass, precision ≤ P), and CSM's gain; "
-              "– where none does:", "",
-              "| P (mm) | " + " | ".join(controllers) + " | csm ÷ pd | csm ÷ stanford |",
-              "|---:|" + "---:|" * (len(controllers) + 2)]
+    lines += [
+        "",
+        "## Throughput at equal precision",
+        "",
+        "Best cycles/h of each controller's runs that meet precision P (pass, precision ≤ P), and CSM's gain; "
+        "– where none does:",
+        "",
+        "| P (mm) | " + " | ".join(controllers) + " | csm ÷ pd | csm ÷ stanford |",
+        "|---:|" + "---:|" * (len(controllers) + 2),
+    ]
     for level, by_controller in at_precision.items():
         gains = summary["csm_gain_at_precision"].get(level, {})
         cells = [_num(by_controller[name], ".0f") for name in controllers]
-        cells += [_num(gains.get(other), ".2f") + ("×" if gains.get(other) is not None else "") for other in ("pd", "stanford")]
+        cells += [
+            _num(gains.get(other), ".2f") + ("×" if gains.get(other) is not None else "")
+            for other in ("pd", "stanford")
+        ]
         lines.append(f"| {level} | " + " | ".join(cells) + " |")
-    lines += ["", "## Torque-limited time-optimal bound", "",
-              "Cycle time with every gross move at its torque-limited time-optimal duration, fine moves and dwells "
-              "as planned, no settling:", "", "| speed | bound (s) | cycles/h |", "|---:|---:|---:|"]
+    lines += [
+        "",
+        "## Torque-limited time-optimal bound",
+        "",
+        "Cycle time with every gross move at its torque-limited time-optimal duration, fine moves and dwells "
+        "as planned, no settling:",
+        "",
+        "| speed | bound (s) | cycles/h |",
+        "|---:|---:|---:|",
+    ]
     for speed, bound in summary["time_optimal_bound_s"].items():
         lines.append(f"| {float(speed):g} | {bound:.3f} | {3600 / bound:.0f} |")
     floor = summary["torque_floor_s"]
-    lines += ["", f"Torque floor (every move, fine ones too, at its torque-limited duration, at any speed): "
-                  f"{floor:.3f} s, {3600 / floor:.0f} cycles/h.", "", *_per_step_sections(rows, "##")]
+    lines += [
+        "",
+        f"Torque floor (every move, fine ones too, at its torque-limited duration, at any speed): "
+        f"{floor:.3f} s, {3600 / floor:.0f} cycles/h.",
+        "",
+        *_per_step_sections(rows, "##"),
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -320,8 +431,10 @@ FAILED_MARKER = "X"
 
 
 def cycle_time_plot_png(summary: dict) -> bytes:
-    return precision_plot_png(*cycle_time_figure(summary), f"{summary['task']} on {summary['robot']}: cycle time vs "
-                                                            f"precision (labels: speed factor)")
+    return precision_plot_png(
+        *cycle_time_figure(summary),
+        f"{summary['task']} on {summary['robot']}: cycle time vs precision (labels: speed factor)",
+    )
 
 
 def cycle_time_figure(summary: dict):
@@ -333,23 +446,41 @@ def cycle_time_figure(summary: dict):
     values = []
     failed_labelled = False
     for name in controllers:
-        points = [(r["cycle_time_s"], r["fine_max_error_mm"], r["speed"], r["meets_tolerance"])
-                  for r in summary["rows"] if r["controller"] == name and r["fine_max_error_mm"] is not None]
+        points = [
+            (r["cycle_time_s"], r["fine_max_error_mm"], r["speed"], r["meets_tolerance"])
+            for r in summary["rows"]
+            if r["controller"] == name and r["fine_max_error_mm"] is not None
+        ]
         if not points:
             continue
         x, y, speeds, passed = zip(*points, strict=True)
         values += y
-        line, = axes.plot(x, y, marker="o", label=name, color=[c / 255 for c in controller_color(name)])
+        (line,) = axes.plot(x, y, marker="o", label=name, color=[c / 255 for c in controller_color(name)])
         for xi, yi, s, ok in zip(x, y, speeds, passed, strict=True):
             if not ok:
-                axes.plot([xi], [yi], marker=FAILED_MARKER, markersize=11, color="black", linestyle="none", zorder=5,
-                          label=None if failed_labelled else "did not pass (a move did not settle, or diverged)")
+                axes.plot(
+                    [xi],
+                    [yi],
+                    marker=FAILED_MARKER,
+                    markersize=11,
+                    color="black",
+                    linestyle="none",
+                    zorder=5,
+                    label=None if failed_labelled else "did not pass (a move did not settle, or diverged)",
+                )
                 failed_labelled = True
-            axes.annotate(f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4),
-                          fontsize=7, color=line.get_color())
+            axes.annotate(
+                f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color()
+            )
     low, high = (min(values), max(values)) if values else (PRECISION_LEVELS_MM[0], PRECISION_LEVELS_MM[-1])
     for k, level in enumerate(PRECISION_LEVELS_MM):
         if low / 3 <= level <= high * 3:
-            axes.axhline(level, color=LEVEL_COLORS[k % len(LEVEL_COLORS)], linestyle=LEVEL_STYLES[k % len(LEVEL_STYLES)],
-                         linewidth=1.2, alpha=0.9, label=f"precision level P = {level:g} mm")
+            axes.axhline(
+                level,
+                color=LEVEL_COLORS[k % len(LEVEL_COLORS)],
+                linestyle=LEVEL_STYLES[k % len(LEVEL_STYLES)],
+                linewidth=1.2,
+                alpha=0.9,
+                label=f"precision level P = {level:g} mm",
+            )
     return figure, axes

@@ -4,11 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from csm_pipeline.io.run_store import FORMAT_VERSION, MONTE_CARLO_FILES, REPORT_FILES, TUNE_REPORT_FILES
 from csm_pipeline.io.atomic import write_atomically
-from csm_pipeline.io.run_store import write_json
+from csm_pipeline.io.run_store import FORMAT_VERSION, MONTE_CARLO_FILES, REPORT_FILES, TUNE_REPORT_FILES, write_json
 from csm_pipeline.reports.documents import cycle_time_plot_png, markdown, metrics_csv
-
 
 
 def write_reports(directory: Path, summary: dict) -> list[Path]:
@@ -33,8 +31,6 @@ def write_tune_reports(directory: Path, summary: dict) -> list[Path]:
     return [directory / name for name in TUNE_REPORT_FILES]
 
 
-
-
 def write_monte_carlo_reports(directory: Path, samples: dict[int, list[dict]]) -> list[Path]:
     """The statistics over a Monte Carlo sweep's seeds (:mod:`csm_pipeline.reports.monte_carlo`):
     ``monte_carlo.md``, ``monte_carlo.json``, every seed's figures, ``monte_carlo_runs.csv``, and their plot,
@@ -44,7 +40,10 @@ def write_monte_carlo_reports(directory: Path, samples: dict[int, list[dict]]) -
 
     stats = statistics(samples)
     write_json(directory / "monte_carlo.json", {"format_version": FORMAT_VERSION, **stats})
-    for name, data in (("monte_carlo.md", markdown(stats).encode()), ("monte_carlo_runs.csv", runs_csv(samples).encode()),
-                       ("monte_carlo.png", plot_png(stats, samples))):
+    for name, data in (
+        ("monte_carlo.md", markdown(stats).encode()),
+        ("monte_carlo_runs.csv", runs_csv(samples).encode()),
+        ("monte_carlo.png", plot_png(stats, samples)),
+    ):
         write_atomically(directory / name, lambda stream, data=data: stream.write(data))
     return [directory / name for name in MONTE_CARLO_FILES]

@@ -8,20 +8,16 @@ import io
 
 from csm_pipeline.study.statistics import seed_rows
 
-CSV_COLUMNS = ("controller", "speed", "gross_speed", "fine_speed", "seed", "success", "cycle_time_s",
-               "fine_max_error_mm")
-
-
-
-
-
-
-
-
-
-
-
-
+CSV_COLUMNS = (
+    "controller",
+    "speed",
+    "gross_speed",
+    "fine_speed",
+    "seed",
+    "success",
+    "cycle_time_s",
+    "fine_max_error_mm",
+)
 
 
 def runs_csv(samples: dict[int, list[dict]]) -> str:
@@ -54,16 +50,27 @@ def markdown(stats: dict) -> str:
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for p in stats["points"]:
-        lines.append(f"| {p['controller']} | {p['speed']:g} | {p['gross_speed']:g} / {p['fine_speed']:g} | "
-                     f"{p['passed']}/{p['samples']} ({p['success_rate']:.0%}) | {_num(p['cycle_time_s']['median'])} | "
-                     f"{_num(p['cycle_time_s']['p95'])} | {_num(p['fine_max_error_mm']['median'])} | "
-                     f"{_num(p['fine_max_error_mm']['p95'])} | {p['fine_max_error_mm']['p95_seed'] if p['fine_max_error_mm']['p95_seed'] is not None else '–'} |")
-    lines += ["", "## Frontier at the 95th percentile", "",
-              "Per controller, the speeds whose 95th-percentile cycle time and fine error no other speed beats in "
-              "both (the cycle-time-versus-precision trade-off that holds on 95 % of arms):", ""]
+        lines.append(
+            f"| {p['controller']} | {p['speed']:g} | {p['gross_speed']:g} / {p['fine_speed']:g} | "
+            f"{p['passed']}/{p['samples']} ({p['success_rate']:.0%}) | {_num(p['cycle_time_s']['median'])} | "
+            f"{_num(p['cycle_time_s']['p95'])} | {_num(p['fine_max_error_mm']['median'])} | "
+            f"{_num(p['fine_max_error_mm']['p95'])} | {p['fine_max_error_mm']['p95_seed'] if p['fine_max_error_mm']['p95_seed'] is not None else '–'} |"
+        )
+    lines += [
+        "",
+        "## Frontier at the 95th percentile",
+        "",
+        "Per controller, the speeds whose 95th-percentile cycle time and fine error no other speed beats in "
+        "both (the cycle-time-versus-precision trade-off that holds on 95 % of arms):",
+        "",
+    ]
     for name, front in stats["frontier_p95"].items():
-        text = ", ".join(f"speed {f['speed']:g}: {f['cycle_time_s']:.3f} s at {f['fine_max_error_mm']:.3f} mm"
-                         for f in front) or "none (no speed passes on 95 % of the arms)"
+        text = (
+            ", ".join(
+                f"speed {f['speed']:g}: {f['cycle_time_s']:.3f} s at {f['fine_max_error_mm']:.3f} mm" for f in front
+            )
+            or "none (no speed passes on 95 % of the arms)"
+        )
         lines.append(f"- {name}: {text}")
     return "\n".join(lines) + "\n"
 
@@ -73,9 +80,12 @@ def plot_png(stats: dict, samples: dict[int, list[dict]]) -> bytes:
     from csm_pipeline.reports.documents import precision_plot_png
 
     seeds = stats["seeds"]
-    return precision_plot_png(*plot_figure(stats, samples), f"{stats['task']} on {stats['robot']}: {len(seeds)} "
-                                                            f"seeded worlds, model error {stats['model_error']:g} "
-                                                            "(labels: speed factor)")
+    return precision_plot_png(
+        *plot_figure(stats, samples),
+        f"{stats['task']} on {stats['robot']}: {len(seeds)} "
+        f"seeded worlds, model error {stats['model_error']:g} "
+        "(labels: speed factor)",
+    )
 
 
 def plot_figure(stats: dict, samples: dict[int, list[dict]]):
@@ -92,25 +102,45 @@ def plot_figure(stats: dict, samples: dict[int, list[dict]]):
         color = [c / 255 for c in controller_color(name)]
         mine = [r for r in rows if r["controller"] == name and r["fine_max_error_mm"] is not None]
         passed = [r for r in mine if r["success"]]
-        axes.plot([r["cycle_time_s"] for r in passed], [r["fine_max_error_mm"] for r in passed], marker=".",
-                  linestyle="none", color=color, alpha=0.35, markersize=5)
+        axes.plot(
+            [r["cycle_time_s"] for r in passed],
+            [r["fine_max_error_mm"] for r in passed],
+            marker=".",
+            linestyle="none",
+            color=color,
+            alpha=0.35,
+            markersize=5,
+        )
         failed = [r for r in mine if not r["success"]]
         if failed:
-            axes.plot([r["cycle_time_s"] for r in failed], [r["fine_max_error_mm"] for r in failed],
-                      marker=FAILED_MARKER, linestyle="none", color="black", markersize=6, alpha=0.6,
-                      label=None if failed_labelled else "a seed's run that did not pass")
+            axes.plot(
+                [r["cycle_time_s"] for r in failed],
+                [r["fine_max_error_mm"] for r in failed],
+                marker=FAILED_MARKER,
+                linestyle="none",
+                color="black",
+                markersize=6,
+                alpha=0.6,
+                label=None if failed_labelled else "a seed's run that did not pass",
+            )
             failed_labelled = True
         points = [p for p in stats["points"] if p["controller"] == name]
-        for statistic, style, fill, label in (("median", "--", "none", f"{name}: median"),
-                                             ("p95", "-", color, f"{name}: 95th percentile")):
-            reached = [(p["cycle_time_s"][statistic], p["fine_max_error_mm"][statistic], p["speed"]) for p in points
-                       if p["cycle_time_s"][statistic] is not None and p["fine_max_error_mm"][statistic] is not None]
+        for statistic, style, fill, label in (
+            ("median", "--", "none", f"{name}: median"),
+            ("p95", "-", color, f"{name}: 95th percentile"),
+        ):
+            reached = [
+                (p["cycle_time_s"][statistic], p["fine_max_error_mm"][statistic], p["speed"])
+                for p in points
+                if p["cycle_time_s"][statistic] is not None and p["fine_max_error_mm"][statistic] is not None
+            ]
             if not reached:
                 continue
             x, y, _ = zip(*reached, strict=True)
             axes.plot(x, y, linestyle=style, marker="o", markerfacecolor=fill, color=color, label=label)
             if statistic == "p95":
                 for xi, yi, s in reached:
-                    axes.annotate(f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=7,
-                                  color=color)
+                    axes.annotate(
+                        f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=7, color=color
+                    )
     return figure, axes

@@ -9,10 +9,18 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-TERM_CODES = {"rigid body": "R", "gravity": "G", "diagonal inertia": "D", "payload": "P", "friction": "F",
-              "transmission": "T"}
-LEGEND = ("model: R rigid body (G + J + C), G gravity, D diagonal inertia, P payload, F friction, T transmission "
-          "feedforward; bandwidth: the servo's per-joint range, rad/s")
+TERM_CODES = {
+    "rigid body": "R",
+    "gravity": "G",
+    "diagonal inertia": "D",
+    "payload": "P",
+    "friction": "F",
+    "transmission": "T",
+}
+LEGEND = (
+    "model: R rigid body (G + J + C), G gravity, D diagonal inertia, P payload, F friction, T transmission "
+    "feedforward; bandwidth: the servo's per-joint range, rad/s"
+)
 
 
 def model_code(terms: list[str] | tuple[str, ...]) -> str:
@@ -26,35 +34,63 @@ def bandwidth_range(values: list[float]) -> str:
 
 def run_rows(results: Mapping) -> list[tuple[str, ...]]:
     """One row per controller of the run's headline metrics, its model terms and its bandwidth."""
+
     def fmt(value, spec=".3f"):
         return "-" if value is None else format(value, spec)
 
     servo = results["servo"]["controllers"]
-    rows = [("controller", "model", "bandwidth", "ok", "cycle_s", "motion_s", "settle_s", "fine_max_mm",
-             "fine_rms_mm", "place_mm", "peak_tau/lim", "saturated")]
+    rows = [
+        (
+            "controller",
+            "model",
+            "bandwidth",
+            "ok",
+            "cycle_s",
+            "motion_s",
+            "settle_s",
+            "fine_max_mm",
+            "fine_rms_mm",
+            "place_mm",
+            "peak_tau/lim",
+            "saturated",
+        )
+    ]
     for name, m in results["controllers"].items():
-        rows.append((name, model_code(servo[name]["model_terms"]), bandwidth_range(servo[name]["bandwidth_rad_s"]),
-                     "yes" if m["success"] else "NO", fmt(m["cycle_time_s"]), fmt(m["motion_time_s"]),
-                     fmt(m["settle_time_s"]), fmt(m["fine_max_error_mm"]), fmt(m["fine_rms_error_mm"]),
-                     fmt(m["place_error_mm"]), fmt(m["peak_effort_ratio"], ".2f"),
-                     fmt(100 * m["saturated_fraction"], ".1f") + "%"))
+        rows.append(
+            (
+                name,
+                model_code(servo[name]["model_terms"]),
+                bandwidth_range(servo[name]["bandwidth_rad_s"]),
+                "yes" if m["success"] else "NO",
+                fmt(m["cycle_time_s"]),
+                fmt(m["motion_time_s"]),
+                fmt(m["settle_time_s"]),
+                fmt(m["fine_max_error_mm"]),
+                fmt(m["fine_rms_error_mm"]),
+                fmt(m["place_error_mm"]),
+                fmt(m["peak_effort_ratio"], ".2f"),
+                fmt(100 * m["saturated_fraction"], ".1f") + "%",
+            )
+        )
     return rows
 
 
 def run_verdict(results: Mapping) -> str:
     """What a newcomer can act on: the fastest controller that passes (cycle, cycles/hour, precision) and the
     most precise one that passes, or that none passes and why the first failure happened."""
-    passing = {name: m for name, m in results["controllers"].items()
-               if m["success"] and m["fine_max_error_mm"] is not None}
+    passing = {
+        name: m for name, m in results["controllers"].items() if m["success"] and m["fine_max_error_mm"] is not None
+    }
     if not passing:
         name, m = next(iter(results["controllers"].items()))
         return f"verdict: no controller passes ({name}: {m['failure']})"
     fastest = min(passing, key=lambda name: passing[name]["cycle_time_s"])
     precise = min(passing, key=lambda name: passing[name]["fine_max_error_mm"])
     f, p = passing[fastest], passing[precise]
-    line = (f"verdict: fastest that passes: {fastest}, {f['cycle_time_s']:.3f} s per cycle "
-            f"({3600.0 / f['cycle_time_s']:.0f} cycles/h) at {f['fine_max_error_mm']:.3f} mm")
+    line = (
+        f"verdict: fastest that passes: {fastest}, {f['cycle_time_s']:.3f} s per cycle "
+        f"({3600.0 / f['cycle_time_s']:.0f} cycles/h) at {f['fine_max_error_mm']:.3f} mm"
+    )
     if precise == fastest:
         return line + "; also the most precise"
-    return line + (f"; most precise: {precise}, {p['fine_max_error_mm']:.3f} mm at {p['cycle_time_s']:.3f} s per "
-                   "cycle")
+    return line + (f"; most precise: {precise}, {p['fine_max_error_mm']:.3f} mm at {p['cycle_time_s']:.3f} s per cycle")

@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from csm_pipeline.progress import Progress
 from csm_pipeline.errors import TableFileError
 from csm_pipeline.io.table_store import (
     cache_path,
@@ -21,10 +20,10 @@ from csm_pipeline.io.table_store import (
     robot_source,
     save_table,
 )
+from csm_pipeline.progress import Progress
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy
-
 
 
 def describe(table: ConfigurationSpaceTable, robot: Robot, path: Path | None) -> dict:
@@ -101,9 +100,11 @@ def format_table_info(info: dict) -> str:
     ]
     if info.get("payload"):
         held = info["payload_coefficients_per_cell"]
-        lines.append(f"payload terms ({', '.join(info['payload_parameters'])}, in {info['payload_frame']}): "
-                     f"dims {', '.join(info['payload_table_dims']) or '(none)'}; {info['payload_cells']} cells; "
-                     "coefficients per cell: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in held.items()))
+        lines.append(
+            f"payload terms ({', '.join(info['payload_parameters'])}, in {info['payload_frame']}): "
+            f"dims {', '.join(info['payload_table_dims']) or '(none)'}; {info['payload_cells']} cells; "
+            "coefficients per cell: " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in held.items())
+        )
         lines.append(f"payload storage: {info['payload_words']} words, {info['payload_bytes']} bytes")
     else:
         lines.append("payload terms: none")
@@ -115,9 +116,11 @@ def format_table_info(info: dict) -> str:
     lines.append("accuracy vs Drake's exact inverse dynamics (relative to per-joint RMS torque):")
     for mode, err in info["accuracy"].items():
         lines.append(f"  {mode:>11}: rms {err['rel_rms']:.3e}, max {err['rel_max']:.3e}")
-    lines.append("error each storage dtype adds to the float64 coefficients (relative RMS torque, nearest): "
-                 + ", ".join(f"{dtype} {err:.2e}" for dtype, err in info["dtype_added_rel_rms"].items())
-                 + f" (this table: {info['dtype']})")
+    lines.append(
+        "error each storage dtype adds to the float64 coefficients (relative RMS torque, nearest): "
+        + ", ".join(f"{dtype} {err:.2e}" for dtype, err in info["dtype_added_rel_rms"].items())
+        + f" (this table: {info['dtype']})"
+    )
     if info["file"]:
         lines.append(f"file: {info['file']}")
     return "\n".join(lines)

@@ -62,19 +62,31 @@ def rows(run_results: list[dict]) -> list[Row]:
         servo = (run.get("servo") or {}).get("controllers", {})
         for name, m in run["controllers"].items():
             cycle = m["cycle_time_s"]
-            out.append(Row(
-                speed=run["speed"], gross_speed=run.get("gross_speed", run["speed"]),
-                fine_speed=run.get("fine_speed", run["speed"]), controller=name, cycle_time_s=cycle,
-                cycles_per_hour=3600.0 / cycle if cycle > 0 else 0.0,
-                fine_max_error_mm=m["fine_max_error_mm"], fine_rms_error_mm=m["fine_rms_error_mm"],
-                place_error_mm=m["place_error_mm"], success=m["success"], meets_tolerance=meets_tolerance(m),
-                composition=m.get("composition"), motion_time_s=m.get("motion_time_s"),
-                settle_time_s=m.get("settle_time_s"), dwell_time_s=m.get("dwell_time_s"),
-                peak_effort_ratio=m.get("peak_effort_ratio"), saturated_fraction=m.get("saturated_fraction"),
-                failure=m.get("failure"), steps=tuple(m.get("steps") or ()),
-                model_terms=tuple(servo.get(name, {}).get("model_terms", ())),
-                bandwidth_rad_s=tuple(servo.get(name, {}).get("bandwidth_rad_s", ())),
-            ))
+            out.append(
+                Row(
+                    speed=run["speed"],
+                    gross_speed=run.get("gross_speed", run["speed"]),
+                    fine_speed=run.get("fine_speed", run["speed"]),
+                    controller=name,
+                    cycle_time_s=cycle,
+                    cycles_per_hour=3600.0 / cycle if cycle > 0 else 0.0,
+                    fine_max_error_mm=m["fine_max_error_mm"],
+                    fine_rms_error_mm=m["fine_rms_error_mm"],
+                    place_error_mm=m["place_error_mm"],
+                    success=m["success"],
+                    meets_tolerance=meets_tolerance(m),
+                    composition=m.get("composition"),
+                    motion_time_s=m.get("motion_time_s"),
+                    settle_time_s=m.get("settle_time_s"),
+                    dwell_time_s=m.get("dwell_time_s"),
+                    peak_effort_ratio=m.get("peak_effort_ratio"),
+                    saturated_fraction=m.get("saturated_fraction"),
+                    failure=m.get("failure"),
+                    steps=tuple(m.get("steps") or ()),
+                    model_terms=tuple(servo.get(name, {}).get("model_terms", ())),
+                    bandwidth_rad_s=tuple(servo.get(name, {}).get("bandwidth_rad_s", ())),
+                )
+            )
     return out
 
 
@@ -89,17 +101,25 @@ def best_throughput(table_rows: list[Row]) -> dict[str, dict | None]:
         best.setdefault(row.controller, None)
         current = best[row.controller]
         if row.meets_tolerance and (current is None or row.cycles_per_hour > current["cycles_per_hour"]):
-            best[row.controller] = {"speed": row.speed, "cycles_per_hour": row.cycles_per_hour,
-                                    "cycle_time_s": row.cycle_time_s, "fine_max_error_mm": row.fine_max_error_mm}
+            best[row.controller] = {
+                "speed": row.speed,
+                "cycles_per_hour": row.cycles_per_hour,
+                "cycle_time_s": row.cycle_time_s,
+                "fine_max_error_mm": row.fine_max_error_mm,
+            }
     return best
 
 
 def csm_gains(best: dict[str, dict | None]) -> dict[str, float | None]:
     csm = best.get("csm")
     return {
-        other: (csm["cycles_per_hour"] / best[other]["cycles_per_hour"]
-                if csm is not None and best.get(other) is not None else None)
-        for other in COMPARED if other in best
+        other: (
+            csm["cycles_per_hour"] / best[other]["cycles_per_hour"]
+            if csm is not None and best.get(other) is not None
+            else None
+        )
+        for other in COMPARED
+        if other in best
     }
 
 
@@ -109,9 +129,17 @@ def throughput_at_precision(table_rows: list[Row]) -> dict[str, dict[str, float 
     out = {}
     for level in PRECISION_LEVELS_MM:
         out[f"{level:g}"] = {
-            name: max((row.cycles_per_hour for row in table_rows
-                       if row.controller == name and row.success and row.fine_max_error_mm is not None
-                       and row.fine_max_error_mm <= level), default=None)
+            name: max(
+                (
+                    row.cycles_per_hour
+                    for row in table_rows
+                    if row.controller == name
+                    and row.success
+                    and row.fine_max_error_mm is not None
+                    and row.fine_max_error_mm <= level
+                ),
+                default=None,
+            )
             for name in controllers
         }
     return out
@@ -119,10 +147,17 @@ def throughput_at_precision(table_rows: list[Row]) -> dict[str, dict[str, float 
 
 def csm_gains_at_precision(at_precision: dict[str, dict[str, float | None]]) -> dict[str, dict[str, float | None]]:
     return {
-        level: {other: (by_controller["csm"] / by_controller[other]
-                        if by_controller.get("csm") is not None and by_controller.get(other) is not None else None)
-                for other in COMPARED if other in by_controller}
-        for level, by_controller in at_precision.items() if "csm" in by_controller
+        level: {
+            other: (
+                by_controller["csm"] / by_controller[other]
+                if by_controller.get("csm") is not None and by_controller.get(other) is not None
+                else None
+            )
+            for other in COMPARED
+            if other in by_controller
+        }
+        for level, by_controller in at_precision.items()
+        if "csm" in by_controller
     }
 
 

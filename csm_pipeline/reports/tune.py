@@ -7,18 +7,55 @@ from csm_pipeline.reports.documents import precision_figure, precision_plot_png
 
 
 def tune_rows(summary: dict) -> list[tuple[str, ...]]:
-    rows = [("controller", "met", "bandwidth", "gross", "fine", "cycle_s", "cycles/h", "fine_max_mm", "limited_by",
-             "runs", "at_max_speed")]
+    rows = [
+        (
+            "controller",
+            "met",
+            "bandwidth",
+            "gross",
+            "fine",
+            "cycle_s",
+            "cycles/h",
+            "fine_max_mm",
+            "limited_by",
+            "runs",
+            "at_max_speed",
+        )
+    ]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
-            rows.append((name, "yes", entry["bandwidth"], f"{entry['gross_speed']:.3g}", f"{entry['fine_speed']:.3g}",
-                         f"{entry['cycle_time_s']:.3f}", f"{entry['cycles_per_hour']:.0f}",
-                         f"{entry['fine_max_error_mm']:.3f}", entry["limiting_step"] or "–", str(entry["runs"]),
-                         "yes" if entry["hit_max_speed"] else "no"))
+            rows.append(
+                (
+                    name,
+                    "yes",
+                    entry["bandwidth"],
+                    f"{entry['gross_speed']:.3g}",
+                    f"{entry['fine_speed']:.3g}",
+                    f"{entry['cycle_time_s']:.3f}",
+                    f"{entry['cycles_per_hour']:.0f}",
+                    f"{entry['fine_max_error_mm']:.3f}",
+                    entry["limiting_step"] or "–",
+                    str(entry["runs"]),
+                    "yes" if entry["hit_max_speed"] else "no",
+                )
+            )
         else:
             best = entry["best_fine_max_error_mm"]
-            rows.append((name, "NO", "–", "–", "–", "–", "–", "–" if best is None else f">={best:.3f}",
-                         entry.get("limiting_step") or "–", str(entry["runs"]), "–"))
+            rows.append(
+                (
+                    name,
+                    "NO",
+                    "–",
+                    "–",
+                    "–",
+                    "–",
+                    "–",
+                    "–" if best is None else f">={best:.3f}",
+                    entry.get("limiting_step") or "–",
+                    str(entry["runs"]),
+                    "–",
+                )
+            )
     return rows
 
 
@@ -40,45 +77,69 @@ def tune_markdown(summary: dict) -> str:
         "",
         f"Method: {summary['method']}.",
         "",
-        *([f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
-           "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must pass "
-           "within the precision on at least 95 % of them.", ""] if summary.get("model_error_samples") else []),
+        *(
+            [
+                f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
+                "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must pass "
+                "within the precision on at least 95 % of them.",
+                "",
+            ]
+            if summary.get("model_error_samples")
+            else []
+        ),
         "Settle tolerances used (a move a fine move follows settles within "
         f"{summary['fine_entry_fraction']:g} × the precision, or its own tolerance if tighter): "
-        + ", ".join(f"{t['step']} {t['tolerance_mm']:g} mm" + (f" (task: {t['task_tolerance_mm']:g})"
-                                                               if t["tolerance_mm"] != t["task_tolerance_mm"] else "")
-                    for t in summary["settle_tolerances"]) + ".",
+        + ", ".join(
+            f"{t['step']} {t['tolerance_mm']:g} mm"
+            + (f" (task: {t['task_tolerance_mm']:g})" if t["tolerance_mm"] != t["task_tolerance_mm"] else "")
+            for t in summary["settle_tolerances"]
+        )
+        + ".",
         "",
         "| controller | bandwidth | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
         "|---|---|---:|---:|---:|---:|---:|---|---:|:---:|",
     ]
     for name, entry in summary["controllers"].items():
         if entry["met"]:
-            lines.append(f"| {name} | {entry['bandwidth']} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | "
-                         f"{entry['cycle_time_s']:.3f} | "
-                         f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | "
-                         f"{entry['limiting_step'] or '–'} | {entry['runs']} | {'yes' if entry['hit_max_speed'] else 'no'} |")
+            lines.append(
+                f"| {name} | {entry['bandwidth']} | {entry['gross_speed']:.3g} | {entry['fine_speed']:.3g} | "
+                f"{entry['cycle_time_s']:.3f} | "
+                f"{entry['cycles_per_hour']:.0f} | {entry['fine_max_error_mm']:.3f} | "
+                f"{entry['limiting_step'] or '–'} | {entry['runs']} | {'yes' if entry['hit_max_speed'] else 'no'} |"
+            )
         else:
             best = entry["best_fine_max_error_mm"]
-            lines.append(f"| {name} | – | – | – | – | never ok | {'–' if best is None else f'≥ {best:.3f}'} | "
-                         f"{entry.get('limiting_step') or '–'} | {entry['runs']} | – |")
+            lines.append(
+                f"| {name} | – | – | – | – | never ok | {'–' if best is None else f'≥ {best:.3f}'} | "
+                f"{entry.get('limiting_step') or '–'} | {entry['runs']} | – |"
+            )
     lines += ["", "Per candidate bandwidth, the shortest ok cycle of its bracket (the best one is refined):", ""]
     for name, entry in summary["controllers"].items():
-        lines.append(f"- {name}: " + ", ".join(
-            f"{b} " + (f"{c['cycle_time_s']:.3f} s" if c["met"] else "never ok") for b, c in entry["bandwidths"].items()))
+        lines.append(
+            f"- {name}: "
+            + ", ".join(
+                f"{b} " + (f"{c['cycle_time_s']:.3f} s" if c["met"] else "never ok")
+                for b, c in entry["bandwidths"].items()
+            )
+        )
     unmet = [f"{name}: {entry['reason']}" for name, entry in summary["controllers"].items() if not entry["met"]]
     if unmet:
         lines += ["", *(f"- {line}" for line in unmet)]
     if summary["csm_throughput_gain"]:
-        lines += ["", "CSM's throughput at this precision over: "
-                  + ", ".join(f"{name} {gain:.2f}×" for name, gain in summary["csm_throughput_gain"].items()) + "."]
+        lines += [
+            "",
+            "CSM's throughput at this precision over: "
+            + ", ".join(f"{name} {gain:.2f}×" for name, gain in summary["csm_throughput_gain"].items())
+            + ".",
+        ]
     return "\n".join(lines) + "\n"
 
 
 def frontier(runs: list[dict]) -> list[tuple[float, float]]:
     """The (cycle time, fine error) points no other passing run beats in both, sorted by cycle time."""
-    points = sorted((r["cycle_time_s"], r["fine_max_error_mm"]) for r in runs
-                    if r["passed"] and r["fine_max_error_mm"] is not None)
+    points = sorted(
+        (r["cycle_time_s"], r["fine_max_error_mm"]) for r in runs if r["passed"] and r["fine_max_error_mm"] is not None
+    )
     out, best = [], float("inf")
     for cycle, error in points:
         if error < best:
@@ -95,15 +156,37 @@ def tune_plot_png(summary: dict) -> bytes:
             continue
         passed = [r for r in runs if r["passed"]]
         failed = [r for r in runs if not r["passed"]]
-        line, = axes.plot([c for c, _ in frontier(runs)], [e for _, e in frontier(runs)], drawstyle="steps-post",
-                          label=f"{name} (frontier)")
+        (line,) = axes.plot(
+            [c for c, _ in frontier(runs)],
+            [e for _, e in frontier(runs)],
+            drawstyle="steps-post",
+            label=f"{name} (frontier)",
+        )
         color = line.get_color()
         axes.scatter([r["cycle_time_s"] for r in passed], [r["fine_max_error_mm"] for r in passed], color=color, s=14)
-        axes.scatter([r["cycle_time_s"] for r in failed], [r["fine_max_error_mm"] for r in failed], color=color, s=14,
-                     marker="x", alpha=0.6)
+        axes.scatter(
+            [r["cycle_time_s"] for r in failed],
+            [r["fine_max_error_mm"] for r in failed],
+            color=color,
+            s=14,
+            marker="x",
+            alpha=0.6,
+        )
         if entry["met"]:
-            axes.scatter([entry["cycle_time_s"]], [entry["fine_max_error_mm"]], color=color, s=80, marker="*",
-                         edgecolors="black", zorder=5)
-    axes.axhline(summary["precision_mm"], color="black", linestyle="--", linewidth=1,
-                 label=f"precision {summary['precision_mm']:g} mm")
+            axes.scatter(
+                [entry["cycle_time_s"]],
+                [entry["fine_max_error_mm"]],
+                color=color,
+                s=80,
+                marker="*",
+                edgecolors="black",
+                zorder=5,
+            )
+    axes.axhline(
+        summary["precision_mm"],
+        color="black",
+        linestyle="--",
+        linewidth=1,
+        label=f"precision {summary['precision_mm']:g} mm",
+    )
     return precision_plot_png(figure, axes, f"{summary['task']}: every tune run (x: did not settle; star: the answer)")

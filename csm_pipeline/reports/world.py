@@ -17,26 +17,39 @@ def world_lines(results: Mapping) -> list[str]:
     lines = []
     world = results.get("world")
     if world:
-        lines.append(f"- world: **{world['profile']}**, model error {world['model_error']:g} (seed {world['seed']}); "
-                     + ("rigid plant, exact sensing, no delay" if world["profile"] == "ideal" else
-                        "flexible drives, motor-side friction, motor encoders, one period of delay, current loop"))
+        lines.append(
+            f"- world: **{world['profile']}**, model error {world['model_error']:g} (seed {world['seed']}); "
+            + (
+                "rigid plant, exact sensing, no delay"
+                if world["profile"] == "ideal"
+                else "flexible drives, motor-side friction, motor encoders, one period of delay, current loop"
+            )
+        )
         if world.get("lowest_resonance_hz"):
-            lines.append(f"- lowest locked-motor resonance over the task (Hz, per joint): "
-                         f"{_per_joint(world['lowest_resonance_hz'])}; integration step {world['time_step_s'] * 1e6:.0f} µs")
+            lines.append(
+                f"- lowest locked-motor resonance over the task (Hz, per joint): "
+                f"{_per_joint(world['lowest_resonance_hz'])}; integration step {world['time_step_s'] * 1e6:.0f} µs"
+            )
     if world and world.get("drive_factors"):
         factors = world["drive_factors"]
-        lines.append("- the world's drives against the datasheet's (factor ranges over the joints): "
-                     + ", ".join(f"{name} {min(v.values()):.2f}–{max(v.values()):.2f}" for name, v in factors.items())
-                     + f" (friction error {world['friction_error']:g}); the controllers know the datasheet's")
+        lines.append(
+            "- the world's drives against the datasheet's (factor ranges over the joints): "
+            + ", ".join(f"{name} {min(v.values()):.2f}–{max(v.values()):.2f}" for name, v in factors.items())
+            + f" (friction error {world['friction_error']:g}); the controllers know the datasheet's"
+        )
     servo = results.get("servo")
     if servo:
-        lines.append(f"- servo: the one gain rule, damping {servo['damping']:g}, period {servo['period_s'] * 1e3:g} ms; "
-                     f"max: {servo['max_rule']}")
+        lines.append(
+            f"- servo: the one gain rule, damping {servo['damping']:g}, period {servo['period_s'] * 1e3:g} ms; "
+            f"max: {servo['max_rule']}"
+        )
         for name, c in servo["controllers"].items():
             terms = ", ".join(c["model_terms"]) or "none"
-            lines.append(f"- {name}: bandwidth {c['bandwidth']} = {_per_joint(c['bandwidth_rad_s'])} rad/s per joint "
-                         f"(max {_per_joint(c['max_bandwidth_rad_s'])}), gain margin ×{_per_joint(c['gain_margin'])} "
-                         f"(– beyond 10⁴); models: {terms}")
+            lines.append(
+                f"- {name}: bandwidth {c['bandwidth']} = {_per_joint(c['bandwidth_rad_s'])} rad/s per joint "
+                f"(max {_per_joint(c['max_bandwidth_rad_s'])}), gain margin ×{_per_joint(c['gain_margin'])} "
+                f"(– beyond 10⁴); models: {terms}"
+            )
     return lines
 
 
@@ -50,8 +63,10 @@ def payload_line(payload: dict | None) -> str:
         return f"The part ({payload['part']}, {payload['mass_kg']:g} kg) is not declared: every controller models the bare arm."
     error = "" if not payload["error"] else f" with its mass and inertia off by {payload['error']:+.0%}"
     users = ", ".join(payload["compensated_by"]) or "none of the controllers run"
-    return (f"The part ({payload['part']}, {payload['mass_kg']:g} kg) is declared at grasp{error}; it is compensated by "
-            f"{users} (csm-1978's table has no payload terms; pd has no model).")
+    return (
+        f"The part ({payload['part']}, {payload['mass_kg']:g} kg) is declared at grasp{error}; it is compensated by "
+        f"{users} (csm-1978's table has no payload terms; pd has no model)."
+    )
 
 
 def world_text(results: Mapping) -> str:

@@ -98,11 +98,16 @@ def read_robot_yaml(path: Path) -> RobotDescription:
     if "gravity_mps2" in data:
         gravity = as_float_list(data["gravity_mps2"], source, "gravity_mps2", length=3)
         if math.hypot(*gravity) > MAX_GRAVITY_MPS2:
-            raise ConfigError(source, "gravity_mps2", list(gravity),
-                              f"must have magnitude at most {MAX_GRAVITY_MPS2:g} m/s² (about 10 g; mm/s² by mistake?)")
+            raise ConfigError(
+                source,
+                "gravity_mps2",
+                list(gravity),
+                f"must have magnitude at most {MAX_GRAVITY_MPS2:g} m/s² (about 10 g; mm/s² by mistake?)",
+            )
     optional_lists = {
         key: as_float_list(data[key], source, key, positive=key in ("acceleration_limits", "jerk_limits"))
-        if key in data else None
+        if key in data
+        else None
         for key in ("acceleration_limits", "jerk_limits", "home_q", "armature")
     }
     collision = data.get("collision_geometry", True)

@@ -54,8 +54,10 @@ class DriveParameters:
 
     def to_dict(self, joint_names: tuple[str, ...]) -> dict[str, dict[str, float]]:
         """``{parameter: {joint name: value}}``, JSON-ready."""
-        return {name: {joint: float(value) for joint, value in zip(joint_names, getattr(self, name), strict=True)}
-                for name in self.field_names()}
+        return {
+            name: {joint: float(value) for joint, value in zip(joint_names, getattr(self, name), strict=True)}
+            for name in self.field_names()
+        }
 
 
 _POSITIVE = {"motor_inertia", "stiffness", "gear_ratio", "encoder_counts_per_rev", "current_loop_bandwidth_hz"}
@@ -77,13 +79,17 @@ def read_drive(data: Any, source: str) -> DriveParameters:
         values[name] = listed
     lengths = {len(v) for v in values.values()}
     if len(lengths) != 1:
-        raise ConfigError(source, "drive", {k: len(v) for k, v in values.items()}, "every list needs one entry per joint")
+        raise ConfigError(
+            source, "drive", {k: len(v) for k, v in values.items()}, "every list needs one entry per joint"
+        )
     return DriveParameters(**values)
 
 
 def check_drive_joints(drive: DriveParameters, n: int, source: str) -> None:
     if drive.num_joints != n:
-        raise ConfigError(source, "drive", f"{drive.num_joints} entries per list", f"must have one entry per joint ({n})")
+        raise ConfigError(
+            source, "drive", f"{drive.num_joints} entries per list", f"must have one entry per joint ({n})"
+        )
 
 
 def locked_motor_resonance_hz(stiffness: np.ndarray, link_inertia: np.ndarray) -> np.ndarray:

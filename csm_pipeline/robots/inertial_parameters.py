@@ -63,8 +63,13 @@ def transform(pi_B: np.ndarray, R_AB: np.ndarray, p_AB: np.ndarray) -> np.ndarra
     h_rotated = R_AB @ h_B
     # I about A of a body whose inertia about B is I_B: I_A = I_B' + m(|p|²1 − ppᵀ) + 2(p·h)1 − p hᵀ − h pᵀ,
     # with I_B' and h the rotated inertia and first moment (h about B).
-    I_A = (R_AB @ I_B @ R_AB.T + m * (np.dot(p, p) * np.eye(3) - np.outer(p, p))
-           + 2.0 * np.dot(p, h_rotated) * np.eye(3) - np.outer(p, h_rotated) - np.outer(h_rotated, p))
+    I_A = (
+        R_AB @ I_B @ R_AB.T
+        + m * (np.dot(p, p) * np.eye(3) - np.outer(p, p))
+        + 2.0 * np.dot(p, h_rotated) * np.eye(3)
+        - np.outer(p, h_rotated)
+        - np.outer(h_rotated, p)
+    )
     return pack(m, h_rotated + m * p, I_A)
 
 
@@ -79,9 +84,13 @@ def rotation_about(axis: np.ndarray, angle_rad: float) -> np.ndarray:
     x, y, z = axis
     c, s = math.cos(angle_rad), math.sin(angle_rad)
     t = 1.0 - c
-    return np.array([[c + t * x * x, t * x * y - s * z, t * x * z + s * y],
-                     [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
-                     [t * x * z - s * y, t * y * z + s * x, c + t * z * z]])
+    return np.array(
+        [
+            [c + t * x * x, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, c + t * z * z],
+        ]
+    )
 
 
 def spatial_inertia_matrix(pi: np.ndarray) -> np.ndarray:

@@ -16,8 +16,8 @@ joint, and X_FM fixed for a weld. Positions in m, angles in rad.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.multibody.tree import Frame, ModelInstanceIndex
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import Frame, ModelInstanceIndex
 
 from csm_pipeline.errors import ModelFileError
 
@@ -32,22 +32,26 @@ class ToolPointKinematics:
     def __init__(self, plant: MultibodyPlant, instance: ModelInstanceIndex, frame: Frame, p_FT: np.ndarray):
         self._n = plant.num_positions(instance)
         if plant.num_positions() != self._n:
-            raise ModelFileError(plant.GetModelInstanceName(instance),
-                                 f"the plant has {plant.num_positions()} positions beyond the robot's {self._n}; "
-                                 "tool-point kinematics reads the robot's alone")
+            raise ModelFileError(
+                plant.GetModelInstanceName(instance),
+                f"the plant has {plant.num_positions()} positions beyond the robot's {self._n}; "
+                "tool-point kinematics reads the robot's alone",
+            )
         X_BF = frame.GetFixedPoseInBodyFrame()
         self._p_B = X_BF.rotation().matrix() @ np.asarray(p_FT, dtype=float).reshape(3) + X_BF.translation()
-        parents = {plant.get_joint(index).child_body().index(): plant.get_joint(index)
-                   for index in plant.GetJointIndices()}
+        parents = {
+            plant.get_joint(index).child_body().index(): plant.get_joint(index) for index in plant.GetJointIndices()
+        }
         self._chain = []  # from the tool's body up to the world: per joint its constant parts
         body = frame.body()
         while body.index() != plant.world_body().index():
             joint = parents[body.index()]
             kind = joint.type_name()
             if kind not in CHAIN_JOINTS:
-                raise ModelFileError(plant.GetModelInstanceName(instance),
-                                     f"joint {joint.name()} is {kind}; tool-point kinematics allows "
-                                     f"{', '.join(CHAIN_JOINTS)}")
+                raise ModelFileError(
+                    plant.GetModelInstanceName(instance),
+                    f"joint {joint.name()} is {kind}; tool-point kinematics allows {', '.join(CHAIN_JOINTS)}",
+                )
             X_PF = joint.frame_on_parent().GetFixedPoseInBodyFrame()
             X_MC = joint.frame_on_child().GetFixedPoseInBodyFrame().inverse()
             axis, X_FM = None, None
@@ -58,8 +62,18 @@ class ToolPointKinematics:
             else:
                 X_FM = joint.X_FM()
             column = joint.position_start() if kind != "weld" else -1
-            self._chain.append((kind, column, axis, X_FM, X_PF.rotation().matrix(), X_PF.translation(),
-                                X_MC.rotation().matrix(), X_MC.translation()))
+            self._chain.append(
+                (
+                    kind,
+                    column,
+                    axis,
+                    X_FM,
+                    X_PF.rotation().matrix(),
+                    X_PF.translation(),
+                    X_MC.rotation().matrix(),
+                    X_MC.translation(),
+                )
+            )
             body = joint.parent_body()
 
     def points(self, q: np.ndarray) -> np.ndarray:
@@ -71,11 +85,11 @@ class ToolPointKinematics:
         for kind, column, axis, X_FM, R_PF, p_PF, R_MC, p_MC in self._chain:
             p = p @ R_MC.T + p_MC  # in M
             if kind == "revolute":
-                angle = q[:, column:column + 1]
+                angle = q[:, column : column + 1]
                 along = (p @ axis)[:, None] * axis
                 p = along + (p - along) * np.cos(angle) + np.cross(axis, p) * np.sin(angle)
             elif kind == "prismatic":
-                p = p + q[:, column:column + 1] * axis
+                p = p + q[:, column : column + 1] * axis
             else:
                 p = p @ X_FM.rotation().matrix().T + X_FM.translation()
             p = p @ R_PF.T + p_PF  # in P

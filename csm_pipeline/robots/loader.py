@@ -96,15 +96,18 @@ def add_robot_model(plant: MultibodyPlant, description: RobotDescription) -> Mod
 
 def actuated_joints(plant: MultibodyPlant, instance: ModelInstanceIndex) -> list:
     """The instance's moving joints in the plant's velocity order (the order of every per-joint list)."""
-    joints = sorted((plant.get_joint(index) for index in plant.GetJointIndices(instance)),
-                    key=lambda joint: joint.velocity_start())
+    joints = sorted(
+        (plant.get_joint(index) for index in plant.GetJointIndices(instance)), key=lambda joint: joint.velocity_start()
+    )
     return [j for j in joints if j.num_velocities() > 0]
 
 
 def joint_actuators(plant: MultibodyPlant, instance: ModelInstanceIndex) -> dict:
     """Joint index → its actuator."""
-    return {plant.get_joint_actuator(i).joint().index(): plant.get_joint_actuator(i)
-            for i in plant.GetJointActuatorIndices(instance)}
+    return {
+        plant.get_joint_actuator(i).joint().index(): plant.get_joint_actuator(i)
+        for i in plant.GetJointActuatorIndices(instance)
+    }
 
 
 def apply_drive_armature(plant: MultibodyPlant, instance: ModelInstanceIndex, description: RobotDescription) -> bool:
@@ -128,7 +131,10 @@ def apply_drive_armature(plant: MultibodyPlant, instance: ModelInstanceIndex, de
 
 
 def derive_spec(
-    plant: MultibodyPlant, instance: ModelInstanceIndex, description: RobotDescription, *,
+    plant: MultibodyPlant,
+    instance: ModelInstanceIndex,
+    description: RobotDescription,
+    *,
     armature_from_drive: bool = False,
 ) -> RobotSpec:
     """Read joints and limits from the finalised plant and complete them from the description
@@ -152,7 +158,8 @@ def derive_spec(
     for name, lo, hi, v in zip(names, lower, upper, velocity, strict=True):
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise ModelFileError(
-                path, f"joint {excerpt(name)} position limits [{lo}, {hi}]; allowed: finite, lower < upper")
+                path, f"joint {excerpt(name)} position limits [{lo}, {hi}]; allowed: finite, lower < upper"
+            )
         if not (math.isfinite(v) and v > 0):
             raise ModelFileError(path, f"joint {excerpt(name)} velocity limit {v}; allowed: finite and > 0")
     effort = np.empty(n)
@@ -161,17 +168,21 @@ def derive_spec(
         actuator = actuators.get(joint.index())
         if actuator is None:
             raise ModelFileError(
-                path, f"joint {excerpt(joint.name())} has no actuator (URDF <transmission>); one is required")
+                path, f"joint {excerpt(joint.name())} has no actuator (URDF <transmission>); one is required"
+            )
         effort[k] = actuator.effort_limit()
         if not (math.isfinite(effort[k]) and effort[k] > 0):
             raise ModelFileError(
-                path, f"joint {excerpt(joint.name())} effort limit {effort[k]}; allowed: finite and > 0")
+                path, f"joint {excerpt(joint.name())} effort limit {effort[k]}; allowed: finite and > 0"
+            )
         armature[k] = actuator.default_rotor_inertia() * actuator.default_gear_ratio() ** 2
 
     stated = _per_joint(description.armature, n, str(description.description_path), "armature")
     if stated is not None and not np.allclose(stated, armature, rtol=1e-12, atol=0.0):
         raise ConfigError(
-            str(description.description_path), "armature", stated.tolist(),
+            str(description.description_path),
+            "armature",
+            stated.tolist(),
             f"disagrees with the model's rotor inertia x gear ratio^2 {armature.tolist()}",
         )
     source_of = {"position": "model", "velocity": "model", "effort": "model", "armature": "model"}
@@ -180,8 +191,12 @@ def derive_spec(
     if drive is not None:
         check_drive_joints(drive, n, where)
         if not np.allclose(drive.motor_inertia, armature, rtol=1e-12, atol=0.0):
-            raise ConfigError(where, "drive.motor_inertia", drive.motor_inertia.tolist(),
-                              f"disagrees with the model's rotor inertia x gear ratio^2 {armature.tolist()}")
+            raise ConfigError(
+                where,
+                "drive.motor_inertia",
+                drive.motor_inertia.tolist(),
+                f"disagrees with the model's rotor inertia x gear ratio^2 {armature.tolist()}",
+            )
         if armature_from_drive:
             source_of["armature"] = "robot.yaml drive.motor_inertia"
     home = _home(description, lower, upper, where)
@@ -194,8 +209,11 @@ def derive_spec(
         diagonal = np.diag(plant.CalcMassMatrix(context))
         if np.any(diagonal <= 0):
             k = int(np.flatnonzero(diagonal <= 0)[0])
-            raise ModelFileError(path, f"joint {names[k]!r} moves no mass (M_ii = {diagonal[k]:g} at home); "
-                                       "allowed: every joint carries inertia")
+            raise ModelFileError(
+                path,
+                f"joint {names[k]!r} moves no mass (M_ii = {diagonal[k]:g} at home); "
+                "allowed: every joint carries inertia",
+            )
         acceleration = effort / diagonal
         source_of["acceleration"] = "derived: effort limit / M_ii(home)"
     jerk = _per_joint(description.jerk_limits, n, where, "jerk_limits")
@@ -223,10 +241,15 @@ def derive_spec(
         model_path=path,
         joints=tuple(
             JointSpec(
-                name=names[k], kind=joints[k].type_name(),
-                position_lower=float(lower[k]), position_upper=float(upper[k]),
-                velocity_limit=float(velocity[k]), acceleration_limit=float(acceleration[k]),
-                jerk_limit=float(jerk[k]), effort_limit=float(effort[k]), armature=float(armature[k]),
+                name=names[k],
+                kind=joints[k].type_name(),
+                position_lower=float(lower[k]),
+                position_upper=float(upper[k]),
+                velocity_limit=float(velocity[k]),
+                acceleration_limit=float(acceleration[k]),
+                jerk_limit=float(jerk[k]),
+                effort_limit=float(effort[k]),
+                armature=float(armature[k]),
             )
             for k in range(n)
         ),
@@ -246,15 +269,27 @@ def _check_bodies(plant: MultibodyPlant, instance: ModelInstanceIndex, path: Pat
     bodies = [plant.get_body(b) for b in plant.GetBodyIndices(instance)]
     own = {body.index() for body in bodies}
     joints = [plant.get_joint(i) for i in plant.GetJointIndices(instance)]
-    check_tree(path, [body.name() for body in bodies],
-               [(joint.name(), joint.parent_body().name() if joint.parent_body().index() in own else WORLD,
-                 joint.child_body().name()) for joint in joints])
+    check_tree(
+        path,
+        [body.name() for body in bodies],
+        [
+            (
+                joint.name(),
+                joint.parent_body().name() if joint.parent_body().index() in own else WORLD,
+                joint.child_body().name(),
+            )
+            for joint in joints
+        ],
+    )
     for body in bodies:
         inertia = body.default_spatial_inertia()
         if inertia.get_mass() < 0 or not inertia.IsPhysicallyValid():
-            raise ModelFileError(path, f"link {excerpt(body.name())} has mass {inertia.get_mass():g} kg and an inertia that "
-                                       "is not physically valid; allowed: mass >= 0, principal moments >= 0 obeying "
-                                       "the triangle inequality")
+            raise ModelFileError(
+                path,
+                f"link {excerpt(body.name())} has mass {inertia.get_mass():g} kg and an inertia that "
+                "is not physically valid; allowed: mass >= 0, principal moments >= 0 obeying "
+                "the triangle inequality",
+            )
 
 
 def _weld_floating_roots(plant: MultibodyPlant, instance: ModelInstanceIndex) -> None:

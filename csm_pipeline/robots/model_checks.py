@@ -76,9 +76,12 @@ def check_mass_properties(path: Path, link: str, mass: float, inertia: Sequence[
     if mass == 0 and scale > 1e-12:
         valid = False
     if not valid:
-        raise ModelFileError(path, f"link {excerpt(link)} inertia (ixx {ixx:g}, iyy {iyy:g}, izz {izz:g}, ixy {ixy:g}, "
-                                   f"ixz {ixz:g}, iyz {iyz:g}) with mass {mass:g} kg is not physically valid; allowed: "
-                                   "principal moments >= 0 obeying the triangle inequality (all zero for a massless link)")
+        raise ModelFileError(
+            path,
+            f"link {excerpt(link)} inertia (ixx {ixx:g}, iyy {iyy:g}, izz {izz:g}, ixy {ixy:g}, "
+            f"ixz {ixz:g}, iyz {iyz:g}) with mass {mass:g} kg is not physically valid; allowed: "
+            "principal moments >= 0 obeying the triangle inequality (all zero for a massless link)",
+        )
 
 
 def check_mesh_files(path: Path, link: str, uris: Sequence[str | None], package_map: PackageMap) -> None:
@@ -86,21 +89,28 @@ def check_mesh_files(path: Path, link: str, uris: Sequence[str | None], package_
     ``package_map``, a bare file name relative to the model file's folder."""
     for uri in uris:
         if uri is None or not uri.strip():
-            raise ModelFileError(path, f"link {excerpt(link)} has a <mesh> naming no file; allowed: a file path or a "
-                                       "package:// URI")
+            raise ModelFileError(
+                path, f"link {excerpt(link)} has a <mesh> naming no file; allowed: a file path or a package:// URI"
+            )
         uri = uri.strip()
         if _URI.fullmatch(uri):
             try:
                 resolved = Path(package_map.ResolveUrl(uri))
             except RuntimeError as exc:
-                raise ModelFileError(path, f"link {excerpt(link)} mesh {excerpt(uri)} does not resolve: {_reason(exc)}; "
-                                           "allowed: an existing mesh file") from None
+                raise ModelFileError(
+                    path,
+                    f"link {excerpt(link)} mesh {excerpt(uri)} does not resolve: {_reason(exc)}; "
+                    "allowed: an existing mesh file",
+                ) from None
         else:
             resolved = path.parent / uri
         if not is_existing_file(resolved):
-            raise ModelFileError(path, f"link {excerpt(link)} mesh {excerpt(uri)}: no file at "
-                                       f"{excerpt(str(resolved), REASON_CHARS)}; allowed: an existing mesh file (a path "
-                                       "relative to the model file, or a package:// URI)")
+            raise ModelFileError(
+                path,
+                f"link {excerpt(link)} mesh {excerpt(uri)}: no file at "
+                f"{excerpt(str(resolved), REASON_CHARS)}; allowed: an existing mesh file (a path "
+                "relative to the model file, or a package:// URI)",
+            )
 
 
 def _reason(exc: RuntimeError) -> str:
@@ -123,17 +133,23 @@ def check_tree(path: Path, links: Sequence[str], joints: Sequence[tuple[str, str
     for name, parent, child in joints:
         _check_joint_ends(path, name, parent, child, known)
         if child in parent_joint:
-            raise ModelFileError(path, f"link {excerpt(child)} is the child of joints {excerpt(parent_joint[child])} and "
-                                       f"{excerpt(name)} (a kinematic loop); allowed: each link the child of at most "
-                                       "one joint (a tree)")
+            raise ModelFileError(
+                path,
+                f"link {excerpt(child)} is the child of joints {excerpt(parent_joint[child])} and "
+                f"{excerpt(name)} (a kinematic loop); allowed: each link the child of at most "
+                "one joint (a tree)",
+            )
         parent_joint[child], parent_of[child] = name, parent
     on_world = [child for child, parent in parent_of.items() if parent == WORLD]
     free = [link for link in links if link not in parent_joint]
     roots = on_world + free
     if len(roots) > 1:
         kinds = [f"{excerpt(r)} ({'joined to the world' if r in parent_of else 'no parent joint'})" for r in roots]
-        raise ModelFileError(path, f"{len(roots)} kinematic trees, rooted at links {_first_few(kinds)}; allowed: one kinematic "
-                                   "tree with one root link")
+        raise ModelFileError(
+            path,
+            f"{len(roots)} kinematic trees, rooted at links {_first_few(kinds)}; allowed: one kinematic "
+            "tree with one root link",
+        )
     _check_no_cycle(path, links, parent_of, parent_joint)
 
 
@@ -151,8 +167,11 @@ def _check_joint_ends(path: Path, name: str, parent: str | None, child: str | No
             raise ModelFileError(path, f"joint {excerpt(name)} names no {role} link; allowed: a link of the model")
         if link not in allowed:
             world = f" or {WORLD!r}" if role == "parent" else ""
-            raise ModelFileError(path, f"joint {excerpt(name)} {role} link {excerpt(link)} does not exist; allowed: "
-                                       f"a link of the model{world}")
+            raise ModelFileError(
+                path,
+                f"joint {excerpt(name)} {role} link {excerpt(link)} does not exist; allowed: "
+                f"a link of the model{world}",
+            )
 
 
 def _check_no_cycle(path: Path, links: Sequence[str], parent_of: dict[str, str], parent_joint: dict[str, str]) -> None:
@@ -164,9 +183,12 @@ def _check_no_cycle(path: Path, links: Sequence[str], parent_of: dict[str, str],
         link = start
         while link in parent_of and link not in settled:
             if link in trail:
-                cycle = list(trail)[list(trail).index(link):]
-                raise ModelFileError(path, f"joints {name_list([parent_joint[c] for c in cycle])} form a closed chain "
-                                           f"through links {name_list(cycle)}; allowed: one kinematic tree (no loops)")
+                cycle = list(trail)[list(trail).index(link) :]
+                raise ModelFileError(
+                    path,
+                    f"joints {name_list([parent_joint[c] for c in cycle])} form a closed chain "
+                    f"through links {name_list(cycle)}; allowed: one kinematic tree (no loops)",
+                )
             trail[link] = None
             link = parent_of[link]
         settled.update(trail)

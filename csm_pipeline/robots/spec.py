@@ -114,7 +114,8 @@ class RobotSpec:
             "home_q": list(self.home_q),
             "limit_sources": dict(self.limit_sources),
             "drive": None if self.drive is None else self.drive.to_dict(self.joint_names),
-            "lowest_resonance_hz": None if self.home_resonance_hz is None
+            "lowest_resonance_hz": None
+            if self.home_resonance_hz is None
             else dict(zip(self.joint_names, self.home_resonance_hz, strict=True)),
             "joints": [
                 {

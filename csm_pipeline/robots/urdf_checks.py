@@ -17,7 +17,13 @@ from pydrake.multibody.parsing import PackageMap
 
 from csm_pipeline.errors import ModelFileError
 from csm_pipeline.robots.model_checks import (
-    MESH_PATHS, check_mass_properties, check_mesh_files, check_tree, excerpt, number, parse_xml,
+    MESH_PATHS,
+    check_mass_properties,
+    check_mesh_files,
+    check_tree,
+    excerpt,
+    number,
+    parse_xml,
 )
 
 ALLOWED_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
@@ -32,11 +38,18 @@ def check_urdf(path: Path, text: str, package_map: PackageMap) -> None:
     for link in root.iter("link"):
         _check_inertial(path, link)
     for link in root.findall("link"):
-        check_mesh_files(path, link.get("name", "?"),
-                         [mesh.get("filename") for where in MESH_PATHS for mesh in link.findall(where)], package_map)
+        check_mesh_files(
+            path,
+            link.get("name", "?"),
+            [mesh.get("filename") for where in MESH_PATHS for mesh in link.findall(where)],
+            package_map,
+        )
     _check_joints(path, root)
-    check_tree(path, [link.get("name", "?") for link in root.findall("link") if link.get("name") != "world"],
-               [(joint.get("name", "?"), _end(joint, "parent"), _end(joint, "child")) for joint in root.findall("joint")])
+    check_tree(
+        path,
+        [link.get("name", "?") for link in root.findall("link") if link.get("name") != "world"],
+        [(joint.get("name", "?"), _end(joint, "parent"), _end(joint, "child")) for joint in root.findall("joint")],
+    )
 
 
 def _end(joint: ElementTree.Element, role: str) -> str | None:
@@ -51,9 +64,17 @@ def _check_inertial(path: Path, link: ElementTree.Element) -> None:
         return
     name = link.get("name", "?")
     mass_element, inertia_element = inertial.find("mass"), inertial.find("inertia")
-    mass = number(path, f"link {excerpt(name)} <mass value>", None if mass_element is None else mass_element.get("value", "0"))
-    moments = [number(path, f"link {excerpt(name)} <inertia {key}>",
-                      None if inertia_element is None else inertia_element.get(key, "0")) for key in _INERTIA_KEYS]
+    mass = number(
+        path, f"link {excerpt(name)} <mass value>", None if mass_element is None else mass_element.get("value", "0")
+    )
+    moments = [
+        number(
+            path,
+            f"link {excerpt(name)} <inertia {key}>",
+            None if inertia_element is None else inertia_element.get(key, "0"),
+        )
+        for key in _INERTIA_KEYS
+    ]
     check_mass_properties(path, name, 0.0 if mass is None else mass, [0.0 if m is None else m for m in moments])
 
 
@@ -63,17 +84,23 @@ def _check_joints(path: Path, root: ElementTree.Element) -> None:
             continue  # a <transmission>'s <joint name=...> reference, not a joint
         name, kind = excerpt(joint.get("name", "?")), joint.get("type", "")
         if kind not in ALLOWED_JOINT_TYPES:
-            raise ModelFileError(path, f"joint {name} has type {excerpt(kind)}; allowed: {', '.join(ALLOWED_JOINT_TYPES)}")
+            raise ModelFileError(
+                path, f"joint {name} has type {excerpt(kind)}; allowed: {', '.join(ALLOWED_JOINT_TYPES)}"
+            )
         if kind not in _MOVING:
             continue
         limit = joint.find("limit")
         if limit is None:
             raise ModelFileError(path, f"joint {name} has no <limit>; its effort and velocity limits are required")
-        values = {key: number(path, f"joint {name} <limit {key}>", limit.get(key))
-                  for key in ("lower", "upper", "velocity", "effort")}
+        values = {
+            key: number(path, f"joint {name} <limit {key}>", limit.get(key))
+            for key in ("lower", "upper", "velocity", "effort")
+        }
         for key in ("velocity", "effort"):
             if values[key] is None or not values[key] > 0:
-                raise ModelFileError(path, f"joint {name} <limit {key}={excerpt(limit.get(key))}>: allowed: a number > 0")
+                raise ModelFileError(
+                    path, f"joint {name} <limit {key}={excerpt(limit.get(key))}>: allowed: a number > 0"
+                )
         lower, upper = values["lower"], values["upper"]
         if kind != "continuous" and lower is not None and upper is not None and lower > upper:
             raise ModelFileError(path, f"joint {name} <limit lower={lower:g} upper={upper:g}>: allowed: lower <= upper")

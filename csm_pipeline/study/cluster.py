@@ -63,31 +63,42 @@ def connect(address: str) -> Iterator[DaskWorkers]:
 
     scheme, location = parse_address(address.strip(), strict=False)
     if scheme not in backends or not location:  # checked first: a client that fails to start this way hangs on exit
-        raise ClusterError(address, f"not a scheduler address: give SCHEME://HOST:PORT with a scheme of "
-                                    f"{', '.join(sorted(backends))} (e.g. tcp://scheduler-host:8786)")
+        raise ClusterError(
+            address,
+            f"not a scheduler address: give SCHEME://HOST:PORT with a scheme of "
+            f"{', '.join(sorted(backends))} (e.g. tcp://scheduler-host:8786)",
+        )
     try:
         with interrupts_to_this_thread():  # the client's event-loop thread starts here
             client = Client(address.strip(), timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError, TypeError) as exc:
-        raise ClusterError(address, f"cannot connect ({shorten(one_line(str(exc)), 160)}); is `dask scheduler` "
-                                    "running there?") from None
+        raise ClusterError(
+            address, f"cannot connect ({shorten(one_line(str(exc)), 160)}); is `dask scheduler` running there?"
+        ) from None
     try:
         try:
             client.wait_for_workers(1, timeout=WORKER_WAIT_S)
         except TimeoutError:
-            raise ClusterError(address, f"no worker joined within {WORKER_WAIT_S:g} s; start some with "
-                                        f"`dask worker {address}`") from None
+            raise ClusterError(
+                address, f"no worker joined within {WORKER_WAIT_S:g} s; start some with `dask worker {address}`"
+            ) from None
         try:
             versions = client.run(_worker_version)
         except Exception as exc:  # a worker that cannot import csm_pipeline fails to unpickle the check
-            raise ClusterError(address, f"a worker cannot run csm-pipeline ({type(exc).__name__}: "
-                                        f"{shorten(one_line(str(exc)), 120)}); install it on every worker") from None
+            raise ClusterError(
+                address,
+                f"a worker cannot run csm-pipeline ({type(exc).__name__}: "
+                f"{shorten(one_line(str(exc)), 120)}); install it on every worker",
+            ) from None
         other = {worker: v for worker, v in versions.items() if v != __version__}
         if other:
             worker, version = sorted(other.items())[0]
-            raise ClusterError(address, f"worker {worker} runs csm-pipeline {version}, this is {__version__}; "
-                                        "install the same version everywhere (results must not depend on where "
-                                        "a job ran)")
+            raise ClusterError(
+                address,
+                f"worker {worker} runs csm-pipeline {version}, this is {__version__}; "
+                "install the same version everywhere (results must not depend on where "
+                "a job ran)",
+            )
         yield DaskWorkers(client, address)
     finally:
         client.close()
@@ -117,8 +128,15 @@ class DaskRunner(JobRunner):
         self._futures: dict[str, object] = {}
 
     def submit(self, key, function, argument, label) -> None:
-        future = self._client.submit(run_job, function, self._context, argument, label, pure=False,
-                                     key=f"csm-pipeline {label} {uuid.uuid4().hex[:8]}")
+        future = self._client.submit(
+            run_job,
+            function,
+            self._context,
+            argument,
+            label,
+            pure=False,
+            key=f"csm-pipeline {label} {uuid.uuid4().hex[:8]}",
+        )
         self._jobs[future.key] = (key, label)
         self._futures[future.key] = future
         self._completed.add(future)
@@ -133,8 +151,11 @@ class DaskRunner(JobRunner):
         try:
             result = future.result()
         except KilledWorker:
-            raise ClusterError(self._address, f"{label}: the workers running it died too often (the scheduler's "
-                                              "distributed.scheduler.allowed-failures); gave up") from None
+            raise ClusterError(
+                self._address,
+                f"{label}: the workers running it died too often (the scheduler's "
+                "distributed.scheduler.allowed-failures); gave up",
+            ) from None
         finally:
             future.release()
         return key, result

@@ -24,9 +24,6 @@ from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.dynamics import arm_models
 from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot, load_robot
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
-from csm_pipeline.table.build import check_build_size
-from csm_pipeline.tasks import Task, load_task
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.results import run_summary
 from csm_pipeline.study.setup import (
@@ -38,9 +35,10 @@ from csm_pipeline.study.setup import (
     simulation_config,
     table_levels,
 )
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
+from csm_pipeline.table.build import check_build_size
+from csm_pipeline.tasks import Task, load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
-
-
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,8 +60,9 @@ def check_table_size(run_request: RunRequest, robot: Robot) -> None:
     check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
 
 
-def prepare_context(run_request: RunRequest, *, use_cache: bool = True, task: Task | None = None,
-                    robot: Robot | None = None) -> tuple[RunRequest, JobContext]:
+def prepare_context(
+    run_request: RunRequest, *, use_cache: bool = True, task: Task | None = None, robot: Robot | None = None
+) -> tuple[RunRequest, JobContext]:
     """Build (or read) the tables the jobs need, in this process: the request with its levels set, and the
     context every worker is given (``task`` and ``robot``: the request's, when the caller has loaded them). Its
     key holds a digest of the task's content, so a process that runs a task file again after it changed plans
@@ -130,8 +129,10 @@ def planned(context: JobContext, run_request: RunRequest) -> Plan:
     """The plan at the request's gross and fine speeds (kept for the jobs that follow, and in the plan cache)."""
     robot = _robot(context.task.robot, context.table.metadata.model_sha256)
     gross, fine = run_request.speeds
-    return _PLANS.get((context.key, gross, fine, run_request.torque_model),
-                      lambda: _cached_plan(context, robot, gross, fine, run_request.torque_model))
+    return _PLANS.get(
+        (context.key, gross, fine, run_request.torque_model),
+        lambda: _cached_plan(context, robot, gross, fine, run_request.torque_model),
+    )
 
 
 def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, torque_model: str) -> Plan:
@@ -153,17 +154,25 @@ def _cached_plan(context: JobContext, robot: Robot, gross: float, fine: float, t
     return plan_store.load_or_plan(path, make, lambda holding: models()[1 if holding else 0])
 
 
-def simulate_controller(context: JobContext, run_request: RunRequest, name: str,
-                        progress: Callable[[float], None] | None = None) -> SimulationLog:
+def simulate_controller(
+    context: JobContext, run_request: RunRequest, name: str, progress: Callable[[float], None] | None = None
+) -> SimulationLog:
     """Controller ``name`` on the context's task at the request's speeds (``levels`` set): the tick log;
     ``progress``: :func:`~csm_pipeline.execution.simulate.simulate`'s."""
     task, table = context.task, context.table
     robot = _robot(task.robot, table.metadata.model_sha256)
     plan, world, servo = job_plan(context, run_request)
     law = make_law(name, robot, table, run_request.lookup, servo.nominal_inertia, context.paper)
-    return simulate(plan, robot, task, law, servo.gains(name, robot.spec.effort_limits),
-                    simulation_config(run_request, robot, world),
-                    drive_feedforward(name, run_request, robot, world.config.profile), progress)
+    return simulate(
+        plan,
+        robot,
+        task,
+        law,
+        servo.gains(name, robot.spec.effort_limits),
+        simulation_config(run_request, robot, world),
+        drive_feedforward(name, run_request, robot, world.config.profile),
+        progress,
+    )
 
 
 def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
@@ -171,8 +180,9 @@ def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tup
     log = simulate_controller(context, run_request, name)
     plan, world, servo = job_plan(context, run_request)
     task, table = context.task, context.table
-    run = run_summary(run_request, task, _robot(task.robot, table.metadata.model_sha256), table, plan, servo, world, {},
-                      context.paper)
+    run = run_summary(
+        run_request, task, _robot(task.robot, table.metadata.model_sha256), table, plan, servo, world, {}, context.paper
+    )
     del run["controllers"]
     return log, run
 

@@ -3,36 +3,31 @@ before anything runs, and the controllers' names."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
-import math
-from dataclasses import asdict
-
-from csm_pipeline.execution.control_laws import CSM_1978
-from csm_pipeline.execution.servo import PAPER_BANDWIDTH_RAD_S
-from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED
-from csm_pipeline.study.search import DEFAULT_MAX_SPEED, LOWEST_SPEED
 from csm_pipeline.errors import ConfigError
-from csm_pipeline.execution.encoder import Encoder
-from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.control_laws import (
     CONTROLLER_NAMES,
+    CSM_1978,
 )
 from csm_pipeline.execution.drive_feedforward import DRIVE_TERMS, check_drive_terms
+from csm_pipeline.execution.encoder import Encoder
+from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.servo import (
     DEFAULT_DAMPING,
+    PAPER_BANDWIDTH_RAD_S,
     BandwidthChoice,
 )
-from csm_pipeline.planning.limits import check_speed
+from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED, check_speed
 from csm_pipeline.robots import Robot
+from csm_pipeline.study.search import DEFAULT_MAX_SPEED, LOWEST_SPEED
 from csm_pipeline.table import LOOKUP_MODES
 from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES, WorldConfig
 from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
-
-
 
 PD_MAX = "pd-max"  # the old name of pd at max
 
@@ -81,8 +76,15 @@ class RunRequest:
     fine_entry_tolerance_mm: float | None = None  # at most this settle tolerance before a fine move (None: the task's)
 
     @classmethod
-    def from_options(cls, *, controllers: str, levels: int | None, bandwidth: str | None = None,
-                     drive_feedforward: str | None = None, **options) -> RunRequest:
+    def from_options(
+        cls,
+        *,
+        controllers: str,
+        levels: int | None,
+        bandwidth: str | None = None,
+        drive_feedforward: str | None = None,
+        **options,
+    ) -> RunRequest:
         """From CLI options: ``controllers`` is ``all`` or a comma list (``pd-max`` read as ``pd``);
         ``bandwidth`` as :meth:`BandwidthChoice.parse` reads it; ``drive_feedforward`` a comma list or ``none``;
         None means the default."""
@@ -102,11 +104,16 @@ class RunRequest:
         """The world this request runs on (the default: realistic when the robot states its drives)."""
         profile = self.world or ("realistic" if robot.spec.drive is not None else "ideal")
         if profile == "realistic" and (self.encoder_noise or self.encoder_resolution):
-            raise ConfigError("--encoder-noise/--encoder-resolution", "encoder", (self.encoder_noise, self.encoder_resolution),
-                              "apply to the ideal world only; the realistic world's encoders are the robot's drive "
-                              "section (encoder_counts_per_rev): use --world ideal")
-        return WorldConfig(profile=profile, model_error=self.model_error, seed=self.seed,
-                           friction_error=self.friction_error).validated(robot)
+            raise ConfigError(
+                "--encoder-noise/--encoder-resolution",
+                "encoder",
+                (self.encoder_noise, self.encoder_resolution),
+                "apply to the ideal world only; the realistic world's encoders are the robot's drive "
+                "section (encoder_counts_per_rev): use --world ideal",
+            )
+        return WorldConfig(
+            profile=profile, model_error=self.model_error, seed=self.seed, friction_error=self.friction_error
+        ).validated(robot)
 
     def encoder(self, n: int) -> Encoder | None:
         if self.encoder_noise == 0.0 and self.encoder_resolution == 0.0:
@@ -120,8 +127,10 @@ class RunRequest:
     @property
     def speeds(self) -> tuple[float, float]:
         """(gross, fine) speed factors."""
-        return (self.speed if self.gross_speed is None else self.gross_speed,
-                self.speed if self.fine_speed is None else self.fine_speed)
+        return (
+            self.speed if self.gross_speed is None else self.gross_speed,
+            self.speed if self.fine_speed is None else self.fine_speed,
+        )
 
     def validated(self) -> RunRequest:
         check_speed(self.speed)
@@ -130,13 +139,18 @@ class RunRequest:
                 check_speed(value, option)
         unknown = [c for c in self.controllers if c not in ALL_CONTROLLERS]
         if unknown or not self.controllers:
-            raise ConfigError("run", "controller", unknown[0] if unknown else "", f"allowed: {', '.join(ALL_CONTROLLERS)}, all")
+            raise ConfigError(
+                "run", "controller", unknown[0] if unknown else "", f"allowed: {', '.join(ALL_CONTROLLERS)}, all"
+            )
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError("run", "controller", ",".join(self.controllers), "name each controller once")
         if self.lookup not in LOOKUP_MODES:
             raise ConfigError("run", "lookup", self.lookup, f"allowed: {', '.join(LOOKUP_MODES)}")
-        if self.levels is not None and (isinstance(self.levels, bool) or not isinstance(self.levels, int)
-                                        or not MIN_LEVELS <= self.levels <= MAX_LEVELS):
+        if self.levels is not None and (
+            isinstance(self.levels, bool)
+            or not isinstance(self.levels, int)
+            or not MIN_LEVELS <= self.levels <= MAX_LEVELS
+        ):
             raise ConfigError("run", "levels", self.levels, f"must be an integer in [{MIN_LEVELS}, {MAX_LEVELS}]")
         self.bandwidth.checked()
         check_drive_terms(self.drive_feedforward)
@@ -181,16 +195,24 @@ def check_samples(samples: int | None, run: RunRequest, source: str) -> None:
     if isinstance(samples, bool) or not isinstance(samples, int) or not 1 <= samples <= MAX_SAMPLES:
         raise ConfigError(source, "model_error_samples", samples, f"must be an integer in [1, {MAX_SAMPLES}]")
     if samples > 1 and run.model_error == 0.0 and run.encoder_noise == 0.0:
-        raise ConfigError(source, "--model-error-samples", samples,
-                          "with --model-error 0 every seed is the same world; give a model error F > 0")
+        raise ConfigError(
+            source,
+            "--model-error-samples",
+            samples,
+            "with --model-error 0 every seed is the same world; give a model error F > 0",
+        )
 
 
 def check_scheduler(scheduler: str | None, jobs: int | None, source: str) -> None:
     if scheduler is not None and not scheduler.strip():
         raise ConfigError(source, "--scheduler", scheduler, "give the scheduler's address, e.g. tcp://host:8786")
     if scheduler is not None and jobs is not None:
-        raise ConfigError(source, "--jobs", jobs, "sets local worker processes; with --scheduler the cluster's "
-                                                  "workers run the jobs: give one of the two")
+        raise ConfigError(
+            source,
+            "--jobs",
+            jobs,
+            "sets local worker processes; with --scheduler the cluster's workers run the jobs: give one of the two",
+        )
 
 
 @dataclass(frozen=True)
@@ -204,14 +226,22 @@ class SweepRequest:
     def validated(self) -> SweepRequest:
         self.run.validated()
         if self.run.gross_speed is not None and self.run.fine_speed is not None:
-            raise ConfigError("sweep", "--gross-speed/--fine-speed", (self.run.gross_speed, self.run.fine_speed),
-                              "give at most one: the swept speed sets the other (with both, every speed is the same run)")
+            raise ConfigError(
+                "sweep",
+                "--gross-speed/--fine-speed",
+                (self.run.gross_speed, self.run.fine_speed),
+                "give at most one: the swept speed sets the other (with both, every speed is the same run)",
+            )
         if not self.speeds:
             raise ConfigError("sweep", "speeds", "", "give at least one speed")
         for speed in self.speeds:
             if not (isinstance(speed, (int, float)) and math.isfinite(speed) and MIN_SPEED <= speed <= MAX_SPEED):
-                raise ConfigError("--speeds", "speeds", speed,
-                                  f"each speed factor must be a finite number in [{MIN_SPEED:g}, {MAX_SPEED:g}]")
+                raise ConfigError(
+                    "--speeds",
+                    "speeds",
+                    speed,
+                    f"each speed factor must be a finite number in [{MIN_SPEED:g}, {MAX_SPEED:g}]",
+                )
         speeds = tuple(float(s) for s in self.speeds)
         if len(set(speeds)) != len(speeds):
             raise ConfigError("sweep", "speeds", list(speeds), "each speed once")
@@ -231,7 +261,11 @@ class SweepRequest:
     def identity(self) -> dict:
         """What makes two sweeps the same (resume is only allowed onto the same); controllers as a set. Where
         the jobs run is not part of it: a sweep started on a cluster may resume locally."""
-        run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items() if k not in ("speed", "use_cache")}
+        run = {
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in asdict(self.run).items()
+            if k not in ("speed", "use_cache")
+        }
         run["controllers"] = sorted(run["controllers"])
         identity = {"run": run, "speeds": list(self.speeds)}
         if self.model_error_samples is not None:
@@ -239,14 +273,15 @@ class SweepRequest:
         return identity
 
 
-
-
 FINE_ENTRY_FRACTION = 0.5  # of the precision: the settle tolerance of a move a fine move follows
 
 
 # the stiffest first: its best cycle bounds which grid points the others must run (gain_search)
-TUNE_BANDWIDTHS = (BandwidthChoice(), BandwidthChoice(None, 0.5),
-                   BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True))
+TUNE_BANDWIDTHS = (
+    BandwidthChoice(),
+    BandwidthChoice(None, 0.5),
+    BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True),
+)
 
 
 PAPER_ONLY = (BandwidthChoice((PAPER_BANDWIDTH_RAD_S,), None, at_most_max=True),)  # csm-1978's one servo
@@ -265,18 +300,32 @@ class TuneRequest:
     def validated(self) -> TuneRequest:
         self.run.validated()
         if not self.bandwidths or len({b.text for b in self.bandwidths}) != len(self.bandwidths):
-            raise ConfigError("tune", "--bandwidth", ", ".join(b.text for b in self.bandwidths),
-                              "name at least one candidate bandwidth, each once")
+            raise ConfigError(
+                "tune",
+                "--bandwidth",
+                ", ".join(b.text for b in self.bandwidths),
+                "name at least one candidate bandwidth, each once",
+            )
         for choice in self.bandwidths:
             choice.checked()
         if self.run.gross_speed is not None or self.run.fine_speed is not None:
-            raise ConfigError("tune", "--gross-speed/--fine-speed", (self.run.gross_speed, self.run.fine_speed),
-                              "tune chooses both speeds; give neither")
-        if isinstance(self.precision_mm, bool) or not (math.isfinite(self.precision_mm) and 0 < self.precision_mm <= 100):
+            raise ConfigError(
+                "tune",
+                "--gross-speed/--fine-speed",
+                (self.run.gross_speed, self.run.fine_speed),
+                "tune chooses both speeds; give neither",
+            )
+        if isinstance(self.precision_mm, bool) or not (
+            math.isfinite(self.precision_mm) and 0 < self.precision_mm <= 100
+        ):
             raise ConfigError("tune", "precision", self.precision_mm, "must be a number of mm in (0, 100]")
         low = max(MIN_SPEED, LOWEST_SPEED)
-        if isinstance(self.max_speed, bool) or not (math.isfinite(self.max_speed) and low <= self.max_speed <= MAX_SPEED):
-            raise ConfigError("tune", "max_speed", self.max_speed, f"must be a speed factor in [{low:g}, {MAX_SPEED:g}]")
+        if isinstance(self.max_speed, bool) or not (
+            math.isfinite(self.max_speed) and low <= self.max_speed <= MAX_SPEED
+        ):
+            raise ConfigError(
+                "tune", "max_speed", self.max_speed, f"must be a speed factor in [{low:g}, {MAX_SPEED:g}]"
+            )
         if self.jobs is not None and self.jobs < 1:
             raise ConfigError("tune", "jobs", self.jobs, "must be >= 1")
         check_samples(self.model_error_samples, self.run, "tune")
@@ -298,11 +347,19 @@ class TuneRequest:
 
     def identity(self) -> dict:
         """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
-        run = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self.run).items()
-               if k not in ("speed", "use_cache", "controllers")}
+        run = {
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in asdict(self.run).items()
+            if k not in ("speed", "use_cache", "controllers")
+        }
         run.pop("bandwidth")  # the candidates are the gain axis
-        identity = {"run": run, "controllers": sorted(self.run.controllers), "precision_mm": self.precision_mm,
-                    "max_speed": self.max_speed, "bandwidths": [b.text for b in self.bandwidths]}
+        identity = {
+            "run": run,
+            "controllers": sorted(self.run.controllers),
+            "precision_mm": self.precision_mm,
+            "max_speed": self.max_speed,
+            "bandwidths": [b.text for b in self.bandwidths],
+        }
         if self.model_error_samples is not None:
             identity["model_error_samples"] = self.model_error_samples
         return identity

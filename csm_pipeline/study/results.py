@@ -15,11 +15,10 @@ from csm_pipeline.io.run_store import (
 )
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import PARAMETER_NAMES
+from csm_pipeline.study.requests import PAYLOAD_AWARE, RunRequest
 from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.table.accounting import accounting
 from csm_pipeline.world.task_analysis import TaskWorld
-from csm_pipeline.study.requests import PAYLOAD_AWARE, RunRequest
-
 
 
 @dataclass(frozen=True)
@@ -38,10 +37,13 @@ class ControllerServo:
         return [int(k) for k in np.flatnonzero(self.gain_margin < 1.0)]
 
     def to_dict(self) -> dict:
-        return {"bandwidth": self.setting, "bandwidth_rad_s": self.bandwidth_rad_s.tolist(),
-                "max_bandwidth_rad_s": self.max_bandwidth_rad_s.tolist(),
-                "gain_margin": [None if math.isinf(m) else float(m) for m in self.gain_margin],
-                "model_terms": list(self.model_terms)}
+        return {
+            "bandwidth": self.setting,
+            "bandwidth_rad_s": self.bandwidth_rad_s.tolist(),
+            "max_bandwidth_rad_s": self.max_bandwidth_rad_s.tolist(),
+            "gain_margin": [None if math.isinf(m) else float(m) for m in self.gain_margin],
+            "model_terms": list(self.model_terms),
+        }
 
 
 @dataclass(frozen=True)
@@ -56,13 +58,19 @@ class ServoSettings:
     controllers: dict[str, ControllerServo]
 
     def gains(self, name: str, effort_limits: np.ndarray) -> ServoGains:
-        return ServoGains.from_rule(self.controllers[name].bandwidth_rad_s, self.damping, self.nominal_inertia,
-                                    effort_limits)
+        return ServoGains.from_rule(
+            self.controllers[name].bandwidth_rad_s, self.damping, self.nominal_inertia, effort_limits
+        )
 
     def to_dict(self) -> dict:
         """results.json ``servo``."""
-        return {"damping": self.damping, "period_s": self.period_s, "nominal_inertia": self.nominal_inertia.tolist(),
-                "max_rule": self.max_rule, "controllers": {name: c.to_dict() for name, c in self.controllers.items()}}
+        return {
+            "damping": self.damping,
+            "period_s": self.period_s,
+            "nominal_inertia": self.nominal_inertia.tolist(),
+            "max_rule": self.max_rule,
+            "controllers": {name: c.to_dict() for name, c in self.controllers.items()},
+        }
 
     def warnings(self, joint_names: tuple[str, ...]) -> list[str]:
         """One line per controller whose loop is unstable at its bandwidth (a gain margin below 1)."""
@@ -70,14 +78,26 @@ class ServoSettings:
         for name, servo in self.controllers.items():
             joints = servo.unstable_joints()
             if joints:
-                listed = ", ".join(f"{joint_names[k]} (margin {servo.gain_margin[k]:.2g}, max "
-                                   f"{servo.max_bandwidth_rad_s[k]:.3g} rad/s)" for k in joints)
+                listed = ", ".join(
+                    f"{joint_names[k]} (margin {servo.gain_margin[k]:.2g}, max "
+                    f"{servo.max_bandwidth_rad_s[k]:.3g} rad/s)"
+                    for k in joints
+                )
                 lines.append(f"{name} at --bandwidth {servo.setting}: its sampled loop is unstable on {listed}")
         return lines
 
 
-def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpaceTable, plan, servo: ServoSettings,
-                world: TaskWorld, metrics: dict[str, dict], paper: ConfigurationSpaceTable | None = None) -> dict:
+def run_summary(
+    request: RunRequest,
+    task,
+    robot: Robot,
+    table: ConfigurationSpaceTable,
+    plan,
+    servo: ServoSettings,
+    world: TaskWorld,
+    metrics: dict[str, dict],
+    paper: ConfigurationSpaceTable | None = None,
+) -> dict:
     """The ``results.json`` structure of one speed (``paper``: csm-1978's table, if it ran)."""
     table_accounting = accounting(table)
     return {
@@ -90,8 +110,13 @@ def run_summary(request: RunRequest, task, robot: Robot, table: ConfigurationSpa
         "request": request_record(request),
         "plan_duration_s": plan.motion_time_s,  # the plan's moves and events (dwells) end to end
         "plan_segments": [
-            {"step": s.step_index, "name": s.name, "kind": s.kind, "duration_s": s.duration_s,
-             "bound_duration_s": getattr(s, "bound_duration_s", None)}
+            {
+                "step": s.step_index,
+                "name": s.name,
+                "kind": s.kind,
+                "duration_s": s.duration_s,
+                "bound_duration_s": getattr(s, "bound_duration_s", None),
+            }
             for s in plan.segments
         ],
         "servo": servo.to_dict(),
@@ -124,6 +149,18 @@ def payload_summary(request: RunRequest, task, robot: Robot) -> dict:
 
 
 def _table_summary(table_accounting: dict) -> dict:
-    keys = ("table_dims", "levels", "cells", "coefficients_per_cell", "words", "bytes", "dtype", "payload",
-            "payload_table_dims", "payload_coefficients_per_cell", "payload_words", "payload_bytes")
+    keys = (
+        "table_dims",
+        "levels",
+        "cells",
+        "coefficients_per_cell",
+        "words",
+        "bytes",
+        "dtype",
+        "payload",
+        "payload_table_dims",
+        "payload_coefficients_per_cell",
+        "payload_words",
+        "payload_bytes",
+    )
     return {key: table_accounting[key] for key in keys if key in table_accounting}

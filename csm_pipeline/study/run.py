@@ -14,12 +14,10 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
-from typing import TypeVar
-
-from csm_pipeline.progress import Say, SimulationProgress
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import SimulationLog
 from csm_pipeline.io.run_store import (
@@ -36,18 +34,17 @@ from csm_pipeline.io.run_store import (
     refuse_existing,
     write_json,
 )
+from csm_pipeline.progress import Say, SimulationProgress
 from csm_pipeline.robots import load_robot
-from csm_pipeline.table import ConfigurationSpaceTable
-from csm_pipeline.tasks import load_task
+from csm_pipeline.study.jobs import controller_job, job_plan, prepare_context, simulation_clocks
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.results import run_summary
 from csm_pipeline.study.setup import table_levels
-from csm_pipeline.study.jobs import controller_job, job_plan, prepare_context, simulation_clocks
 from csm_pipeline.study.workers import LocalWorkers, interrupts_to_this_thread
+from csm_pipeline.table import ConfigurationSpaceTable
+from csm_pipeline.tasks import load_task
 
 T = TypeVar("T")  # what a command's finish adds
-
-
 
 
 @dataclass(frozen=True)
@@ -57,15 +54,17 @@ class RunOutcome:
     table: ConfigurationSpaceTable
 
 
-
-
-
-
 WATCH_S = 0.25  # how often a run's progress is reported
 
 
-def run_experiment(request: RunRequest, *, progress: Say | None = None, jobs: int | None = None,
-                   warn: Say | None = None, simulated: SimulationProgress | None = None) -> RunOutcome:
+def run_experiment(
+    request: RunRequest,
+    *,
+    progress: Say | None = None,
+    jobs: int | None = None,
+    warn: Say | None = None,
+    simulated: SimulationProgress | None = None,
+) -> RunOutcome:
     """The whole run: the tables, the plan, its world and servo settings in this process, then every controller's
     simulation, side by side in ``jobs`` local worker processes (default one per core; 1: here, one after
     another). The workers are forked after the plan is made and inherit it; each simulation is a pure function of
@@ -99,8 +98,9 @@ def run_experiment(request: RunRequest, *, progress: Say | None = None, jobs: in
             clocks[request.controllers.index(name)] = math.inf  # done: counts in full
     logs = {name: logs[name] for name in request.controllers}
     metrics = {name: run_metrics(log) for name, log in logs.items()}
-    return RunOutcome(results=run_summary(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs,
-                      table=table)
+    return RunOutcome(
+        results=run_summary(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs, table=table
+    )
 
 
 @contextmanager
@@ -137,20 +137,39 @@ def write_results(outcome: RunOutcome, run_dir: Path) -> Path:
     return path
 
 
-def execute_run(request: RunRequest, out_dir: Path | None, *, progress: Say | None = None,
-                jobs: int | None = None, warn: Say | None = None, simulated: SimulationProgress | None = None,
-                finish: Callable[[RunOutcome, Path], T] | None = None) -> tuple[RunOutcome, Path, T | None]:
+def execute_run(
+    request: RunRequest,
+    out_dir: Path | None,
+    *,
+    progress: Say | None = None,
+    jobs: int | None = None,
+    warn: Say | None = None,
+    simulated: SimulationProgress | None = None,
+    finish: Callable[[RunOutcome, Path], T] | None = None,
+) -> tuple[RunOutcome, Path, T | None]:
     """The ``run`` command: check the output directory first (a named one must be writable and hold no
     results yet), run (``jobs``: :func:`run_experiment`'s), write ``results.json``, then ``finish(outcome,
     run_dir)`` (what the command adds: the reports, the recording) while the directory is still held."""
     request = request.validated()
     task = load_task(request.task)
     request.for_robot(load_robot(task.robot))  # refused before a directory is claimed
-    with job_directory(new_run_dir(task.name) if out_dir is None else out_dir, "run",
-                       created=out_dir is None) as run_dir:
+    with job_directory(
+        new_run_dir(task.name) if out_dir is None else out_dir, "run", created=out_dir is None
+    ) as run_dir:
         # every file a run writes, and a sweep's (an interrupted sweep would later overwrite this run)
-        refuse_existing(run_dir, (RESULTS_FILE, *REPORT_FILES, RECORDING_FILE, SWEEP_FILE, *SWEEP_FOLDERS,
-                                  TUNE_REQUEST_FILE, TUNE_FILE, TUNE_RUNS_FOLDER))
+        refuse_existing(
+            run_dir,
+            (
+                RESULTS_FILE,
+                *REPORT_FILES,
+                RECORDING_FILE,
+                SWEEP_FILE,
+                *SWEEP_FOLDERS,
+                TUNE_REQUEST_FILE,
+                TUNE_FILE,
+                TUNE_RUNS_FOLDER,
+            ),
+        )
         outcome = run_experiment(request, progress=progress, jobs=jobs, warn=warn, simulated=simulated)
         write_results(outcome, run_dir)
         finished = finish(outcome, run_dir) if finish is not None else None

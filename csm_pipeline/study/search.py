@@ -191,8 +191,14 @@ def gain_search(
 
     yield from run([(candidates[0], point) for point in grid])
     bound = best_ok(candidates[0])
-    yield from run([(c, point) for c in candidates[1:] for point in grid
-                    if bound is None or lower_bound is None or lower_bound(point) < bound])
+    yield from run(
+        [
+            (c, point)
+            for c in candidates[1:]
+            for point in grid
+            if bound is None or lower_bound is None or lower_bound(point) < bound
+        ]
+    )
     history = {c: [(p, known[c, p]) for p in grid if (c, p) in known] for c in candidates}
     results = {c: _result(history[c], precision_mm, max_speed) for c in candidates}
     best = {c: best_ok(c) for c in candidates if best_ok(c) is not None}

@@ -29,20 +29,12 @@ from csm_pipeline.execution.simulate import SimulationConfig
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import Robot, load_robot
+from csm_pipeline.study.requests import ALL_CONTROLLERS, DRIVE_AWARE, PAYLOAD_AWARE, SCHEDULED, RunRequest
+from csm_pipeline.study.results import ControllerServo, ServoSettings
 from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, detect_dependence
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
-from csm_pipeline.study.requests import ALL_CONTROLLERS, DRIVE_AWARE, PAYLOAD_AWARE, SCHEDULED, RunRequest
-from csm_pipeline.study.results import ControllerServo, ServoSettings
-
-
-
-
-
-
-
-
 
 # Default table resolution of a run: the most levels per dimension that keep the table within this many
 # cells (16 for the Stanford arm's 4-D table, 9 for the UR5's 5-D one).
@@ -50,9 +42,14 @@ DEFAULT_CELL_BUDGET = 65536
 
 
 def simulation_config(request: RunRequest, robot: Robot, world: TaskWorld) -> SimulationConfig:
-    return SimulationConfig(period_s=request.period_s, encoder=request.encoder(robot.spec.num_joints),
-                            world=world.config, link_inertia_range=(world.link_inertia_min, world.link_inertia_max),
-                            payload=request.payload, fine_entry_tolerance_mm=request.fine_entry_tolerance_mm)
+    return SimulationConfig(
+        period_s=request.period_s,
+        encoder=request.encoder(robot.spec.num_joints),
+        world=world.config,
+        link_inertia_range=(world.link_inertia_min, world.link_inertia_max),
+        payload=request.payload,
+        fine_entry_tolerance_mm=request.fine_entry_tolerance_mm,
+    )
 
 
 def model_terms(name: str, request: RunRequest, robot: Robot, task, profile: str) -> tuple[str, ...]:
@@ -71,13 +68,16 @@ def drive_feedforward(name: str, request: RunRequest, robot: Robot, profile: str
     return DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, request.drive_feedforward)
 
 
-IDEAL_MAX_RULE = ("one bandwidth for all joints: the highest at which every joint's sampled rigid loop (exact state, "
-                  "no delay) keeps a 6 dB gain margin at its smallest inertia over the table's grid relative to the "
-                  "inertia its gains are set at")
+IDEAL_MAX_RULE = (
+    "one bandwidth for all joints: the highest at which every joint's sampled rigid loop (exact state, "
+    "no delay) keeps a 6 dB gain margin at its smallest inertia over the table's grid relative to the "
+    "inertia its gains are set at"
+)
 
 
-def servo_settings(request: RunRequest, robot: Robot, table: ConfigurationSpaceTable, nominal: np.ndarray,
-                   world: TaskWorld, task) -> ServoSettings:
+def servo_settings(
+    request: RunRequest, robot: Robot, table: ConfigurationSpaceTable, nominal: np.ndarray, world: TaskWorld, task
+) -> ServoSettings:
     """Every requested controller's servo (results.json ``servo``): ``max`` from its own loop on the nominal
     model (the Stanford scheme's schedule makes its loop see the inertia its gains are set at everywhere), its
     bandwidth (csm-1978: the paper's), and the gain margin there. The world's own values are never used."""
@@ -90,8 +90,13 @@ def servo_settings(request: RunRequest, robot: Robot, table: ConfigurationSpaceT
             return np.full(n, max_stable_bandwidth(request.period_s, request.damping, worst))
 
         def margins(bandwidth: np.ndarray, scheduled: bool) -> np.ndarray:
-            return np.array([rigid_gain_margin(bandwidth[i], request.damping, 1.0 if scheduled else ratio[i],
-                                               request.period_s) for i in range(n)])
+            return np.array(
+                [
+                    rigid_gain_margin(bandwidth[i], request.damping, 1.0 if scheduled else ratio[i], request.period_s)
+                    for i in range(n)
+                ]
+            )
+
         rule = IDEAL_MAX_RULE
     else:
         variants = drive_variants(robot, world)
@@ -101,8 +106,21 @@ def servo_settings(request: RunRequest, robot: Robot, table: ConfigurationSpaceT
             return max_bandwidth(request.damping, nominal, variants, request.period_s, alpha, scheduled)
 
         def margins(bandwidth: np.ndarray, scheduled: bool) -> np.ndarray:
-            return np.array([gain_margin(bandwidth[i], request.damping, float(nominal[i]), variants[i],
-                                         request.period_s, alpha, scheduled) for i in range(n)])
+            return np.array(
+                [
+                    gain_margin(
+                        bandwidth[i],
+                        request.damping,
+                        float(nominal[i]),
+                        variants[i],
+                        request.period_s,
+                        alpha,
+                        scheduled,
+                    )
+                    for i in range(n)
+                ]
+            )
+
         rule = MAX_RULE
     maxima = {scheduled: loop_max(scheduled) for scheduled in {name in SCHEDULED for name in request.controllers}}
     controllers = {}
@@ -110,8 +128,13 @@ def servo_settings(request: RunRequest, robot: Robot, table: ConfigurationSpaceT
         scheduled = name in SCHEDULED
         choice = PAPER_BANDWIDTH if name == CSM_1978 else request.bandwidth
         bandwidth = choice.resolve(maxima[scheduled], n)
-        controllers[name] = ControllerServo(bandwidth, maxima[scheduled], margins(bandwidth, scheduled), choice.text,
-                                            model_terms(name, request, robot, task, world.config.profile))
+        controllers[name] = ControllerServo(
+            bandwidth,
+            maxima[scheduled],
+            margins(bandwidth, scheduled),
+            choice.text,
+            model_terms(name, request, robot, task, world.config.profile),
+        )
     return ServoSettings(request.damping, request.period_s, nominal, rule, controllers)
 
 
@@ -120,17 +143,34 @@ def drive_variants(robot: Robot, world: TaskWorld) -> list[list[JointDrive]]:
     nominal model, with the datasheet's drive (a servo is designed from what is known, not from the world's own
     inertias or drives)."""
     drive = robot.spec.drive
-    return [[JointDrive(float(drive.motor_inertia[i]), float(J), float(drive.stiffness[i]), float(drive.damping[i]),
-                        float(drive.viscous_friction[i]), float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]))
-             for J in (world.nominal_link_inertia_min[i], world.nominal_link_inertia_max[i])]
-            for i in range(robot.spec.num_joints)]
+    return [
+        [
+            JointDrive(
+                float(drive.motor_inertia[i]),
+                float(J),
+                float(drive.stiffness[i]),
+                float(drive.damping[i]),
+                float(drive.viscous_friction[i]),
+                float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]),
+            )
+            for J in (world.nominal_link_inertia_min[i], world.nominal_link_inertia_max[i])
+        ]
+        for i in range(robot.spec.num_joints)
+    ]
 
 
-def plan_with(task_name: str, speed: float, torque_model: str, *, gross_speed: float | None = None,
-              fine_speed: float | None = None):
+def plan_with(
+    task_name: str,
+    speed: float,
+    torque_model: str,
+    *,
+    gross_speed: float | None = None,
+    fine_speed: float | None = None,
+):
     """``csm-pipeline plan``: the task's plan with the chosen torque model (the table from the cache)."""
-    request = RunRequest(task_name, speed, gross_speed=gross_speed, fine_speed=fine_speed,
-                         torque_model=torque_model).validated()
+    request = RunRequest(
+        task_name, speed, gross_speed=gross_speed, fine_speed=fine_speed, torque_model=torque_model
+    ).validated()
     gross, fine = request.speeds
     if torque_model == "exact":
         return plan_task(task_name, gross, fine_speed=fine)
@@ -154,8 +194,14 @@ def table_levels(request: RunRequest, robot: Robot) -> int:
     return max(2, int(math.floor(DEFAULT_CELL_BUDGET ** (1.0 / dims) + 1e-9)))
 
 
-def make_law(name: str, robot: Robot, table: ConfigurationSpaceTable, lookup: str, nominal: np.ndarray,
-             paper: ConfigurationSpaceTable | None = None) -> ControlLaw:
+def make_law(
+    name: str,
+    robot: Robot,
+    table: ConfigurationSpaceTable,
+    lookup: str,
+    nominal: np.ndarray,
+    paper: ConfigurationSpaceTable | None = None,
+) -> ControlLaw:
     """The controller ``name``'s model term; ``paper``: the paper's table (:data:`PAPER_TABLE`), for csm-1978."""
     if name == "pd":
         return IndependentJointPD(robot.spec.num_joints)

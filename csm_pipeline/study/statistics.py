@@ -22,17 +22,17 @@ from __future__ import annotations
 
 import math
 
-
-
 PERCENTILE = 95
 
 
 MEDIAN = 50
 
 
-METHOD = ("nearest rank: the p-th percentile of K seeds is the ceil(p*K/100)-th smallest value (at least p % of "
-          "the seeds are at or below it); a run that did not pass counts as +infinity (a percentile landing on "
-          "one is null)")
+METHOD = (
+    "nearest rank: the p-th percentile of K seeds is the ceil(p*K/100)-th smallest value (at least p % of "
+    "the seeds are at or below it); a run that did not pass counts as +infinity (a percentile landing on "
+    "one is null)"
+)
 
 
 def rank(count: int, percent: int) -> int:
@@ -53,8 +53,10 @@ def point_statistics(metrics_by_seed: dict[int, dict]) -> dict:
     """The statistics of one (controller, speed) over its seeds' metrics."""
     passed = {seed: bool(m["success"]) for seed, m in metrics_by_seed.items()}
     cycle = {seed: float(m["cycle_time_s"]) if passed[seed] else math.inf for seed, m in metrics_by_seed.items()}
-    error = {seed: (m["fine_max_error_mm"] if m["fine_max_error_mm"] is not None else math.inf) if passed[seed]
-             else math.inf for seed, m in metrics_by_seed.items()}
+    error = {
+        seed: (m["fine_max_error_mm"] if m["fine_max_error_mm"] is not None else math.inf) if passed[seed] else math.inf
+        for seed, m in metrics_by_seed.items()
+    }
     out = {"samples": len(passed), "passed": sum(passed.values()), "success_rate": sum(passed.values()) / len(passed)}
     for name, values in (("cycle_time_s", cycle), ("fine_max_error_mm", error)):
         median, _ = ranked(values, MEDIAN)
@@ -84,9 +86,16 @@ def statistics(samples: dict[int, list[dict]]) -> dict:
         for speed in speeds:
             if (name, speed) in by_point:
                 run = shape[speed]
-                points.append({"controller": name, "speed": speed, "gross_speed": run.get("gross_speed", speed),
-                               "fine_speed": run.get("fine_speed", speed),
-                               "seeds": sorted(by_point[name, speed]), **point_statistics(by_point[name, speed])})
+                points.append(
+                    {
+                        "controller": name,
+                        "speed": speed,
+                        "gross_speed": run.get("gross_speed", speed),
+                        "fine_speed": run.get("fine_speed", speed),
+                        "seeds": sorted(by_point[name, speed]),
+                        **point_statistics(by_point[name, speed]),
+                    }
+                )
     world = first[0].get("world") or {}
     return {
         "task": first[0]["task"],
@@ -103,8 +112,13 @@ def statistics(samples: dict[int, list[dict]]) -> dict:
 
 def frontier(points: list[dict]) -> list[dict]:
     """The points whose 95th-percentile (cycle time, fine error) no other point beats in both, by cycle time."""
-    reached = sorted(((p["cycle_time_s"]["p95"], p["fine_max_error_mm"]["p95"], p["speed"]) for p in points
-                      if p["cycle_time_s"]["p95"] is not None and p["fine_max_error_mm"]["p95"] is not None))
+    reached = sorted(
+
+            (p["cycle_time_s"]["p95"], p["fine_max_error_mm"]["p95"], p["speed"])
+            for p in points
+            if p["cycle_time_s"]["p95"] is not None and p["fine_max_error_mm"]["p95"] is not None
+
+    )
     out, best = [], math.inf
     for cycle, error, speed in reached:
         if error < best:
@@ -119,8 +133,16 @@ def seed_rows(samples: dict[int, list[dict]]) -> list[dict]:
     for seed in sorted(samples):
         for run in sorted(samples[seed], key=lambda r: r["speed"]):
             for name, m in run["controllers"].items():
-                rows.append({"controller": name, "speed": run["speed"], "gross_speed": run.get("gross_speed", run["speed"]),
-                             "fine_speed": run.get("fine_speed", run["speed"]), "seed": seed,
-                             "success": bool(m["success"]), "cycle_time_s": m["cycle_time_s"],
-                             "fine_max_error_mm": m["fine_max_error_mm"]})
+                rows.append(
+                    {
+                        "controller": name,
+                        "speed": run["speed"],
+                        "gross_speed": run.get("gross_speed", run["speed"]),
+                        "fine_speed": run.get("fine_speed", run["speed"]),
+                        "seed": seed,
+                        "success": bool(m["success"]),
+                        "cycle_time_s": m["cycle_time_s"],
+                        "fine_max_error_mm": m["fine_max_error_mm"],
+                    }
+                )
     return sorted(rows, key=lambda r: (r["controller"], r["speed"], r["seed"]))

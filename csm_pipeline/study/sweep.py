@@ -21,38 +21,28 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-
 from typing import TypeVar
 
-from csm_pipeline.io.sweep_store import collect
-from csm_pipeline.io.run_store import RESULTS_FILE
-from csm_pipeline.study.requests import SweepRequest
-from csm_pipeline.progress import Progress, Say
 from csm_pipeline.execution.metrics import run_metrics
-from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
+    RESULTS_FILE,
     SWEEP_FILE,
     claimed_directory,
     job_directory,
     new_run_dir,
     write_json,
 )
-from csm_pipeline.io.sweep_store import job_paths, log_bytes, save_log_bytes
+from csm_pipeline.io.sweep_store import collect, job_paths, log_bytes, save_log_bytes
+from csm_pipeline.progress import Progress, Say
+from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, job_plan, prepare_context, simulate_job
+from csm_pipeline.study.requests import RunRequest, SweepRequest
 from csm_pipeline.study.workers import Workers
-from csm_pipeline.robots import load_robot
 from csm_pipeline.tasks import load_task
 
 T = TypeVar("T")  # what a command's finish adds
-
-
-
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -64,10 +54,14 @@ class SweepOutcome:
     samples: dict[int, list[dict]] | None = None  # Monte Carlo: the run results of every seed
 
 
-
-
-def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | None = None,
-              workers: Workers | None = None, warn: Callable[[str], None] | None = None) -> SweepOutcome:
+def run_sweep(
+    request: SweepRequest,
+    directory: Path,
+    *,
+    progress: Progress | None = None,
+    workers: Workers | None = None,
+    warn: Callable[[str], None] | None = None,
+) -> SweepOutcome:
     """Run (or resume) the sweep in ``directory`` on ``workers`` (default: the request's: a local pool, or the
     cluster at its scheduler); ``warn``: a line per controller whose loop is unstable, before the jobs start."""
     request = request.validated()
@@ -82,12 +76,21 @@ def run_sweep(request: SweepRequest, directory: Path, *, progress: Progress | No
         return _run_claimed(request, directory, progress, workers, warn)
 
 
-def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | None, workers: Workers,
-                 warn: Callable[[str], None] | None) -> SweepOutcome:
+def _run_claimed(
+    request: SweepRequest,
+    directory: Path,
+    progress: Progress | None,
+    workers: Workers,
+    warn: Callable[[str], None] | None,
+) -> SweepOutcome:
     run_request, context = prepare_context(request.run)  # once, before the workers: all get one table
     seeds = request.seeds
-    jobs = [(speed, seed, name) for speed in request.speeds for seed in (seeds or (None,))
-            for name in request.run.controllers]
+    jobs = [
+        (speed, seed, name)
+        for speed in request.speeds
+        for seed in (seeds or (None,))
+        for name in request.run.controllers
+    ]
     pending = [job for job in jobs if not job_paths(directory, job[0], job[2], job[1]).result.exists()]
     if pending and warn is not None:  # the servo at the first speed to run (the bandwidths barely move with it)
         _, _, servo = job_plan(context, replace(run_request, speed=pending[0][0]))
@@ -99,8 +102,9 @@ def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | No
     with workers.runner(context, len(pending)) as runner:
         for speed, seed, name in pending:
             keep_log = seed is None or seed == seeds[0]
-            runner.submit((speed, seed, name), _job, (run_request, speed, seed, name, keep_log),
-                          _label(speed, seed, name))
+            runner.submit(
+                (speed, seed, name), _job, (run_request, speed, seed, name, keep_log), _label(speed, seed, name)
+            )
         while runner.running:
             (speed, seed, name), (record, log) = runner.next_finished()
             _save(directory, speed, seed, name, record, log)
@@ -108,13 +112,23 @@ def _run_claimed(request: SweepRequest, directory: Path, progress: Progress | No
             if progress is not None:
                 progress(done, len(jobs), _label(speed, seed, name))
     samples = None if seeds is None else {seed: collect(directory, seed) for seed in seeds}
-    return SweepOutcome(directory, collect(directory, None if seeds is None else seeds[0]), ran=len(pending),
-                        skipped=len(jobs) - len(pending), samples=samples)
+    return SweepOutcome(
+        directory,
+        collect(directory, None if seeds is None else seeds[0]),
+        ran=len(pending),
+        skipped=len(jobs) - len(pending),
+        samples=samples,
+    )
 
 
-def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Progress | None = None,
-                  warn: Say | None = None,
-                  finish: Callable[[SweepOutcome], T] | None = None) -> tuple[SweepOutcome, T | None]:
+def execute_sweep(
+    request: SweepRequest,
+    out_dir: Path | None,
+    *,
+    progress: Progress | None = None,
+    warn: Say | None = None,
+    finish: Callable[[SweepOutcome], T] | None = None,
+) -> tuple[SweepOutcome, T | None]:
     """The ``sweep`` command: run (or resume) the sweep, write the combined ``results.json``, then
     ``finish(outcome)`` (what the command adds: the reports, the recording) while the directory is still held."""
     request = request.validated()
@@ -122,21 +136,17 @@ def execute_sweep(request: SweepRequest, out_dir: Path | None, *, progress: Prog
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
         with job_directory(directory, "sweep", created=out_dir is None):
             outcome = run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
-            results = {"format_version": FORMAT_VERSION, "task": outcome.run_results[0]["task"],
-                       "speeds": list(request.speeds), "runs": outcome.run_results}
+            results = {
+                "format_version": FORMAT_VERSION,
+                "task": outcome.run_results[0]["task"],
+                "speeds": list(request.speeds),
+                "runs": outcome.run_results,
+            }
             if outcome.samples is not None:
                 results["samples"] = [{"seed": seed, "runs": runs} for seed, runs in outcome.samples.items()]
             write_json(outcome.directory / RESULTS_FILE, results)
             finished = finish(outcome) if finish is not None else None
     return outcome, finished
-
-
-
-
-
-
-
-
 
 
 def _label(speed: float, seed: int | None, name: str) -> str:

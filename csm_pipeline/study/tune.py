@@ -38,12 +38,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, TuneRequest
-from csm_pipeline.progress import Progress
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.execution.simulate import settle_tolerances
-from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     RESULTS_FILE,
@@ -57,19 +54,18 @@ from csm_pipeline.io.run_store import (
     read_record,
     write_json,
 )
+from csm_pipeline.progress import Progress
+from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, planned, prepare_context, simulate_job
-from csm_pipeline.study.workers import JobRunner, Workers
+from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, RunRequest, TuneRequest
+from csm_pipeline.study.search import LOWEST_SPEED, GainSearchResult, Outcome, Point, gain_search, max_gain_runs
 from csm_pipeline.study.statistics import METHOD, PERCENTILE, point_statistics, ranked
-from csm_pipeline.robots import load_robot
+from csm_pipeline.study.workers import JobRunner, Workers
 from csm_pipeline.tasks import load_task
 from csm_pipeline.tasks.spec import MoveStep
-from csm_pipeline.study.search import LOWEST_SPEED, GainSearchResult, Outcome, Point, gain_search, max_gain_runs
 
 CSM = "csm"
-
-
-
 
 
 @dataclass(frozen=True)
@@ -90,42 +86,56 @@ def verify_path(directory: Path, controller: str, seed: int | None = None) -> Pa
     return folder / "verify.json" if seed is None else folder / "verify" / f"seed_{seed}.json"
 
 
-def run_tune(request: TuneRequest, directory: Path, *, progress: Progress | None = None,
-             workers: Workers | None = None) -> TuneOutcome:
+def run_tune(
+    request: TuneRequest, directory: Path, *, progress: Progress | None = None, workers: Workers | None = None
+) -> TuneOutcome:
     """Run (or resume) the tune in ``directory`` on ``workers`` (default: the request's: a local pool, or the
     cluster at its scheduler)."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
-    request = replace(request, run=replace(request.run.for_robot(robot),
-                                           fine_entry_tolerance_mm=FINE_ENTRY_FRACTION * request.precision_mm))
+    request = replace(
+        request,
+        run=replace(request.run.for_robot(robot), fine_entry_tolerance_mm=FINE_ENTRY_FRACTION * request.precision_mm),
+    )
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
             return run_tune(request, directory, progress=progress, workers=workers)
-    with claimed_directory(directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)) as directory:
+    with claimed_directory(
+        directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)
+    ) as directory:
         return _tune_claimed(request, directory, task.name, robot.spec.name, progress, workers)
 
 
-def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None,
-                  workers: Workers) -> TuneOutcome:
+def _tune_claimed(
+    request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None, workers: Workers
+) -> TuneOutcome:
     run_request, context = prepare_context(request.run)  # once, before the workers
     names = request.run.controllers
     candidates = {name: {b.text: b for b in request.candidates(name)} for name in names}
+
     def plan_duration_s(point: Point) -> float:
         """A cycle at ``point`` is never shorter than its plan (moves and dwells): the gain search's bound."""
-        return planned(context, replace(run_request, gross_speed=point.gross_speed,
-                                        fine_speed=point.fine_speed)).motion_time_s
+        return planned(
+            context, replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed)
+        ).motion_time_s
 
-    searches = {name: gain_search(request.precision_mm, tuple(candidates[name]), lower_bound=plan_duration_s,
-                                  max_speed=request.max_speed) for name in names}
-    total = sum(max_gain_runs(len(candidates[name]), LOWEST_SPEED, request.max_speed) + 1
-                for name in names) * len(request.seeds)
+    searches = {
+        name: gain_search(
+            request.precision_mm, tuple(candidates[name]), lower_bound=plan_duration_s, max_speed=request.max_speed
+        )
+        for name in names
+    }
+    total = sum(max_gain_runs(len(candidates[name]), LOWEST_SPEED, request.max_speed) + 1 for name in names) * len(
+        request.seeds
+    )
     with workers.runner(context, total) as runner:
         state = _Scheduler(run_request, candidates, request.seeds, directory, runner, progress, total)
         results = state.run_searches(searches)
-        verified = state.verify({name: (result.bandwidth, result.result.best) for name, result in results.items()
-                                 if result.result.met})
+        verified = state.verify(
+            {name: (result.bandwidth, result.result.best) for name, result in results.items() if result.result.met}
+        )
     summary = tune_summary(request, task, robot, results, verified, _tolerances(context, run_request))
     write_json(directory / TUNE_FILE, summary)
     if progress is not None:
@@ -133,8 +143,13 @@ def _tune_claimed(request: TuneRequest, directory: Path, task: str, robot: str, 
     return TuneOutcome(directory, summary, state.ran)
 
 
-def execute_tune(request: TuneRequest, out_dir: Path | None, *, progress: Progress | None = None,
-                 finish: Callable[[TuneOutcome], object] | None = None) -> TuneOutcome:
+def execute_tune(
+    request: TuneRequest,
+    out_dir: Path | None,
+    *,
+    progress: Progress | None = None,
+    finish: Callable[[TuneOutcome], object] | None = None,
+) -> TuneOutcome:
     """The ``tune`` command: run (or resume) the searches and write ``tune.json``, then ``finish(outcome)``
     (what the command adds: the reports) while the directory is still held."""
     request = request.validated()
@@ -151,8 +166,16 @@ class _Scheduler:
     """Runs the points the searches ask for (each on every seed) on a :class:`JobRunner`, reading back the runs
     a previous call already saved and saving each new one as it comes back."""
 
-    def __init__(self, run_request: RunRequest, candidates: dict[str, dict[str, BandwidthChoice]],
-                 seeds: tuple[int | None, ...], directory: Path, runner: JobRunner, progress: Progress | None, total: int):
+    def __init__(
+        self,
+        run_request: RunRequest,
+        candidates: dict[str, dict[str, BandwidthChoice]],
+        seeds: tuple[int | None, ...],
+        directory: Path,
+        runner: JobRunner,
+        progress: Progress | None,
+        total: int,
+    ):
         self._run = run_request
         self._candidates = candidates
         self._seeds = seeds
@@ -179,8 +202,9 @@ class _Scheduler:
             else:
                 self.ran += 1
                 name, bandwidth, point, seed = key
-                self._runner.submit(key, _point_job, (self._run, name, self._candidates[name][bandwidth], point, seed),
-                                    _label(*key))
+                self._runner.submit(
+                    key, _point_job, (self._run, name, self._candidates[name][bandwidth], point, seed), _label(*key)
+                )
         while self._runner.running:
             key, record = self._runner.next_finished()
             write_json(paths[key][0], record)
@@ -189,9 +213,12 @@ class _Scheduler:
         return done
 
     def _outcomes(self, records: dict[tuple, dict], points: list[tuple]) -> dict[tuple, Outcome]:
-        return {(name, bandwidth, point): outcome_over_seeds(
-                    {seed: records[name, bandwidth, point, seed]["metrics"] for seed in self._seeds})
-                for name, bandwidth, point in points}
+        return {
+            (name, bandwidth, point): outcome_over_seeds(
+                {seed: records[name, bandwidth, point, seed]["metrics"] for seed in self._seeds}
+            )
+            for name, bandwidth, point in points
+        }
 
     def run_searches(self, searches: dict) -> dict[str, GainSearchResult]:
         """Drive every search to its end, one round of batches at a time (all controllers' batches together)."""
@@ -201,8 +228,9 @@ class _Scheduler:
             asking[name] = next(search)
         while asking:
             points = [(name, bandwidth, point) for name, batch in asking.items() for bandwidth, point in batch]
-            records = self._gather({(*key, seed): (run_path(self._directory, *key, seed), False)
-                                    for key in points for seed in self._seeds})
+            records = self._gather(
+                {(*key, seed): (run_path(self._directory, *key, seed), False) for key in points for seed in self._seeds}
+            )
             outcomes = self._outcomes(records, points)
             following = {}
             for name, batch in asking.items():
@@ -222,20 +250,28 @@ class _Scheduler:
                 path = verify_path(self._directory, name, seed)
                 saved = read_record(path) if path.exists() else None
                 fresh = saved is None or (saved["gross_speed"], saved["fine_speed"], saved.get("bandwidth")) != (
-                    point.gross_speed, point.fine_speed, bandwidth)
+                    point.gross_speed,
+                    point.fine_speed,
+                    bandwidth,
+                )
                 jobs[name, bandwidth, point, seed] = (path, fresh)
         keys = [(name, bandwidth, point) for name, (bandwidth, point) in best.items()]
         return {key[0]: outcome for key, outcome in self._outcomes(self._gather(jobs), keys).items()}
 
 
 def _label(name: str, bandwidth: str, point: Point, seed: int | None) -> str:
-    return (f"{name} at {bandwidth} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}"
-            + ("" if seed is None else f" seed {seed}"))
+    return f"{name} at {bandwidth} gross {point.gross_speed:.3g} fine {point.fine_speed:.3g}" + (
+        "" if seed is None else f" seed {seed}"
+    )
 
 
 def _outcome(metrics: dict) -> Outcome:
-    return Outcome(passed=bool(metrics["success"]), fine_max_error_mm=metrics["fine_max_error_mm"],
-                   cycle_time_s=float(metrics["cycle_time_s"]), limiting_step=limiting_step(metrics))
+    return Outcome(
+        passed=bool(metrics["success"]),
+        fine_max_error_mm=metrics["fine_max_error_mm"],
+        cycle_time_s=float(metrics["cycle_time_s"]),
+        limiting_step=limiting_step(metrics),
+    )
 
 
 def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
@@ -249,13 +285,28 @@ def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
     cycle, error = stats["cycle_time_s"], stats["fine_max_error_mm"]
     counted = dict(samples=stats["samples"], success_rate=stats["success_rate"])
     if cycle["p95"] is not None:
-        return Outcome(passed=True, fine_max_error_mm=error["p95"], cycle_time_s=cycle["p95"],
-                       limiting_step=limiting_step(metrics_by_seed[error["p95_seed"]]), **counted)
-    error95, seed = ranked({seed: math.inf if m["fine_max_error_mm"] is None else m["fine_max_error_mm"]
-                            for seed, m in metrics_by_seed.items()}, PERCENTILE)
+        return Outcome(
+            passed=True,
+            fine_max_error_mm=error["p95"],
+            cycle_time_s=cycle["p95"],
+            limiting_step=limiting_step(metrics_by_seed[error["p95_seed"]]),
+            **counted,
+        )
+    error95, seed = ranked(
+        {
+            seed: math.inf if m["fine_max_error_mm"] is None else m["fine_max_error_mm"]
+            for seed, m in metrics_by_seed.items()
+        },
+        PERCENTILE,
+    )
     cycle95, _ = ranked({seed: float(m["cycle_time_s"]) for seed, m in metrics_by_seed.items()}, PERCENTILE)
-    return Outcome(passed=False, fine_max_error_mm=error95, cycle_time_s=cycle95,
-                   limiting_step=None if error95 is None else limiting_step(metrics_by_seed[seed]), **counted)
+    return Outcome(
+        passed=False,
+        fine_max_error_mm=error95,
+        cycle_time_s=cycle95,
+        limiting_step=None if error95 is None else limiting_step(metrics_by_seed[seed]),
+        **counted,
+    )
 
 
 def limiting_step(metrics: dict) -> str | None:
@@ -268,13 +319,24 @@ def _point_job(context: JobContext, argument: tuple[RunRequest, str, BandwidthCh
     """One run where a worker runs it: controller ``name`` at the bandwidth and the point's speeds (on ``seed``'s
     world); its record."""
     run_request, name, bandwidth, point, seed = argument
-    request = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed, controllers=(name,),
-                      bandwidth=bandwidth)
+    request = replace(
+        run_request,
+        gross_speed=point.gross_speed,
+        fine_speed=point.fine_speed,
+        controllers=(name,),
+        bandwidth=bandwidth,
+    )
     if seed is not None:
         request = replace(request, seed=seed)
     log, _ = simulate_job(context, request, name)
-    record = {"format_version": FORMAT_VERSION, "controller": name, "bandwidth": bandwidth.text,
-              "gross_speed": point.gross_speed, "fine_speed": point.fine_speed, "metrics": run_metrics(log)}
+    record = {
+        "format_version": FORMAT_VERSION,
+        "controller": name,
+        "bandwidth": bandwidth.text,
+        "gross_speed": point.gross_speed,
+        "fine_speed": point.fine_speed,
+        "metrics": run_metrics(log),
+    }
     return record if seed is None else {**record, "seed": seed}
 
 
@@ -282,8 +344,10 @@ def _tolerances(context: JobContext, run_request: RunRequest) -> list[dict]:
     """The settle tolerance of every move of the task as the tune holds them (tune.md says which it used)."""
     moves = [step for step in context.task.steps if isinstance(step, MoveStep)]
     held = settle_tolerances(moves, run_request.fine_entry_tolerance_mm)
-    return [{"step": move.name, "kind": move.kind, "task_tolerance_mm": move.tolerance_mm, "tolerance_mm": used}
-            for move, used in zip(moves, held, strict=True)]
+    return [
+        {"step": move.name, "kind": move.kind, "task_tolerance_mm": move.tolerance_mm, "tolerance_mm": used}
+        for move, used in zip(moves, held, strict=True)
+    ]
 
 
 def _floor(result: GainSearchResult, request: TuneRequest) -> dict:
@@ -291,12 +355,18 @@ def _floor(result: GainSearchResult, request: TuneRequest) -> dict:
     bandwidths), where and at which speeds, and how it changed from the slowest to the fastest passing run (a floor
     that slowing down does not lower is set by something other than tracking lag: a load the servo sags under,
     friction)."""
-    passing = [(b, p, o) for b, search in result.searches.items() for p, o in search.history
-               if o.passed and o.fine_max_error_mm is not None]
+    passing = [
+        (b, p, o)
+        for b, search in result.searches.items()
+        for p, o in search.history
+        if o.passed and o.fine_max_error_mm is not None
+    ]
     window = f"[{LOWEST_SPEED:g}, {request.max_speed:g}]"
     if not passing:
-        return {"best_fine_max_error_mm": None,
-                "reason": f"no run at speeds in {window} passes (some move never settles within its tolerance)"}
+        return {
+            "best_fine_max_error_mm": None,
+            "reason": f"no run at speeds in {window} passes (some move never settles within its tolerance)",
+        }
     bandwidth, point, best = min(passing, key=lambda item: item[2].fine_max_error_mm)
     slowest = min(passing, key=lambda item: max(item[1].gross_speed, item[1].fine_speed))
     fastest = max(passing, key=lambda item: min(item[1].gross_speed, item[1].fine_speed))
@@ -306,16 +376,24 @@ def _floor(result: GainSearchResult, request: TuneRequest) -> dict:
         "best_gross_speed": point.gross_speed,
         "best_fine_speed": point.fine_speed,
         "limiting_step": best.limiting_step,
-        "reason": (f"no speed in {window} at any of its bandwidths tracks the fine moves within "
-                   f"{request.precision_mm:g} mm: the smallest fine-move error of a passing run is "
-                   f"{best.fine_max_error_mm:.3g} mm (bandwidth {bandwidth}, gross {point.gross_speed:.3g}, fine "
-                   f"{point.fine_speed:.3g}), in '{best.limiting_step}'; {slowest[2].fine_max_error_mm:.3g} mm at the "
-                   f"slowest passing run, {fastest[2].fine_max_error_mm:.3g} mm at the fastest"),
+        "reason": (
+            f"no speed in {window} at any of its bandwidths tracks the fine moves within "
+            f"{request.precision_mm:g} mm: the smallest fine-move error of a passing run is "
+            f"{best.fine_max_error_mm:.3g} mm (bandwidth {bandwidth}, gross {point.gross_speed:.3g}, fine "
+            f"{point.fine_speed:.3g}), in '{best.limiting_step}'; {slowest[2].fine_max_error_mm:.3g} mm at the "
+            f"slowest passing run, {fastest[2].fine_max_error_mm:.3g} mm at the fastest"
+        ),
     }
 
 
-def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str, GainSearchResult],
-                 verified: dict[str, Outcome], tolerances: list[dict]) -> dict:
+def tune_summary(
+    request: TuneRequest,
+    task: str,
+    robot: str,
+    results: dict[str, GainSearchResult],
+    verified: dict[str, Outcome],
+    tolerances: list[dict],
+) -> dict:
     """``tune.json``: per controller its answer (the bandwidth and speeds, figures from the verification run)
     and every run the search made; the CSM's throughput gain over every other controller that met the
     precision; the settle tolerances used. Monte Carlo: every figure is the point's 95th percentile over its
@@ -324,16 +402,33 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
     controllers = {}
     for name, gain in results.items():
         result = gain.result
-        runs = [{"bandwidth": b, "gross_speed": p.gross_speed, "fine_speed": p.fine_speed, "passed": o.passed,
-                 "fine_max_error_mm": o.fine_max_error_mm, "cycle_time_s": o.cycle_time_s,
-                 "limiting_step": o.limiting_step, "ok": o.ok(request.precision_mm)}
-                | ({} if o.success_rate is None else {"success_rate": o.success_rate})
-                for b, search in gain.searches.items() for p, o in search.history]
-        candidates = {b: {"met": search.met, "runs": search.runs * samples}
-                      | ({"cycle_time_s": search.best_outcome.cycle_time_s} if search.met else {})
-                      for b, search in gain.searches.items()}
-        entry = {"met": result.met, "runs": (len(runs) + (1 if result.met else 0)) * samples, "search_runs": runs,
-                 "hit_max_speed": result.hit_max_speed, "bandwidths": candidates}
+        runs = [
+            {
+                "bandwidth": b,
+                "gross_speed": p.gross_speed,
+                "fine_speed": p.fine_speed,
+                "passed": o.passed,
+                "fine_max_error_mm": o.fine_max_error_mm,
+                "cycle_time_s": o.cycle_time_s,
+                "limiting_step": o.limiting_step,
+                "ok": o.ok(request.precision_mm),
+            }
+            | ({} if o.success_rate is None else {"success_rate": o.success_rate})
+            for b, search in gain.searches.items()
+            for p, o in search.history
+        ]
+        candidates = {
+            b: {"met": search.met, "runs": search.runs * samples}
+            | ({"cycle_time_s": search.best_outcome.cycle_time_s} if search.met else {})
+            for b, search in gain.searches.items()
+        }
+        entry = {
+            "met": result.met,
+            "runs": (len(runs) + (1 if result.met else 0)) * samples,
+            "search_runs": runs,
+            "hit_max_speed": result.hit_max_speed,
+            "bandwidths": candidates,
+        }
         if result.met:
             check = verified[name]
             entry |= {
@@ -365,18 +460,23 @@ def tune_summary(request: TuneRequest, task: str, robot: str, results: dict[str,
         "settle_tolerances": tolerances,
         "fine_entry_fraction": FINE_ENTRY_FRACTION,
         "bandwidths": [b.text for b in request.bandwidths],
-        "method": ("per controller and candidate bandwidth (at most max; csm-1978: the paper's 20 rad/s): one speed "
-                   "for both kinds of move on the grid "
-                   f"{LOWEST_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
-                   "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
-                   "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
-                   "speed, for the bandwidth whose grid holds the shortest ok cycle; the answer is the ok run with the "
-                   "shortest cycle, verified by a fresh run; every move a fine move follows settles within "
-                   f"{FINE_ENTRY_FRACTION:g} x the precision (or its own tolerance, if tighter)"
-                   + ("" if request.model_error_samples is None else
-                      f"; every point on {samples} seeded worlds (seeds {request.seeds[0]}-{request.seeds[-1]}, model "
-                      f"error {request.run.model_error:g}), judged by its 95th percentiles ({METHOD}): ok when at "
-                      "least 95 % of the seeds pass within the precision, its cycle time the 95th-percentile one")),
+        "method": (
+            "per controller and candidate bandwidth (at most max; csm-1978: the paper's 20 rad/s): one speed "
+            "for both kinds of move on the grid "
+            f"{LOWEST_SPEED:g}·2^k up to {request.max_speed:g} (all of it: error need not be monotonic), "
+            "then the fine speed with the gross moves at the fastest ok grid speed (the grid above it, then "
+            "geometric bisection to 2 %), then the gross speed the same way with the fine moves at that "
+            "speed, for the bandwidth whose grid holds the shortest ok cycle; the answer is the ok run with the "
+            "shortest cycle, verified by a fresh run; every move a fine move follows settles within "
+            f"{FINE_ENTRY_FRACTION:g} x the precision (or its own tolerance, if tighter)"
+            + (
+                ""
+                if request.model_error_samples is None
+                else f"; every point on {samples} seeded worlds (seeds {request.seeds[0]}-{request.seeds[-1]}, model "
+                f"error {request.run.model_error:g}), judged by its 95th percentiles ({METHOD}): ok when at "
+                "least 95 % of the seeds pass within the precision, its cycle time the 95th-percentile one"
+            )
+        ),
         "model_error_samples": request.model_error_samples,
         "controllers": controllers,
         "csm_throughput_gain": gains,

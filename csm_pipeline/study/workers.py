@@ -15,12 +15,9 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Hashable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from csm_pipeline.study.jobs import JobContext
-
 
 from csm_pipeline.errors import CsmPipelineError, JobError
-
-
+from csm_pipeline.study.jobs import JobContext
 
 
 @contextmanager
@@ -141,14 +138,18 @@ class PoolRunner(JobRunner):
         super().__init__()
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         with interrupts_to_this_thread():  # the pool's three handler threads start here
-            self._pool = multiprocessing.get_context(method).Pool(workers, initializer=_start_pool_worker,
-                                                                  initargs=(context,))
+            self._pool = multiprocessing.get_context(method).Pool(
+                workers, initializer=_start_pool_worker, initargs=(context,)
+            )
         self._finished: queue.SimpleQueue = queue.SimpleQueue()  # (key, result, error) of each finished job
 
     def submit(self, key, function, argument, label) -> None:
-        self._pool.apply_async(_pool_job, (function, argument, label),
-                               callback=lambda result: self._finished.put((key, result, None)),
-                               error_callback=lambda error: self._finished.put((key, None, error)))
+        self._pool.apply_async(
+            _pool_job,
+            (function, argument, label),
+            callback=lambda result: self._finished.put((key, result, None)),
+            error_callback=lambda error: self._finished.put((key, None, error)),
+        )
         self.running += 1
 
     def _next(self):

@@ -18,8 +18,8 @@ import dataclasses
 import numpy as np
 
 from csm_pipeline.robots import ExactInverseDynamics, Robot
-from csm_pipeline.table.grid import LOOKUP_MODES
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS, PARAMETER_NAMES
+from csm_pipeline.table.grid import LOOKUP_MODES
 from csm_pipeline.table.table import STORAGE_DTYPES, ConfigurationSpaceTable
 
 ACCURACY_SAMPLES = 200
@@ -93,8 +93,11 @@ def payload_accounting(table: ConfigurationSpaceTable) -> dict:
     return {
         "payload": True,
         "payload_parameters": list(PARAMETER_NAMES),
-        "payload_frame": (f"the hand body {frame.body!r}" if frame.joint < 0 else
-                          f"{names[frame.joint]}'s parent side (the parameters turn with {names[frame.joint]})"),
+        "payload_frame": (
+            f"the hand body {frame.body!r}"
+            if frame.joint < 0
+            else f"{names[frame.joint]}'s parent side (the parameters turn with {names[frame.joint]})"
+        ),
         "payload_table_dims": sorted({names[j] for part in parts for j in part.grid.joints}, key=names.index),
         "payload_cells": sum(part.grid.num_nodes for part in parts),
         "payload_coefficients_per_cell": {
@@ -119,11 +122,11 @@ def ops_per_eval(table: ConfigurationSpaceTable) -> int:
     p = layout.num_pairs
     live = np.zeros(table.num_slots, dtype=bool)
     for part in table.tables:
-        live[part.slot_start:part.slot_stop] = part.reduction.slot_source >= 0
+        live[part.slot_start : part.slot_stop] = part.reduction.slot_source >= 0
     gravity_ops = int(np.count_nonzero(live[:n]))
     rows, cols = layout.pairs
-    inertia_ops = int(np.sum(np.where(rows == cols, 1, 2)[live[n:n + p]]))
-    c_live = live[n + p:].reshape(n, p)
+    inertia_ops = int(np.sum(np.where(rows == cols, 1, 2)[live[n : n + p]]))
+    c_live = live[n + p :].reshape(n, p)
     product_ops = int(np.count_nonzero(np.any(c_live, axis=0)))
     return gravity_ops + inertia_ops + product_ops + int(np.count_nonzero(c_live))
 
@@ -151,7 +154,9 @@ def accuracy(table: ConfigurationSpaceTable, robot: Robot, *, samples: int = ACC
     return {mode: torque_error(table.lookup(mode).torque_batch(q, v, a), exact) for mode in LOOKUP_MODES}
 
 
-def dtype_errors(table: ConfigurationSpaceTable, robot: Robot, *, samples: int = ACCURACY_SAMPLES, seed: int = 0) -> dict:
+def dtype_errors(
+    table: ConfigurationSpaceTable, robot: Robot, *, samples: int = ACCURACY_SAMPLES, seed: int = 0
+) -> dict:
     """The relative RMS torque error each storage dtype adds to ``table`` (nearest lookup, the same seeded
     states as :func:`accuracy`); measured against a float64 table, so build with float64 values."""
     q, v, a = random_states(robot, samples, seed)

@@ -21,17 +21,17 @@ from pathlib import Path
 
 import numpy as np
 
-from csm_pipeline.progress import Progress
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.progress import Progress
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
+from csm_pipeline.table.accounting import cast_table, dtype_errors
 from csm_pipeline.table.coefficients import (
     SlotLayout,
     gravity_term,
     inertia_upper,
     velocity_coefficients_upper,
 )
-from csm_pipeline.table.accounting import cast_table, dtype_errors
 from csm_pipeline.table.dependence import Dependence, detect_dependence
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
@@ -56,7 +56,6 @@ PROBE_SEED = 17
 START_METHOD = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
 
 
-
 @dataclass(frozen=True)
 class TableRequest:
     """What to build: levels per table dimension (``default`` for every joint not in ``per_joint``),
@@ -77,11 +76,16 @@ class TableRequest:
             for item in overrides:
                 name, _, value = item.partition("=")
                 per_joint[name.strip()] = int(value)
-            return cls(levels=int(default), per_joint_levels=per_joint or None, dtype=dtype,
-                       prune_threshold=prune_threshold)
+            return cls(
+                levels=int(default), per_joint_levels=per_joint or None, dtype=dtype, prune_threshold=prune_threshold
+            )
         except ValueError:
-            raise ConfigError("--levels", "levels", levels,
-                              f"must be M or M,JOINT=M,... with integers M in [{MIN_LEVELS}, {MAX_LEVELS}]") from None
+            raise ConfigError(
+                "--levels",
+                "levels",
+                levels,
+                f"must be M or M,JOINT=M,... with integers M in [{MIN_LEVELS}, {MAX_LEVELS}]",
+            ) from None
 
     def validated(self, joint_names: tuple[str, ...]) -> TableRequest:
         for name, m in {"*": self.levels, **(self.per_joint_levels or {})}.items():
@@ -132,18 +136,20 @@ def build_table(
         q_probes = np.repeat(home[None, :], PROBES, axis=0)
         q_probes[:, list(grid.joints)] = probe_rng.uniform(grid.lower, grid.upper, size=(PROBES, grid.ndim))
         raw = _slot_buffer(grid.num_nodes + PROBES, stop - start)  # the nodes' rows, then the probes'
-        probes = raw[grid.num_nodes:]
+        probes = raw[grid.num_nodes :]
         _compute_slots(robot, plan.kind, q_probes, start, stop, probes, jobs=1, advance=lambda count: None)
         layout = SlotLayout(spec.num_joints)
         velocity_start = (layout.n + layout.num_pairs) * (1 if plan.kind == "arm" else NUM_PARAMETERS)
         live = _live_pairs(probes, start, stop, velocity_start, layout.num_pairs)
         q_nodes = np.repeat(home[None, :], grid.num_nodes, axis=0)
         q_nodes[:, list(grid.joints)] = grid.node_positions()
-        _compute_slots(robot, plan.kind, q_nodes, start, stop, raw[:grid.num_nodes], jobs=jobs, advance=advance,
-                       live=live)
-        reduction = reduce_table(raw, plan.blocks[start:stop], plan.scale[start:stop],
-                                 prune_threshold=request.prune_threshold)
-        values = np.ascontiguousarray(raw[:grid.num_nodes, reduction.stored_slots], dtype=np.float64)
+        _compute_slots(
+            robot, plan.kind, q_nodes, start, stop, raw[: grid.num_nodes], jobs=jobs, advance=advance, live=live
+        )
+        reduction = reduce_table(
+            raw, plan.blocks[start:stop], plan.scale[start:stop], prune_threshold=request.prune_threshold
+        )
+        values = np.ascontiguousarray(raw[: grid.num_nodes, reduction.stored_slots], dtype=np.float64)
         del raw, probes
         built[plan.kind].append(CoefficientTable(name, grid, start, stop, values, reduction))
     parts = built["arm"]
@@ -181,8 +187,12 @@ def _planned_tables(
     spec = robot.spec
     dims = {spec.joint_names[j] for j in (*dependence.gravity_joints, *dependence.inertia_joints)}
     for name in sorted(set(request.per_joint_levels or {}) - dims):
-        raise ConfigError("table", f"levels[{name}]", request.per_joint_levels[name],
-                          f"{name} is not a table dimension; dimensions: {', '.join(sorted(dims)) or 'none'}")
+        raise ConfigError(
+            "table",
+            f"levels[{name}]",
+            request.per_joint_levels[name],
+            f"{name} is not a table dimension; dimensions: {', '.join(sorted(dims)) or 'none'}",
+        )
     layout = SlotLayout(spec.num_joints)
     n, p = layout.n, layout.num_pairs
     scale = _contribution_scale(layout, spec.velocity_limits, spec.acceleration_limits)
@@ -193,9 +203,16 @@ def _planned_tables(
         # per parameter, the bare arm's blocks and scales (a unit parameter's contribution), parameter-major
         k = NUM_PARAMETERS
         per_block = ((0, n), (n, n + p), (n + p, n + p + n * p))  # G, J, C
-        plans.append(_GroupPlan("P", "payload", detect_payload_dependence(robot, frame), (k * n, k * p * (1 + n)),
-                                np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
-                                np.concatenate([np.tile(scale[a:b], k) for a, b in per_block])))
+        plans.append(
+            _GroupPlan(
+                "P",
+                "payload",
+                detect_payload_dependence(robot, frame),
+                (k * n, k * p * (1 + n)),
+                np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
+                np.concatenate([np.tile(scale[a:b], k) for a, b in per_block]),
+            )
+        )
     specs = [(plan, group) for plan in plans for group in plan.groups(spec, request)]
     _check_build_size(spec.name, request, [(grid, stop - start) for _, (_, grid, start, stop) in specs])
     return frame, specs
@@ -204,6 +221,7 @@ def _planned_tables(
 def _check_build_size(robot_name: str, request: TableRequest, groups: list[tuple[Grid, int]]) -> None:
     """Refuse, before anything is allocated, tables (grid, slots) needing more than ``MAX_BUILD_BYTES``; name
     the most uniform levels that fit."""
+
     def needed(levels_of: Callable[[Grid], tuple[int, ...]]) -> int:
         return 8 * sum(math.prod(levels_of(grid)) * slots for grid, slots in groups)
 
@@ -213,9 +231,13 @@ def _check_build_size(robot_name: str, request: TableRequest, groups: list[tuple
     fitting = [m for m in range(MIN_LEVELS, MAX_LEVELS + 1) if needed(lambda grid: (m,) * grid.ndim) <= MAX_BUILD_BYTES]
     hint = f"levels in [{MIN_LEVELS}, {fitting[-1]}] fit" if fitting else "no levels fit"
     overrides = "".join(f",{name}={m}" for name, m in sorted((request.per_joint_levels or {}).items()))
-    raise ConfigError("table", "levels", f"{request.levels}{overrides}" if overrides else request.levels,
-                      f"{robot_name}'s tables would need {size / 2**30:.3g} GiB to build (cells x coefficient slots x "
-                      f"8 bytes), more than the {MAX_BUILD_BYTES // 2**30} GiB allowed; {hint}")
+    raise ConfigError(
+        "table",
+        "levels",
+        f"{request.levels}{overrides}" if overrides else request.levels,
+        f"{robot_name}'s tables would need {size / 2**30:.3g} GiB to build (cells x coefficient slots x "
+        f"8 bytes), more than the {MAX_BUILD_BYTES // 2**30} GiB allowed; {hint}",
+    )
 
 
 @dataclass(frozen=True)
@@ -236,15 +258,23 @@ class _GroupPlan:
         dimensions, else ``G`` and ``JC``."""
         dep, (g, jc) = self.dependence, self.sizes
         same = dep.gravity_joints == dep.inertia_joints
-        layout = ([("GJC", dep.inertia_joints, 0, g + jc)] if same
-                  else [("G", dep.gravity_joints, 0, g), ("JC", dep.inertia_joints, g, g + jc)])
+        layout = (
+            [("GJC", dep.inertia_joints, 0, g + jc)]
+            if same
+            else [("G", dep.gravity_joints, 0, g), ("JC", dep.inertia_joints, g, g + jc)]
+        )
         return [
-            (self.prefix + name,
-             Grid(joints=joints,
-                  lower=tuple(float(spec.position_lower[j]) for j in joints),
-                  upper=tuple(float(spec.position_upper[j]) for j in joints),
-                  levels=tuple(request.levels_for(spec.joint_names[j]) for j in joints)),
-             start, stop)
+            (
+                self.prefix + name,
+                Grid(
+                    joints=joints,
+                    lower=tuple(float(spec.position_lower[j]) for j in joints),
+                    upper=tuple(float(spec.position_upper[j]) for j in joints),
+                    levels=tuple(request.levels_for(spec.joint_names[j]) for j in joints),
+                ),
+                start,
+                stop,
+            )
             for name, joints, start, stop in layout
         ]
 
@@ -271,7 +301,7 @@ def _live_pairs(probes: np.ndarray, start: int, stop: int, first: int, num_pairs
     skipped), and the nodes need not polarise them."""
     if stop <= first:
         return None
-    C = probes[:, first - start:].reshape(probes.shape[0], -1, num_pairs)
+    C = probes[:, first - start :].reshape(probes.shape[0], -1, num_pairs)
     peak = np.max(np.abs(C), axis=(0, 1))
     return peak > 1e-3 * DEFAULT_REL_TOL * max(float(np.max(peak)), np.finfo(float).tiny)
 
@@ -280,12 +310,22 @@ def _slot_buffer(rows: int, cols: int) -> np.ndarray:
     """An uninitialised (rows, cols) float64 array in an anonymous shared mapping: worker processes forked
     after it is made write their rows into it directly instead of sending them through the pool's pipes (a
     payload table at M = 16 is 0.8 GB)."""
-    return np.frombuffer(mmap.mmap(-1, max(8 * rows * cols, 1)), dtype=np.float64, count=rows * cols).reshape(rows, cols)
+    return np.frombuffer(mmap.mmap(-1, max(8 * rows * cols, 1)), dtype=np.float64, count=rows * cols).reshape(
+        rows, cols
+    )
 
 
 def _compute_slots(
-    robot: Robot, kind: str, q_nodes: np.ndarray, start: int, stop: int, out: np.ndarray, *, jobs: int | None,
-    advance: Callable[[int], None], live: np.ndarray | None = None,
+    robot: Robot,
+    kind: str,
+    q_nodes: np.ndarray,
+    start: int,
+    stop: int,
+    out: np.ndarray,
+    *,
+    jobs: int | None,
+    advance: Callable[[int], None],
+    live: np.ndarray | None = None,
 ) -> None:
     """Writes slots [start, stop) of ``kind`` at each configuration into the rows of ``out``, on ``jobs``
     worker processes; ``live``: the velocity pairs to polarise (:func:`velocity_coefficients_upper`), default
@@ -294,23 +334,26 @@ def _compute_slots(
     if jobs == 1 or q_nodes.shape[0] < 256:
         _init_worker_with(robot)
         for begin in range(0, q_nodes.shape[0], 256):
-            chunk = q_nodes[begin:begin + 256]
-            out[begin:begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop, live))
+            chunk = q_nodes[begin : begin + 256]
+            out[begin : begin + chunk.shape[0]] = _evaluate_nodes((kind, chunk, start, stop, live))
             advance(chunk.shape[0])
         return
     chunk_size = max(64, q_nodes.shape[0] // (jobs * 16))
     shared = START_METHOD == "fork" and isinstance(_mapping_of(out), mmap.mmap)
-    tasks = [((kind, q_nodes[b:b + chunk_size], start, stop, live), b if shared else None)
-             for b in range(0, q_nodes.shape[0], chunk_size)]
+    tasks = [
+        ((kind, q_nodes[b : b + chunk_size], start, stop, live), b if shared else None)
+        for b in range(0, q_nodes.shape[0], chunk_size)
+    ]
     _WORKER["out"] = out if shared else None  # inherited by the workers forked below
     try:
         with multiprocessing.get_context(START_METHOD).Pool(
-                jobs, initializer=_init_worker, initargs=(_robot_source(robot),)) as pool:
+            jobs, initializer=_init_worker, initargs=(_robot_source(robot),)
+        ) as pool:
             begin = 0
             for rows in pool.imap(_evaluate_into, tasks):
                 count = rows if shared else rows.shape[0]
                 if not shared:
-                    out[begin:begin + count] = rows
+                    out[begin : begin + count] = rows
                 begin += count
                 advance(count)
     finally:
@@ -331,7 +374,7 @@ def _evaluate_into(task: tuple[tuple, int | None]) -> np.ndarray | int:
     rows = _evaluate_nodes(nodes)
     if begin is None:
         return rows
-    _WORKER["out"][begin:begin + rows.shape[0]] = rows
+    _WORKER["out"][begin : begin + rows.shape[0]] = rows
     return rows.shape[0]
 
 

@@ -98,8 +98,9 @@ def inertia_upper(plant: MultibodyPlant, context: Context, layout: SlotLayout) -
     return plant.CalcMassMatrix(context)[layout.pairs]
 
 
-def velocity_coefficients_upper(plant: MultibodyPlant, context: Context, layout: SlotLayout,
-                                live: np.ndarray | None = None) -> np.ndarray:
+def velocity_coefficients_upper(
+    plant: MultibodyPlant, context: Context, layout: SlotLayout, live: np.ndarray | None = None
+) -> np.ndarray:
     """(n, num_pairs): row i is the upper triangle of C_i(θ), by polarisation of the bias term.
 
     ``live`` (num_pairs,) bool, default all: the pairs (j, k) to polarise. A pair left out is one whose

@@ -46,7 +46,7 @@ class Grid:
     @cached_property
     def strides(self) -> np.ndarray:
         """Flat-index strides of a C-ordered array of ``shape``."""
-        return np.array([int(np.prod(self.levels[k + 1:], dtype=np.int64)) for k in range(self.ndim)], dtype=np.int64)
+        return np.array([int(np.prod(self.levels[k + 1 :], dtype=np.int64)) for k in range(self.ndim)], dtype=np.int64)
 
     @cached_property
     def _lookup_constants(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -103,8 +103,12 @@ class Grid:
     @cached_property
     def _single_constants(self) -> tuple[tuple[int, float, float, float, int, int], ...]:
         """Per dimension, in plain numbers: joint, lower limit, 1/spacing, top node, stride, last cell base."""
-        return tuple((int(j), float(lo), float(inv), float(m - 1), int(st), int(m) - 2) for j, lo, inv, m, st in
-                     zip(self.joints, self.lower, 1.0 / self.spacing, self.levels, self.strides, strict=True))
+        return tuple(
+            (int(j), float(lo), float(inv), float(m - 1), int(st), int(m) - 2)
+            for j, lo, inv, m, st in zip(
+                self.joints, self.lower, 1.0 / self.spacing, self.levels, self.strides, strict=True
+            )
+        )
 
     @cached_property
     def _corner_steps(self) -> np.ndarray:

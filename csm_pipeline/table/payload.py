@@ -54,8 +54,13 @@ def payload_frame(robot: Robot) -> PayloadFrame:
     if not isinstance(joint, RevoluteJoint):
         return PayloadFrame(body.name(), -1, np.zeros(3), np.eye(3), np.zeros(3))
     X_MB = body.body_frame().CalcPose(context, joint.frame_on_child())
-    return PayloadFrame(body.name(), int(joint.position_start()), np.asarray(joint.revolute_axis(), dtype=float),
-                        X_MB.rotation().matrix(), np.asarray(X_MB.translation()))
+    return PayloadFrame(
+        body.name(),
+        int(joint.position_start()),
+        np.asarray(joint.revolute_axis(), dtype=float),
+        X_MB.rotation().matrix(),
+        np.asarray(X_MB.translation()),
+    )
 
 
 def _joint_to(plant, body):
@@ -77,14 +82,18 @@ class PayloadEvaluator:
         if frame.joint < 0:
             self._F = self._M = plant.GetBodyByName(frame.body, robot.model_instance).body_frame()
         else:
-            joint = next(plant.get_joint(i) for i in plant.GetJointIndices()
-                         if plant.get_joint(i).num_velocities() > 0 and plant.get_joint(i).position_start() == frame.joint)
+            joint = next(
+                plant.get_joint(i)
+                for i in plant.GetJointIndices()
+                if plant.get_joint(i).num_velocities() > 0 and plant.get_joint(i).position_start() == frame.joint
+            )
             self._F, self._M = joint.frame_on_parent(), joint.frame_on_child()
         self._gravity_W = np.asarray(plant.gravity_field().gravity_vector(), dtype=float)
         self._basis = spatial_inertia_basis()
 
-    def slots(self, q: np.ndarray, start: int = 0, stop: int | None = None, live: np.ndarray | None = None
-              ) -> np.ndarray:
+    def slots(
+        self, q: np.ndarray, start: int = 0, stop: int | None = None, live: np.ndarray | None = None
+    ) -> np.ndarray:
         """Payload slots [start, stop) (the global payload slot order; default all) at joint positions q,
         computing only the blocks they reach: the gravity slots need no bias evaluation. ``live``
         (num_pairs,) bool, default all: the velocity pairs to polarise, as in :meth:`blocks`."""
@@ -96,7 +105,7 @@ class PayloadEvaluator:
             J, C = self._motion(jacobian, live)
             pieces += [J.ravel(), C.ravel()]
         offset = 0 if start < gravity_end else gravity_end
-        return np.concatenate(pieces)[start - offset:None if stop is None else stop - offset]
+        return np.concatenate(pieces)[start - offset : None if stop is None else stop - offset]
 
     def blocks(self, q: np.ndarray, live: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """G (10, n), upper-triangle J (10, p) and upper-triangle C (10, n, p) per parameter at q. ``live``
@@ -112,8 +121,9 @@ class PayloadEvaluator:
         plant, context = self._plant, self._context
         plant.SetPositions(context, q)
         plant.SetVelocities(context, np.zeros(self._layout.n))
-        return plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV, self._M, np.zeros(3),
-                                                 plant.world_frame(), self._F)
+        return plant.CalcJacobianSpatialVelocity(
+            context, JacobianWrtVariable.kV, self._M, np.zeros(3), plant.world_frame(), self._F
+        )
 
     def _gravity(self, jacobian: np.ndarray) -> np.ndarray:
         R_FW = self._F.CalcPoseInWorld(self._context).rotation().matrix().T
@@ -130,8 +140,9 @@ class PayloadEvaluator:
         for index, u in enumerate(velocities):
             if live is None or live[index]:
                 plant.SetVelocities(context, u)
-                A = plant.CalcBiasSpatialAcceleration(context, JacobianWrtVariable.kV, self._M, np.zeros(3),
-                                                      world, self._F)
+                A = plant.CalcBiasSpatialAcceleration(
+                    context, JacobianWrtVariable.kV, self._M, np.zeros(3), world, self._F
+                )
                 accelerations[index] = A.rotational(), A.translational()
         plant.SetVelocities(context, np.zeros(layout.n))
         wrenches = wrench_regressor(accelerations[:, 0], accelerations[:, 1], velocities @ jacobian[:3].T)

@@ -49,10 +49,20 @@ class PayloadFrame:
         return out
 
     def to_dict(self) -> dict:
-        return {"body": self.body, "joint": self.joint, "axis": self.axis.tolist(), "R_MB": self.R_MB.tolist(),
-                "p_MB": self.p_MB.tolist()}
+        return {
+            "body": self.body,
+            "joint": self.joint,
+            "axis": self.axis.tolist(),
+            "R_MB": self.R_MB.tolist(),
+            "p_MB": self.p_MB.tolist(),
+        }
 
     @staticmethod
     def from_dict(data: dict) -> PayloadFrame:
-        return PayloadFrame(str(data["body"]), int(data["joint"]), np.asarray(data["axis"], dtype=float),
-                            np.asarray(data["R_MB"], dtype=float), np.asarray(data["p_MB"], dtype=float))
+        return PayloadFrame(
+            str(data["body"]),
+            int(data["joint"]),
+            np.asarray(data["axis"], dtype=float),
+            np.asarray(data["R_MB"], dtype=float),
+            np.asarray(data["p_MB"], dtype=float),
+        )

@@ -95,7 +95,7 @@ def _column_peaks(values: np.ndarray, rows_per_pass: int = 2048) -> np.ndarray:
     """max |values| per column, a band of rows at a time (no temporary the size of the table)."""
     peak = np.zeros(values.shape[1])
     for begin in range(0, values.shape[0], rows_per_pass):
-        np.maximum(peak, np.max(np.abs(values[begin:begin + rows_per_pass]), axis=0), out=peak)
+        np.maximum(peak, np.max(np.abs(values[begin : begin + rows_per_pass]), axis=0), out=peak)
     return peak
 
 

@@ -21,15 +21,18 @@ from functools import cached_property
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
+
 try:
     from csm_pipeline.table import _kernel
 except ImportError as exc:  # a source tree whose extension was never built
-    raise ImportError(f"csm_pipeline.table._kernel, the table's compiled lookup, is not built ({exc}): install the "
-                      "package (pip install .) or build it in place (pip install -e .); it needs a C compiler and "
-                      "the Python headers") from None
+    raise ImportError(
+        f"csm_pipeline.table._kernel, the table's compiled lookup, is not built ({exc}): install the "
+        "package (pip install .) or build it in place (pip install -e .); it needs a C compiler and "
+        "the Python headers"
+    ) from None
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.coefficients import SlotLayout
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
-from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.payload_frame import PayloadFrame
 from csm_pipeline.table.reduction import Reduction
 
@@ -138,9 +141,15 @@ class CoefficientTable:
         columns = self.reduction.slot_source[local][live]
         summing = np.zeros((columns.size, layout.n))
         summing[np.arange(columns.size), np.tile(row, NUM_PARAMETERS)[mine][live]] = (
-            self.reduction.slot_sign[local] * np.tile(factor, NUM_PARAMETERS)[mine])[live]
-        return (columns, k[mine][live], np.tile(u, NUM_PARAMETERS)[mine][live], np.tile(w, NUM_PARAMETERS)[mine][live],
-                summing)
+            self.reduction.slot_sign[local] * np.tile(factor, NUM_PARAMETERS)[mine]
+        )[live]
+        return (
+            columns,
+            k[mine][live],
+            np.tile(u, NUM_PARAMETERS)[mine][live],
+            np.tile(w, NUM_PARAMETERS)[mine][live],
+            summing,
+        )
 
 
 _NO_PART = np.ones(1)  # the parameters [1] of a torque without payload terms
@@ -257,7 +266,10 @@ class TableLookup:
         self._payload_plans = None  # made on the first payload torque
         self._single_plans: dict[tuple[bool, bool, str], tuple] = {}  # (bare, payload, selection) → fused plan
         self._zero, self._one = np.zeros(table.n), np.ones(table.n)  # the state of the G and J_ii passes
-        self._declared: tuple[bytes | None, np.ndarray | None] = (None, None)  # a declared part: its kernel parameters or their turning
+        self._declared: tuple[bytes | None, np.ndarray | None] = (
+            None,
+            None,
+        )  # a declared part: its kernel parameters or their turning
         self._cell_grid = max(table.tables, key=lambda part: part.grid.ndim).grid
         # one stencil per distinct grid: equal grids (the bare arm's and the payload's tables) share it
         distinct: list[Grid] = []
@@ -319,7 +331,7 @@ class TableLookup:
         slots = np.empty((*q.shape[:-1], self.table.num_slots))
         clamped = np.zeros(q.shape[:-1], dtype=bool)
         for part in self.table.tables:
-            slots[..., part.slot_start:part.slot_stop], outside = part.slots(q, self.mode)
+            slots[..., part.slot_start : part.slot_stop], outside = part.slots(q, self.mode)
             clamped |= outside
         self._count(clamped)
         return self._unpack(slots)
@@ -330,25 +342,29 @@ class TableLookup:
         z = 1; J_ii with θ̈ = 1), one query (one per table kind)."""
         return self._gravity_and_diagonal(np.asarray(q, dtype=float), pi_B, bare=True)[:2]
 
-    def control_gravity_and_diagonal(self, q: np.ndarray,
-                                     pi_B: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    def control_gravity_and_diagonal(
+        self, q: np.ndarray, pi_B: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, int, bool]:
         """The control loop's call of the Stanford scheme: :meth:`gravity_and_diagonal` at q (a float64 vector),
         and the cell and clamping :meth:`locate` gives there, from the same kernel passes."""
         gravity, diagonal, cell, outside = self._gravity_and_diagonal(q, pi_B, bare=True)
         return (gravity, diagonal, cell, outside) if cell >= 0 else (gravity, diagonal, *self.locate(q))
 
-    def _gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray | None,
-                              bare: bool) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    def _gravity_and_diagonal(
+        self, q: np.ndarray, pi_B: np.ndarray | None, bare: bool
+    ) -> tuple[np.ndarray, np.ndarray, int, bool]:
         """G and J_ii at q (a float64 vector) over the bare arm's terms (``bare``) and, with ``pi_B``, the part's:
         two kernel passes over those terms alone (G with z = 1; J_ii with θ̈ = 1), counted as one query; with the
         cell and clamping the first pass read, as :meth:`_torque_single` gives them."""
         gravity, cell, outside = self._torque_single(q, self._zero, self._zero, pi_B, bare=bare, selection="gravity")
-        diagonal, _, _ = self._torque_single(q, self._zero, self._one, pi_B, bare=bare, selection="inertia_diagonal",
-                                             count=False)
+        diagonal, _, _ = self._torque_single(
+            q, self._zero, self._one, pi_B, bare=bare, selection="inertia_diagonal", count=False
+        )
         return gravity, diagonal, cell, outside
 
-    def control_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                       pi_B: np.ndarray | None) -> tuple[np.ndarray, int, bool]:
+    def control_torque(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None
+    ) -> tuple[np.ndarray, int, bool]:
         """The control loop's call: τ at one sample (float64 vectors (n,) as a controller reads them), with the
         declared part's terms when ``pi_B`` is given, and the cell and clamping :meth:`locate` gives at q: one
         pass of the compiled kernel, no conversion of its arguments."""
@@ -362,8 +378,10 @@ class TableLookup:
         if q.ndim == 1:
             return self._torque_single(q, *_vectors(v, a), None)[0]
         plan, _ = self._kernel_plan(True, False)
-        rows = [np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), q.shape)).reshape(-1, q.shape[-1])
-                for x in (q, v, a)]
+        rows = [
+            np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=float), q.shape)).reshape(-1, q.shape[-1])
+            for x in (q, v, a)
+        ]
         out = np.empty(rows[0].shape)
         clamped, _ = _kernel.torque_rows(plan, *rows, _NO_PART, out)
         self.queries += rows[0].shape[0]
@@ -375,8 +393,16 @@ class TableLookup:
         (counted as the two queries they are)."""
         return self._torque_single(np.asarray(q, dtype=float), *_vectors(v, a), pi_B)[0]
 
-    def _torque_single(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray | None,
-                       bare: bool = True, selection: str = "all", count: bool = True) -> tuple[np.ndarray, int, bool]:
+    def _torque_single(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        a: np.ndarray,
+        pi_B: np.ndarray | None,
+        bare: bool = True,
+        selection: str = "all",
+        count: bool = True,
+    ) -> tuple[np.ndarray, int, bool]:
         """The torque of one sample (float64 vectors) over the bare arm's terms (``bare``) and, with a part
         ``pi_B``, its payload terms, of the kinds ``selection`` names (:data:`TERM_SELECTIONS`): Σ stored[column]
         · m[monomial] per joint, m = [1, π] ⊗ z ⊗ z flattened, evaluated by the compiled kernel
@@ -411,13 +437,29 @@ class TableLookup:
         specs = []
         for number, part in enumerate(parts):
             joint, lower, inverse, top, stride, last_base = list(zip(*part.grid._single_constants)) or [()] * 6
-            specs.append((part._values64, joint, lower, inverse, top, stride, last_base,
-                          part.grid._corner_steps.tolist(), 0 if number < len(bare_parts) else 1))
+            specs.append(
+                (
+                    part._values64,
+                    joint,
+                    lower,
+                    inverse,
+                    top,
+                    stride,
+                    last_base,
+                    part.grid._corner_steps.tolist(),
+                    0 if number < len(bare_parts) else 1,
+                )
+            )
         cell_part = next((k for k, part in enumerate(parts) if part.grid == self._cell_grid), -1)
-        plan = _kernel.make(self.table.n, int(self.mode != "nearest"), specs,
-                            (columns.tolist(), parameter.tolist(), u.tolist(), w.tolist(), rows.tolist(),
-                             coefficients.tolist()), cell_part, 1 + NUM_PARAMETERS if payload else 1,
-                            self.table.payload.frame.joint if payload else -1)
+        plan = _kernel.make(
+            self.table.n,
+            int(self.mode != "nearest"),
+            specs,
+            (columns.tolist(), parameter.tolist(), u.tolist(), w.tolist(), rows.tolist(), coefficients.tolist()),
+            cell_part,
+            1 + NUM_PARAMETERS if payload else 1,
+            self.table.payload.frame.joint if payload else -1,
+        )
         made = self._kernels[(bare, payload, selection)] = (plan, cell_part >= 0)
         return made
 
@@ -437,11 +479,16 @@ class TableLookup:
         pieces = []
         bare_count = len(self._plans) if bare else 0
         if bare:
-            pieces += [(part, columns_, np.zeros_like(u), u, w, summing) for part, columns_, u, w, summing in self._plans]
+            pieces += [
+                (part, columns_, np.zeros_like(u), u, w, summing) for part, columns_, u, w, summing in self._plans
+            ]
         if payload:
-            pieces += [(part, columns_, 1 + k, u, w, summing)
-                       for part, (columns_, k, u, w, summing) in zip(self.table.payload.tables, self._payload_torque_plans(),
-                                                                   strict=True)]
+            pieces += [
+                (part, columns_, 1 + k, u, w, summing)
+                for part, (columns_, k, u, w, summing) in zip(
+                    self.table.payload.tables, self._payload_torque_plans(), strict=True
+                )
+            ]
         for part, columns_, k, u, w, summing in pieces:
             keep = wanted(u, w, np.argmax(summing != 0, axis=1))
             columns_, k, u, w, summing = columns_[keep], k[keep], u[keep], w[keep], summing[keep]
@@ -450,8 +497,13 @@ class TableLookup:
             monomials.append((k * size + u) * size + w)
             summings.append(summing)
             offset += part.num_stored
-        plan = (tuple(parts[:bare_count]), tuple(parts[bare_count:]), np.concatenate(columns),
-                np.concatenate(monomials), np.vstack(summings))
+        plan = (
+            tuple(parts[:bare_count]),
+            tuple(parts[bare_count:]),
+            np.concatenate(columns),
+            np.concatenate(monomials),
+            np.vstack(summings),
+        )
         self._single_plans[(bare, payload, selection)] = plan
         return plan
 
@@ -515,11 +567,15 @@ class TableLookup:
         flat = np.empty(NUM_PARAMETERS * self.table.num_slots)
         for part, stored in zip(self.table.payload.tables, self._payload_stored(q), strict=True):
             index, sign = part._gather
-            flat[part.slot_start:part.slot_stop] = stored[index] * sign
+            flat[part.slot_start : part.slot_stop] = stored[index] * sign
         g_end, j_end = NUM_PARAMETERS * n, NUM_PARAMETERS * (n + p)
-        return np.concatenate([pi @ flat[:g_end].reshape(NUM_PARAMETERS, n),
-                               pi @ flat[g_end:j_end].reshape(NUM_PARAMETERS, p),
-                               pi @ flat[j_end:].reshape(NUM_PARAMETERS, n * p)])
+        return np.concatenate(
+            [
+                pi @ flat[:g_end].reshape(NUM_PARAMETERS, n),
+                pi @ flat[g_end:j_end].reshape(NUM_PARAMETERS, p),
+                pi @ flat[j_end:].reshape(NUM_PARAMETERS, n * p),
+            ]
+        )
 
     def payload_gravity_and_diagonal(self, q: np.ndarray, pi_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """G (n,) and the diagonal of J (n,) the part adds at one joint vector q (the Stanford scheme's terms),
@@ -540,8 +596,8 @@ class TableLookup:
     def _unpack(self, slots: np.ndarray) -> Coefficients:
         n, p = self.table.n, self._layout.num_pairs
         pair_of = self._layout.pair_of
-        C_upper = slots[..., n + p:].reshape(*slots.shape[:-1], n, p)
-        return Coefficients(G=slots[..., :n], J=slots[..., n:n + p][..., pair_of], C=C_upper[..., pair_of])
+        C_upper = slots[..., n + p :].reshape(*slots.shape[:-1], n, p)
+        return Coefficients(G=slots[..., :n], J=slots[..., n : n + p][..., pair_of], C=C_upper[..., pair_of])
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
         """Alias of :meth:`torque`, the ``inverse_dynamics(q, v, a) -> tau`` callable timing code takes."""

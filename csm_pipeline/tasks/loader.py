@@ -87,8 +87,9 @@ def _angles(value: Any, source: str, field: str) -> tuple[float, float, float]:
     angles = as_float_list(value, source, field, length=3)
     for k, angle in enumerate(angles):
         if abs(angle) > MAX_ANGLE_DEG:
-            raise ConfigError(source, f"{field}[{k}]", angle,
-                              f"an angle lies in [-{MAX_ANGLE_DEG:g}, {MAX_ANGLE_DEG:g}] deg")
+            raise ConfigError(
+                source, f"{field}[{k}]", angle, f"an angle lies in [-{MAX_ANGLE_DEG:g}, {MAX_ANGLE_DEG:g}] deg"
+            )
     return angles
 
 
@@ -158,14 +159,20 @@ def _part(value: Any, source: str) -> Part:
     inertia = as_float_list(data["inertia_kgm2"], source, "part.inertia_kgm2", length=6)
     for k, entry in enumerate(inertia):
         if abs(entry) > MAX_PART_INERTIA_KGM2:
-            raise ConfigError(source, f"part.inertia_kgm2[{k}]", entry,
-                              f"must lie in [-{MAX_PART_INERTIA_KGM2:g}, {MAX_PART_INERTIA_KGM2:g}] kg m^2")
+            raise ConfigError(
+                source,
+                f"part.inertia_kgm2[{k}]",
+                entry,
+                f"must lie in [-{MAX_PART_INERTIA_KGM2:g}, {MAX_PART_INERTIA_KGM2:g}] kg m^2",
+            )
     ixx, iyy, izz, ixy, ixz, iyz = inertia
     moments = np.linalg.eigvalsh(np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]]))
     slack = 1e-12 + 1e-9 * float(np.abs(moments).max())
     if moments.min() < -slack or 2.0 * moments.max() > moments.sum() + slack:
         raise ConfigError(
-            source, "part.inertia_kgm2", list(inertia),
+            source,
+            "part.inertia_kgm2",
+            list(inertia),
             "[Ixx, Iyy, Izz, Ixy, Ixz, Iyz] about the centre of mass must be physically valid: principal moments "
             ">= 0, each at most the sum of the other two",
         )
@@ -185,8 +192,7 @@ def _limits(value: Any, source: str) -> TaskLimits:
     names = ("velocity_limits", "acceleration_limits", "jerk_limits")
     check_fields(data, source, "limits", set(), {*names, "effort_fraction"})
     lists = {
-        key: as_float_list(data[key], source, f"limits.{key}", positive=True) if key in data else None
-        for key in names
+        key: as_float_list(data[key], source, f"limits.{key}", positive=True) if key in data else None for key in names
     }
     fraction = DEFAULT_EFFORT_FRACTION
     if "effort_fraction" in data:
@@ -250,8 +256,9 @@ def _step(value: Any, source: str, field: str) -> Step:
     if kind == "dwell":
         duration = as_float(data["duration_s"], source, f"{field}.duration_s", positive=True)
         if duration > MAX_DWELL_S:
-            raise ConfigError(source, f"{field}.duration_s", duration,
-                              f"a dwell of a cell cycle lasts at most {MAX_DWELL_S:g} s")
+            raise ConfigError(
+                source, f"{field}.duration_s", duration, f"a dwell of a cell cycle lasts at most {MAX_DWELL_S:g} s"
+            )
         return DwellStep(duration_s=duration, name=name)
     move_kind = data["kind"]
     if move_kind not in MOVE_KINDS:
@@ -266,12 +273,17 @@ def _step(value: Any, source: str, field: str) -> Step:
     speed_limit = None
     if "speed_limit_mm_s" in data:
         if move_kind != "fine":
-            raise ConfigError(source, f"{field}.speed_limit_mm_s", data["speed_limit_mm_s"],
-                              "a tool speed limit is allowed on fine moves only")
+            raise ConfigError(
+                source,
+                f"{field}.speed_limit_mm_s",
+                data["speed_limit_mm_s"],
+                "a tool speed limit is allowed on fine moves only",
+            )
         speed_limit = as_float(data["speed_limit_mm_s"], source, f"{field}.speed_limit_mm_s", positive=True)
         if speed_limit > MAX_TOOL_SPEED_MM_S:
-            raise ConfigError(source, f"{field}.speed_limit_mm_s", speed_limit,
-                              f"must be in (0, {MAX_TOOL_SPEED_MM_S:g}] mm/s")
+            raise ConfigError(
+                source, f"{field}.speed_limit_mm_s", speed_limit, f"must be in (0, {MAX_TOOL_SPEED_MM_S:g}] mm/s"
+            )
     return MoveStep(
         kind=move_kind,
         target=_target(data["target"], source, f"{field}.target"),

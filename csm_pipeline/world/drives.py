@@ -61,8 +61,14 @@ class FlexibleDrives(LeafSystem):
         x = self._corner * self._step_s
         per_joint = lambda values: np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
         self._kernel = _kernel.drives(
-            per_joint(self._limits), per_joint(self._corner), per_joint(-np.expm1(-x) / x), per_joint(drive.motor_inertia),
-            self._step_s, per_joint(drive.viscous_friction), per_joint(drive.coulomb_friction))
+            per_joint(self._limits),
+            per_joint(self._corner),
+            per_joint(-np.expm1(-x) / x),
+            per_joint(drive.motor_inertia),
+            self._step_s,
+            per_joint(drive.viscous_friction),
+            per_joint(drive.coulomb_friction),
+        )
         self.set_name("drives")
         self._command = self.DeclareVectorInputPort("command", n)
         self._impulse = self.DeclareVectorInputPort("transmitted_impulse", n)
@@ -89,19 +95,22 @@ class FlexibleDrives(LeafSystem):
     def effort_limits(self) -> np.ndarray:
         return self._limits
 
-    def set_state(self, context: Context, motor_position: np.ndarray, torque: np.ndarray,
-                  impulse: np.ndarray | None = None) -> None:
+    def set_state(
+        self, context: Context, motor_position: np.ndarray, torque: np.ndarray, impulse: np.ndarray | None = None
+    ) -> None:
         """At rest at ``motor_position``, the amplifier holding ``torque`` (saturated) with the current loop
         settled on it; the first command is sampled at t = T (over [0, T) the drive holds ``torque``).
         ``impulse``: the transmitted-impulse integrator's value now (default 0)."""
         held = np.clip(np.asarray(torque, dtype=float), -self._limits, self._limits)
         impulse = np.zeros(self._n) if impulse is None else np.asarray(impulse, dtype=float)
-        context.SetDiscreteState(self._motor, np.concatenate([np.asarray(motor_position, dtype=float), np.zeros(self._n)]))
+        context.SetDiscreteState(
+            self._motor, np.concatenate([np.asarray(motor_position, dtype=float), np.zeros(self._n)])
+        )
         context.SetDiscreteState(self._memory, np.concatenate([impulse, held, held, [context.get_time()]]))
 
     def motor_torque(self, context: Context) -> np.ndarray:
         """τ_m at the context's time: the current loop's response to the held command."""
-        return self._torque_at(context.get_discrete_state(self._memory).get_value()[self._n:], context.get_time())
+        return self._torque_at(context.get_discrete_state(self._memory).get_value()[self._n :], context.get_time())
 
     def _step(self, context: Context, discrete_state: DiscreteValues) -> None:
         """The step that ends now (its impulses into the motor speed), then the next step's position and, on
@@ -111,12 +120,17 @@ class FlexibleDrives(LeafSystem):
         t = context.get_time()
         step_index = round(t / self._step_s)
         on_tick = step_index >= self._steps_per_tick and step_index % self._steps_per_tick == 0  # a tick from T on
-        _kernel.step(self._kernel, step_index, t, self._impulse.Eval(context),
-                     self._command.Eval(context) if on_tick else None,
-                     discrete_state.get_mutable_value(self._motor_group),
-                     discrete_state.get_mutable_value(self._memory_group))
+        _kernel.step(
+            self._kernel,
+            step_index,
+            t,
+            self._impulse.Eval(context),
+            self._command.Eval(context) if on_tick else None,
+            discrete_state.get_mutable_value(self._motor_group),
+            discrete_state.get_mutable_value(self._memory_group),
+        )
 
     def _torque_at(self, amplifier: np.ndarray, t: float) -> np.ndarray:
         n = self._n
-        held, start, t_k = amplifier[:n], amplifier[n:2 * n], amplifier[2 * n]
+        held, start, t_k = amplifier[:n], amplifier[n : 2 * n], amplifier[2 * n]
         return held + (start - held) * np.exp(-self._corner * (t - t_k))

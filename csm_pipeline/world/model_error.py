@@ -47,8 +47,12 @@ class LinkPerturbation:
     com_shift_m: np.ndarray
 
     def to_dict(self) -> dict:
-        return {"body": self.body, "mass_factor": self.mass_factor, "inertia_factor": self.inertia_factor,
-                "com_shift_m": self.com_shift_m.tolist()}
+        return {
+            "body": self.body,
+            "mass_factor": self.mass_factor,
+            "inertia_factor": self.inertia_factor,
+            "com_shift_m": self.com_shift_m.tolist(),
+        }
 
 
 def check_model_error(fraction: float) -> float:
@@ -58,9 +62,14 @@ def check_model_error(fraction: float) -> float:
 
 
 def check_friction_error(fraction: float) -> float:
-    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not (0.0 <= fraction < MAX_FRICTION_ERROR):
-        raise ConfigError("--friction-error", "friction_error", fraction,
-                          f"must be a number in [0, {MAX_FRICTION_ERROR:g})")
+    if (
+        isinstance(fraction, bool)
+        or not isinstance(fraction, (int, float))
+        or not (0.0 <= fraction < MAX_FRICTION_ERROR)
+    ):
+        raise ConfigError(
+            "--friction-error", "friction_error", fraction, f"must be a number in [0, {MAX_FRICTION_ERROR:g})"
+        )
     return float(fraction)
 
 
@@ -82,8 +91,12 @@ def draw_drive_perturbation(num_joints: int, fraction: float, friction_fraction:
     fraction, friction_fraction = check_model_error(fraction), check_friction_error(friction_fraction)
     rng = np.random.default_rng([int(seed), 0x647276])  # its own stream: the links' draw does not depend on it
     spread = {"coulomb_friction": friction_fraction, "viscous_friction": friction_fraction}
-    return DrivePerturbation({name: rng.uniform(1.0 - spread.get(name, fraction), 1.0 + spread.get(name, fraction),
-                                                size=num_joints) for name in DRIVE_FACTORS})
+    return DrivePerturbation(
+        {
+            name: rng.uniform(1.0 - spread.get(name, fraction), 1.0 + spread.get(name, fraction), size=num_joints)
+            for name in DRIVE_FACTORS
+        }
+    )
 
 
 def draw_perturbations(extents_m: dict[str, float], fraction: float, seed: int) -> tuple[LinkPerturbation, ...]:
@@ -116,8 +129,7 @@ def link_extents(plant: MultibodyPlant, instance: ModelInstanceIndex) -> dict[st
     for index in plant.GetJointIndices(instance):
         joint = plant.get_joint(index)
         frame = joint.frame_on_parent()
-        carried.setdefault(int(frame.body().index()), []).append(
-            frame.GetFixedPoseInBodyFrame().translation())
+        carried.setdefault(int(frame.body().index()), []).append(frame.GetFixedPoseInBodyFrame().translation())
     extents = {}
     for index in plant.GetBodyIndices(instance):
         body = plant.get_body(index)

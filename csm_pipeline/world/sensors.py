@@ -69,9 +69,14 @@ class MotorEncoders(LeafSystem):
     def _calc_measured(self, context: Context, output: BasicVector) -> None:
         """The reading and the velocity estimate at the context's motor position (compiled,
         :mod:`csm_pipeline.world._kernel`)."""
-        _kernel.encoders(self._resolution, self._alpha, self._period_s,
-                         context.get_discrete_state(self._previous).get_value(), self._motor_state.Eval(context),
-                         output.get_mutable_value())
+        _kernel.encoders(
+            self._resolution,
+            self._alpha,
+            self._period_s,
+            context.get_discrete_state(self._previous).get_value(),
+            self._motor_state.Eval(context),
+            output.get_mutable_value(),
+        )
 
     def _update(self, context: Context, discrete_state: DiscreteValues) -> None:
         # The tick's measurement, from the output port's cache (the controller ticking now has evaluated it).

@@ -14,12 +14,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from csm_pipeline.world.payload import Payload
 from csm_pipeline.planning.plan import Event, Plan
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.drive import DriveParameters, locked_motor_resonance_hz
 from csm_pipeline.tasks import Task
 from csm_pipeline.world.model_error import DrivePerturbation
+from csm_pipeline.world.payload import Payload
 from csm_pipeline.world.truth import WorldConfig, integration_step, truth_plant
 
 SAMPLES_PER_SEGMENT = 25
@@ -49,7 +49,8 @@ class TaskWorld:
             "seed": self.config.seed,
             "drive": self.drive.to_dict(names) if realistic else None,
             "drive_factors": None if self.drive_perturbation is None else self.drive_perturbation.to_dict(names),
-            "lowest_resonance_hz": None if self.lowest_resonance_hz is None
+            "lowest_resonance_hz": None
+            if self.lowest_resonance_hz is None
             else dict(zip(names, self.lowest_resonance_hz.tolist(), strict=True)),
             "time_step_s": self.time_step_s,
             "link_perturbations": [p.to_dict() for p in self.perturbations],
@@ -61,14 +62,24 @@ def analyse_task_world(robot: Robot, config: WorldConfig, plan: Plan, task: Task
     truth = truth_plant(robot, config)
     low, high = _link_inertia_range(truth, robot, plan, task, config.profile)
     nominal = truth if not truth.perturbations else truth_plant(robot, replace(config, model_error=0.0))
-    nominal_low, nominal_high = (low, high) if nominal is truth else _link_inertia_range(nominal, robot, plan, task,
-                                                                                         config.profile)
+    nominal_low, nominal_high = (
+        (low, high) if nominal is truth else _link_inertia_range(nominal, robot, plan, task, config.profile)
+    )
     if config.profile == "ideal":
         return TaskWorld(config, low, high, None, period_s, truth.perturbations, nominal_low, nominal_high)
     drive = truth.drive
-    return TaskWorld(config, low, high, locked_motor_resonance_hz(drive.stiffness, high),
-                     integration_step(period_s, drive, low), truth.perturbations, nominal_low, nominal_high, drive,
-                     truth.drive_perturbation)
+    return TaskWorld(
+        config,
+        low,
+        high,
+        locked_motor_resonance_hz(drive.stiffness, high),
+        integration_step(period_s, drive, low),
+        truth.perturbations,
+        nominal_low,
+        nominal_high,
+        drive,
+        truth.drive_perturbation,
+    )
 
 
 def _link_inertia_range(truth, robot: Robot, plan: Plan, task: Task, profile: str) -> tuple[np.ndarray, np.ndarray]:

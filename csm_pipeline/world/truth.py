@@ -84,9 +84,13 @@ class WorldConfig:
         self.checked()
         if self.profile == "realistic" and robot.spec.drive is None:
             where = robot.description.description_path or robot.spec.model_path
-            raise ConfigError(str(where), "drive", None,
-                              "the realistic world needs a drive: section (motor inertia, stiffness, friction, "
-                              "encoders per joint); use --world ideal")
+            raise ConfigError(
+                str(where),
+                "drive",
+                None,
+                "the realistic world needs a drive: section (motor inertia, stiffness, friction, "
+                "encoders per joint); use --world ideal",
+            )
         return self
 
 
@@ -170,14 +174,21 @@ def truth_plant(robot: Robot, config: WorldConfig) -> TruthPlant:
         return TruthPlant(plant, instance, inertias, draws)
     drive_draw = None
     if config.model_error > 0 or config.friction_error > 0:
-        drive_draw = draw_drive_perturbation(robot.spec.num_joints, config.model_error, config.friction_error,
-                                             config.seed)
+        drive_draw = draw_drive_perturbation(
+            robot.spec.num_joints, config.model_error, config.friction_error, config.seed
+        )
     drive = robot.spec.drive if drive_draw is None else drive_draw.apply(robot.spec.drive)
     return TruthPlant(plant, instance, inertias, draws, drive, drive_draw)
 
 
-def build_world(builder: DiagramBuilder, robot: Robot, config: WorldConfig, period_s: float,
-                link_inertia_range: tuple[np.ndarray, np.ndarray] | None = None, step_s: float | None = None) -> World:
+def build_world(
+    builder: DiagramBuilder,
+    robot: Robot,
+    config: WorldConfig,
+    period_s: float,
+    link_inertia_range: tuple[np.ndarray, np.ndarray] | None = None,
+    step_s: float | None = None,
+) -> World:
     """Add the world of ``config`` to ``builder``. ``link_inertia_range``: per joint, the smallest and
     largest link-side diagonal inertia the run will meet (for the integration step; default: at home);
     ``step_s``: the realistic world's step instead of :func:`integration_step`'s (a whole fraction of the
@@ -186,13 +197,25 @@ def build_world(builder: DiagramBuilder, robot: Robot, config: WorldConfig, peri
     truth = truth_plant(robot, config)
     plant, instance = builder.AddSystem(truth.plant), truth.instance
     if config.profile == "ideal":
-        return World(config, truth, plant.get_actuation_input_port(instance), plant.get_state_output_port(instance),
-                     None, None, None, period_s)
+        return World(
+            config,
+            truth,
+            plant.get_actuation_input_port(instance),
+            plant.get_state_output_port(instance),
+            None,
+            None,
+            None,
+            period_s,
+        )
     drive = truth.drive
     if link_inertia_range is None:
         home = link_side_inertia(robot, np.asarray(robot.spec.home_q))
         link_inertia_range = (home, home)
-    step = integration_step(period_s, drive, link_inertia_range[0]) if step_s is None else check_world_step(period_s, step_s)
+    step = (
+        integration_step(period_s, drive, link_inertia_range[0])
+        if step_s is None
+        else check_world_step(period_s, step_s)
+    )
     n = robot.spec.num_joints
     drives = builder.AddSystem(FlexibleDrives(drive, robot.spec.effort_limits, period_s, step))
     encoders = builder.AddSystem(MotorEncoders(drive.encoder_resolution, period_s))
@@ -210,8 +233,16 @@ def build_world(builder: DiagramBuilder, robot: Robot, config: WorldConfig, peri
     builder.Connect(transmission.get_output_port(), impulse.get_input_port())
     builder.Connect(impulse.get_output_port(), drives.get_transmitted_impulse_input_port())
     builder.Connect(drives.get_motor_state_output_port(), encoders.get_motor_state_input_port())
-    return World(config, truth, drives.get_command_input_port(), encoders.get_measured_state_output_port(), drive,
-                 drives, encoders, step)
+    return World(
+        config,
+        truth,
+        drives.get_command_input_port(),
+        encoders.get_measured_state_output_port(),
+        drive,
+        drives,
+        encoders,
+        step,
+    )
 
 
 def link_side_inertia(robot: Robot, q: np.ndarray) -> np.ndarray:
@@ -239,6 +270,10 @@ def check_world_step(period_s: float, step_s: float) -> float:
     ratio = period_s / step_s if step_s > 0 and math.isfinite(step_s) else 0.0
     steps = round(ratio)
     if steps < 1 or steps & (steps - 1) or not math.isclose(ratio, steps, rel_tol=1e-12):
-        raise ConfigError("simulation", "world_step_s", step_s,
-                          f"must be the control period {period_s:g} s over a power of two (1, 2, 4, ...)")
+        raise ConfigError(
+            "simulation",
+            "world_step_s",
+            step_s,
+            f"must be the control period {period_s:g} s over a power of two (1, 2, 4, ...)",
+        )
     return period_s / steps

@@ -11,8 +11,8 @@ import os
 import sys
 import threading
 
-from csm_pipeline.study import sweep
 from csm_pipeline.cli import main
+from csm_pipeline.study import sweep
 
 FIFO, MARKER, COMPLETED = sys.argv[1:4]
 HELD = (float(sys.argv[4]), sys.argv[5], int(sys.argv[6]))

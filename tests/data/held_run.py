@@ -10,8 +10,8 @@ import os
 import sys
 import threading
 
-from csm_pipeline.study import run
 from csm_pipeline.cli import main
+from csm_pipeline.study import run
 
 STARTED_FD = int(sys.argv[1])
 

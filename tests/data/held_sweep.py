@@ -10,8 +10,8 @@ import os
 import sys
 import threading
 
-from csm_pipeline.study import sweep
 from csm_pipeline.cli import main
+from csm_pipeline.study import sweep
 
 SAVED_FD = int(sys.argv[1])
 FREE = (float(sys.argv[2]), sys.argv[3])
