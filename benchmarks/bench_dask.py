@@ -206,7 +206,8 @@ def main() -> None:
         f"{1000 * trip:.1f} ms; giving the workers the task and tables {1000 * scatter:.0f} ms"
     )
     print(
-        f"CPU time (less sensitive to a shared machine's load than wall time): median {statistics.median(c for c, _ in cpus):.2f} s "
+        "CPU time (less sensitive to a shared machine's load than wall time): "
+        f"median {statistics.median(c for c, _ in cpus):.2f} s "
         f"local, {statistics.median(c for _, c in cpus):.2f} s Dask; overhead {100 * cpu_overhead:+.1f} %, "
         f"{1000 * cpu_per_job:+.0f} ms of CPU per job"
     )

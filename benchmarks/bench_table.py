@@ -139,7 +139,8 @@ def main() -> None:
         value, runs = ratio("drake loop", f"{mode} batched")
         line = (
             f"  {mode:>11} batched {us(f'{mode} batched')}/sample: {value:5.1f}x cheaper than the Drake loop "
-            f"(runs {', '.join(f'{r:.1f}' for r in runs)}; target >= {bound:g}x: {'met' if value >= bound else 'NOT met'})"
+            f"(runs {', '.join(f'{r:.1f}' for r in runs)}; "
+            f"target >= {bound:g}x: {'met' if value >= bound else 'NOT met'})"
         )
         if rnea is not None:
             line += f", {ratio('rnea loop', f'{mode} batched')[0]:.1f}x the Pinocchio loop"

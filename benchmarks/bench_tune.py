@@ -61,7 +61,8 @@ def main() -> None:
         )
     median = statistics.median(walls)
     print(
-        f"median of {args.repeat}: {median / 60:.2f} min wall (target <= 15 min: {'met' if median <= 900 else 'NOT met'}), "
+        f"median of {args.repeat}: {median / 60:.2f} min wall "
+        f"(target <= 15 min: {'met' if median <= 900 else 'NOT met'}), "
         f"{statistics.median(busy):.2f} cores busy of {args.jobs}"
     )
 

@@ -121,7 +121,8 @@ def test_debug_shows_the_traceback():
 
 
 _ARM = """<?xml version="1.0"?><robot name="r"><link name="base"/>
-<link name="l1"><inertial><mass value="{mass}"/><inertia ixx="{ixx}" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+<link name="l1"><inertial><mass value="{mass}"/>
+<inertia ixx="{ixx}" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
 {extra}<joint name="j1" type="revolute"><parent link="{parent}"/><child link="l1"/><axis xyz="0 0 1"/>
 <limit lower="{lower}" upper="{upper}" velocity="{velocity}" effort="{effort}"/></joint>
 <transmission name="t"><type>transmission_interface/SimpleTransmission</type><joint name="j1">

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -56,7 +57,7 @@ def test_plan_json_samples_rebuild_the_path(plan_json):
         assert t[-1] == pytest.approx(segment["t_start_s"] + segment["duration_s"])
         assert np.diff(t).max() <= 0.01 + 1e-12, "at least 100 Hz"
         np.testing.assert_allclose(q[-1], segment["target"]["q"], atol=1e-9)
-    for before, after in zip(data["segments"], data["segments"][1:]):
+    for before, after in pairwise(data["segments"]):
         np.testing.assert_allclose(before["samples"]["q"][-1], after["samples"]["q"][0], atol=1e-9)
 
 

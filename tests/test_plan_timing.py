@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
@@ -108,7 +109,7 @@ def test_segments_contiguous_and_continuous(plans, task):
     plan = plans(task, 2.0)
     items = plan.items
     assert items[0].t_start_s == 0.0
-    for before, after in zip(items, items[1:]):
+    for before, after in pairwise(items):
         assert after.t_start_s == pytest.approx(before.t_end_s, abs=1e-12)
     for item in items:
         if isinstance(item, Event):
@@ -127,12 +128,12 @@ def test_durations_non_increasing_with_speed_and_never_below_the_torque_bound(pl
     runs = [plans(task, s) for s in SPEEDS]
     for k in range(len(runs[0].segments)):
         durations = [run.segments[k].duration_s for run in runs]
-        assert all(b <= a * (1 + 1e-9) for a, b in zip(durations, durations[1:])), durations
+        assert all(b <= a * (1 + 1e-9) for a, b in pairwise(durations)), durations
         bounds = [run.segments[k].bound_duration_s for run in runs]
         assert max(bounds) - min(bounds) < 1e-9 * max(bounds), "the torque bound does not depend on speed"
-        assert all(d >= b for d, b in zip(durations, bounds)), (durations, bounds)
+        assert all(d >= b for d, b in zip(durations, bounds, strict=True)), (durations, bounds)
     motion = [run.motion_time_s for run in runs]
-    assert all(b < a for a, b in zip(motion, motion[1:])), motion
+    assert all(b < a for a, b in pairwise(motion)), motion
 
 
 @pytest.mark.parametrize("task", TASKS)

@@ -318,7 +318,7 @@ def test_spatial_inertia_is_physically_valid(arm: Arm, link: int) -> None:
         assert moments[(k + 1) % 3] + moments[(k + 2) % 3] - moments[k] > 1e-6, (link, moments)
 
 
-# ------------------------------------------------------------------------------------------ (d), (e) the paper's assumptions
+# ---------------------------------------------------------------------------- (d), (e) the paper's assumptions
 @pytest.mark.parametrize("seed", SEEDS)
 def test_joint1_axis_is_parallel_to_gravity(arm: Arm, robot_yaml: dict, seed: int) -> None:
     gravity = np.array(robot_yaml["gravity_mps2"])

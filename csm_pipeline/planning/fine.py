@@ -151,7 +151,10 @@ class JerkProfile:
         if any(phase.brake.duration > 0.0 for phase in phases):
             raise InfeasibleMotionError("Ruckig needed a brake phase, which a rest-to-rest move never should")
         durations = np.concatenate([np.asarray(phase.t, dtype=float) for phase in phases])
-        column = lambda name: np.concatenate([np.asarray(getattr(phase, name), dtype=float)[:-1] for phase in phases])
+
+        def column(name: str) -> np.ndarray:
+            return np.concatenate([np.asarray(getattr(phase, name), dtype=float)[:-1] for phase in phases])
+
         return cls(
             t_start=np.concatenate([[0.0], np.cumsum(durations)[:-1]]),
             p=column("p"),

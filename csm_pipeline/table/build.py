@@ -228,7 +228,9 @@ def _check_build_size(robot_name: str, request: TableRequest, groups: list[tuple
     size = needed(lambda grid: grid.levels)
     if size <= MAX_BUILD_BYTES:
         return
-    fitting = [m for m in range(MIN_LEVELS, MAX_LEVELS + 1) if needed(lambda grid: (m,) * grid.ndim) <= MAX_BUILD_BYTES]
+    fitting = [
+        m for m in range(MIN_LEVELS, MAX_LEVELS + 1) if needed(lambda grid, m=m: (m,) * grid.ndim) <= MAX_BUILD_BYTES
+    ]
     hint = f"levels in [{MIN_LEVELS}, {fitting[-1]}] fit" if fitting else "no levels fit"
     overrides = "".join(f",{name}={m}" for name, m in sorted((request.per_joint_levels or {}).items()))
     raise ConfigError(

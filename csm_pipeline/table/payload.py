@@ -2,8 +2,8 @@
 parameters.
 
 A part held in the hand adds τ_p = Σ_k π_k (G_k + J_k θ̈ + [θ̇ᵀ C_k,i θ̇]) to the arm's torque, where π are its
-ten inertial parameters (:mod:`csm_pipeline.robots.inertial_parameters`). The table stores G_k, J_k and C_k,i like the bare arm's
-G, J and C_i, in the same symmetric slot layout, one set per parameter.
+ten inertial parameters (:mod:`csm_pipeline.robots.inertial_parameters`). The table stores G_k, J_k and C_k,i
+like the bare arm's G, J and C_i, in the same symmetric slot layout, one set per parameter.
 
 **The payload frame.** π is taken about the origin of the last joint's frame on its *parent* side (F), in
 F's axes, when that joint is revolute: F does not turn with the joint, the joint's own rotation only moves π

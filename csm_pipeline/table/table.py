@@ -6,9 +6,10 @@ table with their own grids. Each stores, per grid node, only the coefficients le
 (:mod:`csm_pipeline.table.reduction`), in the storage dtype.
 
 With payload terms (:class:`PayloadTerms`) it also holds, per inertial parameter of a part in the hand,
-the G, J, C_i that parameter multiplies. Evaluation (:class:`TableLookup`) returns G, J, C_i or the torque τ = G + J θ̈ + [θ̇ᵀ C_i θ̇] by the
-``nearest`` node (the paper's hyper-region lookup) or ``multilinear`` interpolation, for one sample (cheap
-enough for a 1 kHz loop) or a batch (vectorised), and a declared part's added G, J, C_i or torque.
+the G, J, C_i that parameter multiplies. Evaluation (:class:`TableLookup`) returns G, J, C_i or the torque
+τ = G + J θ̈ + [θ̇ᵀ C_i θ̇] by the ``nearest`` node (the paper's hyper-region lookup) or ``multilinear``
+interpolation, for one sample (cheap enough for a 1 kHz loop) or a batch (vectorised), and a declared part's added
+G, J, C_i or torque.
 Queries outside the joint limits are clamped and counted.
 """
 
@@ -436,7 +437,9 @@ class TableLookup:
         parts = (*bare_parts, *payload_parts)
         specs = []
         for number, part in enumerate(parts):
-            joint, lower, inverse, top, stride, last_base = list(zip(*part.grid._single_constants)) or [()] * 6
+            joint, lower, inverse, top, stride, last_base = (
+                list(zip(*part.grid._single_constants, strict=True)) or [()] * 6
+            )
             specs.append(
                 (
                     part._values64,
@@ -589,7 +592,8 @@ class TableLookup:
 
     def payload_torque(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, pi_B: np.ndarray) -> np.ndarray:
         """τ_p = G_p + J_p a + [vᵀ C_p,i v] the part adds at one sample, term by term over the live payload
-        coefficients: (stored[columns] · π[k] · z[u] · z[w]) @ summing (see :meth:`CoefficientTable.payload_torque_plan`)."""
+        coefficients: (stored[columns] · π[k] · z[u] · z[w]) @ summing (see
+        :meth:`CoefficientTable.payload_torque_plan`)."""
         self._payload_terms()
         return self._torque_single(np.asarray(q, dtype=float), *_vectors(v, a), pi_B, bare=False)[0]
 

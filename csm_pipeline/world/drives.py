@@ -32,7 +32,8 @@ command u and the motor torque, τ_m(t) = u + (τ_m(t_k) − u) e^{−ω_c (t �
 
 Ports: inputs ``command`` (n, N·m or N) and ``transmitted_impulse`` ∫τ_s dt (n); output ``motor_state``
 [θ_m, θ̇_m] (2n). Discrete state: the motor [θ_m, θ̇_m] (2n) and the drive's memory [∫τ_s dt at the last
-step (n), the amplifier's held u (n), τ_m(t_k) (n), t_k]. The step's arithmetic is compiled (:mod:`csm_pipeline.world._kernel`).
+step (n), the amplifier's held u (n), τ_m(t_k) (n), t_k]. The step's arithmetic is compiled
+(:mod:`csm_pipeline.world._kernel`).
 """
 
 from __future__ import annotations
@@ -59,7 +60,10 @@ class FlexibleDrives(LeafSystem):
             raise ValueError(f"drive step {step_s} s must divide the control period {period_s} s")
         # Mean of e^{-ω_c s} over one step, for the exact average motor torque of a step.
         x = self._corner * self._step_s
-        per_joint = lambda values: np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
+
+        def per_joint(values) -> np.ndarray:
+            return np.ascontiguousarray(np.broadcast_to(np.asarray(values, dtype=float), (n,)))
+
         self._kernel = _kernel.drives(
             per_joint(self._limits),
             per_joint(self._corner),
