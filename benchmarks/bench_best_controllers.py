@@ -25,27 +25,28 @@ from pathlib import Path
 
 from csm_pipeline.reports.run_table import model_code, run_rows
 from csm_pipeline.study.requests import RunRequest, SweepRequest
+from csm_pipeline.study.results import RunResult
 from csm_pipeline.study.run import run_experiment
 from csm_pipeline.study.statistics import statistics
 from csm_pipeline.study.sweep import run_sweep
 
 
-def table(results: dict) -> None:
+def table(results: RunResult) -> None:
     for row in run_rows(results):
         print("  " + "  ".join(cell.ljust(11) for cell in row))
 
 
 def stanford_at_speed_4(jobs: int) -> None:
     start = time.perf_counter()
-    results = run_experiment(RunRequest("assembly_task", 4.0), jobs=jobs).results
+    results = run_experiment(RunRequest("assembly_task", 4.0), jobs=jobs).result
     print(f"1. Stanford arm, run assembly_task --speed 4.0 ({time.perf_counter() - start:.0f} s):")
     table(results)
-    metrics = results["controllers"]
+    metrics = results.controllers
     pd = metrics["pd"]
     for name in ("csm", "computed-torque"):
         m = metrics[name]
-        cycle, error = pd["cycle_time_s"] / m["cycle_time_s"], pd["fine_max_error_mm"] / m["fine_max_error_mm"]
-        met = m["success"] and pd["success"] and cycle >= 1.3 and error >= 1.3
+        cycle, error = pd.cycle_time_s / m.cycle_time_s, pd.fine_max_error_mm / m.fine_max_error_mm
+        met = m.success and pd.success and cycle >= 1.3 and error >= 1.3
         print(
             f"  {name} against pd: cycle {cycle:.2f}x shorter, fine-move max error {error:.2f}x smaller "
             f"(target: passes, both >= 1.3x: {'met' if met else 'NOT met'})"
@@ -54,12 +55,12 @@ def stanford_at_speed_4(jobs: int) -> None:
 
 def ur5_at_speed_1(jobs: int) -> None:
     start = time.perf_counter()
-    results = run_experiment(RunRequest("ur5_assembly_task", 1.0), jobs=jobs).results
+    results = run_experiment(RunRequest("ur5_assembly_task", 1.0), jobs=jobs).result
     print(f"2. UR5, run ur5_assembly_task --speed 1.0 ({time.perf_counter() - start:.0f} s):")
     table(results)
     for name in ("csm", "computed-torque"):
-        m = results["controllers"][name]
-        print(f"  {name}: {'passes every settle (met)' if m['success'] else 'NOT met: ' + str(m['failure'])}")
+        m = results.controllers[name]
+        print(f"  {name}: {'passes every settle (met)' if m.success else 'NOT met: ' + str(m.failure)}")
 
 
 def friction_over_seeds(samples: int, jobs: int) -> None:

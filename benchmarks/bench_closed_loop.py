@@ -222,7 +222,8 @@ def main() -> None:
     for profile, bound in (("ideal", 4.0), ("realistic", 30.0)):
         wall = statistics.median(walls[profile])
         print(
-            f"whole default run, {profile} world ({len(ALL_CONTROLLERS)} controllers, cached table and plan, --no-record): "
+            f"whole default run, {profile} world ({len(ALL_CONTROLLERS)} controllers, cached table and plan, "
+            "--no-record): "
             f"median {wall:.1f} s wall (runs {', '.join(f'{w:.1f}' for w in walls[profile])}; target <= {bound:g} s: "
             f"{'met' if wall <= bound else 'NOT met'})"
         )
@@ -232,7 +233,8 @@ def main() -> None:
     )
     spent = statistics.median(imports)
     print(
-        f"imports of a --no-record run (ideal world): median {spent:.2f} s (runs {', '.join(f'{i:.2f}' for i in imports)}; "
+        f"imports of a --no-record run (ideal world): median {spent:.2f} s "
+        f"(runs {', '.join(f'{i:.2f}' for i in imports)}; "
         f"target <= 0.5 s: {'met' if spent <= 0.5 else 'NOT met'})"
     )
     import_floors = []
@@ -344,7 +346,7 @@ def convergence(plan, robot, task, law, gains, config, step_s: float, feedforwar
                 ),
             )
             log = simulate(plan, perturbed, task, law, gains, replace(config, world_step_s=step), feedforward)
-            errors.append(run_metrics(log)["fine_max_error_mm"])
+            errors.append(run_metrics(log).fine_max_error_mm)
         ensembles.append(errors)
         print(
             f"  convergence: csm fine-move max error at {step * 1e6:.1f} us, Coulomb friction x (1 + "

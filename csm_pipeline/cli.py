@@ -480,7 +480,7 @@ def run(
     _check_viewer(connect_url)
 
     def finish(outcome, run_dir: Path) -> Path | None:
-        report_directory(run_dir, [outcome.results])
+        report_directory(run_dir, [outcome.result])
         if no_record:
             return None
         from csm_pipeline.recording import RECORDING_FILE, record_run  # Rerun (and pyarrow): only to record
@@ -491,9 +491,9 @@ def run(
         outcome, run_dir, recording = execute_run(
             request, out_dir, progress=_say, jobs=jobs, warn=_warn, simulated=simulated, finish=finish
         )
-    click.echo(format_table(run_rows(outcome.results)))
+    click.echo(format_table(run_rows(outcome.result)))
     click.echo(LEGEND)
-    click.echo(run_verdict(outcome.results))
+    click.echo(run_verdict(outcome.result))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
     if not no_record:
         click.echo(f"recording: {recording}")

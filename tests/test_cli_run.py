@@ -9,6 +9,7 @@ import os
 import queue
 import signal
 import threading
+from itertools import pairwise
 from pathlib import Path
 
 import pytest
@@ -325,5 +326,5 @@ def test_a_run_reports_its_simulated_time_to_the_end():
     request = RunRequest("assembly_task", 2.0, controllers=("pd", "computed-torque"), world="ideal", levels=3)
     outcome = run_experiment(request, jobs=2, simulated=lambda done, total: calls.append((done, total)))
     done, total = calls[-1]
-    assert done == total == pytest.approx(2 * outcome.results["plan_duration_s"])
-    assert all(later[0] >= earlier[0] for earlier, later in zip(calls, calls[1:]))
+    assert done == total == pytest.approx(2 * outcome.result.plan_duration_s)
+    assert all(later[0] >= earlier[0] for earlier, later in pairwise(calls))

@@ -331,20 +331,16 @@ def run_slow():
 
 
 def test_slow_speed_every_controller_meets_the_tolerances(run_slow):
-    for name, metrics in run_slow.results["controllers"].items():
-        assert metrics["success"], (
-            name,
-            metrics["failure"],
-            [s for s in metrics["steps"] if not s.get("success", True)],
-        )
-        for step in metrics["steps"]:
-            if "tolerance_mm" in step:
-                assert step["final_error_mm"] <= step["tolerance_mm"], (name, step)
+    for name, metrics in run_slow.result.controllers.items():
+        assert metrics.success, (name, metrics.failure, [s for s in metrics.steps if s.success is False])
+        for step in metrics.steps:
+            if step.tolerance_mm is not None:
+                assert step.final_error_mm <= step.tolerance_mm, (name, step)
 
 
 def test_fine_error_ordering_at_speed_2(run_at_speed_2):
     """The physics: exact model ≤ table model < diagonal model < no model (all at the same servo)."""
-    errors = {name: m["fine_max_error_mm"] for name, m in run_at_speed_2.results["controllers"].items()}
+    errors = {name: m.fine_max_error_mm for name, m in run_at_speed_2.result.controllers.items()}
     assert errors["computed-torque"] <= errors["csm"] < errors["stanford"] < errors["pd"], errors
 
 
@@ -353,11 +349,11 @@ def test_on_the_realistic_world_every_model_term_still_beats_none(realistic_run_
     controller's fine-move error is under half of pd's (measured: csm 1.29 mm, pd 3.31 mm; the guarded fine
     moves are slow, so gravity and the part's weight, not the dynamics, set pd's error), and only pd misses the
     tolerances."""
-    metrics = realistic_run_at_speed_2.results["controllers"]
+    metrics = realistic_run_at_speed_2.result.controllers
     for name in ("csm", "stanford", "computed-torque"):
-        assert metrics[name]["fine_max_error_mm"] < metrics["pd"]["fine_max_error_mm"] / 2, name
-        assert metrics[name]["success"], (name, metrics[name]["failure"])
-    assert not metrics["pd"]["success"]
+        assert metrics[name].fine_max_error_mm < metrics["pd"].fine_max_error_mm / 2, name
+        assert metrics[name].success, (name, metrics[name].failure)
+    assert not metrics["pd"].success
 
 
 @pytest.fixture(scope="module")
@@ -378,12 +374,12 @@ def undeclared_realistic_run_at_speed_2():
 def _transfer_and_bare_moves(metrics: dict) -> tuple[float, float]:
     """The largest tracking error of the moves made holding the part, and of the gross moves without it."""
     held, bare, holding = [], [], False
-    for step in metrics["steps"]:
-        if step["kind"] in ("grasp", "release"):
-            holding = step["kind"] == "grasp"
-        elif step["kind"] in ("gross", "fine"):
-            (held if holding else bare if step["kind"] == "gross" else []).append(step["max_error_mm"])
-    assert max(held) == pytest.approx(metrics["carrying_max_error_mm"])
+    for step in metrics.steps:
+        if step.kind in ("grasp", "release"):
+            holding = step.kind == "grasp"
+        elif step.kind in ("gross", "fine"):
+            (held if holding else bare if step.kind == "gross" else []).append(step.max_error_mm)
+    assert max(held) == pytest.approx(metrics.carrying_max_error_mm)
     return max(held), max(bare)
 
 
@@ -406,7 +402,7 @@ def test_a_declared_part_cuts_the_carrying_error_on_the_ideal_world(name, factor
                 bandwidth=PAPER_BANDWIDTH,
             )
         )
-        errors[knowledge] = run.results["controllers"][name]["carrying_max_error_mm"]
+        errors[knowledge] = run.result.controllers[name].carrying_max_error_mm
     assert errors["declared"] * factor < errors["none"], errors
 
 
@@ -419,19 +415,17 @@ def test_a_declared_part_brings_the_carrying_error_down_to_the_worlds_floor(
     tracks within 25 % of them — the part's error is gone, what is left is the world's own (measured: computed
     torque 24.4 → 11.7 mm against 11.9 mm without the part)."""
     for name in ("csm", "computed-torque"):
-        declared_held, declared_bare = _transfer_and_bare_moves(realistic_run_at_speed_2.results["controllers"][name])
-        none_held, none_bare = _transfer_and_bare_moves(
-            undeclared_realistic_run_at_speed_2.results["controllers"][name]
-        )
+        declared_held, declared_bare = _transfer_and_bare_moves(realistic_run_at_speed_2.result.controllers[name])
+        none_held, none_bare = _transfer_and_bare_moves(undeclared_realistic_run_at_speed_2.result.controllers[name])
         assert none_held > 1.8 * none_bare, (name, none_held, none_bare)
         assert declared_held < 1.25 * declared_bare, (name, declared_held, declared_bare)
 
 
 def test_metrics_are_finite_and_cycle_times_consistent_with_the_plan(run_at_speed_2):
-    results = run_at_speed_2.results
-    plan_motion = sum(segment["duration_s"] for segment in results["plan_segments"])
-    segments = len(results["plan_segments"])
-    for name, m in results["controllers"].items():
+    results = run_at_speed_2.result
+    plan_motion = sum(segment.duration_s for segment in results.plan_segments)
+    segments = len(results.plan_segments)
+    for name, m in results.controllers.items():
         for key in (
             "cycle_time_s",
             "motion_time_s",
@@ -444,29 +438,29 @@ def test_metrics_are_finite_and_cycle_times_consistent_with_the_plan(run_at_spee
             "saturated_fraction",
         ):
             assert math.isfinite(m[key]), (name, key)
-        assert m["cycle_time_s"] == pytest.approx(m["motion_time_s"] + m["settle_time_s"] + m["dwell_time_s"], abs=1e-9)
-        assert m["fine_motion_time_s"] + m["gross_motion_time_s"] == pytest.approx(m["motion_time_s"], abs=1e-9)
-        share = m["composition"]
-        assert sum(share.values()) == pytest.approx(1.0, abs=1e-9)
-        assert share["fine"] == pytest.approx(m["fine_motion_time_s"] / m["cycle_time_s"])
-        assert share["settle"] == pytest.approx(m["settle_time_s"] / m["cycle_time_s"])
+        assert m.cycle_time_s == pytest.approx(m.motion_time_s + m.settle_time_s + m.dwell_time_s, abs=1e-9)
+        assert m.fine_motion_time_s + m.gross_motion_time_s == pytest.approx(m.motion_time_s, abs=1e-9)
+        share = m.composition
+        assert share.fine + share.gross + share.dwell + share.settle == pytest.approx(1.0, abs=1e-9)
+        assert share.fine == pytest.approx(m.fine_motion_time_s / m.cycle_time_s)
+        assert share.settle == pytest.approx(m.settle_time_s / m.cycle_time_s)
         # Each move's trajectory phase is its planned duration rounded up to the control period.
-        assert plan_motion - 1e-9 <= m["motion_time_s"] <= plan_motion + segments * 1e-3 + 1e-9
-        assert m["fine_rms_error_mm"] <= m["fine_max_error_mm"]
-        assert len([s for s in m["steps"] if s["kind"] in ("gross", "fine")]) == segments
+        assert plan_motion - 1e-9 <= m.motion_time_s <= plan_motion + segments * 1e-3 + 1e-9
+        assert m.fine_rms_error_mm <= m.fine_max_error_mm
+        assert len([s for s in m.steps if s.kind in ("gross", "fine")]) == segments
 
 
 def test_logs_hold_every_tick(run_at_speed_2):
     for name, log in run_at_speed_2.logs.items():
         assert np.allclose(np.diff(log.t), 1e-3), name
-        assert log.t[-1] == pytest.approx(run_at_speed_2.results["controllers"][name]["cycle_time_s"], abs=2e-3)
+        assert log.t[-1] == pytest.approx(run_at_speed_2.result.controllers[name].cycle_time_s, abs=2e-3)
         assert np.all(np.abs(log.tau) <= log.effort_limits + 1e-9), name
 
 
 def test_runs_are_deterministic():
     request = RunRequest("assembly_task", 2.0, controllers=("csm",), levels=4)
     first, second = run_experiment(request), run_experiment(request)
-    assert first.results["controllers"] == second.results["controllers"]
+    assert first.result.controllers == second.result.controllers
 
 
 def test_controllers_side_by_side_give_the_numbers_of_one_after_another():
@@ -474,7 +468,7 @@ def test_controllers_side_by_side_give_the_numbers_of_one_after_another():
     another (jobs=1) the results and every logged tick are the same to the bit."""
     request = RunRequest("assembly_task", 2.0, controllers=("csm", "pd", "computed-torque"), levels=4, world="ideal")
     apart, together = run_experiment(request, jobs=1), run_experiment(request, jobs=2)
-    assert apart.results == together.results
+    assert apart.result == together.result
     assert list(together.logs) == list(request.controllers)
     for name in request.controllers:
         for field in ("t", "q", "v", "tau", "tau_model", "cell"):
@@ -497,15 +491,15 @@ def test_a_heavier_part_raises_pd_errors_and_place_error(tmp_path):
         )
         path = tmp_path / f"task_x{scale:g}.yaml"
         path.write_text(yaml.safe_dump(heavy))
-        metrics = run_experiment(RunRequest(str(path), 1.0, controllers=("pd",), levels=4)).results["controllers"]["pd"]
-        steps[scale] = {step["name"]: step for step in metrics["steps"]}
-        place[scale] = metrics["place_error_mm"]
+        metrics = run_experiment(RunRequest(str(path), 1.0, controllers=("pd",), levels=4)).result.controllers["pd"]
+        steps[scale] = {step.name: step for step in metrics.steps}
+        place[scale] = metrics.place_error_mm
     for name in ("lift", "insert"):
-        errors = [steps[scale][name]["max_error_mm"] for scale in (1.0, 4.0, 10.0)]
+        errors = [steps[scale][name].max_error_mm for scale in (1.0, 4.0, 10.0)]
         assert errors[0] < errors[1] < errors[2], (name, errors)
-    tolerance = steps[1.0]["insert"]["tolerance_mm"]
+    tolerance = steps[1.0]["insert"].tolerance_mm
     assert place[1.0] <= tolerance < place[10.0], place
-    assert not steps[10.0]["insert"]["success"]
+    assert not steps[10.0]["insert"].success
 
 
 def test_a_runaway_stops_the_run_with_a_divergence_failure(robot, gains):
@@ -526,11 +520,11 @@ def test_a_runaway_stops_the_run_with_a_divergence_failure(robot, gains):
         SimulationConfig(divergence_factor=0.2),
     )
     metrics = run_metrics(log)
-    assert not metrics["success"]
-    assert metrics["failure"].startswith("diverged at t = ") and "beyond" in metrics["failure"]
+    assert not metrics.success
+    assert metrics.failure.startswith("diverged at t = ") and "beyond" in metrics.failure
     assert log.t[-1] < plan.segments[0].duration_s + 0.1 + 1e-9  # stopped within one check interval
     assert np.all(np.isfinite(log.q))
-    assert metrics["cycle_time_s"] == pytest.approx(log.t[-1])
+    assert metrics.cycle_time_s == pytest.approx(log.t[-1])
 
 
 def test_csm_1978_is_the_papers_design_beside_the_best_csm():
@@ -549,12 +543,11 @@ def test_csm_1978_is_the_papers_design_beside_the_best_csm():
     law = make_law("csm-1978", robot, None, "multilinear", nominal_inertia(robot), paper)
     assert isinstance(law, PaperConfigurationSpaceMethod) and law.mode == "nearest" and law.table is paper
     assert paper.metadata.dtype == "float16" and all(set(part.grid.levels) == {8} for part in paper.tables)
-    results = run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm-1978",), levels=3)).results
-    table = results["table_csm_1978"]
-    assert table["table_dims"] == ["joint2", "joint3", "joint4", "joint5"] and table["levels"] == 8
-    assert table["coefficients_per_cell"]["after_pruning"] == 54 and table["words"] == 221184
-    assert table["dtype"] == "float16" and table["bytes"] == 2 * 221184
+    results = run_experiment(RunRequest("assembly_task", 2.0, controllers=("csm-1978",), levels=3)).result
+    table = results.table_csm_1978
+    assert table.table_dims == ("joint2", "joint3", "joint4", "joint5") and table.levels == 8
+    assert table.coefficients_per_cell["after_pruning"] == 54 and table.words == 221184
+    assert table.dtype == "float16" and table.bytes == 2 * 221184
     assert (
-        results["request"]["lookup"] == "multilinear"
-        and results["controllers"]["csm-1978"]["table_clamped_fraction"] is not None
+        results.request.lookup == "multilinear" and results.controllers["csm-1978"].table_clamped_fraction is not None
     )

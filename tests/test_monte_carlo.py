@@ -3,21 +3,41 @@ over its seeds, against hand computations on synthetic per-seed metrics."""
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
+from csm_pipeline.execution.metrics import Composition, ControllerMetrics, StepMetrics
 from csm_pipeline.reports.monte_carlo import plot_figure, plot_png
 from csm_pipeline.study.statistics import frontier, point_statistics, rank, statistics
 from csm_pipeline.study.tune import outcome_over_seeds
 
 
-def _metrics(cycle: float, error: float, success: bool = True, step: str = "lift") -> dict:
-    return {
-        "success": success,
-        "cycle_time_s": cycle,
-        "fine_max_error_mm": error,
-        "steps": [{"kind": "fine", "name": step, "max_error_mm": error}],
-    }
+def _metrics(cycle: float, error: float, success: bool = True, step: str = "lift") -> ControllerMetrics:
+    """A run's metrics with the figures the statistics read (the others zero)."""
+    steps = (StepMetrics(0, step, "fine", 0.0, cycle, max_error_mm=error),)
+    return ControllerMetrics(
+        success,
+        None if success else "a move did not settle",
+        cycle,
+        cycle,
+        0.0,
+        cycle,
+        0.0,
+        0.0,
+        error,
+        error,
+        None,
+        None,
+        0.0,
+        0.0,
+        None,
+        (),
+        None,
+        steps,
+        Composition(0.0, 1.0, 0.0, 0.0),
+    )
 
 
 @pytest.mark.parametrize(
@@ -70,20 +90,23 @@ def test_the_frontier_keeps_the_speeds_no_other_beats_in_both():
     ]
 
 
-def _two_controllers_four_seeds() -> dict[int, list[dict]]:
-    """Speeds 1 and 2 on seeds 0-3: csm passes everywhere; pd fails on seed 3."""
+def _two_controllers_four_seeds() -> dict[int, list]:
+    """Speeds 1 and 2 on seeds 0-3: csm passes everywhere; pd fails on seed 3 (runs with what the statistics
+    read of a run result)."""
 
     def run(speed, seed):
-        return {
-            "task": "t",
-            "robot": "r",
-            "speed": speed,
-            "world": {"profile": "ideal", "model_error": 0.1},
-            "controllers": {
+        return SimpleNamespace(
+            task="t",
+            robot="r",
+            speed=speed,
+            gross_speed=speed,
+            fine_speed=speed,
+            world=SimpleNamespace(profile="ideal", model_error=0.1),
+            controllers={
                 "csm": _metrics(10.0 / speed + seed, 0.1 * speed + 0.01 * seed),
                 "pd": _metrics(12.0 / speed, 1.0 + seed, success=seed < 3),
             },
-        }
+        )
 
     return {seed: [run(1.0, seed), run(2.0, seed)] for seed in range(4)}
 
@@ -143,7 +166,7 @@ def test_the_plot_draws_every_seed_and_both_percentiles_per_controller():
     assert "pd: 95th percentile" not in lines  # pd fails on seed 3 at both speeds: not reached on 95 % of arms
     assert list(lines["pd: median"].get_ydata()) == [2.0, 2.0]
     crosses = lines["a seed's run that did not pass"]
-    assert sorted(zip(crosses.get_xdata(), crosses.get_ydata())) == [(6.0, 4.0), (12.0, 4.0)]  # pd, seed 3
+    assert sorted(zip(crosses.get_xdata(), crosses.get_ydata(), strict=True)) == [(6.0, 4.0), (12.0, 4.0)]  # pd, seed 3
     dots = [line for line in axes.get_lines() if line.get_marker() == "." and not line.get_label().startswith("csm:")]
     assert sorted(len(line.get_xdata()) for line in dots) == [6, 8]  # pd's passing runs, and all of csm's
     pyplot.close(figure)

@@ -160,13 +160,13 @@ import sys
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.run import run_experiment
 request = RunRequest("assembly_task", 2.0, world="ideal", controllers=("pd",))
-first = run_experiment(request, jobs=1).results
+first = run_experiment(request, jobs=1).result
 assert "toppra" in sys.modules, "a cold cache plans"
 for name in [m for m in sys.modules if m == "toppra" or m.startswith(("toppra.", "scipy"))]:
     del sys.modules[name]
 import csm_pipeline.study.jobs as jobs
 jobs._PLANS = jobs._Recent(8)  # forget the plan this process holds: the next run reads the cache
-second = run_experiment(request, jobs=1).results
+second = run_experiment(request, jobs=1).result
 assert "toppra" not in sys.modules and not any(m.startswith("scipy") for m in sys.modules), "a warm cache plans"
 assert first == second, "the cached plan runs as the fresh one"
 print("ok")

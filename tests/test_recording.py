@@ -247,7 +247,7 @@ def test_steps_and_metrics(recorded, outcome):
         ]
         assert len(hits) == 1 and t[hits[0]] == pytest.approx(insert.t_start_s, abs=1e-9)
         document = contents.static[f"/controllers/{name}/metrics"]["TextDocument:text"][0]
-        assert f"| cycle_time_s | {outcome.results['controllers'][name]['cycle_time_s']:.4g} |" in document
+        assert f"| cycle_time_s | {outcome.result.controllers[name].cycle_time_s:.4g} |" in document
         assert f"| {insert.step_index} | fine | insert |" in document  # its per-step table
     world = contents.static["/about_world"]["TextDocument:text"][0]
     assert "world: **realistic**, model error 0.1 (seed 0)" in world and "bandwidth max" in world
@@ -312,22 +312,22 @@ def test_summary_holds_the_reports_plot_and_table(recorded, outcome):
     table = contents.static["/summary/table"]["TextDocument:text"][0]
     assert "**Precision** (one definition throughout" in table
     for name in CONTROLLERS:
-        metrics = outcome.results["controllers"][name]
-        assert f"| 2 | 2 / 2 | {name} | {metrics['cycle_time_s']:.3f} | {metrics['motion_time_s']:.3f} |" in table
+        metrics = outcome.result.controllers[name]
+        assert f"| 2 | 2 / 2 | {name} | {metrics.cycle_time_s:.3f} | {metrics.motion_time_s:.3f} |" in table
         assert f"### {name}, speed 2" in table  # its per-step table
 
 
 def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
     """Two speeds (the second a relabelled copy of the first, with halved cycle times) in one recording."""
-    faster = dict(
-        outcome.results,
+    faster = replace(
+        outcome.result,
         speed=3.0,
         controllers={
-            name: dict(m, cycle_time_s=m["cycle_time_s"] / 2) for name, m in outcome.results["controllers"].items()
+            name: replace(m, cycle_time_s=m.cycle_time_s / 2) for name, m in outcome.result.controllers.items()
         },
     )
     logs = {(speed, name): log for speed in (2.0, 3.0) for name, log in outcome.logs.items()}
-    path = record_sweep([outcome.results, faster], logs, tmp_path / RECORDING_FILE, warn=pytest.fail)
+    path = record_sweep([outcome.result, faster], logs, tmp_path / RECORDING_FILE, warn=pytest.fail)
     contents = read_recording(path)
     log = outcome.logs["pd"]
     for speed in ("2", "3"):
@@ -337,7 +337,7 @@ def test_sweep_puts_each_speed_under_its_prefix(outcome, tmp_path):
         assert f"/speed_{speed}/world/pd/robot/link2" in contents.entities
     assert not any(e.startswith("/controllers") for e in contents.entities)
     table = contents.static["/summary/table"]["TextDocument:text"][0]
-    cycle = outcome.results["controllers"]["pd"]["cycle_time_s"]
+    cycle = outcome.result.controllers["pd"].cycle_time_s
     assert f"| 3 | 2 / 2 | pd | {cycle / 2:.3f} |" in table and f"| 2 | 2 / 2 | pd | {cycle:.3f} |" in table
     assert sum(view["origin"] == "/speed_3/world" for view in contents.views) == 1  # one tab per speed
 
@@ -562,9 +562,9 @@ def test_recording_module_is_the_only_rerun_importer():
 
 
 def test_outcome_shape_is_what_log_run_reads(outcome):
-    """log_run reads results["request"]["task"], results["speed"], results["controllers"] and the logs."""
-    assert outcome.results["request"]["task"] == "assembly_task" and outcome.results["speed"] == 2.0
-    assert set(outcome.logs) == set(CONTROLLERS) == set(outcome.results["controllers"])
+    """log_run reads the result's request.task, speed and controllers, and the logs."""
+    assert outcome.result.request.task == "assembly_task" and outcome.result.speed == 2.0
+    assert set(outcome.logs) == set(CONTROLLERS) == set(outcome.result.controllers)
 
 
 def _step(index: int, start: float, move_end: float, end: float, kind: str = "fine") -> StepRecord:

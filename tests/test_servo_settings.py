@@ -11,6 +11,7 @@ from conftest import run_cli
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
+from csm_pipeline.io.records import to_record
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
@@ -70,7 +71,7 @@ def test_the_worlds_drives_are_drawn_around_the_datasheet_and_seeded():
     )
     # the links' draw is its own stream: the same whatever the friction error
     same_links = truth_plant(robot, WorldConfig("realistic", 0.1, 4, friction_error=0.0))
-    assert [p.to_dict() for p in same_links.perturbations] == [p.to_dict() for p in truth.perturbations]
+    assert to_record(same_links.perturbations) == to_record(truth.perturbations)
     assert truth_plant(robot, WorldConfig("ideal", 0.1, 4)).drive is None  # the rigid world has no drives
 
 
@@ -85,7 +86,7 @@ def test_max_comes_from_the_datasheet_not_from_the_world():
         table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
         world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
         settings.append(servo_settings(request, robot, table, nominal_inertia(robot), world, task))
-    assert settings[0].to_dict() == settings[1].to_dict()
+    assert to_record(settings[0]) == to_record(settings[1])
 
 
 def test_csm_1978_keeps_the_papers_servo_and_pd_max_is_pd_at_max():

@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
 
+from csm_pipeline.io.records import read_result
 from csm_pipeline.io.run_store import LOCK_FILE, REPORT_FILES, directory_lock
+from csm_pipeline.study.results import RunResult
 
 HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"
 
@@ -119,10 +121,10 @@ def test_plot_marks_failed_runs_and_draws_distinguishable_precision_levels(run_d
     from csm_pipeline.reports.documents import FAILED_MARKER, cycle_time_figure
     from csm_pipeline.reports.throughput import summary
 
-    result = summary([json.loads((run_dir / "results.json").read_text())])
+    result = summary([read_result(run_dir / "results.json", RunResult)])
     figure, axes = cycle_time_figure(result)
     failed = [line for line in axes.get_lines() if line.get_marker() == FAILED_MARKER]
-    expected = [(r["cycle_time_s"], r["fine_max_error_mm"]) for r in result["rows"] if not r["meets_tolerance"]]
+    expected = [(r.cycle_time_s, r.fine_max_error_mm) for r in result["rows"] if not r.meets_tolerance]
     assert sorted((float(line.get_xdata()[0]), float(line.get_ydata()[0])) for line in failed) == sorted(expected)
     levels = [line for line in axes.get_lines() if (line.get_label() or "").startswith("precision level")]
     assert len(levels) >= 2

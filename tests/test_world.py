@@ -13,6 +13,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.io.records import to_record
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.requests import RunRequest
@@ -286,7 +287,7 @@ def test_model_error_draw_is_seeded_bounded_and_physically_valid():
     extents = link_extents(truth.plant, truth.instance)
     assert set(extents) == {f"link{i}" for i in range(1, 7)}
     first = draw_perturbations(extents, 0.2, seed=3)
-    assert [d.to_dict() for d in first] == [d.to_dict() for d in draw_perturbations(extents, 0.2, seed=3)]
+    assert to_record(first) == to_record(draw_perturbations(extents, 0.2, seed=3))
     assert [d.mass_factor for d in first] != [d.mass_factor for d in draw_perturbations(extents, 0.2, seed=4)]
     for draw in first:
         assert 0.8 <= draw.mass_factor <= 1.2 and 0.8 <= draw.inertia_factor <= 1.2
@@ -352,7 +353,7 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
             payload_knowledge="none",
             bandwidth=bandwidth,
         )
-        results[bandwidth.text] = run_experiment(request).results
+        results[bandwidth.text] = to_record(run_experiment(request).result)  # compared field by field to the JSON
     low, high = results["20"], results["max"]
     assert low["world"]["profile"] == "ideal" and low["world"]["link_perturbations"] == []
     # max comes from eigenvalues of sampled loop matrices (LAPACK): the same to round-off across numpy builds, not

@@ -112,7 +112,7 @@ def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
     request = replace(request, controllers=(name,))
     servo = servo_settings(request, robot, table, nominal_inertia(robot), world, task).controllers[name]
     if name == "csm-1978":
-        assert servo.setting == "20" and np.all(servo.bandwidth_rad_s == 20.0)
+        assert servo.bandwidth == "20" and np.all(servo.bandwidth_rad_s == 20.0)
         return
     np.testing.assert_allclose(servo.gain_margin, MAX_MARGIN, rtol=1e-6)
     faster = replace(request, bandwidth=BandwidthChoice(tuple(1.5 * servo.max_bandwidth_rad_s), None))
@@ -149,10 +149,10 @@ def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, f
         ringing = np.sqrt(np.mean(np.diff(log.v, axis=0) ** 2, axis=0))  # tick-to-tick link speed change
         runs[factor] = (run_metrics(log), ringing)
     (best, ringing_best), (faster, ringing_faster) = runs[1.0], runs[1.5]
-    assert best["success"] == settles_at_max, best["failure"]
+    assert best.success == settles_at_max, best.failure
     assert np.max(ringing_faster / ringing_best) > 3.0
     if fails_above:
-        assert not faster["success"] and ("did not settle" in faster["failure"] or "diverged" in faster["failure"])
+        assert not faster.success and ("did not settle" in faster.failure or "diverged" in faster.failure)
 
 
 @pytest.mark.parametrize(

@@ -22,6 +22,8 @@ the actual tool point to the move's target.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
@@ -29,7 +31,66 @@ from csm_pipeline.execution.simulate import SimulationLog, StepRecord
 MOVE_KINDS = ("gross", "fine")
 
 
-def run_metrics(log: SimulationLog) -> dict:
+@dataclass(frozen=True)
+class StepMetrics:
+    """One step of a run: its times, and for a move its tracking over the trajectory phase (max, RMS), its
+    final error, the tolerance it had to settle within, how long that took and whether it did (None: not a
+    move)."""
+
+    step: int
+    name: str
+    kind: str
+    t_start_s: float
+    t_end_s: float
+    duration_s: float | None = None  # a grasp, release or dwell
+    tolerance_mm: float | None = None
+    max_error_mm: float | None = None
+    rms_error_mm: float | None = None
+    final_error_mm: float | None = None
+    settle_time_s: float | None = None
+    success: bool | None = None
+
+    @property
+    def is_move(self) -> bool:
+        return self.kind in MOVE_KINDS
+
+
+@dataclass(frozen=True)
+class Composition:
+    """The shares of a cycle spent in fine motion, gross motion, dwells and settling (sum 1)."""
+
+    fine: float
+    gross: float
+    dwell: float
+    settle: float
+
+
+@dataclass(frozen=True)
+class ControllerMetrics:
+    """Cycle time and precision of one controller's run (the module docstring defines each)."""
+
+    success: bool
+    failure: str | None
+    cycle_time_s: float
+    motion_time_s: float
+    fine_motion_time_s: float
+    gross_motion_time_s: float
+    settle_time_s: float
+    dwell_time_s: float
+    fine_max_error_mm: float | None
+    fine_rms_error_mm: float | None
+    carrying_max_error_mm: float | None
+    place_error_mm: float | None
+    peak_effort_ratio: float
+    saturated_fraction: float
+    table_clamped_fraction: float | None
+    bandwidth_rad_s: tuple[float, ...]  # per joint
+    payload_mass_kg: float | None
+    steps: tuple[StepMetrics, ...]
+    composition: Composition
+
+
+def run_metrics(log: SimulationLog) -> ControllerMetrics:
     actual, desired = log.tool_points["actual"], log.tool_points["desired"]
     tracking_mm = 1e3 * np.linalg.norm(actual - desired, axis=1)
     moves = [step for step in log.steps if step.kind in MOVE_KINDS]
@@ -46,50 +107,48 @@ def run_metrics(log: SimulationLog) -> dict:
     carrying_errors = tracking_mm[carrying]
 
     place = _place_step(log.steps)
-    place_error = next(
-        (s["final_error_mm"] for s in steps if place is not None and s["step"] == place.step_index), None
-    )
+    place_error = next((s.final_error_mm for s in steps if place is not None and s.step == place.step_index), None)
     ratio = np.abs(log.tau_commanded) / log.effort_limits
     table_ticks = log.cell >= 0
-    return {
-        "success": log.failure is None and len(log.steps) > 0,
-        "failure": log.failure,
-        "cycle_time_s": _cycle_time(log),
-        "motion_time_s": float(sum(s.t_move_end_s - s.t_start_s for s in moves)),
-        "fine_motion_time_s": _motion_time(moves, "fine"),
-        "gross_motion_time_s": _motion_time(moves, "gross"),
-        "settle_time_s": float(sum(s.t_end_s - s.t_move_end_s for s in moves)),
-        "dwell_time_s": float(sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)),
-        "fine_max_error_mm": float(np.max(fine_errors)) if fine_errors.size else None,
-        "fine_rms_error_mm": float(np.sqrt(np.mean(fine_errors**2))) if fine_errors.size else None,
-        "carrying_max_error_mm": float(np.max(carrying_errors)) if carrying_errors.size else None,
-        "place_error_mm": place_error,
-        "peak_effort_ratio": float(np.max(ratio)) if ratio.size else 0.0,
-        "saturated_fraction": float(np.mean(np.any(ratio > 1.0, axis=1))) if ratio.size else 0.0,
-        "table_clamped_fraction": float(np.mean(log.clamped[table_ticks])) if np.any(table_ticks) else None,
-        "bandwidth_rad_s": np.asarray(log.bandwidth_rad_s, dtype=float).tolist(),  # per joint
-        "payload_mass_kg": log.payload_mass_kg,
-        "steps": steps,
-    } | {"composition": _composition(log, moves)}
+    return ControllerMetrics(
+        success=log.failure is None and len(log.steps) > 0,
+        failure=log.failure,
+        cycle_time_s=_cycle_time(log),
+        motion_time_s=float(sum(s.t_move_end_s - s.t_start_s for s in moves)),
+        fine_motion_time_s=_motion_time(moves, "fine"),
+        gross_motion_time_s=_motion_time(moves, "gross"),
+        settle_time_s=float(sum(s.t_end_s - s.t_move_end_s for s in moves)),
+        dwell_time_s=float(sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)),
+        fine_max_error_mm=float(np.max(fine_errors)) if fine_errors.size else None,
+        fine_rms_error_mm=float(np.sqrt(np.mean(fine_errors**2))) if fine_errors.size else None,
+        carrying_max_error_mm=float(np.max(carrying_errors)) if carrying_errors.size else None,
+        place_error_mm=place_error,
+        peak_effort_ratio=float(np.max(ratio)) if ratio.size else 0.0,
+        saturated_fraction=float(np.mean(np.any(ratio > 1.0, axis=1))) if ratio.size else 0.0,
+        table_clamped_fraction=float(np.mean(log.clamped[table_ticks])) if np.any(table_ticks) else None,
+        bandwidth_rad_s=tuple(np.asarray(log.bandwidth_rad_s, dtype=float).tolist()),
+        payload_mass_kg=log.payload_mass_kg,
+        steps=tuple(steps),
+        composition=_composition(log, moves),
+    )
 
 
 def _motion_time(moves: list[StepRecord], kind: str) -> float:
     return float(sum(s.t_move_end_s - s.t_start_s for s in moves if s.kind == kind))
 
 
-def _composition(log: SimulationLog, moves: list[StepRecord]) -> dict[str, float]:
-    """The shares of the cycle time spent in fine motion, gross motion, dwells and settling (sum 1)."""
+def _composition(log: SimulationLog, moves: list[StepRecord]) -> Composition:
     cycle = _cycle_time(log)
     if cycle <= 0.0:
-        return {"fine": 0.0, "gross": 0.0, "dwell": 0.0, "settle": 0.0}
+        return Composition(0.0, 0.0, 0.0, 0.0)
     dwell = sum(s.t_end_s - s.t_start_s for s in log.steps if s.kind not in MOVE_KINDS)
     settle = sum(s.t_end_s - s.t_move_end_s for s in moves)
-    return {
-        "fine": _motion_time(moves, "fine") / cycle,
-        "gross": _motion_time(moves, "gross") / cycle,
-        "dwell": float(dwell) / cycle,
-        "settle": float(settle) / cycle,
-    }
+    return Composition(
+        fine=_motion_time(moves, "fine") / cycle,
+        gross=_motion_time(moves, "gross") / cycle,
+        dwell=float(dwell) / cycle,
+        settle=float(settle) / cycle,
+    )
 
 
 def _cycle_time(log: SimulationLog) -> float:
@@ -124,22 +183,17 @@ def _place_step(steps: tuple[StepRecord, ...]) -> StepRecord | None:
     return None
 
 
-def _step_metrics(log: SimulationLog, step: StepRecord, tracking_mm: np.ndarray) -> dict:
-    record = {
-        "step": step.step_index,
-        "name": step.name,
-        "kind": step.kind,
-        "t_start_s": step.t_start_s,
-        "t_end_s": step.t_end_s,
-    }
+def _step_metrics(log: SimulationLog, step: StepRecord, tracking_mm: np.ndarray) -> StepMetrics:
+    times = dict(step=step.step_index, name=step.name, kind=step.kind, t_start_s=step.t_start_s, t_end_s=step.t_end_s)
     if step.kind not in MOVE_KINDS:
-        return record | {"duration_s": step.t_end_s - step.t_start_s}
+        return StepMetrics(**times, duration_s=step.t_end_s - step.t_start_s)
     phase = tracking_mm[_during(log.t, step.t_start_s, step.t_move_end_s)]
-    return record | {
-        "tolerance_mm": step.tolerance_mm,
-        "max_error_mm": float(np.max(phase)) if phase.size else None,
-        "rms_error_mm": float(np.sqrt(np.mean(phase**2))) if phase.size else None,
-        "final_error_mm": step.final_error_mm,
-        "settle_time_s": step.t_end_s - step.t_move_end_s,
-        "success": step.settled,
-    }
+    return StepMetrics(
+        **times,
+        tolerance_mm=step.tolerance_mm,
+        max_error_mm=float(np.max(phase)) if phase.size else None,
+        rms_error_mm=float(np.sqrt(np.mean(phase**2))) if phase.size else None,
+        final_error_mm=step.final_error_mm,
+        settle_time_s=step.t_end_s - step.t_move_end_s,
+        success=step.settled,
+    )

@@ -44,7 +44,9 @@ def new_run_dir(task_name: str, parent: Path = DEFAULT_RUNS_DIR) -> Path:
     raise OutputPathError(parent, "no free run directory name")
 
 
-FORMAT_VERSION = 2  # of results.json, sweep.json, the sweep's and tune's per-run files, tune_request.json, tune.json; 2: per-controller servo, drive draws
+# Of results.json, sweep.json, the sweep's and tune's per-run files, tune_request.json and tune.json (2: each
+# controller's servo, the drives' draw).
+FORMAT_VERSION = 2
 LOCK_FILE = ".csm-pipeline.lock"
 RECORDING_FILE = "recording.rrd"
 SWEEP_FILE = "sweep.json"

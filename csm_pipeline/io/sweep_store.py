@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from csm_pipeline.errors import OutputPathError
+from csm_pipeline.errors import OutputPathError, excerpt
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
 from csm_pipeline.io.atomic import write_atomically
+from csm_pipeline.io.records import RecordError, from_record
 from csm_pipeline.io.run_store import read_record
 
 _ARRAY_FIELDS = (
@@ -114,9 +115,10 @@ def sample_seeds(directory: Path) -> list[int]:
     )
 
 
-def collect(directory: Path, seed: int | None = None) -> list[dict]:
-    """The saved job results grouped into one run result per speed (the ``results.json`` structure); in a
-    Monte Carlo sweep directory, those of ``seed`` (default: its first seed)."""
+def collect(directory: Path, kind: type, seed: int | None = None) -> list:
+    """The saved job results grouped into one run result (a ``kind``: the run result class) per speed; in a Monte
+    Carlo sweep directory, those of ``seed`` (default: its first seed). A job's file holds its run without the
+    other controllers and its own metrics (``run``, ``controller``, ``metrics``)."""
     if seed is None:
         seeds = sample_seeds(directory)
         seed = seeds[0] if seeds else None
@@ -124,23 +126,31 @@ def collect(directory: Path, seed: int | None = None) -> list[dict]:
     pattern = "speed_*/*.json" if seed is None else f"speed_*/seed_{int(seed)}/*.json"
     for path in sorted((directory / "results").glob(pattern)):
         job = read_record(path)
-        run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
-        run["controllers"][job["controller"]] = job["metrics"]
-    return [by_speed[s] for s in sorted(by_speed)]
+        try:
+            run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
+            run["controllers"][job["controller"]] = job["metrics"]
+        except (KeyError, TypeError) as exc:
+            raise OutputPathError(path, f"not a csm-pipeline job result (lacks {excerpt(str(exc))})") from None
+    try:
+        return [from_record(kind, by_speed[s]) for s in sorted(by_speed)]
+    except RecordError as exc:
+        raise OutputPathError(
+            directory / "results", f"holds a job result this csm-pipeline cannot read ({exc})"
+        ) from None
 
 
-def collect_samples(directory: Path) -> dict[int, list[dict]] | None:
-    """Every seed's run results of a Monte Carlo sweep directory (None: a plain sweep)."""
+def collect_samples(directory: Path, kind: type) -> dict[int, list] | None:
+    """Every seed's run results (``kind``) of a Monte Carlo sweep directory (None: a plain sweep)."""
     seeds = sample_seeds(directory)
-    return {seed: collect(directory, seed) for seed in seeds} if seeds else None
+    return {seed: collect(directory, kind, seed) for seed in seeds} if seeds else None
 
 
-def logs(directory: Path, run_results: list[dict]) -> dict[tuple[float, str], object]:
+def logs(directory: Path, run_results: list) -> dict[tuple[float, str], SimulationLog]:
     """The saved tick logs of every (speed, controller) job, for the recording (in a Monte Carlo sweep, the
     runs' own seed: the first, the only one whose logs are kept)."""
-    seed = (lambda run: run["request"]["seed"]) if sample_seeds(directory) else (lambda run: None)
+    seeded = bool(sample_seeds(directory))
     return {
-        (run["speed"], name): load_log(job_paths(directory, run["speed"], name, seed(run)).log)
+        (run.speed, name): load_log(job_paths(directory, run.speed, name, run.request.seed if seeded else None).log)
         for run in run_results
-        for name in run["controllers"]
+        for name in run.controllers
     }

@@ -9,7 +9,8 @@ Usage (``sweep``)::
 
     from csm_pipeline.io import sweep_store
     runs = outcome.run_results                          # or sweep_store.collect(directory)
-    record_sweep(runs, sweep_store.logs(directory, runs), directory / RECORDING_FILE, spawn=..., connect_url=..., warn=...)
+    logs = sweep_store.logs(directory, runs)
+    record_sweep(runs, logs, directory / RECORDING_FILE, spawn=..., connect_url=..., warn=...)
 
 or, incrementally, ``with open_recording(path, ...) as rec: rec.log_run(results, logs, sweep=True)`` per speed.
 

@@ -6,12 +6,13 @@ series styles, metrics) with one ``log(..., static=True)`` each. Entity paths: s
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pyarrow as pa
 import rerun as rr
 
+from csm_pipeline.execution.metrics import ControllerMetrics
 from csm_pipeline.execution.simulate import SimulationLog, StepRecord
 from csm_pipeline.recording.alignment import aligned_step_starts, aligned_time_in_step, aligned_times
 from csm_pipeline.recording.scene import (
@@ -125,7 +126,7 @@ def log_run_entities(
     robot: Robot,
     task: Task,
     scene: RobotScene,
-    metrics: Mapping[str, Mapping] | None,
+    metrics: Mapping[str, ControllerMetrics] | None,
     scene_rate_hz: float = SCENE_RATE_HZ,
 ) -> RunLayout:
     joints = tuple(j.name for j in robot.spec.joints)
@@ -307,7 +308,7 @@ def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str]
     for order, step in enumerate(log.steps):
         label = f"step {step.step_index} {step.kind} '{step.name}'"
 
-        def row(t: float, k: int, text: str, level: str = "INFO", step=step) -> None:
+        def row(t: float, k: int, text: str, level: str = "INFO", step=step, order=order) -> None:
             rows.append((t, 3 * order + k, aligned_time_in_step(t, step, starts), text, level))
 
         if step.kind in MOVE_KINDS:
@@ -350,20 +351,17 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def controller_markdown(name: str, metrics: Mapping) -> str:
-    """One controller's metrics (every scalar of its results entry) and its per-step table."""
+def controller_markdown(name: str, metrics: ControllerMetrics) -> str:
+    """One controller's metrics (every scalar of them) and its per-step table."""
     lines = [f"# {name}", "", "| metric | value |", "|---|---|"]
     lines += [
-        f"| {key} | {_fmt(value)} |"
-        for key, value in metrics.items()
-        if key not in ("steps", "composition", "bandwidth_rad_s")
+        f"| {field.name} | {_fmt(getattr(metrics, field.name))} |"
+        for field in fields(metrics)
+        if field.name not in ("steps", "composition", "bandwidth_rad_s")
     ]
-    if metrics.get("bandwidth_rad_s") is not None:
-        lines.append(
-            "| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics["bandwidth_rad_s"]) + " |"
-        )
-    if metrics.get("steps"):
-        lines += ["", *step_table(metrics["steps"])]
+    lines.append("| bandwidth_rad_s (per joint) | " + ", ".join(f"{b:.3g}" for b in metrics.bandwidth_rad_s) + " |")
+    if metrics.steps:
+        lines += ["", *step_table(metrics.steps)]
     return "\n".join(lines)
 
 
@@ -405,9 +403,7 @@ def _log_steps_and_limits(
         columns=rr.TextLog.columns(text=names, level=["INFO"] * len(names)),
     )
 
-    t_end = (
-        max(float(log.t[-1]) for log in logs.values() if log.t.size) if any(l.t.size for l in logs.values()) else 0.0
-    )
+    t_end = max((float(log.t[-1]) for log in logs.values() if log.t.size), default=0.0)
     ends = _times(np.array([0.0, t_end]), np.array([0.0, starts[-1]]))
     _scalars(rec, f"{prefix}/limits/effort_ratio", ends, np.array([[1.0, -1.0], [1.0, -1.0]]))
     _style(rec, f"{prefix}/limits/effort_ratio", ["effort limit", "-effort limit"], [LIMIT_COLOR] * 2, 2.0)

@@ -41,6 +41,7 @@ from csm_pipeline.recording.run import SCENE_RATE_HZ, RunLayout, log_run_entitie
 from csm_pipeline.recording.scene import RobotScene
 from csm_pipeline.reports.world import world_text
 from csm_pipeline.robots import Robot, load_robot
+from csm_pipeline.study.results import RunResult
 from csm_pipeline.tasks import Task, load_task
 
 APPLICATION_ID = "csm-pipeline"
@@ -137,7 +138,7 @@ class Recording:
             raise ConfigError("recording", "scene_rate_hz", scene_rate_hz, "must be a positive number of Hz")
         self._scene_rate_hz = float(scene_rate_hz)
         self._runs: list[RunLayout] = []
-        self._results: list[Mapping] = []  # the results.json structures logged, for the summary
+        self._results: list[RunResult] = []  # the results logged, for the summary
         self._scenes: dict[tuple[str, str], RobotScene] = {}
         self._robots: dict[str, Robot] = {}
         self._tasks: dict[str, Task] = {}
@@ -200,34 +201,33 @@ class Recording:
 
     # --- logging ----------------------------------------------------------------------------------------------
 
-    def log_run(self, results: Mapping, logs: Mapping[str, SimulationLog], *, sweep: bool = False) -> None:
-        """Log one run: ``results`` is its ``results.json`` structure (``request.task``, ``speed``,
-        ``controllers`` → metrics are read), ``logs`` its controllers' logs by name.
+    def log_run(self, result: RunResult, logs: Mapping[str, SimulationLog], *, sweep: bool = False) -> None:
+        """Log one run: its result (the task, the speed and the controllers' metrics are read), ``logs`` its
+        controllers' logs by name.
 
         ``sweep=False`` (``run``): entities at ``/world/...`` and ``/controllers/...``; ``sweep=True``: under
         ``/speed_<s>/`` (``s`` = the run's speed factor, ``%g``), so that several speeds share one recording.
         """
-        task = self._task(results["request"]["task"])
-        speed = float(results["speed"])
+        task = self._task(result.request.task)
+        speed = float(result.speed)
         prefix = speed_prefix(speed) if sweep else ""
-        if results.get("world") and self._stream is not None:
-            self._stream.log(
-                f"{prefix}/about_world", rr.TextDocument(world_text(results), media_type="text/markdown"), static=True
-            )
         if self._stream is not None:
-            self._results.append(results)
+            self._stream.log(
+                f"{prefix}/about_world", rr.TextDocument(world_text(result), media_type="text/markdown"), static=True
+            )
+            self._results.append(result)
         self.log_logs(
             logs,
             robot=self._robot(task.robot),
             task=task,
             speed=speed,
-            metrics=results.get("controllers"),
+            metrics=result.controllers,
             prefix=speed_prefix(speed) if sweep else "",
         )
 
     def log_outcome(self, outcome, *, sweep: bool = False) -> None:
         """:meth:`log_run` of a :class:`~csm_pipeline.study.run.RunOutcome`."""
-        self.log_run(outcome.results, outcome.logs, sweep=sweep)
+        self.log_run(outcome.result, outcome.logs, sweep=sweep)
 
     def log_logs(
         self,
@@ -318,7 +318,7 @@ class Recording:
             self.abort()
 
 
-def _summary_documents(results: Sequence[Mapping]) -> tuple[bytes | None, str]:
+def _summary_documents(results: Sequence[RunResult]) -> tuple[bytes | None, str]:
     """The report's cycle-time-versus-precision PNG and metrics tables of the runs logged with their results
     (the same documents ``report.md`` holds; none for logs recorded without results)."""
     from csm_pipeline.reports.documents import cycle_time_plot_png, recording_summary_markdown
@@ -326,7 +326,7 @@ def _summary_documents(results: Sequence[Mapping]) -> tuple[bytes | None, str]:
 
     if not results:
         return None, "# Summary\n\nNo results were recorded with these logs."
-    run_summary = summary([dict(r) for r in results])
+    run_summary = summary(list(results))
     return cycle_time_plot_png(run_summary), recording_summary_markdown(run_summary)
 
 
@@ -414,10 +414,10 @@ def record_run(
     scene_rate_hz: float = SCENE_RATE_HZ,
 ) -> Path | None:
     """``run``: record one :class:`~csm_pipeline.study.run.RunOutcome` to ``path``; the file's path."""
-    results = outcome.results
+    result = outcome.result
     with open_recording(
         path,
-        name=f"{results['task']} x{results['speed']:g}",
+        name=f"{result.task} x{result.speed:g}",
         spawn=spawn,
         connect_url=connect_url,
         warn=warn,
@@ -428,7 +428,7 @@ def record_run(
 
 
 def record_sweep(
-    run_results: Sequence[Mapping],
+    run_results: Sequence[RunResult],
     logs: Mapping[tuple[float, str], SimulationLog],
     path: Path | str,
     *,
@@ -438,13 +438,13 @@ def record_sweep(
     scene_rate_hz: float = SCENE_RATE_HZ,
 ) -> Path | None:
     """``sweep``: record every speed's run under ``/speed_<s>/`` plus the summary; ``run_results`` are the runs'
-    ``results.json`` structures (one per speed), ``logs`` the tick logs by (speed, controller) — what
+    results (one per speed), ``logs`` the tick logs by (speed, controller) — what
     :func:`csm_pipeline.io.sweep_store.collect` and :func:`csm_pipeline.io.sweep_store.logs` return. The file's path."""
-    name = f"{run_results[0]['task']} sweep" if run_results else "sweep"
+    name = f"{run_results[0].task} sweep" if run_results else "sweep"
     with open_recording(
         path, name=name, spawn=spawn, connect_url=connect_url, warn=warn, scene_rate_hz=scene_rate_hz
     ) as recording:
         for run in run_results:
-            speed = run["speed"]
-            recording.log_run(run, {c: logs[(speed, c)] for c in run["controllers"] if (speed, c) in logs}, sweep=True)
+            speed = run.speed
+            recording.log_run(run, {c: logs[(speed, c)] for c in run.controllers if (speed, c) in logs}, sweep=True)
     return recording.result

@@ -10,58 +10,46 @@ from __future__ import annotations
 from pathlib import Path
 
 from csm_pipeline.errors import OutputPathError, excerpt
+from csm_pipeline.io.records import read_result
 from csm_pipeline.io.run_store import RESULTS_FILE, directory_lock, read_record
 from csm_pipeline.io.sweep_store import collect, collect_samples
 from csm_pipeline.reports.files import write_monte_carlo_reports, write_reports
 from csm_pipeline.reports.throughput import summary
+from csm_pipeline.study.results import RunResult, SweepResult
 
-_RUN_KEYS = {"task", "robot", "speed", "controllers", "plan_segments", "table"}
 
-
-def saved_run_results(directory: Path) -> list[dict]:
+def saved_run_results(directory: Path) -> list[RunResult]:
+    """A run or sweep directory's run results, one per speed (a Monte Carlo sweep: its first seed's)."""
     if (directory / "results").is_dir():
-        runs = collect(directory)
+        runs = collect(directory, RunResult)
     elif (directory / RESULTS_FILE).is_file():
-        saved = read_record(directory / RESULTS_FILE)
-        runs = saved["runs"] if "runs" in saved else [saved]  # a sweep's, or a run's
+        runs = list(_saved(directory).runs)
     else:
         raise OutputPathError(directory, "holds no results.json (run) or results/ folder (sweep)")
-    if not isinstance(runs, list):
-        raise OutputPathError(directory / RESULTS_FILE, "not a csm-pipeline results file ('runs' is not a list)")
     if not runs:
         raise OutputPathError(directory, "holds no finished results yet")
-    for run in runs:
-        missing = sorted(_RUN_KEYS - run.keys()) if isinstance(run, dict) else sorted(_RUN_KEYS)
-        if (
-            missing
-            or not isinstance(run["controllers"], dict)
-            or not run["controllers"]
-            or not all(isinstance(m, dict) for m in run["controllers"].values())
-        ):
-            raise OutputPathError(
-                directory / RESULTS_FILE,
-                f"not a csm-pipeline results file (lacks {missing[0] if missing else 'controllers'!r})",
-            )
     return runs
 
 
-def saved_samples(directory: Path) -> dict[int, list[dict]] | None:
+def saved_samples(directory: Path) -> dict[int, list[RunResult]] | None:
     """A Monte Carlo sweep's run results per seed, from its folders or its ``results.json`` (None: not one)."""
     if (directory / "results").is_dir():
-        return collect_samples(directory)
-    saved = read_record(directory / RESULTS_FILE)
-    if "samples" not in saved:
-        return None
-    try:
-        return {int(sample["seed"]): sample["runs"] for sample in saved["samples"]}
-    except (KeyError, TypeError, ValueError) as exc:
-        raise OutputPathError(
-            directory / RESULTS_FILE, f"not a csm-pipeline results file ('samples': {type(exc).__name__})"
-        ) from None
+        return collect_samples(directory, RunResult)
+    samples = _saved(directory).samples
+    return None if samples is None else {sample.seed: list(sample.runs) for sample in samples}
+
+
+def _saved(directory: Path) -> SweepResult:
+    """The directory's ``results.json``: a sweep's, or a run's as a sweep of one speed."""
+    path = directory / RESULTS_FILE
+    if "runs" in read_record(path):
+        return read_result(path, SweepResult)
+    run = read_result(path, RunResult)
+    return SweepResult(run.format_version, run.task, (run.speed,), (run,))
 
 
 def report_directory(
-    directory: Path, run_results: list[dict] | None = None, samples: dict[int, list[dict]] | None = None
+    directory: Path, run_results: list[RunResult] | None = None, samples: dict[int, list[RunResult]] | None = None
 ) -> tuple[dict, list[Path]]:
     """Write report.md, report.json, metrics.csv and the plot into ``directory`` (and a Monte Carlo sweep's
     statistics over ``samples``); return the summary."""

@@ -28,7 +28,7 @@ import csv
 import io
 
 from csm_pipeline.reports.run_table import bandwidth_range
-from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM
+from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM, Row
 from csm_pipeline.reports.world import payload_line, world_lines
 
 CSV_COLUMNS = (
@@ -90,45 +90,46 @@ def _pct(value) -> str:
     return "–" if value is None else f"{100 * value:.1f} %"
 
 
-def verdict(row: dict) -> str:
+def verdict(row: Row) -> str:
     """``pass``; ``fail`` when a move timed out (the run went on); ``stopped`` when the run diverged."""
-    if row["meets_tolerance"]:
+    if row.meets_tolerance:
         return "pass"
-    if row.get("failure") and "settle" not in row["failure"]:
+    if row.failure and "settle" not in row.failure:
         return "stopped"
     return "fail"
 
 
-def _motion_lines(rows: list[dict]) -> list[str]:
+def _motion_lines(rows: list[Row]) -> list[str]:
     """Per speed where every controller's motion took the same time, that the cycles differ by settling alone."""
     lines = []
-    for speed in sorted({r["speed"] for r in rows}):
-        at = [r for r in rows if r["speed"] == speed and r.get("motion_time_s") is not None and verdict(r) != "stopped"]
-        motions = [r["motion_time_s"] for r in at]
+    for speed in sorted({r.speed for r in rows}):
+        at = [r for r in rows if r.speed == speed and r.motion_time_s is not None and verdict(r) != "stopped"]
+        motions = [r.motion_time_s for r in at]
         if len(at) > 1 and max(motions) - min(motions) < 1e-3:
-            fastest, slowest = min(at, key=lambda r: r["settle_time_s"]), max(at, key=lambda r: r["settle_time_s"])
+            fastest, slowest = min(at, key=lambda r: r.settle_time_s), max(at, key=lambda r: r.settle_time_s)
             lines.append(
-                f"- speed {speed:g}: the motion takes {motions[0]:.3f} s for every controller that ran the whole task, so "
-                f"the cycles differ by settling alone ({fastest['settle_time_s']:.3f} s for "
-                f"{fastest['controller']} to {slowest['settle_time_s']:.3f} s for {slowest['controller']})"
+                f"- speed {speed:g}: the motion takes {motions[0]:.3f} s for every controller that ran the whole "
+                "task, so "
+                f"the cycles differ by settling alone ({fastest.settle_time_s:.3f} s for "
+                f"{fastest.controller} to {slowest.settle_time_s:.3f} s for {slowest.controller})"
             )
     return ["", *lines] if lines else []
 
 
-def _saturation_lines(rows: list[dict]) -> list[str]:
-    over = [r for r in rows if r.get("peak_effort_ratio") is not None and r["peak_effort_ratio"] > 1.0]
+def _saturation_lines(rows: list[Row]) -> list[str]:
+    over = [r for r in rows if r.peak_effort_ratio is not None and r.peak_effort_ratio > 1.0]
     if not over:
         return ["No controller commanded more than its torque limits (peak |τ|/limit ≤ 1 everywhere)."]
     lines = ["Torque commanded beyond the actuators' limits (clipped to the limit before it is applied):", ""]
-    for r in sorted(over, key=lambda r: -r["peak_effort_ratio"]):
+    for r in sorted(over, key=lambda r: -r.peak_effort_ratio):
         lines.append(
-            f"- **{r['controller']}** at speed {r['speed']:g}: up to {r['peak_effort_ratio']:.2f}× the limit; "
-            f"some actuator saturated on {_pct(r['saturated_fraction'])} of the control ticks"
+            f"- **{r.controller}** at speed {r.speed:g}: up to {r.peak_effort_ratio:.2f}× the limit; "
+            f"some actuator saturated on {_pct(r.saturated_fraction)} of the control ticks"
         )
     return lines
 
 
-def results_table(rows: list[dict]) -> list[str]:
+def results_table(rows: list[Row]) -> list[str]:
     """The per speed × controller table of report.md (and of the recording's summary)."""
     lines = [
         "| speed | gross / fine | controller | cycle (s) | motion (s) | settle (s) | dwell (s) | cycles/h | "
@@ -137,42 +138,41 @@ def results_table(rows: list[dict]) -> list[str]:
         "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---|---|---:|",
     ]
     for row in rows:
-        peak = row.get("peak_effort_ratio")
-        bandwidth = row.get("bandwidth_rad_s") or ()
+        peak = row.peak_effort_ratio
+        bandwidth = row.bandwidth_rad_s or ()
         lines.append(
-            f"| {row['speed']:g} | {row['gross_speed']:g} / {row['fine_speed']:g} | {row['controller']} | "
-            f"{row['cycle_time_s']:.3f} | {_num(row.get('motion_time_s'))} | {_num(row.get('settle_time_s'))} | "
-            f"{_num(row.get('dwell_time_s'))} | {row['cycles_per_hour']:.0f} | {_num(row['fine_max_error_mm'])} | "
-            f"{_num(row['fine_rms_error_mm'])} | {_num(row['place_error_mm'])} | "
+            f"| {row.speed:g} | {row.gross_speed:g} / {row.fine_speed:g} | {row.controller} | "
+            f"{row.cycle_time_s:.3f} | {_num(row.motion_time_s)} | {_num(row.settle_time_s)} | "
+            f"{_num(row.dwell_time_s)} | {row.cycles_per_hour:.0f} | {_num(row.fine_max_error_mm)} | "
+            f"{_num(row.fine_rms_error_mm)} | {_num(row.place_error_mm)} | "
             f"{_num(peak, '.2f')}{' **saturates**' if peak is not None and peak > 1.0 else ''} | "
-            f"{_pct(row.get('saturated_fraction'))} | {verdict(row)} | "
-            f"{', '.join(row.get('model_terms') or ()) or 'none'} | "
+            f"{_pct(row.saturated_fraction)} | {verdict(row)} | "
+            f"{', '.join(row.model_terms or ()) or 'none'} | "
             f"{bandwidth_range(list(bandwidth)) if bandwidth else '–'} |"
         )
-    failures = [r for r in rows if not r["meets_tolerance"]]
+    failures = [r for r in rows if not r.meets_tolerance]
     if failures:
         lines += ["", "Why runs did not pass:", ""]
-        lines += [
-            f"- {r['controller']} at speed {r['speed']:g}: {r.get('failure') or 'no steps were run'}" for r in failures
-        ]
+        lines += [f"- {r.controller} at speed {r.speed:g}: {r.failure or 'no steps were run'}" for r in failures]
     return lines
 
 
 def step_table(steps) -> list[str]:
     """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
     lines = [
-        "| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) | settled |",
+        "| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) "
+        "| settled |",
         "|---:|---|---|---:|---:|---:|---:|---:|:---:|",
     ]
     for s in steps:
-        moved = s.get("kind") in MOVE_KINDS
-        duration = s.get("duration_s", s["t_end_s"] - s["t_start_s"])
+        moved = s.kind in MOVE_KINDS
+        duration = s.t_end_s - s.t_start_s if s.duration_s is None else s.duration_s
         lines.append(
-            f"| {s['step']} | {s['kind']} | {s['name']} | {duration:.3f} | "
-            f"{'' if s.get('tolerance_mm') is None else format(s['tolerance_mm'], 'g')} | "
-            f"{_num(s.get('max_error_mm')) if moved else ''} | {_num(s.get('final_error_mm')) if moved else ''} | "
-            f"{_num(s.get('settle_time_s')) if moved else ''} | "
-            f"{('yes' if s.get('success') else '**no**') if moved else ''} |"
+            f"| {s.step} | {s.kind} | {s.name} | {duration:.3f} | "
+            f"{'' if s.tolerance_mm is None else format(s.tolerance_mm, 'g')} | "
+            f"{_num(s.max_error_mm) if moved else ''} | {_num(s.final_error_mm) if moved else ''} | "
+            f"{_num(s.settle_time_s) if moved else ''} | "
+            f"{('yes' if s.success else '**no**') if moved else ''} |"
         )
     return lines
 
@@ -190,16 +190,16 @@ def recording_summary_markdown(summary: dict) -> str:
         "",
         "## Run conditions",
         "",
-        *world_lines(summary),
+        *world_lines(summary["world"], summary["servo"]),
         "",
-        payload_line(summary.get("payload")),
+        payload_line(summary["payload"]),
         "",
         *_per_step_sections(summary["rows"], "##"),
     ]
     return "\n".join(lines) + "\n"
 
 
-def _per_step_sections(rows: list[dict], level: str) -> list[str]:
+def _per_step_sections(rows: list[Row], level: str) -> list[str]:
     lines = [
         f"{level} Per step",
         "",
@@ -208,11 +208,11 @@ def _per_step_sections(rows: list[dict], level: str) -> list[str]:
         "",
     ]
     for row in rows:
-        if row.get("steps"):
+        if row.steps:
             lines += [
-                f"{level}# {row['controller']}, speed {row['speed']:g} ({verdict(row)})",
+                f"{level}# {row.controller}, speed {row.speed:g} ({verdict(row)})",
                 "",
-                *step_table(row["steps"]),
+                *step_table(row.steps),
                 "",
             ]
     return lines
@@ -220,7 +220,7 @@ def _per_step_sections(rows: list[dict], level: str) -> list[str]:
 
 def markdown(summary: dict) -> str:
     table = summary["table"]
-    stages = table["coefficients_per_cell"]
+    stages = table.coefficients_per_cell
     rows = summary["rows"]
     lines = [
         f"# {summary['task']} on {summary['robot']}",
@@ -235,24 +235,24 @@ def markdown(summary: dict) -> str:
         "",
         "## Run conditions",
         "",
-        *world_lines(summary),
-        f"- payload: {payload_line(summary.get('payload')) or 'not recorded'}",
+        *world_lines(summary["world"], summary["servo"]),
+        f"- payload: {payload_line(summary['payload']) or 'not recorded'}",
         "",
         "## Configuration-space table",
         "",
-        f"- dimensions: {', '.join(table['table_dims'])}; levels {table['levels']}; {table['cells']} cells",
+        f"- dimensions: {', '.join(table.table_dims)}; levels {table.levels}; {table.cells} cells",
         f"- coefficients per cell: {stages['nominal']} nominal, {stages['after_symmetry']} after symmetry, "
         f"{stages['after_zeros']} after zeros, {stages['after_duplicates']} after duplicates, "
         f"{stages['after_pruning']} stored",
-        f"- storage: {table['words']} words, {table['bytes']} bytes",
+        f"- storage: {table.words} words, {table.bytes} bytes",
     ]
-    if table.get("payload"):
-        held = table["payload_coefficients_per_cell"]
+    if table.payload:
+        held = table.payload_coefficients_per_cell
         lines.append(
             f"- payload terms (G, J, C_i per inertial parameter of a held part): dimensions "
-            f"{', '.join(table['payload_table_dims'])}; {held['after_symmetry']} coefficients per cell after "
-            f"symmetry, {held['after_pruning']} stored; {table['payload_words']} words, "
-            f"{table['payload_bytes']} bytes"
+            f"{', '.join(table.payload_table_dims)}; {held['after_symmetry']} coefficients per cell after "
+            f"symmetry, {held['after_pruning']} stored; {table.payload_words} words, "
+            f"{table.payload_bytes} bytes"
         )
     lines += [
         "",
@@ -278,11 +278,11 @@ def markdown(summary: dict) -> str:
         "|---:|---|---:|---:|---:|---:|",
     ]
     for row in rows:
-        share = row.get("composition")
+        share = row.composition
         if share:
             lines.append(
-                f"| {row['speed']:g} | {row['controller']} | {share['fine']:.0%} | {share['gross']:.0%} | "
-                f"{share['dwell']:.0%} | {share['settle']:.0%} |"
+                f"| {row.speed:g} | {row.controller} | {share.fine:.0%} | {share.gross:.0%} | "
+                f"{share.dwell:.0%} | {share.settle:.0%} |"
             )
     lines += [
         "",
@@ -359,7 +359,7 @@ def metrics_csv(summary: dict) -> str:
     writer = csv.DictWriter(buffer, fieldnames=CSV_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in summary["rows"]:
-        writer.writerow({key: row.get(key) for key in CSV_COLUMNS})
+        writer.writerow({key: getattr(row, key) for key in CSV_COLUMNS})
     return buffer.getvalue()
 
 
@@ -442,14 +442,14 @@ def cycle_time_figure(summary: dict):
     black cross; the precision levels of the equal-precision table as lines, each its own colour and dash, labelled
     in the legend. The figure and its axes (:func:`precision_plot_png` finishes them)."""
     figure, axes = precision_figure()
-    controllers = list(dict.fromkeys(row["controller"] for row in summary["rows"]))
+    controllers = list(dict.fromkeys(row.controller for row in summary["rows"]))
     values = []
     failed_labelled = False
     for name in controllers:
         points = [
-            (r["cycle_time_s"], r["fine_max_error_mm"], r["speed"], r["meets_tolerance"])
+            (r.cycle_time_s, r.fine_max_error_mm, r.speed, r.meets_tolerance)
             for r in summary["rows"]
-            if r["controller"] == name and r["fine_max_error_mm"] is not None
+            if r.controller == name and r.fine_max_error_mm is not None
         ]
         if not points:
             continue

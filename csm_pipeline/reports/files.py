@@ -5,8 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from csm_pipeline.io.atomic import write_atomically
+from csm_pipeline.io.records import to_record
 from csm_pipeline.io.run_store import FORMAT_VERSION, MONTE_CARLO_FILES, REPORT_FILES, TUNE_REPORT_FILES, write_json
 from csm_pipeline.reports.documents import cycle_time_plot_png, markdown, metrics_csv
+from csm_pipeline.study.results import RunResult
 
 
 def write_reports(directory: Path, summary: dict) -> list[Path]:
@@ -15,7 +17,7 @@ def write_reports(directory: Path, summary: dict) -> list[Path]:
         "metrics.csv": metrics_csv(summary).encode(),
         "cycle_time_vs_precision.png": cycle_time_plot_png(summary),
     }
-    write_json(directory / "report.json", summary)
+    write_json(directory / "report.json", to_record(summary))
     for name, data in contents.items():
         write_atomically(directory / name, lambda stream, data=data: stream.write(data))
     return [directory / name for name in REPORT_FILES]
@@ -31,7 +33,7 @@ def write_tune_reports(directory: Path, summary: dict) -> list[Path]:
     return [directory / name for name in TUNE_REPORT_FILES]
 
 
-def write_monte_carlo_reports(directory: Path, samples: dict[int, list[dict]]) -> list[Path]:
+def write_monte_carlo_reports(directory: Path, samples: dict[int, list[RunResult]]) -> list[Path]:
     """The statistics over a Monte Carlo sweep's seeds (:mod:`csm_pipeline.reports.monte_carlo`):
     ``monte_carlo.md``, ``monte_carlo.json``, every seed's figures, ``monte_carlo_runs.csv``, and their plot,
     ``monte_carlo.png``."""

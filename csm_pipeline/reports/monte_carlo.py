@@ -28,6 +28,10 @@ def runs_csv(samples: dict[int, list[dict]]) -> str:
     return buffer.getvalue()
 
 
+def _seed(seed: int | None) -> str:
+    return "–" if seed is None else str(seed)
+
+
 def _num(value, spec: str = ".3f") -> str:
     return "not reached" if value is None else format(value, spec)
 
@@ -54,7 +58,7 @@ def markdown(stats: dict) -> str:
             f"| {p['controller']} | {p['speed']:g} | {p['gross_speed']:g} / {p['fine_speed']:g} | "
             f"{p['passed']}/{p['samples']} ({p['success_rate']:.0%}) | {_num(p['cycle_time_s']['median'])} | "
             f"{_num(p['cycle_time_s']['p95'])} | {_num(p['fine_max_error_mm']['median'])} | "
-            f"{_num(p['fine_max_error_mm']['p95'])} | {p['fine_max_error_mm']['p95_seed'] if p['fine_max_error_mm']['p95_seed'] is not None else '–'} |"
+            f"{_num(p['fine_max_error_mm']['p95'])} | {_seed(p['fine_max_error_mm']['p95_seed'])} |"
         )
     lines += [
         "",

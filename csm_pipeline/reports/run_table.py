@@ -7,7 +7,7 @@ feedforward; "-" for none.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from csm_pipeline.study.results import RunResult
 
 TERM_CODES = {
     "rigid body": "R",
@@ -27,18 +27,18 @@ def model_code(terms: list[str] | tuple[str, ...]) -> str:
     return " ".join(TERM_CODES.get(term, term) for term in terms) or "-"
 
 
-def bandwidth_range(values: list[float]) -> str:
+def bandwidth_range(values) -> str:
     low, high = min(values), max(values)
     return f"{low:.3g}" if high - low <= 1e-9 * high else f"{low:.3g}-{high:.3g}"
 
 
-def run_rows(results: Mapping) -> list[tuple[str, ...]]:
+def run_rows(result: RunResult) -> list[tuple[str, ...]]:
     """One row per controller of the run's headline metrics, its model terms and its bandwidth."""
 
     def fmt(value, spec=".3f"):
         return "-" if value is None else format(value, spec)
 
-    servo = results["servo"]["controllers"]
+    servo = result.servo.controllers
     rows = [
         (
             "controller",
@@ -55,42 +55,40 @@ def run_rows(results: Mapping) -> list[tuple[str, ...]]:
             "saturated",
         )
     ]
-    for name, m in results["controllers"].items():
+    for name, m in result.controllers.items():
         rows.append(
             (
                 name,
-                model_code(servo[name]["model_terms"]),
-                bandwidth_range(servo[name]["bandwidth_rad_s"]),
-                "yes" if m["success"] else "NO",
-                fmt(m["cycle_time_s"]),
-                fmt(m["motion_time_s"]),
-                fmt(m["settle_time_s"]),
-                fmt(m["fine_max_error_mm"]),
-                fmt(m["fine_rms_error_mm"]),
-                fmt(m["place_error_mm"]),
-                fmt(m["peak_effort_ratio"], ".2f"),
-                fmt(100 * m["saturated_fraction"], ".1f") + "%",
+                model_code(servo[name].model_terms),
+                bandwidth_range(servo[name].bandwidth_rad_s),
+                "yes" if m.success else "NO",
+                fmt(m.cycle_time_s),
+                fmt(m.motion_time_s),
+                fmt(m.settle_time_s),
+                fmt(m.fine_max_error_mm),
+                fmt(m.fine_rms_error_mm),
+                fmt(m.place_error_mm),
+                fmt(m.peak_effort_ratio, ".2f"),
+                fmt(100 * m.saturated_fraction, ".1f") + "%",
             )
         )
     return rows
 
 
-def run_verdict(results: Mapping) -> str:
+def run_verdict(result: RunResult) -> str:
     """What a newcomer can act on: the fastest controller that passes (cycle, cycles/hour, precision) and the
     most precise one that passes, or that none passes and why the first failure happened."""
-    passing = {
-        name: m for name, m in results["controllers"].items() if m["success"] and m["fine_max_error_mm"] is not None
-    }
+    passing = {name: m for name, m in result.controllers.items() if m.success and m.fine_max_error_mm is not None}
     if not passing:
-        name, m = next(iter(results["controllers"].items()))
-        return f"verdict: no controller passes ({name}: {m['failure']})"
-    fastest = min(passing, key=lambda name: passing[name]["cycle_time_s"])
-    precise = min(passing, key=lambda name: passing[name]["fine_max_error_mm"])
+        name, m = next(iter(result.controllers.items()))
+        return f"verdict: no controller passes ({name}: {m.failure})"
+    fastest = min(passing, key=lambda name: passing[name].cycle_time_s)
+    precise = min(passing, key=lambda name: passing[name].fine_max_error_mm)
     f, p = passing[fastest], passing[precise]
     line = (
-        f"verdict: fastest that passes: {fastest}, {f['cycle_time_s']:.3f} s per cycle "
-        f"({3600.0 / f['cycle_time_s']:.0f} cycles/h) at {f['fine_max_error_mm']:.3f} mm"
+        f"verdict: fastest that passes: {fastest}, {f.cycle_time_s:.3f} s per cycle "
+        f"({3600.0 / f.cycle_time_s:.0f} cycles/h) at {f.fine_max_error_mm:.3f} mm"
     )
     if precise == fastest:
         return line + "; also the most precise"
-    return line + (f"; most precise: {precise}, {p['fine_max_error_mm']:.3f} mm at {p['cycle_time_s']:.3f} s per cycle")
+    return line + f"; most precise: {precise}, {p.fine_max_error_mm:.3f} mm at {p.cycle_time_s:.3f} s per cycle"

@@ -24,6 +24,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from csm_pipeline.execution.metrics import Composition, StepMetrics
+from csm_pipeline.study.results import RunResult
+
 COMPARED = ("pd", "stanford")
 PRECISION_LEVELS_MM = (0.5, 1.0, 2.0, 5.0, 10.0)
 
@@ -41,57 +44,54 @@ class Row:
     place_error_mm: float | None
     success: bool
     meets_tolerance: bool
-    composition: dict | None = None  # shares of the cycle: fine, gross, dwell, settle
+    composition: Composition | None = None  # shares of the cycle: fine, gross, dwell, settle
     motion_time_s: float | None = None
     settle_time_s: float | None = None
     dwell_time_s: float | None = None
     peak_effort_ratio: float | None = None  # max |commanded torque| / limit
     saturated_fraction: float | None = None  # share of ticks with some actuator at its limit
     failure: str | None = None
-    steps: tuple = ()  # the per-step metrics of results.json
-    model_terms: tuple = ()  # what the controller modelled (results.json servo)
-    bandwidth_rad_s: tuple = ()  # its servo's bandwidth per joint
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
+    steps: tuple[StepMetrics, ...] = ()
+    model_terms: tuple[str, ...] = ()  # what the controller modelled
+    bandwidth_rad_s: tuple[float, ...] = ()  # its servo's bandwidth per joint
 
 
-def rows(run_results: list[dict]) -> list[Row]:
+def rows(run_results: list[RunResult]) -> list[Row]:
     out = []
-    for run in sorted(run_results, key=lambda r: r["speed"]):
-        servo = (run.get("servo") or {}).get("controllers", {})
-        for name, m in run["controllers"].items():
-            cycle = m["cycle_time_s"]
+    for run in sorted(run_results, key=lambda r: r.speed):
+        for name, m in run.controllers.items():
+            servo = run.servo.controllers.get(name)
+            cycle = m.cycle_time_s
             out.append(
                 Row(
-                    speed=run["speed"],
-                    gross_speed=run.get("gross_speed", run["speed"]),
-                    fine_speed=run.get("fine_speed", run["speed"]),
+                    speed=run.speed,
+                    gross_speed=run.gross_speed,
+                    fine_speed=run.fine_speed,
                     controller=name,
                     cycle_time_s=cycle,
                     cycles_per_hour=3600.0 / cycle if cycle > 0 else 0.0,
-                    fine_max_error_mm=m["fine_max_error_mm"],
-                    fine_rms_error_mm=m["fine_rms_error_mm"],
-                    place_error_mm=m["place_error_mm"],
-                    success=m["success"],
+                    fine_max_error_mm=m.fine_max_error_mm,
+                    fine_rms_error_mm=m.fine_rms_error_mm,
+                    place_error_mm=m.place_error_mm,
+                    success=m.success,
                     meets_tolerance=meets_tolerance(m),
-                    composition=m.get("composition"),
-                    motion_time_s=m.get("motion_time_s"),
-                    settle_time_s=m.get("settle_time_s"),
-                    dwell_time_s=m.get("dwell_time_s"),
-                    peak_effort_ratio=m.get("peak_effort_ratio"),
-                    saturated_fraction=m.get("saturated_fraction"),
-                    failure=m.get("failure"),
-                    steps=tuple(m.get("steps") or ()),
-                    model_terms=tuple(servo.get(name, {}).get("model_terms", ())),
-                    bandwidth_rad_s=tuple(servo.get(name, {}).get("bandwidth_rad_s", ())),
+                    composition=m.composition,
+                    motion_time_s=m.motion_time_s,
+                    settle_time_s=m.settle_time_s,
+                    dwell_time_s=m.dwell_time_s,
+                    peak_effort_ratio=m.peak_effort_ratio,
+                    saturated_fraction=m.saturated_fraction,
+                    failure=m.failure,
+                    steps=m.steps,
+                    model_terms=() if servo is None else servo.model_terms,
+                    bandwidth_rad_s=() if servo is None else tuple(servo.bandwidth_rad_s.tolist()),
                 )
             )
     return out
 
 
 def meets_tolerance(metrics: dict) -> bool:
-    return bool(metrics["success"])
+    return bool(metrics.success)
 
 
 def best_throughput(table_rows: list[Row]) -> dict[str, dict | None]:
@@ -161,25 +161,26 @@ def csm_gains_at_precision(at_precision: dict[str, dict[str, float | None]]) -> 
     }
 
 
-def time_optimal_bounds(run_results: list[dict]) -> dict[float, float]:
+def time_optimal_bounds(run_results: list[RunResult]) -> dict[float, float]:
     """Per speed, the cycle time with gross moves at their torque-limited bound (s)."""
     bounds = {}
     for run in run_results:
-        motion = sum(s["bound_duration_s"] if s["kind"] == "gross" else s["duration_s"] for s in run["plan_segments"])
-        some = next(iter(run["controllers"].values()))
-        bounds[run["speed"]] = motion + some["dwell_time_s"]
+        motion = sum(s.bound_duration_s if s.kind == "gross" else s.duration_s for s in run.plan_segments)
+        some = next(iter(run.controllers.values()))
+        bounds[run.speed] = motion + some.dwell_time_s
     return bounds
 
 
-def torque_floor(run_results: list[dict]) -> float:
+def torque_floor(run_results: list[RunResult]) -> float:
     """Every move at its torque-limited duration plus the dwells (s), independent of speed."""
     run = run_results[0]
-    some = next(iter(run["controllers"].values()))
-    return sum(s["bound_duration_s"] for s in run["plan_segments"]) + some["dwell_time_s"]
+    some = next(iter(run.controllers.values()))
+    return sum(s.bound_duration_s for s in run.plan_segments) + some.dwell_time_s
 
 
-def summary(run_results: list[dict]) -> dict:
-    """Everything a report shows, JSON-ready."""
+def summary(run_results: list[RunResult]) -> dict:
+    """Everything a report shows (``report.json``): the first run's table, servo, world and part, a
+    :class:`Row` per (speed, controller), and the throughput figures."""
     if not run_results:
         raise ValueError("no run results to report")
     first = run_results[0]
@@ -187,14 +188,14 @@ def summary(run_results: list[dict]) -> dict:
     best = best_throughput(table_rows)
     at_precision = throughput_at_precision(table_rows)
     return {
-        "task": first["task"],
-        "robot": first["robot"],
-        "table": first["table"],
-        "servo": first.get("servo"),
-        "world": first.get("world"),
-        "payload": first.get("payload"),
-        "speeds": sorted({r["speed"] for r in run_results}),
-        "rows": [row.to_dict() for row in table_rows],
+        "task": first.task,
+        "robot": first.robot,
+        "table": first.table,
+        "servo": first.servo,
+        "world": first.world,
+        "payload": first.payload,
+        "speeds": sorted({r.speed for r in run_results}),
+        "rows": table_rows,
         "best_throughput": best,
         "csm_gain_at_equal_precision": csm_gains(best),
         "throughput_at_precision": at_precision,
@@ -205,6 +206,6 @@ def summary(run_results: list[dict]) -> dict:
     }
 
 
-def _fine_tolerances(run: dict) -> dict[str, float]:
-    some = next(iter(run["controllers"].values()))
-    return {step["name"]: step["tolerance_mm"] for step in some["steps"] if step["kind"] == "fine"}
+def _fine_tolerances(run: RunResult) -> dict[str, float]:
+    some = next(iter(run.controllers.values()))
+    return {step.name: step.tolerance_mm for step in some.steps if step.kind == "fine"}

@@ -80,8 +80,8 @@ def tune_markdown(summary: dict) -> str:
         *(
             [
                 f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
-                "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must pass "
-                "within the precision on at least 95 % of them.",
+                "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must "
+                "pass within the precision on at least 95 % of them.",
                 "",
             ]
             if summary.get("model_error_samples")
@@ -96,7 +96,8 @@ def tune_markdown(summary: dict) -> str:
         )
         + ".",
         "",
-        "| controller | bandwidth | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by | runs | at max speed |",
+        "| controller | bandwidth | gross speed | fine speed | cycle (s) | cycles/h | fine max (mm) | limited by "
+        "| runs | at max speed |",
         "|---|---|---:|---:|---:|---:|---:|---|---:|:---:|",
     ]
     for name, entry in summary["controllers"].items():

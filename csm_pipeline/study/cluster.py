@@ -1,9 +1,11 @@
-"""Jobs on a Dask distributed cluster (``sweep``/``tune --scheduler ADDRESS``); imported only then.
+"""Where jobs run: :func:`job_workers` gives the local pool (:mod:`.workers`) or the workers of a Dask distributed
+cluster (``sweep``/``tune --scheduler ADDRESS``; Dask itself is imported only then).
 
 :func:`connect` reaches the scheduler within :data:`CONNECT_TIMEOUT_S` and its first worker within
 :data:`WORKER_WAIT_S` (an unreachable one, one without workers, or workers without this version of
-csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError` line). :class:`DaskRunner` scatters the :class:`~csm_pipeline.study.jobs.JobContext` (task and tables) to every
-worker once (``broadcast``), and each job refers to it; a worker that joins later fetches it from a peer.
+csm-pipeline: one :class:`~csm_pipeline.errors.ClusterError` line). :class:`DaskRunner` scatters the
+:class:`~csm_pipeline.study.jobs.JobContext` (task and tables) to every worker once (``broadcast``), and each job
+refers to it; a worker that joins later fetches it from a peer.
 Jobs are submitted impure (each runs, none is deduplicated) and collected as they complete. A worker lost
 mid-job is the scheduler's to handle: it reschedules the job on another worker (up to its
 ``distributed.scheduler.allowed-failures``, after which the job is a ``KilledWorker``: one error line). Jobs

@@ -25,7 +25,7 @@ from csm_pipeline.planning.dynamics import arm_models
 from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.results import run_summary
+from csm_pipeline.study.results import RunResult, run_result
 from csm_pipeline.study.setup import (
     drive_feedforward,
     make_law,
@@ -175,15 +175,14 @@ def simulate_controller(
     )
 
 
-def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, dict]:
-    """:func:`simulate_controller`'s log and the run's ``results.json`` structure without its ``controllers``."""
+def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[SimulationLog, RunResult]:
+    """:func:`simulate_controller`'s log and the run's result without its controllers' metrics."""
     log = simulate_controller(context, run_request, name)
     plan, world, servo = job_plan(context, run_request)
     task, table = context.task, context.table
-    run = run_summary(
+    run = run_result(
         run_request, task, _robot(task.robot, table.metadata.model_sha256), table, plan, servo, world, {}, context.paper
     )
-    del run["controllers"]
     return log, run
 
 

@@ -1,49 +1,38 @@
-"""A run's result: the servo settings of its controllers and the ``results.json`` structure of one speed."""
+"""A run's result, typed: the servo settings of its controllers, what it planned, the world it met, the part,
+the tables, and each controller's metrics (:class:`RunResult`; ``results.json`` is its record,
+:mod:`csm_pipeline.io.records`)."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from csm_pipeline.execution.servo import (
-    ServoGains,
-)
-from csm_pipeline.io.run_store import (
-    FORMAT_VERSION,
-)
+from csm_pipeline.execution.metrics import ControllerMetrics
+from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.io.run_store import FORMAT_VERSION
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import PARAMETER_NAMES
 from csm_pipeline.study.requests import PAYLOAD_AWARE, RunRequest
 from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.table.accounting import accounting
-from csm_pipeline.world.task_analysis import TaskWorld
+from csm_pipeline.world.task_analysis import TaskWorld, WorldSummary
 
 
 @dataclass(frozen=True)
 class ControllerServo:
     """One controller's servo in a run, per joint: its bandwidth, the ``max`` its own loop allows (rad/s) and
     the factor its gains could grow by before that loop turns unstable (``inf``: beyond 1e4); the bandwidth it
-    was asked for (``max``, ``0.5max``, ``20``) and the model terms it uses."""
+    was asked for and the model terms it uses."""
 
+    bandwidth: str  # as asked for: max, 0.5max, 20
     bandwidth_rad_s: np.ndarray
     max_bandwidth_rad_s: np.ndarray
     gain_margin: np.ndarray
-    setting: str
     model_terms: tuple[str, ...]
 
     def unstable_joints(self) -> list[int]:
         return [int(k) for k in np.flatnonzero(self.gain_margin < 1.0)]
-
-    def to_dict(self) -> dict:
-        return {
-            "bandwidth": self.setting,
-            "bandwidth_rad_s": self.bandwidth_rad_s.tolist(),
-            "max_bandwidth_rad_s": self.max_bandwidth_rad_s.tolist(),
-            "gain_margin": [None if math.isinf(m) else float(m) for m in self.gain_margin],
-            "model_terms": list(self.model_terms),
-        }
 
 
 @dataclass(frozen=True)
@@ -62,16 +51,6 @@ class ServoSettings:
             self.controllers[name].bandwidth_rad_s, self.damping, self.nominal_inertia, effort_limits
         )
 
-    def to_dict(self) -> dict:
-        """results.json ``servo``."""
-        return {
-            "damping": self.damping,
-            "period_s": self.period_s,
-            "nominal_inertia": self.nominal_inertia.tolist(),
-            "max_rule": self.max_rule,
-            "controllers": {name: c.to_dict() for name, c in self.controllers.items()},
-        }
-
     def warnings(self, joint_names: tuple[str, ...]) -> list[str]:
         """One line per controller whose loop is unstable at its bandwidth (a gain margin below 1)."""
         lines = []
@@ -83,11 +62,95 @@ class ServoSettings:
                     f"{servo.max_bandwidth_rad_s[k]:.3g} rad/s)"
                     for k in joints
                 )
-                lines.append(f"{name} at --bandwidth {servo.setting}: its sampled loop is unstable on {listed}")
+                lines.append(f"{name} at --bandwidth {servo.bandwidth}: its sampled loop is unstable on {listed}")
         return lines
 
 
-def run_summary(
+@dataclass(frozen=True)
+class PlanSegmentSummary:
+    """One segment of the plan: its step, kind and duration, and (a move) its torque-limited lower bound."""
+
+    step: int
+    name: str
+    kind: str
+    duration_s: float
+    bound_duration_s: float | None
+
+
+@dataclass(frozen=True)
+class PayloadSummary:
+    """The part, what the controllers were told of it, and which of them use it."""
+
+    part: str | None
+    mass_kg: float | None
+    knowledge: str
+    error: float
+    declared_parameters: dict[str, float] | None
+    frame: str
+    compensated_by: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class TableSummary:
+    """The size of a configuration-space table (:func:`~csm_pipeline.table.accounting.accounting`); the payload
+    fields are None when it holds no payload terms."""
+
+    table_dims: tuple[str, ...]
+    levels: int | tuple[int, ...]
+    cells: int
+    coefficients_per_cell: dict[str, int]
+    words: int
+    bytes: int
+    dtype: str
+    payload: bool
+    payload_table_dims: tuple[str, ...] | None = None
+    payload_coefficients_per_cell: dict[str, int] | None = None
+    payload_words: int | None = None
+    payload_bytes: int | None = None
+
+    @classmethod
+    def of(cls, table: ConfigurationSpaceTable) -> TableSummary:
+        counts = accounting(table)
+        levels = counts["levels"]
+        return cls(
+            table_dims=tuple(counts["table_dims"]),
+            levels=levels if isinstance(levels, int) else tuple(levels),
+            cells=counts["cells"],
+            coefficients_per_cell=counts["coefficients_per_cell"],
+            words=counts["words"],
+            bytes=counts["bytes"],
+            dtype=counts["dtype"],
+            payload=counts["payload"],
+            payload_table_dims=tuple(counts["payload_table_dims"]) if counts["payload"] else None,
+            payload_coefficients_per_cell=counts.get("payload_coefficients_per_cell"),
+            payload_words=counts.get("payload_words"),
+            payload_bytes=counts.get("payload_bytes"),
+        )
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """One speed of a run (``results.json``): the request, the plan, the servo settings, the world, the part,
+    the tables (``table_csm_1978``: the paper's, if csm-1978 ran) and each controller's metrics."""
+
+    format_version: int
+    task: str
+    robot: str
+    speed: float
+    gross_speed: float
+    fine_speed: float
+    request: RunRequest
+    plan_duration_s: float  # the plan's moves and events (dwells) end to end
+    plan_segments: tuple[PlanSegmentSummary, ...]
+    servo: ServoSettings
+    world: WorldSummary
+    payload: PayloadSummary
+    table: TableSummary
+    table_csm_1978: TableSummary | None
+    controllers: dict[str, ControllerMetrics]
+
+
+def run_result(
     request: RunRequest,
     task,
     robot: Robot,
@@ -95,72 +158,84 @@ def run_summary(
     plan,
     servo: ServoSettings,
     world: TaskWorld,
-    metrics: dict[str, dict],
+    metrics: dict[str, ControllerMetrics],
     paper: ConfigurationSpaceTable | None = None,
-) -> dict:
-    """The ``results.json`` structure of one speed (``paper``: csm-1978's table, if it ran)."""
-    table_accounting = accounting(table)
-    return {
-        "format_version": FORMAT_VERSION,
-        "task": task.name,
-        "robot": robot.spec.name,
-        "speed": request.speed,
-        "gross_speed": request.speeds[0],
-        "fine_speed": request.speeds[1],
-        "request": request_record(request),
-        "plan_duration_s": plan.motion_time_s,  # the plan's moves and events (dwells) end to end
-        "plan_segments": [
-            {
-                "step": s.step_index,
-                "name": s.name,
-                "kind": s.kind,
-                "duration_s": s.duration_s,
-                "bound_duration_s": getattr(s, "bound_duration_s", None),
-            }
-            for s in plan.segments
-        ],
-        "servo": servo.to_dict(),
-        "world": world.summary(robot),
-        "payload": payload_summary(request, task, robot),
-        "table": _table_summary(table_accounting),
-        "table_csm_1978": None if paper is None else _table_summary(accounting(paper)),
-        "controllers": metrics,
-    }
-
-
-def request_record(request: RunRequest) -> dict:
-    """The request as JSON-ready values (tuples as lists, the bandwidth as its text)."""
-    record = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(request).items()}
-    return record | {"bandwidth": request.bandwidth.text}
-
-
-def payload_summary(request: RunRequest, task, robot: Robot) -> dict:
-    """results.json ``payload``: the part, what the controllers were told of it, and which of them use it."""
-    declared = request.payload.declared(robot, task)
-    return {
-        "part": None if task.part is None else task.part.name,
-        "mass_kg": None if task.part is None else task.part.mass_kg,
-        "knowledge": request.payload_knowledge,
-        "error": request.payload_error,
-        "declared_parameters": None if declared is None else dict(zip(PARAMETER_NAMES, declared.tolist())),
-        "frame": "the hand body's origin and axes",
-        "compensated_by": [] if declared is None else [c for c in request.controllers if c in PAYLOAD_AWARE],
-    }
-
-
-def _table_summary(table_accounting: dict) -> dict:
-    keys = (
-        "table_dims",
-        "levels",
-        "cells",
-        "coefficients_per_cell",
-        "words",
-        "bytes",
-        "dtype",
-        "payload",
-        "payload_table_dims",
-        "payload_coefficients_per_cell",
-        "payload_words",
-        "payload_bytes",
+) -> RunResult:
+    """The result of one speed (``paper``: csm-1978's table, if it ran)."""
+    gross, fine = request.speeds
+    segments = tuple(
+        PlanSegmentSummary(s.step_index, s.name, s.kind, s.duration_s, getattr(s, "bound_duration_s", None))
+        for s in plan.segments
     )
-    return {key: table_accounting[key] for key in keys if key in table_accounting}
+    return RunResult(
+        format_version=FORMAT_VERSION,
+        task=task.name,
+        robot=robot.spec.name,
+        speed=request.speed,
+        gross_speed=gross,
+        fine_speed=fine,
+        request=request,
+        plan_duration_s=plan.motion_time_s,
+        plan_segments=segments,
+        servo=servo,
+        world=world.summary(robot),
+        payload=payload_summary(request, task, robot),
+        table=TableSummary.of(table),
+        table_csm_1978=None if paper is None else TableSummary.of(paper),
+        controllers=dict(metrics),
+    )
+
+
+def payload_summary(request: RunRequest, task, robot: Robot) -> PayloadSummary:
+    declared = request.payload.declared(robot, task)
+    return PayloadSummary(
+        part=None if task.part is None else task.part.name,
+        mass_kg=None if task.part is None else task.part.mass_kg,
+        knowledge=request.payload_knowledge,
+        error=request.payload_error,
+        declared_parameters=None if declared is None else dict(zip(PARAMETER_NAMES, declared.tolist(), strict=True)),
+        frame="the hand body's origin and axes",
+        compensated_by=() if declared is None else tuple(c for c in request.controllers if c in PAYLOAD_AWARE),
+    )
+
+
+@dataclass(frozen=True)
+class JobRecord:
+    """One (speed, seed, controller) job of a sweep, as saved under ``results/``: the run without its other
+    controllers, and this controller's metrics."""
+
+    format_version: int
+    controller: str
+    run: RunResult  # its ``controllers`` empty
+    metrics: ControllerMetrics
+
+
+@dataclass(frozen=True)
+class SeedRuns:
+    seed: int
+    runs: tuple[RunResult, ...]
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A sweep's combined ``results.json``: one run result per speed (a Monte Carlo sweep: the first seed's), and
+    every seed's in ``samples``."""
+
+    format_version: int
+    task: str
+    speeds: tuple[float, ...]
+    runs: tuple[RunResult, ...]
+    samples: tuple[SeedRuns, ...] | None = None
+
+
+@dataclass(frozen=True)
+class PointRecord:
+    """One run a tune made (``tune_runs/``): controller, bandwidth and speeds (and seed), and its metrics."""
+
+    format_version: int
+    controller: str
+    bandwidth: str
+    gross_speed: float
+    fine_speed: float
+    metrics: ControllerMetrics
+    seed: int | None = None

@@ -20,6 +20,7 @@ import numpy as np
 
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import SimulationLog
+from csm_pipeline.io.records import write_result
 from csm_pipeline.io.run_store import (
     RECORDING_FILE,
     REPORT_FILES,
@@ -32,13 +33,12 @@ from csm_pipeline.io.run_store import (
     job_directory,
     new_run_dir,
     refuse_existing,
-    write_json,
 )
 from csm_pipeline.progress import Say, SimulationProgress
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.jobs import controller_job, job_plan, prepare_context, simulation_clocks
 from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.results import run_summary
+from csm_pipeline.study.results import RunResult, run_result
 from csm_pipeline.study.setup import table_levels
 from csm_pipeline.study.workers import LocalWorkers, interrupts_to_this_thread
 from csm_pipeline.table import ConfigurationSpaceTable
@@ -49,7 +49,9 @@ T = TypeVar("T")  # what a command's finish adds
 
 @dataclass(frozen=True)
 class RunOutcome:
-    results: dict
+    """A run's result, its controllers' tick logs (for the recording) and the table it used."""
+
+    result: RunResult
     logs: dict[str, SimulationLog]
     table: ConfigurationSpaceTable
 
@@ -99,7 +101,7 @@ def run_experiment(
     logs = {name: logs[name] for name in request.controllers}
     metrics = {name: run_metrics(log) for name, log in logs.items()}
     return RunOutcome(
-        results=run_summary(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs, table=table
+        result=run_result(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs, table=table
     )
 
 
@@ -133,7 +135,7 @@ def _watching(clocks, planned_s: float, simulated: SimulationProgress | None) ->
 
 def write_results(outcome: RunOutcome, run_dir: Path) -> Path:
     path = run_dir / RESULTS_FILE
-    write_json(path, outcome.results)
+    write_result(path, outcome.result)
     return path
 
 

@@ -129,10 +129,10 @@ def servo_settings(
         choice = PAPER_BANDWIDTH if name == CSM_1978 else request.bandwidth
         bandwidth = choice.resolve(maxima[scheduled], n)
         controllers[name] = ControllerServo(
+            choice.text,
             bandwidth,
             maxima[scheduled],
             margins(bandwidth, scheduled),
-            choice.text,
             model_terms(name, request, robot, task, world.config.profile),
         )
     return ServoSettings(request.damping, request.period_s, nominal, rule, controllers)

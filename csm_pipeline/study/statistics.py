@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import math
 
+from csm_pipeline.execution.metrics import ControllerMetrics
+from csm_pipeline.study.results import RunResult
+
 PERCENTILE = 95
 
 
@@ -49,12 +52,12 @@ def ranked(by_seed: dict[int, float], percent: int) -> tuple[float | None, int]:
     return (None if math.isinf(value) else value), seed
 
 
-def point_statistics(metrics_by_seed: dict[int, dict]) -> dict:
+def point_statistics(metrics_by_seed: dict[int, ControllerMetrics]) -> dict:
     """The statistics of one (controller, speed) over its seeds' metrics."""
-    passed = {seed: bool(m["success"]) for seed, m in metrics_by_seed.items()}
-    cycle = {seed: float(m["cycle_time_s"]) if passed[seed] else math.inf for seed, m in metrics_by_seed.items()}
+    passed = {seed: bool(m.success) for seed, m in metrics_by_seed.items()}
+    cycle = {seed: float(m.cycle_time_s) if passed[seed] else math.inf for seed, m in metrics_by_seed.items()}
     error = {
-        seed: (m["fine_max_error_mm"] if m["fine_max_error_mm"] is not None else math.inf) if passed[seed] else math.inf
+        seed: (m.fine_max_error_mm if m.fine_max_error_mm is not None else math.inf) if passed[seed] else math.inf
         for seed, m in metrics_by_seed.items()
     }
     out = {"samples": len(passed), "passed": sum(passed.values()), "success_rate": sum(passed.values()) / len(passed)}
@@ -65,22 +68,22 @@ def point_statistics(metrics_by_seed: dict[int, dict]) -> dict:
     return out
 
 
-def statistics(samples: dict[int, list[dict]]) -> dict:
+def statistics(samples: dict[int, list[RunResult]]) -> dict:
     """Everything the Monte Carlo report shows, JSON-ready: per (controller, speed) the statistics, and per
     controller the frontier at the 95th percentile."""
     if not samples:
         raise ValueError("no samples")
     seeds = sorted(samples)
     first = samples[seeds[0]]
-    speeds = sorted({run["speed"] for runs in samples.values() for run in runs})
-    controllers = list(dict.fromkeys(name for run in first for name in run["controllers"]))
-    by_point: dict[tuple[str, float], dict[int, dict]] = {}
-    shape: dict[float, dict] = {}
+    speeds = sorted({run.speed for runs in samples.values() for run in runs})
+    controllers = list(dict.fromkeys(name for run in first for name in run.controllers))
+    by_point: dict[tuple[str, float], dict[int, ControllerMetrics]] = {}
+    shape: dict[float, RunResult] = {}
     for seed in seeds:
         for run in samples[seed]:
-            shape.setdefault(run["speed"], run)
-            for name, metrics in run["controllers"].items():
-                by_point.setdefault((name, run["speed"]), {})[seed] = metrics
+            shape.setdefault(run.speed, run)
+            for name, metrics in run.controllers.items():
+                by_point.setdefault((name, run.speed), {})[seed] = metrics
     points = []
     for name in controllers:
         for speed in speeds:
@@ -90,18 +93,18 @@ def statistics(samples: dict[int, list[dict]]) -> dict:
                     {
                         "controller": name,
                         "speed": speed,
-                        "gross_speed": run.get("gross_speed", speed),
-                        "fine_speed": run.get("fine_speed", speed),
+                        "gross_speed": run.gross_speed,
+                        "fine_speed": run.fine_speed,
                         "seeds": sorted(by_point[name, speed]),
                         **point_statistics(by_point[name, speed]),
                     }
                 )
-    world = first[0].get("world") or {}
+    world = first[0].world
     return {
-        "task": first[0]["task"],
-        "robot": first[0]["robot"],
-        "world": world.get("profile"),
-        "model_error": world.get("model_error"),
+        "task": first[0].task,
+        "robot": first[0].robot,
+        "world": world.profile,
+        "model_error": world.model_error,
         "seeds": seeds,
         "percentile": PERCENTILE,
         "percentile_method": METHOD,
@@ -113,11 +116,9 @@ def statistics(samples: dict[int, list[dict]]) -> dict:
 def frontier(points: list[dict]) -> list[dict]:
     """The points whose 95th-percentile (cycle time, fine error) no other point beats in both, by cycle time."""
     reached = sorted(
-
-            (p["cycle_time_s"]["p95"], p["fine_max_error_mm"]["p95"], p["speed"])
-            for p in points
-            if p["cycle_time_s"]["p95"] is not None and p["fine_max_error_mm"]["p95"] is not None
-
+        (p["cycle_time_s"]["p95"], p["fine_max_error_mm"]["p95"], p["speed"])
+        for p in points
+        if p["cycle_time_s"]["p95"] is not None and p["fine_max_error_mm"]["p95"] is not None
     )
     out, best = [], math.inf
     for cycle, error, speed in reached:
@@ -127,22 +128,22 @@ def frontier(points: list[dict]) -> list[dict]:
     return out
 
 
-def seed_rows(samples: dict[int, list[dict]]) -> list[dict]:
+def seed_rows(samples: dict[int, list[RunResult]]) -> list[dict]:
     """One row per (controller, speed, seed): the saved figures the statistics are computed from."""
     rows = []
     for seed in sorted(samples):
-        for run in sorted(samples[seed], key=lambda r: r["speed"]):
-            for name, m in run["controllers"].items():
+        for run in sorted(samples[seed], key=lambda r: r.speed):
+            for name, m in run.controllers.items():
                 rows.append(
                     {
                         "controller": name,
-                        "speed": run["speed"],
-                        "gross_speed": run.get("gross_speed", run["speed"]),
-                        "fine_speed": run.get("fine_speed", run["speed"]),
+                        "speed": run.speed,
+                        "gross_speed": run.gross_speed,
+                        "fine_speed": run.fine_speed,
                         "seed": seed,
-                        "success": bool(m["success"]),
-                        "cycle_time_s": m["cycle_time_s"],
-                        "fine_max_error_mm": m["fine_max_error_mm"],
+                        "success": bool(m.success),
+                        "cycle_time_s": m.cycle_time_s,
+                        "fine_max_error_mm": m.fine_max_error_mm,
                     }
                 )
     return sorted(rows, key=lambda r: (r["controller"], r["speed"], r["seed"]))

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TypeVar
 
 from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.io.records import write_result
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     RESULTS_FILE,
@@ -31,7 +32,6 @@ from csm_pipeline.io.run_store import (
     claimed_directory,
     job_directory,
     new_run_dir,
-    write_json,
 )
 from csm_pipeline.io.sweep_store import collect, job_paths, log_bytes, save_log_bytes
 from csm_pipeline.progress import Progress, Say
@@ -39,6 +39,7 @@ from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, job_plan, prepare_context, simulate_job
 from csm_pipeline.study.requests import RunRequest, SweepRequest
+from csm_pipeline.study.results import JobRecord, RunResult, SeedRuns, SweepResult
 from csm_pipeline.study.workers import Workers
 from csm_pipeline.tasks import load_task
 
@@ -48,10 +49,10 @@ T = TypeVar("T")  # what a command's finish adds
 @dataclass(frozen=True)
 class SweepOutcome:
     directory: Path
-    run_results: list[dict]  # one run result (the results.json structure) per speed (Monte Carlo: the first seed's)
+    run_results: list[RunResult]  # one per speed (Monte Carlo: the first seed's)
     ran: int
     skipped: int
-    samples: dict[int, list[dict]] | None = None  # Monte Carlo: the run results of every seed
+    samples: dict[int, list[RunResult]] | None = None  # Monte Carlo: the run results of every seed
 
 
 def run_sweep(
@@ -111,10 +112,10 @@ def _run_claimed(
             done += 1
             if progress is not None:
                 progress(done, len(jobs), _label(speed, seed, name))
-    samples = None if seeds is None else {seed: collect(directory, seed) for seed in seeds}
+    samples = None if seeds is None else {seed: collect(directory, RunResult, seed) for seed in seeds}
     return SweepOutcome(
         directory,
-        collect(directory, None if seeds is None else seeds[0]),
+        collect(directory, RunResult, None if seeds is None else seeds[0]),
         ran=len(pending),
         skipped=len(jobs) - len(pending),
         samples=samples,
@@ -136,15 +137,17 @@ def execute_sweep(
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
         with job_directory(directory, "sweep", created=out_dir is None):
             outcome = run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
-            results = {
-                "format_version": FORMAT_VERSION,
-                "task": outcome.run_results[0]["task"],
-                "speeds": list(request.speeds),
-                "runs": outcome.run_results,
-            }
-            if outcome.samples is not None:
-                results["samples"] = [{"seed": seed, "runs": runs} for seed, runs in outcome.samples.items()]
-            write_json(outcome.directory / RESULTS_FILE, results)
+            samples = (
+                None
+                if outcome.samples is None
+                else tuple(SeedRuns(seed, tuple(runs)) for seed, runs in outcome.samples.items())
+            )
+            write_result(
+                outcome.directory / RESULTS_FILE,
+                SweepResult(
+                    FORMAT_VERSION, outcome.run_results[0].task, request.speeds, tuple(outcome.run_results), samples
+                ),
+            )
             finished = finish(outcome) if finish is not None else None
     return outcome, finished
 
@@ -153,19 +156,20 @@ def _label(speed: float, seed: int | None, name: str) -> str:
     return f"speed {speed:g} {name}" + ("" if seed is None else f" seed {seed}")
 
 
-def _job(context: JobContext, argument: tuple[RunRequest, float, int | None, str, bool]) -> tuple[dict, bytes | None]:
+def _job(
+    context: JobContext, argument: tuple[RunRequest, float, int | None, str, bool]
+) -> tuple[JobRecord, bytes | None]:
     """One (speed, seed, controller) run where a worker runs it: the result record and (if kept) the tick log
     as the bytes of its file."""
     run_request, speed, seed, name, keep_log = argument
     request = replace(run_request, speed=speed) if seed is None else replace(run_request, speed=speed, seed=seed)
     log, run = simulate_job(context, request, name)
-    record = {"format_version": FORMAT_VERSION, "controller": name, "run": run, "metrics": run_metrics(log)}
-    return record, log_bytes(log) if keep_log else None
+    return JobRecord(FORMAT_VERSION, name, run, run_metrics(log)), log_bytes(log) if keep_log else None
 
 
-def _save(directory: Path, speed: float, seed: int | None, name: str, record: dict, log: bytes | None) -> None:
+def _save(directory: Path, speed: float, seed: int | None, name: str, record: JobRecord, log: bytes | None) -> None:
     """A job's files, the log first and the result (the marker of a finished job) last."""
     paths = job_paths(directory, speed, name, seed)
     if log is not None:
         save_log_bytes(paths.log, log)
-    write_json(paths.result, record)
+    write_result(paths.result, record)

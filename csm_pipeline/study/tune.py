@@ -20,9 +20,11 @@ the shortest ok cycle (:func:`~csm_pipeline.study.search.gain_search`). Runs are
 at precision P would otherwise measure that move's tolerance (the task's 1 mm pre-grasp) instead of the
 controller. As a cell's in-position zone before a precise move (ABB's ``fine``, KUKA's exact stop), every move a
 fine move follows must settle within ``FINE_ENTRY_FRACTION`` × P (or its own tolerance, if tighter): the fine
-move's own error keeps the rest of P, and the settling time it costs counts in the cycle. The directory remembers what it was started with (``tune_request.json``). The runs go to local worker
-processes or, with ``scheduler``, to the workers of a Dask cluster (:mod:`.workers`, :mod:`.cluster`); this process
-saves each as it comes back.
+move's own error keeps the rest of P, and the settling time it costs counts in the cycle.
+
+The directory remembers what it was started with (``tune_request.json``). The runs go to local worker processes
+or, with ``scheduler``, to the workers of a Dask cluster (:mod:`.workers`, :mod:`.cluster`); this process saves
+each as it comes back.
 
 **Monte Carlo over model error** (``model_error_samples`` K): each point the search asks for runs on K seeded
 worlds (seeds ``seed`` … ``seed`` + K − 1; ``.../gross_<g>_fine_<f>/seed_<n>.json``), and the search sees the
@@ -38,9 +40,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.execution.metrics import ControllerMetrics, run_metrics
 from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.execution.simulate import settle_tolerances
+from csm_pipeline.io.records import read_result, write_result
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     RESULTS_FILE,
@@ -51,7 +54,6 @@ from csm_pipeline.io.run_store import (
     claimed_directory,
     job_directory,
     new_run_dir,
-    read_record,
     write_json,
 )
 from csm_pipeline.progress import Progress
@@ -59,6 +61,7 @@ from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, planned, prepare_context, simulate_job
 from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, RunRequest, TuneRequest
+from csm_pipeline.study.results import PointRecord
 from csm_pipeline.study.search import LOWEST_SPEED, GainSearchResult, Outcome, Point, gain_search, max_gain_runs
 from csm_pipeline.study.statistics import METHOD, PERCENTILE, point_statistics, ranked
 from csm_pipeline.study.workers import JobRunner, Workers
@@ -191,13 +194,13 @@ class _Scheduler:
         if self._progress is not None:
             self._progress(min(self._done, self._total), self._total, finished)
 
-    def _gather(self, paths: dict[tuple, tuple[Path, bool]]) -> dict[tuple, dict]:
+    def _gather(self, paths: dict[tuple, tuple[Path, bool]]) -> dict[tuple, PointRecord]:
         """Run (or read back, unless fresh) every (controller, point, seed) job; tick the progress as each
         finishes; save each new record as it comes back."""
-        done: dict[tuple, dict] = {}
+        done: dict[tuple, PointRecord] = {}
         for key, (path, fresh) in paths.items():
             if not fresh and path.exists():
-                done[key] = read_record(path)
+                done[key] = read_result(path, PointRecord)
                 self._tick(_label(*key))
             else:
                 self.ran += 1
@@ -207,15 +210,15 @@ class _Scheduler:
                 )
         while self._runner.running:
             key, record = self._runner.next_finished()
-            write_json(paths[key][0], record)
+            write_result(paths[key][0], record)
             done[key] = record
             self._tick(_label(*key))
         return done
 
-    def _outcomes(self, records: dict[tuple, dict], points: list[tuple]) -> dict[tuple, Outcome]:
+    def _outcomes(self, records: dict[tuple, PointRecord], points: list[tuple]) -> dict[tuple, Outcome]:
         return {
             (name, bandwidth, point): outcome_over_seeds(
-                {seed: records[name, bandwidth, point, seed]["metrics"] for seed in self._seeds}
+                {seed: records[name, bandwidth, point, seed].metrics for seed in self._seeds}
             )
             for name, bandwidth, point in points
         }
@@ -248,8 +251,8 @@ class _Scheduler:
         for name, (bandwidth, point) in best.items():
             for seed in self._seeds:
                 path = verify_path(self._directory, name, seed)
-                saved = read_record(path) if path.exists() else None
-                fresh = saved is None or (saved["gross_speed"], saved["fine_speed"], saved.get("bandwidth")) != (
+                saved = read_result(path, PointRecord) if path.exists() else None
+                fresh = saved is None or (saved.gross_speed, saved.fine_speed, saved.bandwidth) != (
                     point.gross_speed,
                     point.fine_speed,
                     bandwidth,
@@ -265,16 +268,16 @@ def _label(name: str, bandwidth: str, point: Point, seed: int | None) -> str:
     )
 
 
-def _outcome(metrics: dict) -> Outcome:
+def _outcome(metrics: ControllerMetrics) -> Outcome:
     return Outcome(
-        passed=bool(metrics["success"]),
-        fine_max_error_mm=metrics["fine_max_error_mm"],
-        cycle_time_s=float(metrics["cycle_time_s"]),
+        passed=bool(metrics.success),
+        fine_max_error_mm=metrics.fine_max_error_mm,
+        cycle_time_s=float(metrics.cycle_time_s),
         limiting_step=limiting_step(metrics),
     )
 
 
-def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
+def outcome_over_seeds(metrics_by_seed: dict[int | None, ControllerMetrics]) -> Outcome:
     """What the search sees of a point: its one run, or over its seeds the 95th percentiles (nearest rank, a run
     that did not pass as +∞), so that the point is ok exactly when at least 95 % of the seeds pass within the
     precision. A point that does not pass on 95 % shows the seeds' nearest-rank 95th percentiles of their own
@@ -293,13 +296,10 @@ def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
             **counted,
         )
     error95, seed = ranked(
-        {
-            seed: math.inf if m["fine_max_error_mm"] is None else m["fine_max_error_mm"]
-            for seed, m in metrics_by_seed.items()
-        },
+        {seed: math.inf if m.fine_max_error_mm is None else m.fine_max_error_mm for seed, m in metrics_by_seed.items()},
         PERCENTILE,
     )
-    cycle95, _ = ranked({seed: float(m["cycle_time_s"]) for seed, m in metrics_by_seed.items()}, PERCENTILE)
+    cycle95, _ = ranked({seed: float(m.cycle_time_s) for seed, m in metrics_by_seed.items()}, PERCENTILE)
     return Outcome(
         passed=False,
         fine_max_error_mm=error95,
@@ -309,13 +309,15 @@ def outcome_over_seeds(metrics_by_seed: dict[int | None, dict]) -> Outcome:
     )
 
 
-def limiting_step(metrics: dict) -> str | None:
+def limiting_step(metrics: ControllerMetrics) -> str | None:
     """The name of the fine move with the largest max tracking error (the one that sets the fine-move error)."""
-    fine = [s for s in metrics["steps"] if s["kind"] == "fine" and s.get("max_error_mm") is not None]
-    return max(fine, key=lambda s: s["max_error_mm"])["name"] if fine else None
+    fine = [s for s in metrics.steps if s.kind == "fine" and s.max_error_mm is not None]
+    return max(fine, key=lambda s: s.max_error_mm).name if fine else None
 
 
-def _point_job(context: JobContext, argument: tuple[RunRequest, str, BandwidthChoice, Point, int | None]) -> dict:
+def _point_job(
+    context: JobContext, argument: tuple[RunRequest, str, BandwidthChoice, Point, int | None]
+) -> PointRecord:
     """One run where a worker runs it: controller ``name`` at the bandwidth and the point's speeds (on ``seed``'s
     world); its record."""
     run_request, name, bandwidth, point, seed = argument
@@ -329,15 +331,9 @@ def _point_job(context: JobContext, argument: tuple[RunRequest, str, BandwidthCh
     if seed is not None:
         request = replace(request, seed=seed)
     log, _ = simulate_job(context, request, name)
-    record = {
-        "format_version": FORMAT_VERSION,
-        "controller": name,
-        "bandwidth": bandwidth.text,
-        "gross_speed": point.gross_speed,
-        "fine_speed": point.fine_speed,
-        "metrics": run_metrics(log),
-    }
-    return record if seed is None else {**record, "seed": seed}
+    return PointRecord(
+        FORMAT_VERSION, name, bandwidth.text, point.gross_speed, point.fine_speed, run_metrics(log), seed
+    )
 
 
 def _tolerances(context: JobContext, run_request: RunRequest) -> list[dict]:

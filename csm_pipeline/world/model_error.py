@@ -46,14 +46,6 @@ class LinkPerturbation:
     inertia_factor: float
     com_shift_m: np.ndarray
 
-    def to_dict(self) -> dict:
-        return {
-            "body": self.body,
-            "mass_factor": self.mass_factor,
-            "inertia_factor": self.inertia_factor,
-            "com_shift_m": self.com_shift_m.tolist(),
-        }
-
 
 def check_model_error(fraction: float) -> float:
     if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not (0.0 <= fraction < MAX_MODEL_ERROR):

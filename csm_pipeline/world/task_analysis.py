@@ -3,9 +3,9 @@
 The plan is sampled (``SAMPLES_PER_SEGMENT`` configurations per move), with the part added to the hand over
 the moves that carry it, twice: on the world's plant (model error included) — per joint its smallest and
 largest link-side diagonal inertia M_jj(q) set the integration step and the largest the lowest locked-motor
-resonance f = √(K / M_jj) / 2π that results report (the world's K) — and on the nominal model, whose range is what a servo
-designer knows (``nominal_link_inertia_*``: the loop analysis behind ``max``; the controllers never see the world's
-values).
+resonance f = √(K / M_jj) / 2π that results report (the world's K) — and on the nominal model, whose range is
+what a servo designer knows (``nominal_link_inertia_*``: the loop analysis behind ``max``; the controllers never
+see the world's values).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from csm_pipeline.planning.plan import Event, Plan
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.drive import DriveParameters, locked_motor_resonance_hz
 from csm_pipeline.tasks import Task
-from csm_pipeline.world.model_error import DrivePerturbation
+from csm_pipeline.world.model_error import DrivePerturbation, LinkPerturbation
 from csm_pipeline.world.payload import Payload
 from csm_pipeline.world.truth import WorldConfig, integration_step, truth_plant
 
@@ -38,23 +38,39 @@ class TaskWorld:
     drive: DriveParameters | None = None  # the world's drives (realistic)
     drive_perturbation: DrivePerturbation | None = None  # their draw from the datasheet's (None: the datasheet's)
 
-    def summary(self, robot: Robot) -> dict:
-        """The ``world`` section of results.json."""
+    def summary(self, robot: Robot) -> WorldSummary:
         names = robot.spec.joint_names
         realistic = self.config.profile == "realistic"
-        return {
-            "profile": self.config.profile,
-            "model_error": self.config.model_error,
-            "friction_error": self.config.friction_error if realistic else None,
-            "seed": self.config.seed,
-            "drive": self.drive.to_dict(names) if realistic else None,
-            "drive_factors": None if self.drive_perturbation is None else self.drive_perturbation.to_dict(names),
-            "lowest_resonance_hz": None
+        return WorldSummary(
+            profile=self.config.profile,
+            model_error=self.config.model_error,
+            friction_error=self.config.friction_error if realistic else None,
+            seed=self.config.seed,
+            drive=self.drive.to_dict(names) if realistic else None,
+            drive_factors=None if self.drive_perturbation is None else self.drive_perturbation.to_dict(names),
+            lowest_resonance_hz=None
             if self.lowest_resonance_hz is None
             else dict(zip(names, self.lowest_resonance_hz.tolist(), strict=True)),
-            "time_step_s": self.time_step_s,
-            "link_perturbations": [p.to_dict() for p in self.perturbations],
-        }
+            time_step_s=self.time_step_s,
+            link_perturbations=tuple(self.perturbations),
+        )
+
+
+@dataclass(frozen=True)
+class WorldSummary:
+    """The world a run met (``results.json`` ``world``): its profile and seeded errors, its drives per joint
+    (realistic: ``{parameter: {joint: value}}``) and their factors against the datasheet, the lowest locked-motor
+    resonance, the integration step, and the links' perturbations."""
+
+    profile: str
+    model_error: float
+    friction_error: float | None
+    seed: int
+    drive: dict[str, dict[str, float]] | None
+    drive_factors: dict[str, dict[str, float]] | None
+    lowest_resonance_hz: dict[str, float] | None
+    time_step_s: float | None
+    link_perturbations: tuple[LinkPerturbation, ...]
 
 
 def analyse_task_world(robot: Robot, config: WorldConfig, plan: Plan, task: Task, period_s: float) -> TaskWorld:
