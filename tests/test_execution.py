@@ -33,7 +33,7 @@ from csm_pipeline.tasks import load_task
 from csm_pipeline.world.payload import Payload
 
 PERIOD_S = 1e-3
-FIRST_SLICE_TASK = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")
+REGRESSION_TASK = str(Path(__file__).parent / "data" / "regression_assembly_task.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -287,12 +287,12 @@ def test_payload_matches_the_planners_held_part_model(robot):
 def run_at_speed_2():
     """The bare arm's model terms compared alone: the ideal world (rigid, exact sensing) without model error, no
     part declared, the table read nearest (with multilinear lookup csm's torque is within 2 % of exact and its
-    fine-move error, set by the unmodelled part, ties computed torque's to 0.2 %), on the first slice's cycle,
+    fine-move error, set by the unmodelled part, ties computed torque's to 0.2 %), on the regression cycle,
     whose fine moves run as fast as the joints allow (the shipped task's guarded fine moves are slow enough
     that every model term tracks them alike)."""
     return run_experiment(
         RunRequest(
-            FIRST_SLICE_TASK,
+            REGRESSION_TASK,
             2.0,
             world="ideal",
             model_error=0.0,

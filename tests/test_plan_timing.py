@@ -157,15 +157,15 @@ def test_fine_moves_scale_exactly_as_one_over_speed_below_the_torque_limit(plans
             assert run.segments[k].duration_s * speed == pytest.approx(segment.duration_s, rel=1e-9)
 
 
-FIRST_SLICE_TASK = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # fine moves uncapped
+REGRESSION_TASK = str(Path(__file__).parent / "data" / "regression_assembly_task.yaml")  # fine moves uncapped
 
 
 def test_high_speed_fine_moves_are_torque_limited(plans):
-    """At speed 4 the first slice's fine moves (no tool speed cap) would need about 2.2 times the torque budget
+    """At speed 4 the regression cycle's fine moves (no tool speed cap) would need about 2.2 times the torque budget
     on joint2 if timed by the joint limits alone (1/4 of their speed-1 durations); the torque bound slows them
     to within 6 % of their torque-limited duration, with the peak torque (recomputed here) close to the budget."""
-    fast, slow = plans(FIRST_SLICE_TASK, 4.0), plans(FIRST_SLICE_TASK, 1.0)
-    models = {held: IndependentDynamics(FIRST_SLICE_TASK, held) for held in (False, True)}
+    fast, slow = plans(REGRESSION_TASK, 4.0), plans(REGRESSION_TASK, 1.0)
+    models = {held: IndependentDynamics(REGRESSION_TASK, held) for held in (False, True)}
     fine = [(a, b) for a, b in zip(fast.segments, slow.segments, strict=True) if isinstance(a, FineSegment)]
     assert len(fine) == 4
     for segment, at_speed_1 in fine:

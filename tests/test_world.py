@@ -325,7 +325,7 @@ def test_shipped_robots_state_their_drives(name):
     assert all(f > 0 for f in robot.spec.home_resonance_hz)
 
 
-def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactly():
+def test_ideal_world_without_model_error_reproduces_the_rigid_regression_exactly():
     """A stored regression of the ideal world's run (rigid plant, exact sensing, no delay, controllers told nothing
     of the part) at the paper's 20 rad/s servo, and pd at max."""
     import json
@@ -336,7 +336,7 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_first_slice_exactl
     from csm_pipeline.study.run import run_experiment
 
     reference = json.loads((Path(__file__).parent / "data" / "ideal_world_assembly_speed2.json").read_text())
-    task = str(Path(__file__).parent / "data" / "first_slice_assembly_task.yaml")  # the regression's cycle
+    task = str(Path(__file__).parent / "data" / "regression_assembly_task.yaml")  # the regression's cycle
     # then every controller ran the paper's 20 rad/s servo and pd-max was pd at max: two runs now
     results = {}
     for bandwidth, names in (

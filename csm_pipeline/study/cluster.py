@@ -12,10 +12,10 @@ mid-job is the scheduler's to handle: it reschedules the job on another worker (
 are not retried on an exception: a job is deterministic, so it would fail the same way again.
 
 **Preloading.** Start workers with ``dask worker ADDRESS --preload csm_pipeline.study.cluster``. Importing this
-module imports the job code (Drake, the planner, the simulator and the table: about 1.4 s on this machine),
-so each worker process pays that when it starts (or is restarted by its nanny), not when a command's first job
-reaches it; and :func:`dask_setup` stops the worker's statistical profiler (see there). Without the preload a
-sweep runs the same, only slower.
+module imports the job code (Drake, the planner, the simulator and the table), so each worker process pays that
+when it starts (or is restarted by its nanny), not when a command's first job reaches it; and
+:func:`dask_setup` stops the worker's statistical profiler (see there). Without the preload a sweep runs the
+same, only slower.
 """
 
 from __future__ import annotations
@@ -38,10 +38,8 @@ PROFILER_CALLBACKS = ("profile", "profile-cycle")  # a Dask worker's periodic ca
 
 def dask_setup(worker) -> None:
     """Called by Dask on a worker started with ``--preload csm_pipeline.study.cluster``: stop its statistical
-    profiler. Every 10 ms it walks the running job's Python stack, which costs a simulation (deep Python calls
-    from Drake's simulator into our systems) about 10 % of its CPU time (measured on a pure-Python job: 1.09 and
-    1.12 times the CPU time of the same job outside Dask with the profiler, 1.00 and 1.01 without); it serves
-    only the dashboard's profile page."""
+    profiler, which walks the running job's Python stack every 10 ms and serves only the dashboard's profile page
+    (its cost to a simulation: benchmarks/RESULTS.md, "Dask overhead")."""
     for name in PROFILER_CALLBACKS:
         callback = worker.periodic_callbacks.pop(name, None)
         if callback is not None:

@@ -44,17 +44,8 @@ from csm_pipeline.world.sensors import MotorEncoders
 
 WORLD_PROFILES = ("ideal", "realistic")
 DEFAULT_MODEL_ERROR = 0.1
-# Step of the realistic world (the drives' motor update and the plant's fixed-step RK2): the control period
-# over a power of two (so that every drive step time k·h that is a tick equals the tick time k'·T exactly in
-# floating point, and the drive, encoder and controller events of a tick are one event), with
-# h ≤ MODE_STEP / ω_max for the fastest drive mode, and at least MIN_STEPS_PER_PERIOD steps: the servo's
-# motor-side loop (K_d / J_m, up to about 500 1/s for pd-max on the shipped robots) must be resolved, and so
-# must the motors' stick-slip. Accuracy (default run, csm's fine-move max error over ensembles of five worlds
-# 1e-4 to 1e-3 apart in Coulomb friction, which spread ±1-2 %, benchmarks/bench_closed_loop.py): at 8 steps
-# 1.334 mm, at 16 1.321 mm (a difference within that spread); at 4 steps 1.295 mm, 3 % below, with or
-# without the friction itself sub-stepped four times within a step (1.300 mm), although without Coulomb
-# friction 4 steps agree with 8 and 16 to 0.15 %: the stick-slip of a motor against a link whose response it
-# sees once a step is what 4 steps do not resolve. 8 steps cost the realistic loop about 1.7x the time of 4.
+# The realistic world's step: the control period over a power of two (drive steps and ticks then coincide exactly),
+# small enough for the fastest drive mode and for the motors' stick-slip (docs/world.md#the-step says why 8).
 MODE_STEP = 0.2
 MIN_STEPS_PER_PERIOD = 8
 

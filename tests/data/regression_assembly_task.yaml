@@ -1,4 +1,4 @@
-# The first slice's assembly_task (before the fine moves were speed-limited): the ideal-world regression
+# assembly_task as it stood before its fine moves were speed-limited: the ideal-world regression's cycle
 # (test_world.py, data/ideal_world_assembly_speed2.json) runs it.
 # Peg-in-hole pick and place for the Stanford arm, the kind of assembly cycle the CSM is meant to speed up:
 # home -> gross to pre-grasp -> fine straight-line approach -> grasp -> fine lift -> gross transfer through
