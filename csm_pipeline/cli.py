@@ -203,6 +203,8 @@ _world = _options(
         help="Seed of the model-error draw (and of the encoder noise, if any).",
     ),
 )
+# What a run does, shared by run and sweep (tune chooses the speeds and the bandwidths itself).
+_run_choices = _options(_split_speeds, _controllers, _table_choice, _servo, _torque_model, _world)
 _payload = _options(
     click.option(
         "--payload-knowledge",
@@ -310,17 +312,11 @@ def _note_aliases(controllers: str) -> None:
         click.echo(f"note: {line}", err=True)
 
 
-def _run_request(controllers: str, levels, lookup, bandwidth, drive_feedforward, **options) -> RunRequest:
-    """The request of ``run``, ``sweep`` or ``tune`` from its options (an old controller name noted)."""
-    request = RunRequest.from_options(
-        controllers=controllers,
-        levels=levels,
-        lookup=lookup,
-        bandwidth=bandwidth,
-        drive_feedforward=drive_feedforward,
-        **options,
-    )
-    _note_aliases(controllers)
+def _run_request(**options) -> RunRequest:
+    """The request of ``run``, ``sweep`` or ``tune`` from the options it shares with them (an old controller name
+    noted)."""
+    request = RunRequest.from_options(**options)
+    _note_aliases(options["controllers"])
     return request
 
 
@@ -394,12 +390,7 @@ def plan(task: str, speed: float, gross_speed, fine_speed, torque_model: str, as
 @cli.command()
 @click.argument("task")
 @_speed
-@_split_speeds
-@_controllers
-@_table_choice
-@_servo
-@_torque_model
-@_world
+@_run_choices
 @click.option(
     "--encoder-noise", type=float, default=0.0, show_default=True, help="Ideal world: encoder noise std, rad (m)."
 )
@@ -420,32 +411,7 @@ def plan(task: str, speed: float, gross_speed, fine_speed, torque_model: str, as
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the table and plan caches.")
 @_out
 @_recording
-def run(
-    task,
-    speed,
-    gross_speed,
-    fine_speed,
-    controllers,
-    levels,
-    lookup,
-    bandwidth,
-    drive_feedforward,
-    torque_model,
-    world,
-    model_error,
-    friction_error,
-    seed,
-    encoder_noise,
-    encoder_resolution,
-    payload_knowledge,
-    payload_error,
-    jobs,
-    no_cache,
-    out_dir,
-    spawn,
-    connect_url,
-    no_record,
-) -> None:
+def run(task, jobs, no_cache, out_dir, spawn, connect_url, no_record, **options) -> None:
     """Plan TASK at --speed and execute it in Drake under each controller; write results.json.
 
     Prints, per controller: success, cycle time (motion + settle waits + dwells), fine-move tracking error
@@ -456,27 +422,7 @@ def run(
     from csm_pipeline.reports.run_table import LEGEND, run_rows, run_verdict
     from csm_pipeline.study.run import execute_run
 
-    request = _run_request(
-        controllers,
-        levels,
-        lookup,
-        bandwidth,
-        drive_feedforward,
-        task=task,
-        speed=speed,
-        gross_speed=gross_speed,
-        fine_speed=fine_speed,
-        torque_model=torque_model,
-        world=world,
-        model_error=model_error,
-        friction_error=friction_error,
-        seed=seed,
-        encoder_noise=encoder_noise,
-        encoder_resolution=encoder_resolution,
-        payload_knowledge=payload_knowledge,
-        payload_error=payload_error,
-        use_cache=not no_cache,
-    )
+    request = _run_request(task=task, use_cache=not no_cache, **options)
     _check_viewer(connect_url)
 
     def finish(outcome, run_dir: Path) -> Path | None:
@@ -509,40 +455,13 @@ def run(
     callback=_speed_list,
     help="Speed factors.",
 )
-@_split_speeds
-@_controllers
-@_table_choice
-@_servo
-@_torque_model
-@_world
+@_run_choices
 @_payload
 @_cluster
 @_out
 @_recording
 def sweep(
-    task,
-    speeds,
-    gross_speed,
-    fine_speed,
-    controllers,
-    levels,
-    lookup,
-    bandwidth,
-    drive_feedforward,
-    torque_model,
-    world,
-    model_error,
-    friction_error,
-    seed,
-    payload_knowledge,
-    payload_error,
-    jobs,
-    scheduler,
-    model_error_samples,
-    out_dir,
-    spawn,
-    connect_url,
-    no_record,
+    task, speeds, jobs, scheduler, model_error_samples, out_dir, spawn, connect_url, no_record, **options
 ) -> None:
     """Run TASK at each speed under each controller in parallel; resumable; throughput reports.
 
@@ -557,23 +476,7 @@ def sweep(
     from csm_pipeline.study.statistics import statistics
     from csm_pipeline.study.sweep import execute_sweep
 
-    run_request = _run_request(
-        controllers,
-        levels,
-        lookup,
-        bandwidth,
-        drive_feedforward,
-        task=task,
-        gross_speed=gross_speed,
-        fine_speed=fine_speed,
-        torque_model=torque_model,
-        world=world,
-        model_error=model_error,
-        friction_error=friction_error,
-        seed=seed,
-        payload_knowledge=payload_knowledge,
-        payload_error=payload_error,
-    )
+    run_request = _run_request(task=task, **options)
     request = SweepRequest(
         run=run_request, speeds=speeds, jobs=jobs, model_error_samples=model_error_samples, scheduler=scheduler
     )
@@ -655,25 +558,7 @@ def report(directory: Path) -> None:
 @_out
 @click.option("--json", "as_json", is_flag=True, help="Print tune.json instead of a table.")
 def tune(
-    task,
-    precision_mm,
-    max_speed,
-    controllers,
-    levels,
-    lookup,
-    bandwidths,
-    drive_feedforward,
-    world,
-    model_error,
-    friction_error,
-    seed,
-    payload_knowledge,
-    payload_error,
-    jobs,
-    scheduler,
-    model_error_samples,
-    out_dir,
-    as_json,
+    task, precision_mm, max_speed, bandwidths, jobs, scheduler, model_error_samples, out_dir, as_json, **options
 ) -> None:
     """For each controller, the gross and fine speed factors of the shortest cycle of TASK that passes with
     the fine moves within --precision; resumable, verified by a fresh run. With --model-error-samples K each
@@ -690,20 +575,7 @@ def tune(
     from csm_pipeline.study.requests import TuneRequest
     from csm_pipeline.study.tune import execute_tune
 
-    run_request = _run_request(
-        controllers,
-        levels,
-        lookup,
-        None,
-        drive_feedforward,
-        task=task,
-        world=world,
-        model_error=model_error,
-        friction_error=friction_error,
-        seed=seed,
-        payload_knowledge=payload_knowledge,
-        payload_error=payload_error,
-    )
+    run_request = _run_request(task=task, **options)
     request = TuneRequest(
         run=run_request,
         precision_mm=precision_mm,
