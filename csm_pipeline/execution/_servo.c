@@ -8,17 +8,18 @@
    (rad/(N·m); zeros: none), motor inertia Ĵ_m (kg·m²) and the offset's filter pole β (0: unfiltered), and the
    control period T (s).
 
-   tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry) writes, for the
-   measured position q (n), the read state x = [θ, θ̇] (2n; θ̇ is the velocity the servo damps), the desired
-   [θ_d, θ̇_d, θ̈_d] (3n), the model term tau_model (n, the rigid arm's) and its gain schedule s (a number or n
-   values):
+   tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry[, correction]) writes,
+   for the measured position q (n), the read state x = [θ, θ̇] (2n; θ̇ is the velocity the servo damps), the
+   desired [θ_d, θ̇_d, θ̈_d] (3n), the model term tau_model (n, the rigid arm's), its gain schedule s (a number or
+   n values) and the optional torque correction u (n; a learned feedforward, csm_pipeline.execution.learning;
+   absent or None: zero, which is added at the motor and so is not carried into the transmission offset):
 
        τ_f = b̂ θ̇_d + τ̂_c tanh(θ̇_d / v_s),  δ ← β δ + (1 − β) (τ_model − Ĵ_m θ̈_d) / K̂ (unfiltered on the first
        tick),  δ̇ = (δ − δ_previous) / T (0 on the first tick),
        e = θ_d + δ − q,  ė = θ̇_d + δ̇ − θ̇,  ∫e ← clamp(∫e + T e, ±integral_bound),
-       τ_commanded = τ_model + τ_f + s ⊙ (K_p e + K_d ė + K_i ∫e),  τ_applied = clamp(τ_commanded, ±effort_limits),
+       τ_commanded = τ_model + τ_f + u + s ⊙ (K_p e + K_d ė + K_i ∫e),  τ_applied = clamp(τ_commanded, ±effort_limits),
 
-   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model + τ_f, cell, clamped, t, ∫e, δ]
+   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model + τ_f + u, cell, clamped, t, ∫e, δ]
    (10n + 3, telemetry_layout) into telemetry, whose ∫e, δ and t are read first as the previous tick's (a Drake
    update's output starts as a copy of the state it updates; t < 0 before the first tick). */
 
@@ -86,8 +87,9 @@ static PyObject *make(PyObject *self, PyObject *args) {
 
 static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     (void)self;
-    static const char *signature = "tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry)";
-    if (nargs != 11) {
+    static const char *signature =
+        "tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry[, correction])";
+    if (nargs != 11 && nargs != 12) {
         PyErr_SetString(PyExc_TypeError, signature);
         return NULL;
     }
@@ -99,21 +101,23 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     int scheduled = !PyFloat_Check(args[5]);
     if (!scheduled) scale = PyFloat_AS_DOUBLE(args[5]);
     if (PyErr_Occurred() || clamped < 0) return NULL;
-    /* q, x, desired, tau_model, schedule (when not a number), actuation, telemetry */
-    const int index[7] = {1, 2, 3, 4, 5, 9, 10};
-    const Py_ssize_t counts[7] = {n, 2 * n, 3 * n, n, n, n, 10 * n + 3};
-    const char *names[7] = {"q", "x", "desired", "tau_model", "schedule", "actuation", "telemetry"};
-    Py_buffer views[7] = {{0}};
-    for (int i = 0; i < 7; i++) {
-        if (i == 4 && !scheduled) continue;
-        if (float_buffer(args[index[i]], &views[i], counts[i], i >= 5, names[i])) {
-            release(views, 7);
+    const int corrected = nargs == 12 && args[11] != Py_None;
+    /* q, x, desired, tau_model, schedule (when not a number), actuation, telemetry, correction (when given) */
+    const int index[8] = {1, 2, 3, 4, 5, 9, 10, 11};
+    const Py_ssize_t counts[8] = {n, 2 * n, 3 * n, n, n, n, 10 * n + 3, n};
+    const char *names[8] = {"q", "x", "desired", "tau_model", "schedule", "actuation", "telemetry", "correction"};
+    Py_buffer views[8] = {{0}};
+    for (int i = 0; i < 8; i++) {
+        if ((i == 4 && !scheduled) || (i == 7 && !corrected)) continue;
+        if (float_buffer(args[index[i]], &views[i], counts[i], i == 5 || i == 6, names[i])) {
+            release(views, 8);
             return NULL;
         }
     }
     const double *q = views[0].buf, *x = views[1].buf, *desired = views[2].buf, *model = views[3].buf;
     const double *schedule = scheduled ? views[4].buf : NULL;
     double *actuation = views[5].buf, *telemetry = views[6].buf;
+    const double *correction = corrected ? views[7].buf : NULL;
     double *integral = telemetry + 8 * n + 3, *offset = telemetry + 9 * n + 3;
     const int first_tick = telemetry[8 * n + 2] < 0.0;
     double commanded[MAX_JOINTS], applied[MAX_JOINTS], feedforward[MAX_JOINTS];
@@ -126,7 +130,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
         const double delta = first_tick ? deflection : servo->pole[i] * offset[i] + (1.0 - servo->pole[i]) * deflection;
         const double delta_dot = first_tick ? 0.0 : (delta - offset[i]) / servo->period;
         offset[i] = delta;
-        feedforward[i] = model[i] + friction;
+        feedforward[i] = model[i] + friction + (corrected ? correction[i] : 0.0);
         const double e = desired[i] + delta - q[i], e_dot = v_d + delta_dot - x[n + i];
         double s = integral[i] + servo->period * e;
         s = s > servo->bound[i] ? servo->bound[i] : (s < -servo->bound[i] ? -servo->bound[i] : s);
@@ -146,7 +150,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     telemetry[8 * n] = cell;
     telemetry[8 * n + 1] = clamped;
     telemetry[8 * n + 2] = t;
-    release(views, 7);
+    release(views, 8);
     Py_RETURN_NONE;
 }
 
@@ -155,7 +159,8 @@ static PyMethodDef METHODS[] = {
      "make(kp, kd, ki, integral_bound, effort_limits, viscous, coulomb, coulomb_speed, compliance, motor_inertia, "
      "offset_pole, period_s) -> a servo"},
     {"tick", (PyCFunction)(void (*)(void))tick, METH_FASTCALL,
-     "tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry): one control tick"},
+     "tick(servo, q, x, desired, tau_model, schedule, cell, clamped, t, actuation, telemetry[, correction]): one "
+     "control tick"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -2,14 +2,15 @@
 
 Ports: inputs ``estimated_state`` [θ, θ̇] (2n), ``desired`` [θ_d, θ̇_d, θ̈_d] (3n) and, optionally,
 ``payload`` (10: the declared part's inertial parameters in the hand body's frame; zero mass or unconnected:
-no part declared); outputs ``actuation``
+no part declared) and ``torque_offset`` (n: a torque added to the command at the motor, the learned
+feedforward of :mod:`~csm_pipeline.execution.learning`; unconnected: none); outputs ``actuation``
 (n, the saturated torque applied until the next tick) and ``telemetry``: what the last tick saw and did,
 [θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n, τ_model with
-the friction feedforward), table cell, clamped flag, tick time, ∫e (n), the transmission offset δ (n)] (10n + 3), so
-one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the system reads its inputs,
-evaluates its :class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the drive feedforward
-(:mod:`~csm_pipeline.execution.drive_feedforward`) and the shared PID servo and saturates at the
-actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
+the friction feedforward and the torque offset), table cell, clamped flag, tick time, ∫e (n), the transmission
+offset δ (n)] (10n + 3), so one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the
+system reads its inputs, evaluates its :class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the drive
+feedforward (:mod:`~csm_pipeline.execution.drive_feedforward`), the torque offset and the shared PID servo and
+saturates at the actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
 :mod:`csm_pipeline.execution._servo`). Its per-simulation working memory (a table lookup or a plant context for the
 exact inverse dynamics) lives in a cache entry, not in the system.
 """
@@ -62,6 +63,7 @@ class TorqueController(LeafSystem):
         self._estimated_state = self.DeclareVectorInputPort("estimated_state", 2 * n)
         self._desired = self.DeclareVectorInputPort("desired", 3 * n)
         self._payload = self.DeclareVectorInputPort("payload", NUM_PARAMETERS)
+        self._torque_offset = self.DeclareVectorInputPort("torque_offset", n)
         layout = telemetry_layout(n)
         initial = np.zeros(10 * n + 3)
         initial[layout["cell"]] = -1.0
@@ -97,6 +99,9 @@ class TorqueController(LeafSystem):
     def get_payload_input_port(self):
         return self._payload
 
+    def get_torque_offset_input_port(self):
+        return self._torque_offset
+
     def get_actuation_output_port(self):
         return self._actuation
 
@@ -115,8 +120,9 @@ class TorqueController(LeafSystem):
         if payload is not None and not payload[0] > 0.0:
             payload = None
         tau_model, schedule, cell, clamped = self._law.evaluate(scratch, q, desired[n:2 * n], desired[2 * n:], payload)
+        offset = self._torque_offset.Eval(context) if self._torque_offset.HasValue(context) else None
         # the servo, the saturation and the telemetry in one compiled step; the telemetry it writes into starts
-        # as this state's copy, whose last n values are the last tick's ∫e
+        # as this state's copy, whose last 2n values are the last tick's ∫e and δ
         _servo.tick(self._servo, q, x, desired, tau_model, schedule, cell, clamped, t,
                     discrete_state.get_mutable_value(self._actuation_group),
-                    discrete_state.get_mutable_value(self._telemetry_group))
+                    discrete_state.get_mutable_value(self._telemetry_group), offset)

@@ -11,14 +11,18 @@ constant over each step, so the step sees smooth arm dynamics only).
 The executive follows the plan item by item: a move's trajectory, then hold its final setpoint until the
 tool point is within the step's tolerance and slower than ``settle_speed_mm_s`` (or ``settle_timeout_s``
 passes: the step fails); grasp and release change the plant's payload and what the controller is told of it
-(``SimulationConfig.payload``); dwells hold still. A run whose state
+(``SimulationConfig.payload``); dwells hold still. A torque offset per move (``torque_offsets``, the learned
+feedforward of :mod:`~csm_pipeline.execution.learning`) is played from the move's own first tick, tick for tick
+with its trajectory and on, for as many rows as it has, into its settle and, where the settle ends sooner, into
+the steps after it, adding to theirs (a correction is never cut off mid-way by a settle that ended early); after
+its rows it is zero. A run whose state
 turns non-finite or whose joint speed exceeds ``divergence_factor`` × the velocity limits stops with a
 failure instead of going on.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -120,6 +124,8 @@ class SimulationLog:
     bandwidth_rad_s: np.ndarray  # per joint
     payload_mass_kg: float
     tool_points: dict = field(default_factory=dict)  # "actual", "desired": (K, 3) tool points (m)
+    # the controller's transmission offset δ (rad or m): its motor setpoint is θ_d + δ (None: not recorded)
+    transmission_offset: np.ndarray | None = None
 
 DIVERGENCE_CHECK_S = 0.1
 
@@ -127,15 +133,21 @@ DIVERGENCE_CHECK_S = 0.1
 def simulate(
     plan: Plan, robot: Robot, task: Task, law: ControlLaw, gains: ServoGains, config: SimulationConfig,
     feedforward: DriveFeedforward | None = None, progress: Callable[[float], None] | None = None,
+    torque_offsets: Sequence[np.ndarray] | None = None,
 ) -> SimulationLog:
     """``feedforward``: the controller's drive feedforward (None: none); ``progress``: called with the simulated
-    time (s) as the run goes on (every ``DIVERGENCE_CHECK_S`` of it at most)."""
+    time (s) as the run goes on (every ``DIVERGENCE_CHECK_S`` of it at most); ``torque_offsets``: per plan segment
+    (``plan.segments`` order), the torque (N·m or N) added to the controller's command at each tick from its start,
+    (rows, n) with row k at its k-th tick: at least its trajectory's ticks, the rows beyond them played on through
+    its settle and the steps after (None: none)."""
     period = config.period_s
     builder = DiagramBuilder()
     world = build_world(builder, robot, config.world, period, config.link_inertia_range, config.world_step_s)
     plant, instance = world.plant, world.instance
     n = plant.num_velocities()
     phases = PlanPhases(plan, period)
+    settle_ticks = int(np.ceil(config.settle_timeout_s / period - 1e-9))
+    offsets = _checked_offsets(torque_offsets, phases, len(plan.segments), n)
     source = builder.AddSystem(TrajectorySource(phases.hold(plan.q_start)))
     source.set_name("plan_source")
     controller = builder.AddSystem(
@@ -146,6 +158,12 @@ def simulate(
     declared = builder.AddSystem(ConstantVectorSource(np.zeros(NUM_PARAMETERS)))
     declared.set_name("declared_payload")
     builder.Connect(declared.get_output_port(), controller.get_payload_input_port())
+    player = None
+    if offsets is not None:
+        offset_source = builder.AddSystem(TrajectorySource(phases.constant(np.zeros(n))))
+        offset_source.set_name("torque_offset")
+        builder.Connect(offset_source.get_output_port(), controller.get_torque_offset_input_port())
+        player = _OffsetPlayer(offset_source, phases, n)
     builder.Connect(controller.get_actuation_output_port(), world.command_input)
     logger = LogVectorOutput(controller.get_telemetry_output_port(), builder, period)
     state_logger = LogVectorOutput(plant.get_state_output_port(instance), builder, period)
@@ -181,21 +199,25 @@ def simulate(
                 payload.detach(plant_context)
                 declared_value.SetFromVector(np.zeros(NUM_PARAMETERS))
             source.UpdateTrajectory(phases.hold(item.q))
-            if not executive.advance(int(np.ceil(item.duration_s / period - 1e-9))):
+            event_ticks = int(np.ceil(item.duration_s / period - 1e-9))
+            if player is not None:
+                player.start(tick0, None, event_ticks + 1)
+            if not executive.advance(event_ticks):
                 break
             t1 = root.get_time()
             steps.append(StepRecord(item.step_index, item.name, item.kind, t0, t1, t1, True, None, None))
             continue
         index = segments[id(item)]
         source.UpdateTrajectory(phases.move(index, tick0))
+        if player is not None:
+            player.start(tick0, offsets[index], phases.ticks(index) + settle_ticks + 1)
         if not executive.advance(phases.ticks(index)):
             break
         t_move_end = root.get_time()
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
         tolerance_mm = tolerances[index]
-        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s,
-                                   int(np.ceil(config.settle_timeout_s / period - 1e-9)))
+        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s, settle_ticks)
         if executive.failure is not None:
             break
         p_final, _ = executive.tool_point_and_speed()
@@ -224,9 +246,55 @@ def simulate(
         effort_limits=robot.spec.effort_limits,
         bandwidth_rad_s=np.broadcast_to(gains.bandwidth_rad_s, (n,)).astype(float),
         payload_mass_kg=0.0 if task.part is None else task.part.mass_kg,
+        transmission_offset=columns["transmission_offset"],
     )
     log.tool_points.update(executive.tool_points(log.q, log.q_d))
     return log
+
+
+def _checked_offsets(offsets: Sequence[np.ndarray] | None, phases: PlanPhases, segments: int,
+                     n: int) -> list[np.ndarray] | None:
+    """Per segment, its torque offsets (rows, n) as float arrays; ConfigError unless there is one finite array per
+    segment with at least the segment's trajectory ticks."""
+    if offsets is None:
+        return None
+    if len(offsets) != segments:
+        raise ConfigError("simulation", "torque_offsets", f"{len(offsets)} arrays",
+                          f"one per plan segment ({segments})")
+    out = []
+    for index, rows in enumerate(offsets):
+        rows = np.asarray(rows, dtype=float)
+        ticks = phases.ticks(index)
+        if rows.ndim != 2 or rows.shape[1] != n or rows.shape[0] < ticks or not np.all(np.isfinite(rows)):
+            raise ConfigError("simulation", f"torque_offsets[{index}]", f"shape {rows.shape}",
+                              f"finite values, rows of {n}, at least one per tick of the segment ({ticks})")
+        out.append(rows)
+    return out
+
+
+class _OffsetPlayer:
+    """Feeds the torque offset source step by step: a move's rows from its first tick, plus what is left of the
+    rows started before it (a window that outlasted its settle goes on adding), then zeros."""
+
+    def __init__(self, source, phases: PlanPhases, n: int):
+        self._source = source
+        self._phases = phases
+        self._n = n
+        self._playing: tuple[int, np.ndarray] | None = None  # the first tick and rows of what is being played
+
+    def start(self, tick: int, own: np.ndarray | None, reads: int) -> None:
+        """At a step's first ``tick``: its own rows (a move's; None for an event) added to the rest of what is
+        playing, padded with zeros to at least ``reads`` ticks (the longest the step can last, plus one)."""
+        parts = [] if own is None else [own]
+        if self._playing is not None:
+            first, rows = self._playing
+            parts.append(rows[tick - first:])
+        played = np.zeros((max([len(part) for part in parts] + [0]), self._n))
+        for part in parts:
+            played[:len(part)] += part
+        self._playing = (tick, played)
+        samples = np.vstack([played, np.zeros((max(0, reads - len(played)), self._n))])
+        self._source.UpdateTrajectory(self._phases.at_ticks(samples[:, :, None], tick))
 
 
 def settle_tolerances(moves, fine_entry_mm: float | None) -> list[float]:

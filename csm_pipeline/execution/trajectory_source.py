@@ -20,13 +20,18 @@ from csm_pipeline.planning.plan import Plan
 TICK_TOLERANCE = 1e-9  # of the period: how near a tick a read must be to get that tick's sample
 
 
+def segment_ticks(duration_s: float, period_s: float) -> int:
+    """Control ticks a segment of ``duration_s`` takes (its duration rounded up to the period)."""
+    return int(np.ceil(duration_s / period_s - 1e-9))
+
+
 class PlanPhases:
     def __init__(self, plan: Plan, period_s: float):
         self._n = len(plan.joint_names)
         self._period_s = float(period_s)
         self._samples = []  # per segment, its samples (ticks + 1, 3n, 1), one (3n, 1) matrix per tick
         for segment in plan.segments:
-            ticks = int(np.ceil(segment.duration_s / self._period_s - 1e-9))
+            ticks = segment_ticks(segment.duration_s, self._period_s)
             t = segment.t_start_s + np.minimum(np.arange(ticks + 1) * self._period_s, segment.duration_s)
             self._samples.append(list(np.hstack([segment.q(t), segment.qd(t), segment.qdd(t)])[:, :, None]))
 
@@ -36,9 +41,16 @@ class PlanPhases:
 
     def move(self, index: int, tick0: int) -> DiscreteTimeTrajectory:
         """Segment ``index`` starting at control tick ``tick0``: its sample k at the tick time (tick0 + k)·T."""
-        samples = self._samples[index]
+        return self.at_ticks(self._samples[index], tick0)
+
+    def at_ticks(self, samples, tick0: int) -> DiscreteTimeTrajectory:
+        """``samples`` (rows, each a column vector) from control tick ``tick0``: row k at tick time (tick0 + k)·T."""
         times = self._period_s * (tick0 + np.arange(len(samples)))
-        return DiscreteTimeTrajectory(times.tolist(), samples, TICK_TOLERANCE * self._period_s)
+        return DiscreteTimeTrajectory(times.tolist(), list(samples), TICK_TOLERANCE * self._period_s)
 
     def hold(self, q: np.ndarray) -> PiecewisePolynomial:
         return PiecewisePolynomial(np.r_[np.asarray(q, dtype=float), np.zeros(2 * self._n)].reshape(-1, 1))
+
+    def constant(self, value: np.ndarray) -> PiecewisePolynomial:
+        """``value`` at every time."""
+        return PiecewisePolynomial(np.asarray(value, dtype=float).reshape(-1, 1))
