@@ -1,0 +1,364 @@
+"""Iterative learning control: a feedforward torque learned from one cycle for the next (Arimoto et al. 1984).
+
+An assembly cell repeats one cycle, and what the best model leaves of its tracking error (friction at
+reversals, the link's sag, the drives' deflection, the model's own error) repeats with it. On top of any
+controller's torque the controller adds a correction u on the tick grid of each planned move, and after each
+cycle updates it from the error its own encoders measured in that cycle:
+
+    u_{k+1} = Q (u_k + L e_k),
+
+per joint and per move, where
+
+* e_k is the motor-side error the servo itself acts on, e = θ_d + δ − θ_m (δ the transmission offset of the
+  drive feedforward, θ_m the encoder reading), over the move's window (below). Never the world's true link
+  position: what a cell's controller can measure is what it learns from.
+* L is the servo's own PID on the error one tick ahead (``LEAD_TICKS``, the loop's one period of computation
+  delay), times the learning gain γ: (L e)_j = γ (K_p e_{j+1} + K_d (e_{j+1} − e_j)/T + K_i T Σ_{i≤j+1} e_i),
+  with the error taken as zero past the window's end. With P the lifted nominal closed-loop map from the
+  correction to the error (e = e_0 − P u), L P is the servo's complementary sensitivity, ≈ 1 below its
+  bandwidth, so each cycle removes the share γ of the repeating error there.
+* Q is a zero-phase low-pass: the second-order Butterworth run forward and then backward over the window, each
+  from rest, Q = Hᵀ H, so ‖Q‖₂ ≤ 1 (``scipy.signal.filtfilt``'s padded edges would not keep that bound) and the
+  correction ends at zero at the window's end. Above the servo's bandwidth the closed loop's phase lag makes
+  |1 − γ L P| exceed 1, where learning would amplify: Q cuts the correction off below it, and keeps the encoder's
+  quantisation, which L's derivative raises, out of the learned torque. Its corner per joint
+  (:func:`design_learning`) is the highest up to half the servo bandwidth (ω / 4π) at which the frequency-domain
+  factor below stays within ``FACTOR_LIMIT`` at every link inertia the joint meets: a joint whose loop is lightly
+  damped at its heaviest pose (the Stanford arm's waist, its gains set at home) learns only below that resonance.
+
+Convergence (Bristow, Tharayil & Alleyne 2006; Norrlöf & Gunnarsson 2002): the change of the correction from
+cycle to cycle obeys Δu_{k+1} = Q (I − L P) Δu_k on the nominal linearised loop, so the update converges
+monotonically in the 2-norm when
+
+    ρ = ‖Q (I − L P)‖₂ < 1,
+
+and then ‖Δu_{k+1}‖ ≤ ρ ‖Δu_k‖ and e_k − e_∞ = −P (u_k − u_∞) falls geometrically at ρ. :func:`convergence_factor`
+computes ρ per joint on the lifted sampled loop of :mod:`~csm_pipeline.execution.flexible_loop` (the datasheet's
+drive, the nominal link inertias, the servo's gains: the same loop whose margin sets ``max``) over a window of
+given length; its long-window limit is the frequency-domain factor sup_ω |Q(e^{jωT})| |1 − γ L P(e^{jωT})|, which
+:func:`design_learning` uses, independent of the moves' lengths.
+
+Indexing: the settle waits differ from cycle to cycle, so the correction is indexed per move by the tick since
+that move's own start (its trajectory's tick k, wherever the cycle's earlier settles put it), over a window of
+fixed length: the trajectory's ticks and ``settle_window_s`` more. A move ends where its error is largest (the
+motor slowing into its friction, the link still swinging), and a correction forced to zero at the trajectory's
+last tick could not reach it. The window is played whole whatever the settle does: where the settle ends sooner,
+its rest adds to the next step's (:func:`~csm_pipeline.execution.simulate.simulate`), so the map from a
+window's correction to that window's error is the same every cycle, as the design assumes, and no settle cuts a
+learned torque off mid-way. After the window the correction is zero; the rest of a longer settle is not
+learned: its length is not repeatable, and the servo's integral holds the arm there.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import butter, freqz, lfilter
+from scipy.sparse.linalg import svds
+
+from csm_pipeline.errors import ConfigError
+from csm_pipeline.execution.control_laws import ControlLaw
+from csm_pipeline.execution.drive_feedforward import DriveFeedforward
+from csm_pipeline.execution.flexible_loop import JointDrive, loop_matrix
+from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, simulate
+from csm_pipeline.execution.trajectory_source import segment_ticks
+from csm_pipeline.planning.plan import Plan
+from csm_pipeline.robots import Robot
+from csm_pipeline.tasks import Task
+from csm_pipeline.world.sensors import velocity_filter_alpha
+
+LEAD_TICKS = 1  # the torque of tick j is applied from tick j + 1: its effect is read one tick later
+FILTER_ORDER = 2
+DEFAULT_GAIN = 0.5
+DEFAULT_SETTLE_WINDOW_S = 0.1
+CORNER_FRACTION = 0.5  # of the servo bandwidth: below where the loop's phase lag turns |1 − γ L P| above 1
+FACTOR_LIMIT = 0.9  # the designed factor's ceiling: a margin for the world's departure from the nominal loop
+CORNER_BISECTIONS = 20
+FREQUENCIES = 2000
+CORRECTION_SLOT = 6  # loop_matrix's state entry of the command computed at a tick (applied from the next)
+DENSE_NORM_TICKS = 400  # up to this window the 2-norm is taken from the full SVD, above by Lanczos
+MOVE_KINDS = ("gross", "fine")
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """``cycles``: how many times the cycle runs (the first without a correction); ``gain``: γ, the share of
+    the servo's PID applied to one cycle's error, 0 < γ ≤ 1; ``corner_hz``: Q's corner, one for every joint
+    (None: per joint, :func:`design_learning`'s); ``settle_window_s``: how far into each move's settle the
+    correction reaches (s, ≥ 0)."""
+
+    cycles: int = 10
+    gain: float = DEFAULT_GAIN
+    corner_hz: float | None = None
+    settle_window_s: float = DEFAULT_SETTLE_WINDOW_S
+
+    def checked(self, period_s: float) -> LearningConfig:
+        if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:
+            raise ConfigError("learning", "cycles", self.cycles, "must be an integer >= 1")
+        if isinstance(self.gain, bool) or not isinstance(self.gain, (int, float)) or not (0.0 < self.gain <= 1.0):
+            raise ConfigError("learning", "gain", self.gain, "must be a number in (0, 1]")
+        nyquist_hz = 0.5 / period_s
+        corner = self.corner_hz
+        if corner is not None and (isinstance(corner, bool) or not isinstance(corner, (int, float))
+                                   or not (np.isfinite(corner) and 0.0 < corner < nyquist_hz)):
+            raise ConfigError("learning", "corner_hz", corner, f"must be a number in (0, {nyquist_hz:g}) Hz, "
+                              "below the control rate's Nyquist frequency")
+        window = self.settle_window_s
+        if (isinstance(window, bool) or not isinstance(window, (int, float))
+                or not (np.isfinite(window) and window >= 0)):
+            raise ConfigError("learning", "settle_window_s", window, "must be a finite number >= 0 (s)")
+        return self
+
+
+@dataclass(frozen=True)
+class LearningDesign:
+    """The update as designed for one servo: γ, Q's corner per joint (Hz), the settle window (s) and, per joint,
+    the frequency-domain factor sup_ω |Q| |1 − γ L P| over its drives (< 1: monotone convergence on the nominal
+    loop)."""
+
+    gain: float
+    corner_hz: np.ndarray
+    settle_window_s: float
+    frequency_factor: np.ndarray
+
+    def window_ticks(self, segment, period_s: float) -> int:
+        """The ticks of one move's window: its trajectory's and ``settle_window_s`` of its settle."""
+        return segment_ticks(segment.duration_s, period_s) + round(self.settle_window_s / period_s)
+
+
+@dataclass(frozen=True)
+class LearnedCorrection:
+    """Per plan segment (``plan.segments`` order), the torque (N·m or N) added at each tick of its window (its
+    trajectory, then the start of its settle): (rows, n), row k at the segment's k-th tick from its own start.
+    ``updates``: how many cycles it has learned from."""
+
+    torque: tuple[np.ndarray, ...]
+    updates: int = 0
+
+    @classmethod
+    def zero(cls, plan: Plan, design: LearningDesign, period_s: float) -> LearnedCorrection:
+        n = len(plan.joint_names)
+        return cls(tuple(np.zeros((design.window_ticks(s, period_s), n)) for s in plan.segments))
+
+
+@dataclass(frozen=True)
+class LearningRun:
+    """The cycles of one plan in one world: each cycle's log and the correction it ran with, the correction
+    learned from the last cycle (to run next), and the design."""
+
+    logs: tuple[SimulationLog, ...]
+    corrections: tuple[LearnedCorrection, ...]
+    learned: LearnedCorrection
+    design: LearningDesign
+
+    def metrics(self) -> list[dict]:
+        """Per cycle, :func:`~csm_pipeline.execution.metrics.run_metrics` with its ``cycle`` number (from 1)."""
+        return [{"cycle": k + 1} | run_metrics(log) for k, log in enumerate(self.logs)]
+
+
+def zero_phase_filter(x: np.ndarray, corner_hz: float, period_s: float) -> np.ndarray:
+    """Q x (along axis 0): the Butterworth low-pass of ``FILTER_ORDER`` at ``corner_hz`` forward, then backward,
+    each from rest (Q = Hᵀ H: zero phase, symmetric, ‖Q‖₂ ≤ 1)."""
+    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / period_s))
+    forward = lfilter(b, a, np.asarray(x, dtype=float), axis=0)
+    return lfilter(b, a, forward[::-1], axis=0)[::-1]
+
+
+def learning_operator(e: np.ndarray, kp: float, kd: float, ki: float, gain: float, period_s: float) -> np.ndarray:
+    """L e for one joint's error over one window (ticks,): γ times the servo's PID on the error ``LEAD_TICKS``
+    ahead, the error zero past the window's end."""
+    ticks = len(e)
+    padded = np.r_[np.asarray(e, dtype=float), np.zeros(LEAD_TICKS)]
+    ahead = padded[LEAD_TICKS:LEAD_TICKS + ticks]
+    before = padded[LEAD_TICKS - 1:LEAD_TICKS - 1 + ticks]
+    integral = period_s * np.cumsum(padded)[LEAD_TICKS:LEAD_TICKS + ticks]
+    return gain * (kp * ahead + kd * (ahead - before) / period_s + ki * integral)
+
+
+def move_errors(log: SimulationLog, plan: Plan, rows: Sequence[int], period_s: float) -> list[np.ndarray | None]:
+    """Per plan segment, the motor-side error e = θ_d + δ − θ_m (``rows[m]``, n) the controller measured from
+    the move's start tick on (row k at its k-th tick, through whatever steps follow it), zero past the log's end;
+    None for a move the log does not hold through its trajectory (a run that stopped before)."""
+    if log.transmission_offset is None:
+        raise ConfigError("learning", "log", log.controller, "has no transmission offset: learning needs the "
+                          "controller's own motor setpoint (a log from simulate)")
+    ticks = np.rint(log.t / period_s).astype(np.int64)
+    error = log.q_d + log.transmission_offset - log.q_measured
+    starts = {step.step_index: step for step in log.steps if step.kind in MOVE_KINDS}
+    out: list[np.ndarray | None] = []
+    for segment, count in zip(plan.segments, rows, strict=True):
+        step = starts.get(segment.step_index)
+        if step is None:
+            out.append(None)
+            continue
+        start = round(step.t_start_s / period_s)
+        length = min(count, int(ticks[-1]) + 1 - start)
+        first = int(np.searchsorted(ticks, start))
+        held = ticks[first:first + length]
+        whole = held.size == length and np.all(held == start + np.arange(length))
+        if length < segment_ticks(segment.duration_s, period_s) or not whole:
+            out.append(None)
+            continue
+        window = np.zeros((count, error.shape[1]))
+        window[:length] = error[first:first + length]
+        out.append(window)
+    return out
+
+
+def update_correction(correction: LearnedCorrection, log: SimulationLog, plan: Plan, gains: ServoGains,
+                      design: LearningDesign, period_s: float) -> LearnedCorrection:
+    """u ← Q (u + L e) per move and joint, from the error the controller measured in ``log`` (a cycle run with
+    ``correction``); a move the log does not hold keeps its correction."""
+    n = len(plan.joint_names)
+    errors = move_errors(log, plan, [u.shape[0] for u in correction.torque], period_s)
+    torque = []
+    for u, e in zip(correction.torque, errors, strict=True):
+        if e is None:
+            torque.append(u)
+            continue
+        updated = np.empty_like(u)
+        for i in range(n):
+            step = learning_operator(e[:, i], gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s)
+            updated[:, i] = zero_phase_filter(u[:, i] + step, design.corner_hz[i], period_s)
+        torque.append(updated)
+    return LearnedCorrection(tuple(torque), correction.updates + 1)
+
+
+def _joint_loop(gains: ServoGains, i: int, joint: JointDrive, period_s: float, alpha: float) -> np.ndarray:
+    bandwidth = float(np.broadcast_to(gains.bandwidth_rad_s, gains.kp.shape)[i])
+    return loop_matrix(bandwidth, gains.damping, float(gains.nominal_inertia[i]), joint, period_s, alpha)
+
+
+def nominal_lifted_map(gains: ServoGains, joint_index: int, joint: JointDrive, period_s: float, alpha: float,
+                       ticks: int) -> np.ndarray:
+    """P (ticks × ticks): the motor position's response at tick k to a unit correction at tick j, on one joint's
+    nominal sampled loop (:func:`~csm_pipeline.execution.flexible_loop.loop_matrix`, the servo's gains); the
+    error falls by P u."""
+    matrix = _joint_loop(gains, joint_index, joint, period_s, alpha)
+    state = np.zeros(matrix.shape[0])
+    state[CORRECTION_SLOT] = 1.0
+    response = np.zeros(ticks)
+    for k in range(1, ticks):
+        response[k] = state[0]
+        state = matrix @ state
+    lifted = np.zeros((ticks, ticks))
+    for j in range(ticks):
+        lifted[j:, j] = response[:ticks - j]
+    return lifted
+
+
+def iteration_matrix(design: LearningDesign, gains: ServoGains, joint_index: int, joint: JointDrive,
+                     period_s: float, alpha: float, ticks: int) -> np.ndarray:
+    """Q (I − L P) on one joint's nominal loop over a window of ``ticks``: Δu_{k+1} = Q (I − L P) Δu_k."""
+    i = joint_index
+    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks)
+    learned = np.column_stack([learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], design.gain,
+                                                 period_s) for column in lifted.T])
+    return zero_phase_filter(np.eye(ticks) - learned, design.corner_hz[i], period_s)
+
+
+def convergence_factor(design: LearningDesign, gains: ServoGains, drives: Sequence[Sequence[JointDrive]],
+                       period_s: float, ticks: int, alpha: float | None = None) -> np.ndarray:
+    """Per joint, ρ = ‖Q (I − L P)‖₂ over a window of ``ticks``, the largest over that joint's ``drives`` (its
+    nominal linear drive at several link inertias, e.g. the task's smallest and largest); < 1: the update
+    converges monotonically on the nominal loop. ``alpha``: the encoders' velocity filter pole (None: the
+    realistic world's at ``period_s``)."""
+    alpha = velocity_filter_alpha(period_s) if alpha is None else alpha
+    factors = []
+    for i, variants in enumerate(drives):
+        norms = []
+        for joint in variants:
+            matrix = iteration_matrix(design, gains, i, joint, period_s, alpha, ticks)
+            if ticks <= DENSE_NORM_TICKS:
+                norms.append(float(np.linalg.norm(matrix, 2)))
+            else:
+                start = np.ones(ticks)  # a fixed start vector: the same answer every call
+                norms.append(float(svds(matrix, k=1, return_singular_vectors=False, v0=start)[0]))
+        factors.append(max(norms))
+    return np.array(factors)
+
+
+def frequency_factor(gain: float, corner_hz: float, gains: ServoGains, joint_index: int, joint: JointDrive,
+                     period_s: float, alpha: float) -> float:
+    """sup_ω |Q(e^{jωT})| |1 − γ L(e^{jωT}) P(e^{jωT})| on one joint's nominal loop, over ``FREQUENCIES`` points
+    log-spaced from 0.01 rad/s to Nyquist: the lifted factor's limit for long windows."""
+    i, T = joint_index, period_s
+    matrix = _joint_loop(gains, i, joint, T, alpha)
+    w = np.geomspace(0.01, np.pi / T, FREQUENCIES)
+    z = np.exp(1j * w * T)
+    entry = np.zeros(matrix.shape[0])
+    entry[CORRECTION_SLOT] = 1.0
+    identity = np.eye(matrix.shape[0])
+    # P(z) = c (zI − M)⁻¹ b: the motor position's transfer from the correction
+    plant = np.array([np.linalg.solve(zk * identity - matrix, entry)[0] for zk in z])
+    lead = z**LEAD_TICKS
+    learn = gain * (gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z))
+    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / T))
+    _, response = freqz(b, a, worN=w * T)
+    return float(np.max(np.abs(response) ** 2 * np.abs(1.0 - learn * plant)))
+
+
+def design_learning(learning: LearningConfig, gains: ServoGains, drives: Sequence[Sequence[JointDrive]],
+                    period_s: float, alpha: float | None = None) -> LearningDesign:
+    """Q's corner per joint: ``learning.corner_hz``, or the highest up to ``CORNER_FRACTION`` × the servo
+    bandwidth / 2π at which :func:`frequency_factor` stays within ``FACTOR_LIMIT`` on every one of the joint's
+    ``drives`` (bisection); and the factor there."""
+    learning.checked(period_s)
+    alpha = velocity_filter_alpha(period_s) if alpha is None else alpha
+    bandwidth_hz = np.broadcast_to(gains.bandwidth_rad_s, gains.kp.shape) / (2.0 * np.pi)
+
+    def factor(i: int, corner: float) -> float:
+        return max(frequency_factor(learning.gain, corner, gains, i, joint, period_s, alpha) for joint in drives[i])
+
+    corners, factors = [], []
+    for i in range(len(drives)):
+        high = min(CORNER_FRACTION * bandwidth_hz[i], 0.9 * 0.5 / period_s)
+        corner = float(learning.corner_hz) if learning.corner_hz is not None else high
+        if learning.corner_hz is None and factor(i, high) > FACTOR_LIMIT:
+            low = high / 2.0**10
+            for _ in range(CORNER_BISECTIONS):
+                middle = np.sqrt(low * high)
+                low, high = (middle, high) if factor(i, middle) <= FACTOR_LIMIT else (low, middle)
+            corner = low
+        corners.append(corner)
+        factors.append(factor(i, corner))
+    return LearningDesign(float(learning.gain), np.array(corners), float(learning.settle_window_s), np.array(factors))
+
+
+def simulate_cycles(plan: Plan, robot: Robot, task: Task, law: ControlLaw, gains: ServoGains,
+                    config: SimulationConfig, feedforward: DriveFeedforward | None, learning: LearningConfig,
+                    drives: Sequence[Sequence[JointDrive]], initial: LearnedCorrection | None = None,
+                    progress: Callable[[int, float], None] | None = None,
+                    on_cycle: Callable[[int, SimulationLog], None] | None = None) -> LearningRun:
+    """Run the plan ``learning.cycles`` times in one world (each cycle from the plan's start, the same seed),
+    the controller learning its correction from each cycle for the next. ``drives``: per joint, the nominal
+    linear drives the update is designed on (:func:`design_learning`; ConfigError where it does not converge);
+    ``initial``: the correction of the first cycle (None: zero); ``progress``: called with the cycle (from 0)
+    and its simulated time (s); ``on_cycle``: called with the cycle (from 0) and its log as each one ends."""
+    period = config.period_s
+    if config.world.profile != "realistic":
+        raise ConfigError("learning", "world", config.world.profile, "learning's design is checked on the "
+                          "realistic world's drive loop: run it on the realistic world")
+    if len(drives) != robot.spec.num_joints:
+        raise ConfigError("learning", "drives", len(drives), f"one list of drives per joint ({robot.spec.num_joints})")
+    design = design_learning(learning, gains, drives, period)
+    if np.any(design.frequency_factor >= 1.0):
+        joints = ", ".join(str(i) for i in np.flatnonzero(design.frequency_factor >= 1.0))
+        raise ConfigError("learning", "corner_hz", learning.corner_hz, f"the update does not converge on the nominal "
+                          f"loop of joint(s) {joints} (sup |Q (1 − γLP)| = {design.frequency_factor.max():.3g} >= 1): "
+                          "lower the gain or the corner, or leave the corner to the design")
+    correction = LearnedCorrection.zero(plan, design, period) if initial is None else initial
+    logs, corrections = [], []
+    for cycle in range(learning.cycles):
+        report = None if progress is None else (lambda t, cycle=cycle: progress(cycle, t))
+        log = simulate(plan, robot, task, law, gains, config, feedforward, report, torque_offsets=correction.torque)
+        logs.append(log)
+        corrections.append(correction)
+        if on_cycle is not None:
+            on_cycle(cycle, log)
+        correction = update_correction(correction, log, plan, gains, design, period)
+    return LearningRun(tuple(logs), tuple(corrections), correction, design)

@@ -1,0 +1,291 @@
+"""Iterative learning control on one flexible joint with friction: the update against a hand-computed case, the
+correction indexed through differing settle waits, the error over cycles against the designed convergence factor,
+and a seeded random torque that learning does not amplify beyond the bound the design predicts."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from itertools import pairwise
+
+import numpy as np
+import pytest
+from conftest import flexible_link_robot
+from pydrake.math import RigidTransform
+from scipy.signal import butter
+
+from csm_pipeline.errors import ConfigError
+from csm_pipeline.execution.control_laws import ComputedTorque, IndependentJointPD
+from csm_pipeline.execution.drive_feedforward import DRIVE_TERMS, DriveFeedforward
+from csm_pipeline.execution.flexible_loop import JointDrive
+from csm_pipeline.execution.learning import (
+    LearnedCorrection,
+    LearningConfig,
+    LearningDesign,
+    convergence_factor,
+    design_learning,
+    iteration_matrix,
+    learning_operator,
+    move_errors,
+    nominal_lifted_map,
+    simulate_cycles,
+    update_correction,
+    zero_phase_filter,
+)
+from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.execution.simulate import (
+    SimulationConfig,
+    SimulationLog,
+    StepRecord,
+    simulate,
+)
+from csm_pipeline.planning.plan import GrossSegment, Plan, ReachedTarget
+from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
+from csm_pipeline.world import WorldConfig
+from csm_pipeline.world.sensors import velocity_filter_alpha
+
+PERIOD_S = 1e-3
+MASS, RADIUS, IZZ = 3.0, 0.3, 0.02
+MOTOR_INERTIA, STIFFNESS, DAMPING, VISCOUS, COULOMB = 0.05, 2000.0, 1.0, 0.5, 0.3
+LINK_INERTIA = MASS * RADIUS**2 + IZZ
+BANDWIDTH_RAD_S = 40.0
+
+
+class MinimumJerk:
+    """A rest-to-rest move from q0 to q1 in ``duration_s`` (local time), one joint."""
+
+    def __init__(self, q0: float, q1: float, duration_s: float):
+        self.q0, self.q1, self.d = q0, q1, duration_s
+
+    def _x(self, t):
+        return np.clip(np.atleast_1d(t), 0.0, self.d) / self.d
+
+    def q(self, t):
+        x = self._x(t)
+        return (self.q0 + (self.q1 - self.q0) * (10 * x**3 - 15 * x**4 + 6 * x**5))[:, None]
+
+    def qd(self, t):
+        x = self._x(t)
+        return ((self.q1 - self.q0) * (30 * x**2 - 60 * x**3 + 30 * x**4) / self.d)[:, None]
+
+    def qdd(self, t):
+        x = self._x(t)
+        return ((self.q1 - self.q0) * (60 * x - 180 * x**2 + 120 * x**3) / self.d**2)[:, None]
+
+
+@pytest.fixture(scope="module")
+def joint(tmp_path_factory):
+    """One vertical link on a flexible drive with Coulomb and viscous friction, its servo and design model."""
+    folder = tmp_path_factory.mktemp("one_link")
+    extra = f"acceleration_limits: [10.0]\njerk_limits: [200.0]\narmature: [{MOTOR_INERTIA}]\nhome_q: [0.0]\n"
+    robot = flexible_link_robot(folder, mass=MASS, radius=RADIUS, izz=IZZ, motor_inertia=MOTOR_INERTIA,
+                                stiffness=STIFFNESS, damping=DAMPING, viscous=VISCOUS, coulomb=COULOMB, counts=4096.0,
+                                gear=100.0, current_hz=1000.0, effort=200.0, velocity=3.0, extra_yaml=extra,
+                                rotor_inertia=MOTOR_INERTIA)
+    gains = ServoGains.from_rule(BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]),
+                                 robot.spec.effort_limits)
+    drives = [[JointDrive(MOTOR_INERTIA, LINK_INERTIA, STIFFNESS, DAMPING, VISCOUS, 2 * np.pi * 1000.0)]]
+    task = Task("out_and_back", "out and back", "test", "one_link", ToolPoint("link", (RADIUS, 0.0, 0.0)), None,
+                TaskLimits(), JointTarget((0.0,)), ())
+    return robot, gains, drives, task
+
+
+def plan_of(robot, moves) -> Plan:
+    """Moves (target, duration s, tolerance mm) one after another from 0, as gross segments."""
+    context = robot.plant.CreateDefaultContext()
+    segments, t, q = [], 0.0, 0.0
+    for k, (q1, duration, tolerance) in enumerate(moves):
+        robot.plant.SetPositions(context, [q1])
+        p = robot.plant.CalcPointsPositions(context, robot.tool_frame, np.array([[RADIUS], [0.0], [0.0]]),
+                                            robot.plant.world_frame())[:, 0]
+        target = ReachedTarget(np.array([q1]), RigidTransform(p))
+        segments.append(GrossSegment(k, f"move{k}", t, duration, target, tolerance, None, False, None,
+                                     MinimumJerk(q, q1, duration), duration))
+        t, q = t + duration, q1
+    return Plan("out_and_back", "test", "one_link", ("j",), 1.0, 1.0, None, np.zeros(1), tuple(segments), ())
+
+
+def realistic(**world) -> SimulationConfig:
+    inertia = np.array([LINK_INERTIA])
+    return SimulationConfig(world=WorldConfig("realistic", **({"model_error": 0.0, "seed": 0} | world)),
+                            link_inertia_range=(0.8 * inertia, 1.2 * inertia))
+
+
+def stacked(arrays) -> np.ndarray:
+    return np.concatenate([a[:, 0] for a in arrays])
+
+
+def test_learning_operator_and_update_against_a_hand_computed_case():
+    """L e is γ times the PID on the error one tick ahead (zero past the window), and the update is Q (u + L e)
+    with Q the Butterworth forward then backward from rest: Hᵀ H from its impulse response."""
+    e = np.array([1.0, 2.0, 0.0, -1.0])
+    kp, kd, ki, gain, T = 3.0, 0.5, 10.0, 0.5, 0.1
+    # j = 0: e1 = 2, e1 − e0 = 1, Σ e0..e1 = 3 → 0.5 (6 + 5 + 3) = 7;  j = 1: e2 = 0, −2, Σ = 3 → 0.5 (0 − 10 + 3)
+    # j = 2: e3 = −1, −1, Σ = 2 → 0.5 (−3 − 5 + 2);  j = 3: e4 = 0 (past the end), +1, Σ = 2 → 0.5 (0 + 5 + 2)
+    np.testing.assert_allclose(learning_operator(e, kp, kd, ki, gain, T), [7.0, -3.5, -3.0, 3.5], rtol=1e-12)
+
+    corner_hz, ticks = 50.0, 12
+    b, a = butter(2, corner_hz / 500.0)
+    impulse = np.zeros(ticks)
+    for k in range(ticks):  # the difference equation a0 y_k = Σ b_i x_{k-i} − Σ a_i y_{k-i}, from rest
+        impulse[k] = ((b[0] if k == 0 else 0.0) - sum(a[i] * impulse[k - i] for i in (1, 2) if k - i >= 0)
+                      + sum(b[i] for i in (1, 2) if k == i)) / a[0]
+    H = np.array([[impulse[r - c] if r >= c else 0.0 for c in range(ticks)] for r in range(ticks)])
+    x = np.random.default_rng(1).normal(size=ticks)
+    np.testing.assert_allclose(zero_phase_filter(x, corner_hz, PERIOD_S), H.T @ H @ x, rtol=1e-10, atol=1e-12)
+    assert np.linalg.norm(H.T @ H, 2) <= 1.0
+
+    # update_correction on a hand-made log: one move of 4 ticks, a window of 2 more, the step ending after 5 ticks
+    segment = GrossSegment(0, "m", 0.0, 4 * PERIOD_S, None, 1.0, None, False, None, MinimumJerk(0, 1, 1), 0.0)
+    plan = Plan("p", "test", "one", ("j",), 1.0, 1.0, None, np.zeros(1), (segment,), ())
+    t = PERIOD_S * np.arange(8)
+    q_d = np.array([0.0, 0.1, 0.2, 0.3, 0.4, 0.4, 0.4, 0.4])[:, None]
+    offset = np.full((8, 1), 0.01)
+    q_measured = q_d + offset - np.array([0.0, 1.0, 2.0, 0.5, -1.0, 3.0, 7.0, 7.0])[:, None] * 1e-3
+    step = StepRecord(0, "m", "gross", 0.0, 4 * PERIOD_S, 5 * PERIOD_S, True, 1.0, None)
+    zeros = np.zeros((8, 1))
+    log = SimulationLog("pd", t, zeros, zeros, q_measured, zeros, q_d, zeros, zeros, zeros, zeros, zeros,
+                        np.zeros(8, dtype=np.int64), np.zeros(8, dtype=bool), (step,), None, np.ones(1),
+                        np.ones(1), 0.0, transmission_offset=offset)
+    measured = np.array([0.0, 1.0, 2.0, 0.5, -1.0, 3.0]) * 1e-3  # tick 5, the next step's, is in the window too
+    np.testing.assert_allclose(move_errors(log, plan, [6], PERIOD_S)[0][:, 0], measured, atol=1e-15)
+    gains = ServoGains.from_rule(40.0, 1.0, np.array([0.3]), np.array([100.0]))
+    design = LearningDesign(0.5, np.array([100.0]), 2 * PERIOD_S, np.array([0.5]))
+    u = np.array([0.1, 0.2, 0.3, 0.2, 0.1, 0.0])
+    learned = update_correction(LearnedCorrection((u[:, None],)), log, plan, gains, design, PERIOD_S)
+    expected = zero_phase_filter(u + learning_operator(measured, gains.kp[0], gains.kd[0], gains.ki[0], 0.5, PERIOD_S),
+                                 100.0, PERIOD_S)
+    np.testing.assert_allclose(learned.torque[0][:, 0], expected, rtol=1e-12)
+    assert learned.updates == 1
+
+
+def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_settle_waits(joint):
+    """Two runs whose first move settles for different times: in both, the torque the controller adds at a tick is
+    the sum over the moves of row k of each move's window at that move's k-th tick (a window that outlasts its
+    settle goes on into the next move, adding), zero after the windows; and the error the update reads for each
+    move is the rows from that move's own start."""
+    robot, gains, _, task = joint
+    plan = plan_of(robot, [(0.5, 0.3, 0.05), (0.0, 0.3, 0.05)])
+    design = LearningDesign(0.5, np.array([3.0]), 0.25, np.array([0.5]))
+    window = [design.window_ticks(s, PERIOD_S) for s in plan.segments]
+    correction = LearnedCorrection(tuple(np.linspace(1.0 + m, 2.0 + m, rows)[:, None]
+                                         for m, rows in enumerate(window)))
+    starts, overlaps = [], []
+    for check_ticks in (1, 40):
+        config = replace(realistic(), settle_check_ticks=check_ticks)
+        log = simulate(plan, robot, task, IndependentJointPD(1), gains, config, torque_offsets=correction.torque)
+        ticks = np.rint(log.t / PERIOD_S).astype(int)
+        added = log.tau_model[:, 0]  # pd without drive feedforward: the feedforward is the correction alone
+        expected = np.zeros_like(added)
+        for m, step in enumerate(log.steps):
+            start = round(step.t_start_s / PERIOD_S)
+            rows = min(window[m], ticks[-1] + 1 - start)
+            expected[(ticks >= start) & (ticks < start + rows)] += correction.torque[m][:rows, 0]
+        np.testing.assert_allclose(added, expected, rtol=0, atol=1e-12)
+        errors = move_errors(log, plan, window, PERIOD_S)
+        second = log.steps[1]
+        start = round(second.t_start_s / PERIOD_S)
+        rows = slice(start, start + window[1])
+        np.testing.assert_allclose(errors[1][:, 0], (log.q_d + log.transmission_offset - log.q_measured)[rows, 0])
+        starts.append(start)
+        first = log.steps[0]
+        overlaps.append(first.t_end_s - first.t_move_end_s < design.settle_window_s)
+    assert starts[1] - starts[0] >= 10  # the settle waits differed
+    assert any(overlaps)  # and a window outlasted its settle
+
+
+def test_error_over_cycles_contracts_by_the_designed_factor(joint):
+    """On the flexible joint with friction (the world's drive the datasheet's), the correction's change from cycle
+    to cycle contracts by at most the lifted factor ρ = ‖Q (I − L P)‖₂ of the nominal loop, and so does the change of
+    the measured error; the error falls monotonically, and the tool point tracks better."""
+    robot, gains, drives, task = joint
+    plan = plan_of(robot, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
+    learning = LearningConfig(cycles=5, settle_window_s=0.05)
+    design = design_learning(learning, gains, drives, PERIOD_S)
+    ticks = max(design.window_ticks(s, PERIOD_S) for s in plan.segments)
+    rho = float(convergence_factor(design, gains, drives, PERIOD_S, ticks)[0])
+    assert rho < 1.0 and design.frequency_factor[0] < 1.0
+    law = ComputedTorque(robot.plant, "link")
+    feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
+    run = simulate_cycles(plan, robot, task, law, gains, realistic(friction_error=0.0), feedforward, learning, drives)
+    window = [u.shape[0] for u in run.learned.torque]
+    errors = [stacked(move_errors(log, plan, window, PERIOD_S)) for log in run.logs]
+    corrections = [stacked(c.torque) for c in (*run.corrections, run.learned)]
+    du = [np.linalg.norm(b - a) for a, b in pairwise(corrections)]
+    de = [np.linalg.norm(b - a) for a, b in pairwise(errors)]
+    metrics = run.metrics()
+    assert all(m["success"] for m in metrics)
+    for k in range(len(du) - 1):
+        assert du[k + 1] <= rho * du[k], (k, du, rho)
+    # the error's change follows while it is above what does not repeat (stick-slip, encoder counts)
+    for k in range(2):
+        assert de[k + 1] <= 1.05 * rho * de[k], (k, de, rho)
+    norms = [np.linalg.norm(e) for e in errors]
+    assert all(b < a for a, b in pairwise(norms)), norms
+    assert norms[-1] < 0.5 * norms[0]
+    tool_max = [max(s["max_error_mm"] for s in m["steps"]) for m in metrics]
+    assert tool_max[-1] < 0.85 * tool_max[0], tool_max  # the link: what the motor encoder sees of it
+
+
+def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint):
+    """A seeded random torque, a new draw each cycle (not repeatable), on top of the learned one: the error's
+    departure from the undisturbed cycles stays within ‖P‖ (‖δu_k‖ + ‖d_k‖), ‖δu_k‖ ≤ Σ_j ρ^(k−1−j) ‖Q L P‖ ‖d_j‖
+    (δu_{k+1} = Q (I − L P) δu_k − Q L P d_k on the nominal loop), a bound that does not grow with the cycles."""
+    robot, gains, drives, task = joint
+    plan = plan_of(robot, [(0.8, 0.5, 0.1), (0.0, 0.5, 0.1)])
+    learning = LearningConfig(cycles=3)
+    design = design_learning(learning, gains, drives, PERIOD_S)
+    window = [design.window_ticks(s, PERIOD_S) for s in plan.segments]
+    alpha = velocity_filter_alpha(PERIOD_S)
+    law = ComputedTorque(robot.plant, "link")
+    feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
+    config = realistic(friction_error=0.0)
+    rng = np.random.default_rng(20261223)
+
+    def draw():
+        """Per move, white noise low-passed at 5 Hz (within Q's band, where learning could pick it up), 0.3 N·m RMS."""
+        smooth = [zero_phase_filter(rng.normal(size=(rows, 1)), 5.0, PERIOD_S) for rows in window]
+        return tuple(0.3 * x / np.std(x) for x in smooth)
+
+    def cycles(disturbances):
+        correction = LearnedCorrection.zero(plan, design, PERIOD_S)
+        errors = []
+        for d in disturbances:
+            applied = tuple(u + x for u, x in zip(correction.torque, d, strict=True))
+            log = simulate(plan, robot, task, law, gains, config, feedforward, torque_offsets=applied)
+            errors.append(move_errors(log, plan, window, PERIOD_S))
+            correction = update_correction(correction, log, plan, gains, design, PERIOD_S)
+        return errors
+
+    disturbances = [draw() for _ in range(learning.cycles)]
+    quiet = cycles([tuple(np.zeros((rows, 1)) for rows in window)] * learning.cycles)
+    disturbed = cycles(disturbances)
+    for m, rows in enumerate(window):
+        P = nominal_lifted_map(gains, 0, drives[0][0], PERIOD_S, alpha, rows)
+        iteration = iteration_matrix(design, gains, 0, drives[0][0], PERIOD_S, alpha, rows)
+        rho = np.linalg.norm(iteration, 2)
+        # Q L P = Q − Q (I − L P)
+        qlp = np.linalg.norm(zero_phase_filter(np.eye(rows), design.corner_hz[0], PERIOD_S) - iteration, 2)
+        p_norm = np.linalg.norm(P, 2)
+        sizes = [np.linalg.norm(d[m]) for d in disturbances]
+        departures = [np.linalg.norm(x[m] - y[m]) for x, y in zip(disturbed, quiet, strict=True)]
+        for k, departure in enumerate(departures):
+            du_bound = sum(rho ** (k - 1 - j) * qlp * sizes[j] for j in range(k))
+            assert departure <= p_norm * (du_bound + sizes[k]), (m, k, departures)
+        assert max(departures) <= p_norm * max(sizes) * (1.0 + qlp / (1.0 - rho))
+
+
+def test_learning_refuses_what_it_cannot_design(joint):
+    robot, gains, drives, task = joint
+    for bad in (LearningConfig(cycles=0), LearningConfig(gain=1.5), LearningConfig(corner_hz=600.0),
+                LearningConfig(settle_window_s=-1.0)):
+        with pytest.raises(ConfigError):
+            bad.checked(PERIOD_S)
+    plan = plan_of(robot, [(0.2, 0.2, 1.0)])
+    law = IndependentJointPD(1)
+    with pytest.raises(ConfigError, match="realistic"):
+        simulate_cycles(plan, robot, task, law, gains, SimulationConfig(), None, LearningConfig(cycles=1), drives)
+    with pytest.raises(ConfigError, match="does not converge"):  # a corner far above the servo's bandwidth
+        simulate_cycles(plan, robot, task, law, gains, realistic(), None, LearningConfig(cycles=1, corner_hz=200.0),
+                        drives)
+    with pytest.raises(ConfigError, match="torque_offsets"):
+        simulate(plan, robot, task, law, gains, realistic(), torque_offsets=(np.zeros((3, 1)),))
