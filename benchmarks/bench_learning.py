@@ -1,0 +1,97 @@
+"""Iterative learning over repeated cycles (docs/learning.md): the Stanford arm's assembly cycle run N times in one
+world, the controller learning its feedforward correction from each cycle for the next.
+
+``run assembly_task --speed 4.0`` at the defaults (realistic world, seed 0, servo at max, the drive feedforward),
+one controller (default csm) with :func:`csm_pipeline.execution.learning.simulate_cycles`. It prints the design's
+convergence factor per joint, then per cycle the cycle time, settle time, fine-move max and RMS error, the
+saturated share of ticks and whether the run passed, and checks the targets:
+
+* the last cycle's fine-move max error is at most 1/3 of cycle 1's;
+* no cycle's fine-move max error is above the best before it by more than 5 %;
+* the settle time falls (the last cycle's below cycle 1's).
+
+One cycle is one full realistic run (tens of seconds on the shared machine); the cycles run one after another.
+
+Run: python benchmarks/bench_learning.py [--cycles 10] [--speed 4] [--controller csm] [--gain 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from csm_pipeline.execution.learning import LearningConfig, simulate_cycles
+from csm_pipeline.execution.metrics import run_metrics
+from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.experiment import (
+    RunRequest,
+    drive_feedforward,
+    drive_variants,
+    make_law,
+    nominal_inertia,
+    servo_settings,
+    simulation_config,
+    table_levels,
+)
+from csm_pipeline.io.table_store import load_or_build
+from csm_pipeline.planning.planner import plan_task
+from csm_pipeline.robots import load_robot
+from csm_pipeline.table import TableRequest
+from csm_pipeline.tasks import load_task
+from csm_pipeline.world.task_analysis import analyse_task_world
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--cycles", type=int, default=10)
+    parser.add_argument("--speed", type=float, default=4.0)
+    parser.add_argument("--controller", default="csm", choices=("csm", "computed-torque"))
+    parser.add_argument("--gain", type=float, default=LearningConfig.gain)
+    parser.add_argument("--task", default="assembly_task")
+    args = parser.parse_args()
+
+    task = load_task(args.task)
+    robot = load_robot(task.robot)
+    request = RunRequest(task.name, args.speed, controllers=(args.controller,)).validated().for_robot(robot)
+    table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+    plan = plan_task(task, request.speed)
+    world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
+    nominal = nominal_inertia(robot)
+    servo = servo_settings(request, robot, table, nominal, world, task).controllers[args.controller]
+    gains = ServoGains.from_rule(servo.bandwidth_rad_s, request.damping, nominal, robot.spec.effort_limits)
+    law = make_law(args.controller, robot, table, request.lookup, nominal)
+    learning = LearningConfig(cycles=args.cycles, gain=args.gain)
+    start = time.perf_counter()
+    header = "cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s"
+    print(f"{args.task} at speed {args.speed:g}, {args.controller}+ilc, gain {learning.gain:g}, "
+          f"settle window {learning.settle_window_s:g} s, {args.cycles} cycles")
+
+    def report(cycle: int, log) -> None:
+        if cycle == 0:
+            print(header, flush=True)
+        m = run_metrics(log)
+        ok = "yes" if m["success"] else "NO "
+        print(f"{cycle + 1:5d}  {m['cycle_time_s']:7.3f}  {m['settle_time_s']:8.3f}  {m['fine_max_error_mm']:11.3f}  "
+              f"{m['fine_rms_error_mm']:11.3f}  {100 * m['saturated_fraction']:8.1f}%  {ok}"
+              f"  {time.perf_counter() - start:6.0f}", flush=True)
+
+    run = simulate_cycles(plan, robot, task, law, gains, simulation_config(request, robot, world),
+                          drive_feedforward(args.controller, request, robot, world.config.profile), learning,
+                          drive_variants(robot, world), on_cycle=report)
+    design = run.design
+    print("Q corner per joint (Hz): " + ", ".join(f"{c:.2f}" for c in design.corner_hz))
+    print("convergence factor sup |Q (1 − γLP)| per joint: " + ", ".join(f"{f:.3f}" for f in design.frequency_factor))
+    metrics = run.metrics()
+    fine = [m["fine_max_error_mm"] for m in metrics]
+    settle = [m["settle_time_s"] for m in metrics]
+    worst_rise = max((fine[k] / min(fine[:k]) - 1.0 for k in range(1, len(fine))), default=0.0)
+    print(f"fine max: cycle 1 {fine[0]:.3f} mm, last {fine[-1]:.3f} mm ({fine[-1] / fine[0]:.2f} × cycle 1; "
+          f"target <= 0.33) -> {'met' if fine[-1] <= fine[0] / 3 else 'NOT met'}")
+    print(f"largest rise above the best before: {100 * worst_rise:.1f} % (target <= 5 %) -> "
+          f"{'met' if worst_rise <= 0.05 else 'NOT met'}")
+    falls = "falls" if settle[-1] < settle[0] else "does NOT fall"
+    print(f"settle: cycle 1 {settle[0]:.3f} s, last {settle[-1]:.3f} s -> {falls}")
+
+
+if __name__ == "__main__":
+    main()
