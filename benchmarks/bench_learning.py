@@ -13,6 +13,7 @@ saturated share of ticks and whether the run passed, and checks the targets:
 One cycle is one full realistic run (tens of seconds on the shared machine); the cycles run one after another.
 
 Run: python benchmarks/bench_learning.py [--cycles 10] [--speed 4] [--controller csm] [--gain 0.5]
+[--settle-window 0.1] [--fine-entry-tolerance MM]
 """
 
 from __future__ import annotations
@@ -47,12 +48,17 @@ def main() -> None:
     parser.add_argument("--speed", type=float, default=4.0)
     parser.add_argument("--controller", default="csm", choices=("csm", "computed-torque"))
     parser.add_argument("--gain", type=float, default=LearningConfig.gain)
+    parser.add_argument("--settle-window", type=float, default=LearningConfig.settle_window_s,
+                        help="how far into each move's settle the correction reaches (s)")
     parser.add_argument("--task", default="assembly_task")
+    parser.add_argument("--fine-entry-tolerance", type=float, default=None,
+                        help="at most this settle tolerance (mm) before a fine move (default: the task's)")
     args = parser.parse_args()
 
     task = load_task(args.task)
     robot = load_robot(task.robot)
-    request = RunRequest(task.name, args.speed, controllers=(args.controller,)).validated().for_robot(robot)
+    request = RunRequest(task.name, args.speed, controllers=(args.controller,),
+                         fine_entry_tolerance_mm=args.fine_entry_tolerance).validated().for_robot(robot)
     table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
     plan = plan_task(task, request.speed)
     world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
@@ -60,11 +66,12 @@ def main() -> None:
     servo = servo_settings(request, robot, table, nominal, world, task).controllers[args.controller]
     gains = ServoGains.from_rule(servo.bandwidth_rad_s, request.damping, nominal, robot.spec.effort_limits)
     law = make_law(args.controller, robot, table, request.lookup, nominal)
-    learning = LearningConfig(cycles=args.cycles, gain=args.gain)
+    learning = LearningConfig(cycles=args.cycles, gain=args.gain, settle_window_s=args.settle_window)
     start = time.perf_counter()
     header = "cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s"
+    entry = "the task's" if args.fine_entry_tolerance is None else f"{args.fine_entry_tolerance:g} mm"
     print(f"{args.task} at speed {args.speed:g}, {args.controller}+ilc, gain {learning.gain:g}, "
-          f"settle window {learning.settle_window_s:g} s, {args.cycles} cycles")
+          f"settle window {learning.settle_window_s:g} s, fine entry tolerance {entry}, {args.cycles} cycles")
 
     def report(cycle: int, log) -> None:
         if cycle == 0:
