@@ -73,7 +73,7 @@ def run_sweep(
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
             return run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
-    with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", ("results.json",)) as directory:
+    with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", (RESULTS_FILE,)) as directory:
         return _run_claimed(request, directory, progress, workers, warn)
 
 
