@@ -1,7 +1,7 @@
 """Throughput and precision across speeds and controllers: the numbers behind every report (pure).
 
-Input: one *run result* per speed, the ``results.json`` structure of ``csm-pipeline run``
-(``{"task", "robot", "speed", "controllers": {name: metrics}, "plan_segments", "table", ...}``).
+Input: one :class:`~csm_pipeline.study.results.RunResult` per speed (what ``csm-pipeline run`` saves as
+results.json).
 
 * **cycles/hour** = 3600 / ``cycle_time_s``.
 * **meets tolerance** (pass): the run succeeded — every move settled within the task's tolerance for it

@@ -1,6 +1,6 @@
 """Monte Carlo over model error: statistics over the seeded worlds of a sweep or a tune point (pure).
 
-Input: per seed, the run results of a sweep (one per speed, the ``results.json`` structure), as
+Input: per seed, the run results of a sweep (one :class:`~.results.RunResult` per speed), as
 ``sweep --model-error-samples K`` saves them. Per (controller, speed) over the K seeds:
 
 * **success rate**: the fraction of seeds whose run passed (every move settled within its tolerance).
