@@ -87,9 +87,9 @@ def test_the_answer_re_runs_and_fifteen_percent_faster_fine_moves_break_the_prec
     )
     again = run_experiment(base).result.controllers["computed-torque"]
     assert again.success and again.fine_max_error_mm <= 0.6
-    assert again.cycle_time_s == pytest.approx(entry.cycle_time_s, abs=1e-9)
+    assert again.cycle_time_s == pytest.approx(entry["cycle_time_s"], abs=1e-9)
     if not entry["hit_max_speed"]:
-        faster = replace(base, fine_speed=1.15 * entry.fine_speed)
+        faster = replace(base, fine_speed=1.15 * entry["fine_speed"])
         metrics = run_experiment(faster).result.controllers["computed-torque"]
         assert not (metrics.success and metrics.fine_max_error_mm <= 0.6), metrics.fine_max_error_mm
 
