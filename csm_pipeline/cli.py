@@ -727,3 +727,48 @@ def main() -> None:
         click.echo("interrupted", err=True)
         sys.exit(INTERRUPTED_EXIT)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+# --- identify (issue 26): one self-contained block, its own options ---------------------------------------------
+
+@cli.command()
+@click.argument("robot")
+@click.option("--world", type=click.Choice(["ideal", "realistic"]), default=None,
+              help="The simulated arm to identify: realistic (the default when the robot states its drives) or ideal.")
+@click.option("--model-error", type=float, default=0.1, show_default=True,
+              help="The world's link error F (as for run); 0 <= F < 0.5.")
+@click.option("--friction-error", type=float, default=0.3, show_default=True,
+              help="Realistic world: its friction error F (as for run); 0 <= F < 1.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's draws.")
+@click.option("--out", "out_dir", type=str, default=None,
+              help="Directory for identify.json, identify.md, the figure and robot/ [default: runs/identify-ROBOT-<time>].")
+@click.option("--json", "as_json", is_flag=True, help="Print identify.json instead of the summary lines.")
+def identify(robot: str, world: str | None, model_error: float, friction_error: float, seed: int,
+             out_dir: str | None, as_json: bool) -> None:
+    """Identify ROBOT from its own motion: an optimised periodic excitation under pd at max in the chosen world,
+    base parameters by weighted least squares from the motor encoders and the commanded torques, and a physically
+    consistent model written as a robot folder (robot/robot.yaml) that loads like a shipped robot."""
+    from csm_pipeline.errors import ConfigError
+    from csm_pipeline.identification import IdentifyRequest, identify_robot
+    from csm_pipeline.reports.identification import identify_documents
+
+    if out_dir is not None and not out_dir.strip():
+        raise ConfigError("--out", "out", out_dir, "names no directory (use --out . for the current one)")
+    request = IdentifyRequest(robot, world=world, model_error=model_error, friction_error=friction_error, seed=seed)
+    def note(message: str) -> None:  # progress only for a person at a terminal
+        if sys.stderr.isatty():
+            click.echo(message, err=True)
+
+    outcome = identify_robot(request, None if out_dir is None else Path(out_dir), documents=identify_documents,
+                             progress=note)
+    summary = outcome.summary
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+        return
+    errors = summary["validation_error"]
+    click.echo(f"{summary['robot']} on the {summary['world']['profile']} world: {len(summary['base_parameters'])} base "
+               f"parameters, excitation condition number {summary['excitation']['condition_number']:.3g}")
+    click.echo(f"validation torque error (relative RMS over joints): datasheet {errors['datasheet']['over_joints']:.2%}, "
+               f"identified {errors['consistent']['over_joints']:.2%} ({summary['error_ratio']:.3f} x)")
+    click.echo(f"identified robot: {summary['robot_description']}; report: {outcome.out_dir / 'identify.md'}; "
+               f"run time {summary['run_time_s']:.0f} s")
