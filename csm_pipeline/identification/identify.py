@@ -110,7 +110,7 @@ def _finite(values: np.ndarray) -> list:
     return [float(x) if math.isfinite(x) else None for x in np.asarray(values, dtype=float)]
 
 
-def _check_run(telemetry: Telemetry, robot: Robot, what: str) -> None:
+def check_excitation_run(telemetry: Telemetry, robot: Robot, what: str) -> None:
     """An excitation must stay within the joints' position limits and never saturate an actuator."""
     spec = robot.spec
     names = spec.joint_names
@@ -168,7 +168,7 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
             say(f"running the {what} trajectory: {(periods + 1) * request.period_s:g} s on the {world.profile} world")
             telemetry = run_excitation(robot, world, chosen.excitation, periods, servo.gains,
                                        request.control_period_s, inertia_range)
-            _check_run(telemetry, robot, what)
+            check_excitation_run(telemetry, robot, what)
             runs[what] = measure(telemetry, regressor, request.period_s, request.harmonics, request.control_period_s,
                                  delayed=realistic)
         say("estimating")
