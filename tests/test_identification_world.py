@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import assert_usage_error, run_cli
 
-from csm_pipeline.errors import InfeasibleMotionError
+from csm_pipeline.errors import InfeasibleMotionError, OutputPathError
 from csm_pipeline.execution.max_servo import max_servo
+from csm_pipeline.identification import IdentifyRequest, identify_robot
 from csm_pipeline.identification.closed_loop import Telemetry, run_excitation
 from csm_pipeline.identification.estimation import (
     base_parameters,
@@ -20,6 +22,7 @@ from csm_pipeline.identification.excitation import design_excitation
 from csm_pipeline.identification.identify import check_excitation_run
 from csm_pipeline.identification.measurement import measure
 from csm_pipeline.identification.regressor import Regressor, drake_parameters
+from csm_pipeline.reports.identification import identify_documents
 from csm_pipeline.robots import load_robot
 from csm_pipeline.world import WorldConfig
 from csm_pipeline.world.truth import truth_plant
@@ -67,3 +70,22 @@ def test_an_excitation_that_leaves_the_limits_is_refused():
     for q, tau, words in ((beyond, inside, "position limits"), (inside, inside + 61.0, "saturated")):
         with pytest.raises(InfeasibleMotionError, match=words):
             check_excitation_run(Telemetry(t, q, tau, tau, q, 1e-3), robot, "excitation")
+
+
+def test_identify_robot_writes_a_robot_that_loads(tmp_path):
+    """The whole command on a short excitation: its files, and a robot folder that loads with the identified
+    friction and the world it was identified on."""
+    request = IdentifyRequest(str(PENDULUM), model_error=0.0, friction_error=0.3, seed=4, harmonics=2, period_s=1.0,
+                              periods=1, validation_periods=1, optimise=False)
+    identify_robot(request, tmp_path / "out", documents=identify_documents)
+    for name in ("identify.json", "identify.md", "identify_torque.png", "robot/robot.yaml"):
+        assert (tmp_path / "out" / name).is_file(), name
+    summary = json.loads((tmp_path / "out" / "identify.json").read_text())
+    assert summary["world"] == {"profile": "realistic", "model_error": 0.0, "friction_error": 0.3, "seed": 4}
+    identified = load_robot(tmp_path / "out" / "robot" / "robot.yaml")
+    assert "realistic world" in identified.spec.source and "seed 4" in identified.spec.source
+    np.testing.assert_allclose(identified.spec.drive.viscous_friction,
+                               list(summary["friction"]["viscous"]["identified"].values()), rtol=1e-12)
+    assert summary["error_ratio"] < 1.0
+    with pytest.raises(OutputPathError):  # never over a previous identification
+        identify_robot(request, tmp_path / "out")

@@ -54,7 +54,8 @@ VALIDATION_SEED = 1  # the validation trajectory's coefficients: another seeded 
 class IdentifyRequest:
     """What to identify and on which world (``world`` None: realistic if the robot has drives, else ideal), and
     the excitation: ``harmonics``, base ``period_s`` (s), ``periods`` measured after the ramp period (and
-    ``validation_periods`` of the validation trajectory); ``control_period_s`` (s) of the servo and the log."""
+    ``validation_periods`` of the validation trajectory); ``control_period_s`` (s) of the servo and the log;
+    ``optimise``: refine the excitation's coefficients (False: the best seeded random draw, seconds quicker)."""
 
     robot: str
     world: str | None = None
@@ -196,15 +197,15 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
                   f"{world.seed})")
         names = spec.joint_names
         rsd = estimate.relative_standard_deviation_percent
-        friction = {
-            kind: {"identified": dict(zip(names, fit.pi[(10 + offset) * n:(11 + offset) * n].tolist(), strict=True)),
-                   "least_squares": dict(zip(names, _finite([estimate.beta[list(base.columns).index(c)]
-                                                             for c in range((10 + offset) * n, (11 + offset) * n)]),
-                                             strict=True)),
-                   "world": dict(zip(names, true_pi[(10 + offset) * n:(11 + offset) * n].tolist(), strict=True)),
-                   "datasheet": dict(zip(names, datasheet[(10 + offset) * n:(11 + offset) * n].tolist(), strict=True))}
-            for offset, kind in ((1, "viscous"), (2, "coulomb"))
-        }
+        least_squares = np.full(regressor.num_parameters, np.nan)  # β̂ at the base columns (friction never groups)
+        least_squares[base.columns] = estimate.beta
+
+        def per_joint(values: np.ndarray, kind: int) -> dict:
+            return dict(zip(names, _finite(values[(10 + kind) * n:(11 + kind) * n]), strict=True))
+
+        friction = {name: {"identified": per_joint(fit.pi, kind), "least_squares": per_joint(least_squares, kind),
+                           "world": per_joint(true_pi, kind), "datasheet": per_joint(datasheet, kind)}
+                    for kind, name in ((1, "viscous"), (2, "coulomb"))}
         true_beta = base.of(true_pi)
         summary = {
             "robot": spec.name,
