@@ -1,6 +1,6 @@
 """The robot as Pinocchio models it: the independent reference the tests and benchmarks check Drake and the
-table against. Pinocchio (the test extra ``pin``) is not a dependency of the tool: the caller passes the
-imported module, so importing this one costs nothing without it."""
+table against, and the kinematics of the identification's regressor. Only its callers import Pinocchio (``pin``):
+the caller passes the imported module, so importing this one costs nothing without it."""
 
 from __future__ import annotations
 
