@@ -20,6 +20,7 @@ LAYERS = (
     ("csm_pipeline.world",),
     ("csm_pipeline.execution",),
     ("csm_pipeline.io",),
+    ("csm_pipeline.identification",),
     ("csm_pipeline.study",),
     ("csm_pipeline.reports",),
     ("csm_pipeline.recording",),
