@@ -49,7 +49,8 @@ def main() -> None:
         ratios.append(summary["error_ratio"])
         walls.append(wall)
         print(f"{seed:<4d}  {datasheet['over_joints']:9.2%}  {identified['over_joints']:10.2%}  "
-              f"{summary['error_ratio']:.3f}  {summary['excitation']['condition_number']:9.3g}  {wall:6.0f}  {cpu:5.0f}  {joints}",
+              f"{summary['error_ratio']:.3f}  {summary['excitation']['condition_number']:9.3g}  {wall:6.0f}  "
+              f"{cpu:5.0f}  {joints}",
               flush=True)
     print(f"worst ratio {max(ratios):.3f} (aim <= 0.333); wall time median {statistics.median(walls):.0f} s, "
           f"max {max(walls):.0f} s (target <= 180 s)")

@@ -741,7 +741,8 @@ def main() -> None:
               help="Realistic world: its friction error F (as for run); 0 <= F < 1.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's draws.")
 @click.option("--out", "out_dir", type=str, default=None,
-              help="Directory for identify.json, identify.md, the figure and robot/ [default: runs/identify-ROBOT-<time>].")
+              help="Directory for identify.json, identify.md, the figure and robot/ "
+                   "[default: runs/identify-ROBOT-<time>].")
 @click.option("--json", "as_json", is_flag=True, help="Print identify.json instead of the summary lines.")
 def identify(robot: str, world: str | None, model_error: float, friction_error: float, seed: int,
              out_dir: str | None, as_json: bool) -> None:
@@ -768,7 +769,8 @@ def identify(robot: str, world: str | None, model_error: float, friction_error: 
     errors = summary["validation_error"]
     click.echo(f"{summary['robot']} on the {summary['world']['profile']} world: {len(summary['base_parameters'])} base "
                f"parameters, excitation condition number {summary['excitation']['condition_number']:.3g}")
-    click.echo(f"validation torque error (relative RMS over joints): datasheet {errors['datasheet']['over_joints']:.2%}, "
+    click.echo(f"validation torque error (relative RMS over joints): "
+               f"datasheet {errors['datasheet']['over_joints']:.2%}, "
                f"identified {errors['consistent']['over_joints']:.2%} ({summary['error_ratio']:.3f} x)")
     click.echo(f"identified robot: {summary['robot_description']}; report: {outcome.out_dir / 'identify.md'}; "
                f"run time {summary['run_time_s']:.0f} s")

@@ -26,9 +26,9 @@ from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS, unpack
 
 PRIOR_WEIGHT = 1e-2  # per unit of θ (dimensionless): far below one standard deviation of the data
 POSITIVE_FLOOR = 1e-9  # a datasheet armature or friction of zero starts from this (its logarithm must exist)
-COMPLEX_STEP = 1e-30
-SIGMA_FLOOR = 1e-9
-MAX_EVALUATIONS = 1000  # about a second; the data's residuals are within a standard deviation well before  # relative: an exact estimate's zero deviation would weigh infinitely
+COMPLEX_STEP = 1e-30  # exact derivatives: a complex step has no cancellation, so it can be this small
+SIGMA_FLOOR = 1e-9  # relative: an exact estimate's zero deviation would weigh infinitely
+MAX_EVALUATIONS = 1000  # about a second; the data's residuals are within a standard deviation well before
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,8 @@ def to_theta(pi: np.ndarray, num_joints: int) -> np.ndarray:
     return np.concatenate([*(to_log_cholesky(b) for b in bodies), np.log(positive)])
 
 
-def consistent_parameters(base: BaseParameters, estimate: Estimate, prior: np.ndarray, num_joints: int) -> ConsistentFit:
+def consistent_parameters(base: BaseParameters, estimate: Estimate, prior: np.ndarray,
+                          num_joints: int) -> ConsistentFit:
     """The physically consistent π nearest (in the sense above) to the estimate, starting from the ``prior`` π."""
     theta0 = to_theta(prior, num_joints)
     sigma = np.maximum(estimate.standard_deviation, SIGMA_FLOOR * np.maximum(np.abs(estimate.beta), 1.0))

@@ -157,7 +157,8 @@ def design_excitation(spec: RobotSpec, regressor: Regressor, base: BaseParameter
         excitation = FourierExcitation(excitation.q0, 0.95 * excitation.a, 0.95 * excitation.b, period_s)
     else:
         raise InfeasibleMotionError(f"no excitation of {harmonics} harmonics over {period_s:g} s keeps the datasheet "
-                                    f"torque within {EFFORT_FRACTION:g} of the effort limits (gravity alone exceeds it)")
+                                    f"torque within {EFFORT_FRACTION:g} of the effort limits (gravity alone "
+                                    "exceeds it)")
     _, v, a = excitation.sample(t_all)
     condition = normalised_condition(base.regressor(regressor(*excitation.sample(period_s + problem.t_criterion))))
     return ExcitationDesign(excitation, condition,

@@ -17,21 +17,23 @@ from pathlib import Path
 import numpy as np
 
 from csm_pipeline.errors import ConfigError, InfeasibleMotionError
-from csm_pipeline.execution.max_servo import max_servo
+from csm_pipeline.execution.max_servo import MaxServo, max_servo
 from csm_pipeline.identification.closed_loop import Telemetry, run_excitation
-from csm_pipeline.identification.consistent import consistent_parameters
+from csm_pipeline.identification.consistent import ConsistentFit, consistent_parameters
 from csm_pipeline.identification.description import (
     DESCRIPTION_FILE,
     identified_description,
     identified_urdf,
 )
 from csm_pipeline.identification.estimation import (
+    BaseParameters,
+    Estimate,
     base_parameters,
     random_states,
     weighted_least_squares,
 )
-from csm_pipeline.identification.excitation import design_excitation
-from csm_pipeline.identification.measurement import measure
+from csm_pipeline.identification.excitation import ExcitationDesign, design_excitation
+from csm_pipeline.identification.measurement import Measurement, measure
 from csm_pipeline.identification.regressor import Regressor, drake_parameters
 from csm_pipeline.io.atomic import write_atomically
 from csm_pipeline.io.run_store import (
@@ -40,7 +42,7 @@ from csm_pipeline.io.run_store import (
     refuse_existing,
     write_json,
 )
-from csm_pipeline.robots import Robot, load_robot
+from csm_pipeline.robots import Robot, RobotSpec, load_robot
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WorldConfig
 from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
 from csm_pipeline.world.truth import truth_plant
@@ -131,6 +133,99 @@ def check_excitation_run(telemetry: Telemetry, robot: Robot, what: str) -> None:
             f"{telemetry.tau_commanded[tick, k]:.4g}, effort limit {spec.effort_limits[k]:.4g})")
 
 
+@dataclass(frozen=True)
+class _Findings:
+    """What an identification found, before it is written: the designs and their runs' measurement, the base
+    parameters, their estimate and the consistent fit, the datasheet's and the world's π, the validation errors."""
+
+    request: IdentifyRequest
+    spec: RobotSpec
+    world_record: dict
+    design: ExcitationDesign
+    validation_design: ExcitationDesign
+    servo: MaxServo
+    fitting: Measurement
+    base: BaseParameters
+    estimate: Estimate
+    fit: ConsistentFit
+    datasheet: np.ndarray
+    true_pi: np.ndarray
+    errors: dict[str, np.ndarray]
+
+    def summary(self, description_path: Path) -> dict:
+        """identify.json's content (without the run time)."""
+        names, n = self.spec.joint_names, self.spec.num_joints
+        base, estimate, fit, design = self.base, self.estimate, self.fit, self.design
+        rsd = estimate.relative_standard_deviation_percent
+        least_squares = np.full(len(fit.pi), np.nan)  # β̂ at the base columns (friction never groups)
+        least_squares[base.columns] = estimate.beta
+
+        def per_joint(values: np.ndarray, kind: int) -> dict:
+            return dict(zip(names, _finite(values[(10 + kind) * n:(11 + kind) * n]), strict=True))
+
+        friction = {name: {"identified": per_joint(fit.pi, kind), "least_squares": per_joint(least_squares, kind),
+                           "world": per_joint(self.true_pi, kind), "datasheet": per_joint(self.datasheet, kind)}
+                    for kind, name in ((1, "viscous"), (2, "coulomb"))}
+        true_beta = base.of(self.true_pi)
+        return {
+            "robot": self.spec.name,
+            "world": self.world_record,
+            "excitation": {
+                "harmonics": self.request.harmonics, "period_s": self.request.period_s,
+                "periods": self.request.periods,
+                "ramp_periods": 1, "criterion": "condition number of the base regressor with unit-norm columns",
+                "condition_number": design.condition_number,
+                "validation_condition_number": self.validation_design.condition_number,
+                "velocity_ratio": dict(zip(names, design.velocity_ratio.tolist(), strict=True)),
+                "acceleration_ratio": dict(zip(names, design.acceleration_ratio.tolist(), strict=True)),
+                "datasheet_effort_ratio": dict(zip(names, design.effort_ratio.tolist(), strict=True)),
+                "coefficients": design.excitation.to_dict(),
+            },
+            "servo": {"controller": "pd", "rule": self.servo.rule,
+                      "bandwidth_rad_s": dict(zip(names, self.servo.gains.bandwidth_rad_s.tolist(), strict=True))},
+            "measurement": {"signals": "motor encoder positions and applied torques at the control rate",
+                            "filter": f"zero-phase Butterworth, order 4, {self.fitting.cutoff_hz:g} Hz, "
+                                      "periods averaged",
+                            "cutoff_hz": self.fitting.cutoff_hz, "samples_per_period": len(self.fitting.t)},
+            "base_parameters": [
+                {"name": name, "grouping": grouping, "estimate": float(b), "relative_std_percent": s, "world": float(t),
+                 "consistent": float(c)}
+                for name, grouping, b, s, t, c in zip(base.names, base.groupings, estimate.beta, _finite(rsd),
+                                                      true_beta, fit.beta, strict=True)],
+            "weighted_condition_number": estimate.condition_number,
+            "joint_torque_sigma": dict(zip(names, estimate.joint_sigma.tolist(), strict=True)),
+            "consistent_fit": {"max_deviation_sigma": fit.max_deviation_sigma,
+                               "max_relative_deviation": fit.max_relative_deviation},
+            "friction": friction,
+            "validation_error": {
+                name: {"per_joint": dict(zip(names, e.tolist(), strict=True)), "over_joints": _over_joints(e)}
+                for name, e in self.errors.items()},
+            "error_ratio": _over_joints(self.errors["consistent"]) / _over_joints(self.errors["datasheet"]),
+            "robot_description": str(description_path),
+        }
+
+
+def datasheet_parameters(robot: Robot, profile: str) -> np.ndarray:
+    """π (13 n) of the datasheet model as the controllers know it: the nominal links and armature, and on the
+    realistic world the drives' friction (the ideal world has none)."""
+    drive = robot.spec.drive if profile == "realistic" else None
+    return drake_parameters(robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance, robot.spec.armature,
+                            None if drive is None else drive.viscous_friction,
+                            None if drive is None else drive.coulomb_friction)
+
+
+def world_parameters(robot: Robot, world: WorldConfig) -> np.ndarray:
+    """π (13 n) of the world itself: its links with their model error, its motor inertia and friction (the
+    simulator's truth, for the report; the ideal world has the datasheet's armature and no friction)."""
+    truth = truth_plant(robot, world)
+    context = truth.plant.CreateDefaultContext()
+    truth.set_inertias(context)
+    if world.profile != "realistic":
+        return drake_parameters(truth.plant, context, truth.instance, robot.spec.armature)
+    return drake_parameters(truth.plant, context, truth.instance, truth.drive.motor_inertia,
+                            truth.drive.viscous_friction, truth.drive.coulomb_friction)
+
+
 def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
                    documents: Callable[[IdentifyOutcome], dict[str, bytes]] | None = None,
                    progress: Callable[[str], None] | None = None) -> IdentifyOutcome:
@@ -149,11 +244,7 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
         regressor = Regressor(robot)
         base = base_parameters(regressor(*random_states(spec.position_lower, spec.position_upper))
                                .reshape(-1, regressor.num_parameters), regressor.parameter_names)
-        drive = spec.drive
-        zeros = np.zeros(n)
-        datasheet = drake_parameters(robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance,
-                                     spec.armature, drive.viscous_friction if realistic else zeros,
-                                     drive.coulomb_friction if realistic else zeros)
+        datasheet = datasheet_parameters(robot, world.profile)
         say(f"designing the excitation ({request.harmonics} harmonics, {request.period_s:g} s)")
         design = design_excitation(spec, regressor, base, datasheet, request.harmonics, request.period_s,
                                    optimise=request.optimise)
@@ -177,13 +268,7 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
         estimate = weighted_least_squares(base.regressor(fitting.Y), fitting.tau)
         fit = consistent_parameters(base, estimate, datasheet, n)
 
-        truth = truth_plant(robot, world)
-        context = truth.plant.CreateDefaultContext()
-        truth.set_inertias(context)
-        true_pi = drake_parameters(truth.plant, context, truth.instance,
-                                   truth.drive.motor_inertia if realistic else spec.armature,
-                                   truth.drive.viscous_friction if realistic else zeros,
-                                   truth.drive.coulomb_friction if realistic else zeros)
+        true_pi = world_parameters(robot, world)
         predicted = {"datasheet": checking.Y @ datasheet, "identified": base.regressor(checking.Y) @ estimate.beta,
                      "consistent": checking.Y @ fit.pi}
         errors = {name: _relative_rms(checking.tau, tau) for name, tau in predicted.items()}
@@ -195,52 +280,9 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
         source = (f"identified by csm-pipeline identify from {spec.name} on the {world.profile} world (model error "
                   f"{world.model_error:g}, friction error {world.friction_error if realistic else 0:g}, seed "
                   f"{world.seed})")
-        names = spec.joint_names
-        rsd = estimate.relative_standard_deviation_percent
-        least_squares = np.full(regressor.num_parameters, np.nan)  # β̂ at the base columns (friction never groups)
-        least_squares[base.columns] = estimate.beta
-
-        def per_joint(values: np.ndarray, kind: int) -> dict:
-            return dict(zip(names, _finite(values[(10 + kind) * n:(11 + kind) * n]), strict=True))
-
-        friction = {name: {"identified": per_joint(fit.pi, kind), "least_squares": per_joint(least_squares, kind),
-                           "world": per_joint(true_pi, kind), "datasheet": per_joint(datasheet, kind)}
-                    for kind, name in ((1, "viscous"), (2, "coulomb"))}
-        true_beta = base.of(true_pi)
-        summary = {
-            "robot": spec.name,
-            "world": world_record,
-            "excitation": {
-                "harmonics": request.harmonics, "period_s": request.period_s, "periods": request.periods,
-                "ramp_periods": 1, "criterion": "condition number of the base regressor with unit-norm columns",
-                "condition_number": design.condition_number,
-                "validation_condition_number": validation_design.condition_number,
-                "velocity_ratio": dict(zip(names, design.velocity_ratio.tolist(), strict=True)),
-                "acceleration_ratio": dict(zip(names, design.acceleration_ratio.tolist(), strict=True)),
-                "datasheet_effort_ratio": dict(zip(names, design.effort_ratio.tolist(), strict=True)),
-                "coefficients": design.excitation.to_dict(),
-            },
-            "servo": {"controller": "pd", "bandwidth_rad_s": dict(zip(names, servo.gains.bandwidth_rad_s.tolist(),
-                                                                      strict=True)), "rule": servo.rule},
-            "measurement": {"signals": "motor encoder positions and applied torques at the control rate",
-                            "filter": f"zero-phase Butterworth, order 4, {fitting.cutoff_hz:g} Hz, periods averaged",
-                            "cutoff_hz": fitting.cutoff_hz, "samples_per_period": len(fitting.t)},
-            "base_parameters": [
-                {"name": name, "grouping": grouping, "estimate": float(b), "relative_std_percent": s, "world": float(t),
-                 "consistent": float(c)}
-                for name, grouping, b, s, t, c in zip(base.names, base.groupings, estimate.beta, _finite(rsd),
-                                                      true_beta, fit.beta, strict=True)],
-            "weighted_condition_number": estimate.condition_number,
-            "joint_torque_sigma": dict(zip(names, estimate.joint_sigma.tolist(), strict=True)),
-            "consistent_fit": {"max_deviation_sigma": fit.max_deviation_sigma,
-                               "max_relative_deviation": fit.max_relative_deviation},
-            "friction": friction,
-            "validation_error": {
-                name: {"per_joint": dict(zip(names, e.tolist(), strict=True)), "over_joints": _over_joints(e)}
-                for name, e in errors.items()},
-            "error_ratio": _over_joints(errors["consistent"]) / _over_joints(errors["datasheet"]),
-            "robot_description": str(robot_dir / DESCRIPTION_FILE),
-        }
+        findings = _Findings(request, spec, world_record, design, validation_design, servo, fitting, base, estimate,
+                             fit, datasheet, true_pi, errors)
+        summary = findings.summary(robot_dir / DESCRIPTION_FILE)
         urdf = identified_urdf(robot, fit.pi)
         description = identified_description(robot, fit.pi, model_file, world_record, source)
         written = []

@@ -22,7 +22,7 @@ from csm_pipeline.identification.closed_loop import Telemetry
 from csm_pipeline.identification.regressor import Regressor
 
 FILTER_ORDER = 4
-CUTOFF_PER_HARMONIC = 5.0  # cutoff over the highest harmonic: passes the motion unaltered, stops the encoder steps' noise
+CUTOFF_PER_HARMONIC = 5.0  # cutoff / top harmonic: passes the motion unaltered, stops the encoder steps' noise
 DECIMATED_RATE_PER_CUTOFF = 10.0  # samples per second kept, per Hz of cutoff: well above Nyquist
 
 

@@ -52,8 +52,8 @@ def identify_markdown(summary: Mapping) -> str:
         "",
         "## Torque on the validation trajectory",
         "",
-        ("Relative RMS error per joint (RMS of measured − predicted over RMS of measured), on a trajectory not used for "
-        "fitting; *over joints* is the RMS of the joints' figures."),
+        ("Relative RMS error per joint (RMS of measured − predicted over RMS of measured), on a trajectory not used "
+        "for fitting; *over joints* is the RMS of the joints' figures."),
         "",
         "| | " + " | ".join(names) + " | over joints |\n|---|" + "---:|" * (len(names) + 1),
     ]
