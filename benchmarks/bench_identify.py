@@ -38,22 +38,29 @@ def main() -> None:
     for seed in args.seeds:
         with tempfile.TemporaryDirectory() as scratch:
             started, cpu = time.perf_counter(), cpu_seconds()
-            outcome = identify_robot(IdentifyRequest(args.robot, seed=seed), Path(scratch) / "identify",
-                                     documents=identify_documents)
+            outcome = identify_robot(
+                IdentifyRequest(args.robot, seed=seed), Path(scratch) / "identify", documents=identify_documents
+            )
             wall, cpu = time.perf_counter() - started, cpu_seconds() - cpu
         summary = outcome.summary
         errors = summary["validation_error"]
         datasheet, identified = errors["datasheet"], errors["consistent"]
-        joints = " ".join(f"{a:.2%}/{b:.2%}" for a, b in zip(datasheet["per_joint"].values(),
-                                                            identified["per_joint"].values(), strict=True))
+        joints = " ".join(
+            f"{a:.2%}/{b:.2%}"
+            for a, b in zip(datasheet["per_joint"].values(), identified["per_joint"].values(), strict=True)
+        )
         ratios.append(summary["error_ratio"])
         walls.append(wall)
-        print(f"{seed:<4d}  {datasheet['over_joints']:9.2%}  {identified['over_joints']:10.2%}  "
-              f"{summary['error_ratio']:.3f}  {summary['excitation']['condition_number']:9.3g}  {wall:6.0f}  "
-              f"{cpu:5.0f}  {joints}",
-              flush=True)
-    print(f"worst ratio {max(ratios):.3f} (aim <= 0.333); wall time median {statistics.median(walls):.0f} s, "
-          f"max {max(walls):.0f} s (target <= 180 s)")
+        print(
+            f"{seed:<4d}  {datasheet['over_joints']:9.2%}  {identified['over_joints']:10.2%}  "
+            f"{summary['error_ratio']:.3f}  {summary['excitation']['condition_number']:9.3g}  {wall:6.0f}  "
+            f"{cpu:5.0f}  {joints}",
+            flush=True,
+        )
+    print(
+        f"worst ratio {max(ratios):.3f} (aim <= 0.333); wall time median {statistics.median(walls):.0f} s, "
+        f"max {max(walls):.0f} s (target <= 180 s)"
+    )
 
 
 if __name__ == "__main__":

@@ -663,6 +663,41 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json) -> 
     click.echo(json.dumps(info, indent=2) if as_json else format_table_info(info))
 
 
+@cli.command()
+@click.argument("robot")
+@_world
+@_out
+@_json
+def identify(robot: str, out_dir: Path | None, as_json: bool, **options) -> None:
+    """Identify ROBOT from its own motion: an optimised periodic excitation under pd at max in the chosen world,
+    base parameters by weighted least squares from the motor encoders and the commanded torques, and a physically
+    consistent model written as a robot folder (robot/robot.yaml) that loads like a shipped robot.
+
+    Writes identify.json, identify.md, identify_torque.png (measured against predicted torque on a trajectory not
+    used for fitting) and robot/."""
+    from csm_pipeline.identification import IdentifyRequest, identify_robot
+    from csm_pipeline.reports.identification import identify_documents
+
+    outcome = identify_robot(IdentifyRequest(robot, **options), out_dir, documents=identify_documents, progress=_say)
+    summary = outcome.summary
+    if as_json:
+        click.echo(json.dumps(summary, indent=2))
+        return
+    errors = summary["validation_error"]
+    click.echo(
+        f"{summary['robot']} on the {summary['world']['profile']} world: {len(summary['base_parameters'])} base "
+        f"parameters, excitation condition number {summary['excitation']['condition_number']:.3g}"
+    )
+    click.echo(
+        f"validation torque error (relative RMS over joints): datasheet {errors['datasheet']['over_joints']:.2%}, "
+        f"identified {errors['consistent']['over_joints']:.2%} ({summary['error_ratio']:.3f} x)"
+    )
+    click.echo(
+        f"identified robot: {summary['robot_description']}; report: {outcome.out_dir / 'identify.md'}; "
+        f"run time {summary['run_time_s']:.0f} s"
+    )
+
+
 class _ProgressBar:
     """A terminal progress bar on stderr, silent when stderr is not a terminal (logs and pipes stay clean). Fed
     ``(done, total, finished)`` (jobs: the count, the job that finished last and the ETA) or, with
@@ -727,50 +762,3 @@ def main() -> None:
         click.echo("interrupted", err=True)
         sys.exit(INTERRUPTED_EXIT)
     sys.exit(code if isinstance(code, int) else 0)
-
-
-# --- identify (issue 26): one self-contained block, its own options ---------------------------------------------
-
-@cli.command()
-@click.argument("robot")
-@click.option("--world", type=click.Choice(["ideal", "realistic"]), default=None,
-              help="The simulated arm to identify: realistic (the default when the robot states its drives) or ideal.")
-@click.option("--model-error", type=float, default=0.1, show_default=True,
-              help="The world's link error F (as for run); 0 <= F < 0.5.")
-@click.option("--friction-error", type=float, default=0.3, show_default=True,
-              help="Realistic world: its friction error F (as for run); 0 <= F < 1.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the world's draws.")
-@click.option("--out", "out_dir", type=str, default=None,
-              help="Directory for identify.json, identify.md, the figure and robot/ "
-                   "[default: runs/identify-ROBOT-<time>].")
-@click.option("--json", "as_json", is_flag=True, help="Print identify.json instead of the summary lines.")
-def identify(robot: str, world: str | None, model_error: float, friction_error: float, seed: int,
-             out_dir: str | None, as_json: bool) -> None:
-    """Identify ROBOT from its own motion: an optimised periodic excitation under pd at max in the chosen world,
-    base parameters by weighted least squares from the motor encoders and the commanded torques, and a physically
-    consistent model written as a robot folder (robot/robot.yaml) that loads like a shipped robot."""
-    from csm_pipeline.errors import ConfigError
-    from csm_pipeline.identification import IdentifyRequest, identify_robot
-    from csm_pipeline.reports.identification import identify_documents
-
-    if out_dir is not None and not out_dir.strip():
-        raise ConfigError("--out", "out", out_dir, "names no directory (use --out . for the current one)")
-    request = IdentifyRequest(robot, world=world, model_error=model_error, friction_error=friction_error, seed=seed)
-    def note(message: str) -> None:  # progress only for a person at a terminal
-        if sys.stderr.isatty():
-            click.echo(message, err=True)
-
-    outcome = identify_robot(request, None if out_dir is None else Path(out_dir), documents=identify_documents,
-                             progress=note)
-    summary = outcome.summary
-    if as_json:
-        click.echo(json.dumps(summary, indent=2))
-        return
-    errors = summary["validation_error"]
-    click.echo(f"{summary['robot']} on the {summary['world']['profile']} world: {len(summary['base_parameters'])} base "
-               f"parameters, excitation condition number {summary['excitation']['condition_number']:.3g}")
-    click.echo(f"validation torque error (relative RMS over joints): "
-               f"datasheet {errors['datasheet']['over_joints']:.2%}, "
-               f"identified {errors['consistent']['over_joints']:.2%} ({summary['error_ratio']:.3f} x)")
-    click.echo(f"identified robot: {summary['robot_description']}; report: {outcome.out_dir / 'identify.md'}; "
-               f"run time {summary['run_time_s']:.0f} s")

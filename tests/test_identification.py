@@ -89,8 +89,9 @@ def test_base_parameters_reproduce_the_torque(stanford, true_world):
 
 def exact_measurement(robot, regressor, base, plant, context, periods_samples=400):
     """The excitation's exact states over one period and the true world's exact torque (no noise)."""
-    datasheet = drake_parameters(robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance,
-                                 robot.spec.armature)
+    datasheet = drake_parameters(
+        robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance, robot.spec.armature
+    )
     design = design_excitation(robot.spec, regressor, base, datasheet, 5, 10.0, optimise=False)
     t = 10.0 + np.arange(periods_samples) * 10.0 / periods_samples
     q, v, a = design.excitation.sample(t)

@@ -37,15 +37,24 @@ def test_one_joint_friction_recovered_within_two_percent():
     spec = robot.spec
     world = WorldConfig("realistic", model_error=0.0, seed=4, friction_error=0.3)
     regressor = Regressor(robot)
-    base = base_parameters(regressor(*random_states(spec.position_lower, spec.position_upper))
-                           .reshape(-1, regressor.num_parameters), regressor.parameter_names)
-    datasheet = drake_parameters(robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance,
-                                 spec.armature, spec.drive.viscous_friction, spec.drive.coulomb_friction)
+    base = base_parameters(
+        regressor(*random_states(spec.position_lower, spec.position_upper)).reshape(-1, regressor.num_parameters),
+        regressor.parameter_names,
+    )
+    datasheet = drake_parameters(
+        robot.plant,
+        robot.plant.CreateDefaultContext(),
+        robot.model_instance,
+        spec.armature,
+        spec.drive.viscous_friction,
+        spec.drive.coulomb_friction,
+    )
     period_s, harmonics = 2.0, 3
     design = design_excitation(spec, regressor, base, datasheet, harmonics, period_s, optimise=False)
     servo = max_servo(robot, "realistic", 1e-3, design.excitation.sample(np.linspace(0.0, 2 * period_s, 200))[0])
-    telemetry = run_excitation(robot, world, design.excitation, 2, servo.gains, 1e-3,
-                               (servo.inertia_min, servo.inertia_max))
+    telemetry = run_excitation(
+        robot, world, design.excitation, 2, servo.gains, 1e-3, (servo.inertia_min, servo.inertia_max)
+    )
     measured = measure(telemetry, regressor, period_s, harmonics, 1e-3, delayed=True)
     estimate = weighted_least_squares(base.regressor(measured.Y), measured.tau)
     identified = dict(zip(base.names, estimate.beta, strict=True))
@@ -75,8 +84,17 @@ def test_an_excitation_that_leaves_the_limits_is_refused():
 def test_identify_robot_writes_a_robot_that_loads(tmp_path):
     """The whole command on a short excitation: its files, and a robot folder that loads with the identified
     friction and the world it was identified on."""
-    request = IdentifyRequest(str(PENDULUM), model_error=0.0, friction_error=0.3, seed=4, harmonics=2, period_s=1.0,
-                              periods=1, validation_periods=1, optimise=False)
+    request = IdentifyRequest(
+        str(PENDULUM),
+        model_error=0.0,
+        friction_error=0.3,
+        seed=4,
+        harmonics=2,
+        period_s=1.0,
+        periods=1,
+        validation_periods=1,
+        optimise=False,
+    )
     identify_robot(request, tmp_path / "out", documents=identify_documents)
     for name in ("identify.json", "identify.md", "identify_torque.png", "robot/robot.yaml"):
         assert (tmp_path / "out" / name).is_file(), name
@@ -84,8 +102,9 @@ def test_identify_robot_writes_a_robot_that_loads(tmp_path):
     assert summary["world"] == {"profile": "realistic", "model_error": 0.0, "friction_error": 0.3, "seed": 4}
     identified = load_robot(tmp_path / "out" / "robot" / "robot.yaml")
     assert "realistic world" in identified.spec.source and "seed 4" in identified.spec.source
-    np.testing.assert_allclose(identified.spec.drive.viscous_friction,
-                               list(summary["friction"]["viscous"]["identified"].values()), rtol=1e-12)
+    np.testing.assert_allclose(
+        identified.spec.drive.viscous_friction, list(summary["friction"]["viscous"]["identified"].values()), rtol=1e-12
+    )
     assert summary["error_ratio"] < 1.0
     with pytest.raises(OutputPathError):  # never over a previous identification
         identify_robot(request, tmp_path / "out")

@@ -22,9 +22,11 @@ from csm_pipeline.execution.servo import (
 from csm_pipeline.robots import Robot
 from csm_pipeline.world.sensors import velocity_filter_alpha
 
-IDEAL_MAX_RULE = ("one bandwidth for all joints: the highest at which every joint's sampled rigid loop (exact state, "
-                  "no delay) keeps a 6 dB gain margin at its smallest inertia over the motion relative to the "
-                  "inertia its gains are set at")
+IDEAL_MAX_RULE = (
+    "one bandwidth for all joints: the highest at which every joint's sampled rigid loop (exact state, "
+    "no delay) keeps a 6 dB gain margin at its smallest inertia over the motion relative to the "
+    "inertia its gains are set at"
+)
 
 
 @dataclass(frozen=True)
@@ -53,8 +55,9 @@ def diagonal_inertias(robot: Robot, configurations: np.ndarray) -> np.ndarray:
     return out
 
 
-def max_servo(robot: Robot, profile: str, period_s: float, configurations: np.ndarray,
-              damping: float = DEFAULT_DAMPING) -> MaxServo:
+def max_servo(
+    robot: Robot, profile: str, period_s: float, configurations: np.ndarray, damping: float = DEFAULT_DAMPING
+) -> MaxServo:
     """The unscheduled servo (``pd``'s) at ``max`` over ``configurations`` (K, n) on world ``profile``: ideal, one
     bandwidth from the sampled rigid loop at each joint's smallest inertia ratio; realistic, per joint from the
     two-mass loop at its smallest and largest link inertia with the datasheet's drive."""
@@ -68,10 +71,20 @@ def max_servo(robot: Robot, profile: str, period_s: float, configurations: np.nd
         drive = robot.spec.drive
         link = diagonals - robot.spec.armature
         low, high, rule = link.min(axis=0), link.max(axis=0), MAX_RULE
-        variants = [[JointDrive(float(drive.motor_inertia[i]), float(J), float(drive.stiffness[i]),
-                                float(drive.damping[i]), float(drive.viscous_friction[i]),
-                                float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i])) for J in (low[i], high[i])]
-                    for i in range(robot.spec.num_joints)]
+        variants = [
+            [
+                JointDrive(
+                    float(drive.motor_inertia[i]),
+                    float(J),
+                    float(drive.stiffness[i]),
+                    float(drive.damping[i]),
+                    float(drive.viscous_friction[i]),
+                    float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]),
+                )
+                for J in (low[i], high[i])
+            ]
+            for i in range(robot.spec.num_joints)
+        ]
         bandwidth = max_bandwidth(damping, nominal, variants, period_s, velocity_filter_alpha(period_s))
     gains = ServoGains.from_rule(bandwidth, damping, nominal, robot.spec.effort_limits)
     return MaxServo(gains, rule, low, high)

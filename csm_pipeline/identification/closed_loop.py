@@ -47,9 +47,16 @@ class Telemetry:
     time_step_s: float
 
 
-def run_excitation(robot: Robot, world: WorldConfig, excitation: FourierExcitation, periods: int, gains: ServoGains,
-                   control_period_s: float, link_inertia_range: tuple[np.ndarray, np.ndarray],
-                   progress: Callable[[float, float], None] | None = None) -> Telemetry:
+def run_excitation(
+    robot: Robot,
+    world: WorldConfig,
+    excitation: FourierExcitation,
+    periods: int,
+    gains: ServoGains,
+    control_period_s: float,
+    link_inertia_range: tuple[np.ndarray, np.ndarray],
+    progress: Callable[[float, float], None] | None = None,
+) -> Telemetry:
     """The ramp period and ``periods`` more of ``excitation`` in closed loop. ``progress(done_s, total_s)``."""
     ticks = round(excitation.period_s / control_period_s)
     total = (periods + 1) * ticks
@@ -60,8 +67,9 @@ def run_excitation(robot: Robot, world: WorldConfig, excitation: FourierExcitati
     built = build_world(builder, robot, world, control_period_s, link_inertia_range)
     source = builder.AddSystem(TrajectorySource(DiscreteTimeTrajectory(t.tolist(), samples, 1e-9 * control_period_s)))
     n = robot.spec.num_joints
-    controller = builder.AddSystem(TorqueController(IndependentJointPD(n), gains, robot.spec.effort_limits,
-                                                    control_period_s))
+    controller = builder.AddSystem(
+        TorqueController(IndependentJointPD(n), gains, robot.spec.effort_limits, control_period_s)
+    )
     builder.Connect(built.measurement_output, controller.get_estimated_state_input_port())
     builder.Connect(source.get_output_port(), controller.get_desired_input_port())
     declared = builder.AddSystem(ConstantVectorSource(np.zeros(NUM_PARAMETERS)))
@@ -91,5 +99,11 @@ def run_excitation(robot: Robot, world: WorldConfig, excitation: FourierExcitati
     states = state_logger.FindLog(root)
     _, first = np.unique(states.sample_times(), return_index=True)
     q_true = states.data().T[first][: len(rows), :n]
-    return Telemetry(rows[:, layout["t"]][:, 0], rows[:, layout["q"]], rows[:, layout["tau"]],
-                     rows[:, layout["tau_commanded"]], q_true, built.time_step_s)
+    return Telemetry(
+        rows[:, layout["t"]][:, 0],
+        rows[:, layout["q"]],
+        rows[:, layout["tau"]],
+        rows[:, layout["tau_commanded"]],
+        q_true,
+        built.time_step_s,
+    )

@@ -64,9 +64,21 @@ def from_log_cholesky(theta: np.ndarray) -> np.ndarray:
     J = U @ np.swapaxes(U, -1, -2)
     sigma = J[..., :3, :3]
     trace = sigma[..., 0, 0] + sigma[..., 1, 1] + sigma[..., 2, 2]
-    return np.stack([J[..., 3, 3], J[..., 0, 3], J[..., 1, 3], J[..., 2, 3], trace - sigma[..., 0, 0],
-                     trace - sigma[..., 1, 1], trace - sigma[..., 2, 2], -sigma[..., 0, 1], -sigma[..., 0, 2],
-                     -sigma[..., 1, 2]], axis=-1)
+    return np.stack(
+        [
+            J[..., 3, 3],
+            J[..., 0, 3],
+            J[..., 1, 3],
+            J[..., 2, 3],
+            trace - sigma[..., 0, 0],
+            trace - sigma[..., 1, 1],
+            trace - sigma[..., 2, 2],
+            -sigma[..., 0, 1],
+            -sigma[..., 0, 2],
+            -sigma[..., 1, 2],
+        ],
+        axis=-1,
+    )
 
 
 def to_log_cholesky(pi: np.ndarray) -> np.ndarray:
@@ -80,8 +92,20 @@ def to_log_cholesky(pi: np.ndarray) -> np.ndarray:
     U = exchange @ L @ exchange  # upper triangular, J = U Uᵀ
     scale = U[3, 3]
     V = U / scale
-    return np.array([np.log(scale), np.log(V[0, 0]), np.log(V[1, 1]), np.log(V[2, 2]),
-                     V[0, 1], V[1, 2], V[0, 2], V[0, 3], V[1, 3], V[2, 3]])
+    return np.array(
+        [
+            np.log(scale),
+            np.log(V[0, 0]),
+            np.log(V[1, 1]),
+            np.log(V[2, 2]),
+            V[0, 1],
+            V[1, 2],
+            V[0, 2],
+            V[0, 3],
+            V[1, 3],
+            V[2, 3],
+        ]
+    )
 
 
 def full_parameters(theta: np.ndarray, num_joints: int) -> np.ndarray:
@@ -99,7 +123,7 @@ def full_jacobian(theta: np.ndarray, num_joints: int) -> np.ndarray:
     blocks = from_log_cholesky(stepped).imag / COMPLEX_STEP  # (n, step k, π entry)
     out = np.zeros((len(theta), len(theta)))
     for b in range(num_joints):
-        out[NUM_PARAMETERS * b:NUM_PARAMETERS * (b + 1), NUM_PARAMETERS * b:NUM_PARAMETERS * (b + 1)] = blocks[b].T
+        out[NUM_PARAMETERS * b : NUM_PARAMETERS * (b + 1), NUM_PARAMETERS * b : NUM_PARAMETERS * (b + 1)] = blocks[b].T
     rest = np.arange(size, len(theta))
     out[rest, rest] = np.exp(theta[size:])
     return out
@@ -107,29 +131,34 @@ def full_jacobian(theta: np.ndarray, num_joints: int) -> np.ndarray:
 
 def to_theta(pi: np.ndarray, num_joints: int) -> np.ndarray:
     bodies = pi[: NUM_PARAMETERS * num_joints].reshape(num_joints, NUM_PARAMETERS)
-    positive = np.maximum(pi[NUM_PARAMETERS * num_joints:], POSITIVE_FLOOR)
+    positive = np.maximum(pi[NUM_PARAMETERS * num_joints :], POSITIVE_FLOOR)
     return np.concatenate([*(to_log_cholesky(b) for b in bodies), np.log(positive)])
 
 
-def consistent_parameters(base: BaseParameters, estimate: Estimate, prior: np.ndarray,
-                          num_joints: int) -> ConsistentFit:
+def consistent_parameters(
+    base: BaseParameters, estimate: Estimate, prior: np.ndarray, num_joints: int
+) -> ConsistentFit:
     """The physically consistent π nearest (in the sense above) to the estimate, starting from the ``prior`` π."""
     theta0 = to_theta(prior, num_joints)
     sigma = np.maximum(estimate.standard_deviation, SIGMA_FLOOR * np.maximum(np.abs(estimate.beta), 1.0))
 
     def residual(theta: np.ndarray) -> np.ndarray:
-        return np.concatenate(((base.of(full_parameters(theta, num_joints)) - estimate.beta) / sigma,
-                               PRIOR_WEIGHT * (theta - theta0)))
+        return np.concatenate(
+            ((base.of(full_parameters(theta, num_joints)) - estimate.beta) / sigma, PRIOR_WEIGHT * (theta - theta0))
+        )
 
     def jacobian(theta: np.ndarray) -> np.ndarray:
-        return np.vstack((base.K @ full_jacobian(theta, num_joints) / sigma[:, None],
-                          PRIOR_WEIGHT * np.eye(len(theta))))
+        return np.vstack(
+            (base.K @ full_jacobian(theta, num_joints) / sigma[:, None], PRIOR_WEIGHT * np.eye(len(theta)))
+        )
 
     # Levenberg–Marquardt: the residuals outnumber θ, no bounds; per iteration far cheaper than trf here
-    theta = least_squares(residual, theta0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12,
-                          max_nfev=MAX_EVALUATIONS).x
+    theta = least_squares(
+        residual, theta0, jac=jacobian, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=MAX_EVALUATIONS
+    ).x
     pi = full_parameters(theta, num_joints)
     beta = base.of(pi)
     deviation = np.abs(beta - estimate.beta)
-    return ConsistentFit(pi, beta, float(np.max(deviation / sigma)),
-                         float(np.max(deviation / np.maximum(np.abs(estimate.beta), 1e-12))))
+    return ConsistentFit(
+        pi, beta, float(np.max(deviation / sigma)), float(np.max(deviation / np.maximum(np.abs(estimate.beta), 1e-12)))
+    )

@@ -40,9 +40,16 @@ def _inertial(pi: np.ndarray) -> ET.Element:
     element = ET.Element("inertial")
     ET.SubElement(element, "origin", xyz=" ".join(map(_number, c)), rpy="0 0 0")
     ET.SubElement(element, "mass", value=_number(m))
-    ET.SubElement(element, "inertia", ixx=_number(central[0, 0]), iyy=_number(central[1, 1]),
-                  izz=_number(central[2, 2]), ixy=_number(central[0, 1]), ixz=_number(central[0, 2]),
-                  iyz=_number(central[1, 2]))
+    ET.SubElement(
+        element,
+        "inertia",
+        ixx=_number(central[0, 0]),
+        iyy=_number(central[1, 1]),
+        izz=_number(central[2, 2]),
+        ixy=_number(central[0, 1]),
+        ixz=_number(central[0, 2]),
+        iyz=_number(central[1, 2]),
+    )
     return element
 
 
@@ -61,8 +68,11 @@ def identified_urdf(robot: Robot, pi: np.ndarray) -> str:
             link = links[body.name()]
             for old in link.findall("inertial"):
                 link.remove(old)
-            group = pi[NUM_PARAMETERS * k: NUM_PARAMETERS * (k + 1)] if body.index() == child.index() \
+            group = (
+                pi[NUM_PARAMETERS * k : NUM_PARAMETERS * (k + 1)]
+                if body.index() == child.index()
                 else np.zeros(NUM_PARAMETERS)
+            )
             link.insert(0, _inertial(group))
     if robot.spec.drive is not None:  # the loader applies drive.motor_inertia as the armature
         for parent in root.iter():
@@ -86,7 +96,7 @@ def identified_description(robot: Robot, pi: np.ndarray, model_file: str, world:
     """``robot.yaml`` of the identified robot: ``model_file`` beside it, the drives' friction and motor inertia
     from π, ``world`` (profile, model error, friction error, seed) in its header and ``source``."""
     n = robot.spec.num_joints
-    drive_part = pi[NUM_PARAMETERS * n:]
+    drive_part = pi[NUM_PARAMETERS * n :]
     spec = robot.spec
     data = {
         "name": f"{spec.name}_identified",
@@ -101,11 +111,17 @@ def identified_description(robot: Robot, pi: np.ndarray, model_file: str, world:
         "collision_geometry": robot.description.collision_geometry,
     }
     if spec.drive is not None:
-        drive = replace(spec.drive, motor_inertia=drive_part[:n], viscous_friction=drive_part[n:2 * n],
-                        coulomb_friction=drive_part[2 * n:])
+        drive = replace(
+            spec.drive,
+            motor_inertia=drive_part[:n],
+            viscous_friction=drive_part[n : 2 * n],
+            coulomb_friction=drive_part[2 * n :],
+        )
         data["drive"] = {name: np.asarray(getattr(drive, name), dtype=float).tolist() for name in drive.field_names()}
-    header = (f"# Identified by `csm-pipeline identify {spec.name}` from its own motion on the world: "
-              + ", ".join(f"{key} {value}" for key, value in world.items())
-              + ".\n# Links: the identified groups (see the URDF); drive: the datasheet's, with the identified "
-                "friction and motor inertia.\n")
+    header = (
+        f"# Identified by `csm-pipeline identify {spec.name}` from its own motion on the world: "
+        + ", ".join(f"{key} {value}" for key, value in world.items())
+        + ".\n# Links: the identified groups (see the URDF); drive: the datasheet's, with the identified "
+        "friction and motor inertia.\n"
+    )
     return header + yaml.safe_dump(data, sort_keys=False, width=120)

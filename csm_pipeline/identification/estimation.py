@@ -89,9 +89,13 @@ def base_parameters(W: np.ndarray, names: tuple[str, ...]) -> BaseParameters:
     order = np.argsort(base)  # β in π's order: joint by joint, as the parameters are listed
     K = K[order]
     base = base[order]
-    groupings = tuple(" + ".join(f"{c:.4g} {names[j]}" if j != b else names[j]
-                                 for j, c in zip(np.flatnonzero(row), row[row != 0], strict=True))
-                      for b, row in zip(base, K, strict=True))
+    groupings = tuple(
+        " + ".join(
+            f"{c:.4g} {names[j]}" if j != b else names[j]
+            for j, c in zip(np.flatnonzero(row), row[row != 0], strict=True)
+        )
+        for b, row in zip(base, K, strict=True)
+    )
     return BaseParameters(base, K, tuple(names[b] for b in base), groupings)
 
 

@@ -69,8 +69,13 @@ class FourierExcitation:
         return (self.q0 + ramp * f, ramp_d * f + ramp * fd, ramp_dd * f + 2 * ramp_d * fd + ramp * fdd)
 
     def to_dict(self) -> dict:
-        return {"period_s": self.period_s, "harmonics": self.harmonics, "q0": self.q0.tolist(),
-                "a": self.a.tolist(), "b": self.b.tolist()}
+        return {
+            "period_s": self.period_s,
+            "harmonics": self.harmonics,
+            "q0": self.q0.tolist(),
+            "a": self.a.tolist(),
+            "b": self.b.tolist(),
+        }
 
 
 @dataclass(frozen=True)
@@ -95,8 +100,15 @@ def normalised_condition(Y_base: np.ndarray) -> float:
 
 
 class _Problem:
-    def __init__(self, spec: RobotSpec, regressor: Regressor, base: BaseParameters, datasheet: np.ndarray,
-                 harmonics: int, period_s: float):
+    def __init__(
+        self,
+        spec: RobotSpec,
+        regressor: Regressor,
+        base: BaseParameters,
+        datasheet: np.ndarray,
+        harmonics: int,
+        period_s: float,
+    ):
         self.n, self.H, self.T = spec.num_joints, harmonics, period_s
         self.q0 = np.asarray(spec.home_q, dtype=float)
         span = spec.position_upper - spec.position_lower
@@ -104,8 +116,10 @@ class _Problem:
         self.lower = spec.position_lower + POSITION_MARGIN * span - self.q0
         if np.any(self.upper <= 0) or np.any(self.lower >= 0):
             k = int(np.flatnonzero((self.upper <= 0) | (self.lower >= 0))[0])
-            raise InfeasibleMotionError(f"the home pose of joint {spec.joint_names[k]} lies within "
-                                        f"{POSITION_MARGIN:g} of its range from a limit: no room to excite it")
+            raise InfeasibleMotionError(
+                f"the home pose of joint {spec.joint_names[k]} lies within "
+                f"{POSITION_MARGIN:g} of its range from a limit: no room to excite it"
+            )
         self.velocity = RATE_FRACTION * spec.velocity_limits
         self.acceleration = RATE_FRACTION * spec.acceleration_limits
         self.effort = EFFORT_FRACTION * spec.effort_limits
@@ -115,12 +129,20 @@ class _Problem:
 
     def excitation(self, x: np.ndarray) -> FourierExcitation:
         """The candidate of coefficients x, scaled per joint onto its tightest kinematic limit."""
-        a, b = x[: self.n * self.H].reshape(self.n, self.H), x[self.n * self.H:].reshape(self.n, self.H)
+        a, b = x[: self.n * self.H].reshape(self.n, self.H), x[self.n * self.H :].reshape(self.n, self.H)
         f, fd, fdd = FourierExcitation(self.q0, a, b, self.T).periodic(self.t_limits)
         with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.nanmin(np.array([self.upper / np.max(f, axis=0), self.lower / np.min(f, axis=0),
-                                        self.velocity / np.max(np.abs(fd), axis=0),
-                                        self.acceleration / np.max(np.abs(fdd), axis=0)]), axis=0)
+            scale = np.nanmin(
+                np.array(
+                    [
+                        self.upper / np.max(f, axis=0),
+                        self.lower / np.min(f, axis=0),
+                        self.velocity / np.max(np.abs(fd), axis=0),
+                        self.acceleration / np.max(np.abs(fdd), axis=0),
+                    ]
+                ),
+                axis=0,
+            )
         scale = np.where(np.isfinite(scale) & (scale > 0), scale, 0.0)[:, None]
         return FourierExcitation(self.q0, a * scale, b * scale, self.T)
 
@@ -136,8 +158,16 @@ class _Problem:
         return float(np.log(normalised_condition(self.base.regressor(Y))) + 100.0 * max(overload, 0.0) ** 2)
 
 
-def design_excitation(spec: RobotSpec, regressor: Regressor, base: BaseParameters, datasheet: np.ndarray,
-                      harmonics: int, period_s: float, seed: int = 0, optimise: bool = True) -> ExcitationDesign:
+def design_excitation(
+    spec: RobotSpec,
+    regressor: Regressor,
+    base: BaseParameters,
+    datasheet: np.ndarray,
+    harmonics: int,
+    period_s: float,
+    seed: int = 0,
+    optimise: bool = True,
+) -> ExcitationDesign:
     """The excitation of ``harmonics`` harmonics and period ``period_s`` (s) about the home pose: the best of
     ``RANDOM_STARTS`` seeded random coefficient sets, then refined by L-BFGS-B (``optimise``) on the log of the
     criterion. ``datasheet``: π of the nominal model (its torque is held within ``EFFORT_FRACTION`` of the
@@ -156,12 +186,17 @@ def design_excitation(spec: RobotSpec, regressor: Regressor, base: BaseParameter
             break
         excitation = FourierExcitation(excitation.q0, 0.95 * excitation.a, 0.95 * excitation.b, period_s)
     else:
-        raise InfeasibleMotionError(f"no excitation of {harmonics} harmonics over {period_s:g} s keeps the datasheet "
-                                    f"torque within {EFFORT_FRACTION:g} of the effort limits (gravity alone "
-                                    "exceeds it)")
+        raise InfeasibleMotionError(
+            f"no excitation of {harmonics} harmonics over {period_s:g} s keeps the datasheet "
+            f"torque within {EFFORT_FRACTION:g} of the effort limits (gravity alone "
+            "exceeds it)"
+        )
     _, v, a = excitation.sample(t_all)
     condition = normalised_condition(base.regressor(regressor(*excitation.sample(period_s + problem.t_criterion))))
-    return ExcitationDesign(excitation, condition,
-                            np.max(np.abs(v), axis=0) / spec.velocity_limits,
-                            np.max(np.abs(a), axis=0) / spec.acceleration_limits,
-                            EFFORT_FRACTION * problem.effort_ratio(excitation, t_all))
+    return ExcitationDesign(
+        excitation,
+        condition,
+        np.max(np.abs(v), axis=0) / spec.velocity_limits,
+        np.max(np.abs(a), axis=0) / spec.acceleration_limits,
+        EFFORT_FRACTION * problem.effort_ratio(excitation, t_all),
+    )

@@ -124,13 +124,15 @@ def check_excitation_run(telemetry: Telemetry, robot: Robot, what: str) -> None:
         raise InfeasibleMotionError(
             f"the {what} trajectory left joint {names[k]}'s position limits [{spec.position_lower[k]:.4g}, "
             f"{spec.position_upper[k]:.4g}] at t = {telemetry.t[tick]:.3f} s ({telemetry.q_true[tick, k]:.4g}): "
-            f"lower the amplitude (fewer harmonics or a longer --period)")
+            f"lower the amplitude (fewer harmonics or a longer --period)"
+        )
     saturated = np.abs(telemetry.tau_commanded) > spec.effort_limits
     if np.any(saturated):
         tick, k = np.argwhere(saturated)[0]
         raise InfeasibleMotionError(
             f"the {what} trajectory saturated joint {names[k]} at t = {telemetry.t[tick]:.3f} s (commanded "
-            f"{telemetry.tau_commanded[tick, k]:.4g}, effort limit {spec.effort_limits[k]:.4g})")
+            f"{telemetry.tau_commanded[tick, k]:.4g}, effort limit {spec.effort_limits[k]:.4g})"
+        )
 
 
 @dataclass(frozen=True)
@@ -161,19 +163,27 @@ class _Findings:
         least_squares[base.columns] = estimate.beta
 
         def per_joint(values: np.ndarray, kind: int) -> dict:
-            return dict(zip(names, _finite(values[(10 + kind) * n:(11 + kind) * n]), strict=True))
+            return dict(zip(names, _finite(values[(10 + kind) * n : (11 + kind) * n]), strict=True))
 
-        friction = {name: {"identified": per_joint(fit.pi, kind), "least_squares": per_joint(least_squares, kind),
-                           "world": per_joint(self.true_pi, kind), "datasheet": per_joint(self.datasheet, kind)}
-                    for kind, name in ((1, "viscous"), (2, "coulomb"))}
+        friction = {
+            name: {
+                "identified": per_joint(fit.pi, kind),
+                "least_squares": per_joint(least_squares, kind),
+                "world": per_joint(self.true_pi, kind),
+                "datasheet": per_joint(self.datasheet, kind),
+            }
+            for kind, name in ((1, "viscous"), (2, "coulomb"))
+        }
         true_beta = base.of(self.true_pi)
         return {
             "robot": self.spec.name,
             "world": self.world_record,
             "excitation": {
-                "harmonics": self.request.harmonics, "period_s": self.request.period_s,
+                "harmonics": self.request.harmonics,
+                "period_s": self.request.period_s,
                 "periods": self.request.periods,
-                "ramp_periods": 1, "criterion": "condition number of the base regressor with unit-norm columns",
+                "ramp_periods": 1,
+                "criterion": "condition number of the base regressor with unit-norm columns",
                 "condition_number": design.condition_number,
                 "validation_condition_number": self.validation_design.condition_number,
                 "velocity_ratio": dict(zip(names, design.velocity_ratio.tolist(), strict=True)),
@@ -181,25 +191,41 @@ class _Findings:
                 "datasheet_effort_ratio": dict(zip(names, design.effort_ratio.tolist(), strict=True)),
                 "coefficients": design.excitation.to_dict(),
             },
-            "servo": {"controller": "pd", "rule": self.servo.rule,
-                      "bandwidth_rad_s": dict(zip(names, self.servo.gains.bandwidth_rad_s.tolist(), strict=True))},
-            "measurement": {"signals": "motor encoder positions and applied torques at the control rate",
-                            "filter": f"zero-phase Butterworth, order 4, {self.fitting.cutoff_hz:g} Hz, "
-                                      "periods averaged",
-                            "cutoff_hz": self.fitting.cutoff_hz, "samples_per_period": len(self.fitting.t)},
+            "servo": {
+                "controller": "pd",
+                "rule": self.servo.rule,
+                "bandwidth_rad_s": dict(zip(names, self.servo.gains.bandwidth_rad_s.tolist(), strict=True)),
+            },
+            "measurement": {
+                "signals": "motor encoder positions and applied torques at the control rate",
+                "filter": f"zero-phase Butterworth, order 4, {self.fitting.cutoff_hz:g} Hz, periods averaged",
+                "cutoff_hz": self.fitting.cutoff_hz,
+                "samples_per_period": len(self.fitting.t),
+            },
             "base_parameters": [
-                {"name": name, "grouping": grouping, "estimate": float(b), "relative_std_percent": s, "world": float(t),
-                 "consistent": float(c)}
-                for name, grouping, b, s, t, c in zip(base.names, base.groupings, estimate.beta, _finite(rsd),
-                                                      true_beta, fit.beta, strict=True)],
+                {
+                    "name": name,
+                    "grouping": grouping,
+                    "estimate": float(b),
+                    "relative_std_percent": s,
+                    "world": float(t),
+                    "consistent": float(c),
+                }
+                for name, grouping, b, s, t, c in zip(
+                    base.names, base.groupings, estimate.beta, _finite(rsd), true_beta, fit.beta, strict=True
+                )
+            ],
             "weighted_condition_number": estimate.condition_number,
             "joint_torque_sigma": dict(zip(names, estimate.joint_sigma.tolist(), strict=True)),
-            "consistent_fit": {"max_deviation_sigma": fit.max_deviation_sigma,
-                               "max_relative_deviation": fit.max_relative_deviation},
+            "consistent_fit": {
+                "max_deviation_sigma": fit.max_deviation_sigma,
+                "max_relative_deviation": fit.max_relative_deviation,
+            },
             "friction": friction,
             "validation_error": {
                 name: {"per_joint": dict(zip(names, e.tolist(), strict=True)), "over_joints": _over_joints(e)}
-                for name, e in self.errors.items()},
+                for name, e in self.errors.items()
+            },
             "error_ratio": _over_joints(self.errors["consistent"]) / _over_joints(self.errors["datasheet"]),
             "robot_description": str(description_path),
         }
@@ -209,9 +235,14 @@ def datasheet_parameters(robot: Robot, profile: str) -> np.ndarray:
     """π (13 n) of the datasheet model as the controllers know it: the nominal links and armature, and on the
     realistic world the drives' friction (the ideal world has none)."""
     drive = robot.spec.drive if profile == "realistic" else None
-    return drake_parameters(robot.plant, robot.plant.CreateDefaultContext(), robot.model_instance, robot.spec.armature,
-                            None if drive is None else drive.viscous_friction,
-                            None if drive is None else drive.coulomb_friction)
+    return drake_parameters(
+        robot.plant,
+        robot.plant.CreateDefaultContext(),
+        robot.model_instance,
+        robot.spec.armature,
+        None if drive is None else drive.viscous_friction,
+        None if drive is None else drive.coulomb_friction,
+    )
 
 
 def world_parameters(robot: Robot, world: WorldConfig) -> np.ndarray:
@@ -222,13 +253,23 @@ def world_parameters(robot: Robot, world: WorldConfig) -> np.ndarray:
     truth.set_inertias(context)
     if world.profile != "realistic":
         return drake_parameters(truth.plant, context, truth.instance, robot.spec.armature)
-    return drake_parameters(truth.plant, context, truth.instance, truth.drive.motor_inertia,
-                            truth.drive.viscous_friction, truth.drive.coulomb_friction)
+    return drake_parameters(
+        truth.plant,
+        context,
+        truth.instance,
+        truth.drive.motor_inertia,
+        truth.drive.viscous_friction,
+        truth.drive.coulomb_friction,
+    )
 
 
-def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
-                   documents: Callable[[IdentifyOutcome], dict[str, bytes]] | None = None,
-                   progress: Callable[[str], None] | None = None) -> IdentifyOutcome:
+def identify_robot(
+    request: IdentifyRequest,
+    out_dir: Path | None = None,
+    *,
+    documents: Callable[[IdentifyOutcome], dict[str, bytes]] | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> IdentifyOutcome:
     """Identify ``request.robot`` and write the results to ``out_dir`` (default ``runs/identify-<robot>-<time>``).
     ``documents(outcome)``: report files to write beside identify.json (name → content); ``progress``: told each
     stage as it starts."""
@@ -242,46 +283,76 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
         refuse_existing(directory, (IDENTIFY_FILE, ROBOT_FOLDER))
         realistic = world.profile == "realistic"
         regressor = Regressor(robot)
-        base = base_parameters(regressor(*random_states(spec.position_lower, spec.position_upper))
-                               .reshape(-1, regressor.num_parameters), regressor.parameter_names)
+        base = base_parameters(
+            regressor(*random_states(spec.position_lower, spec.position_upper)).reshape(-1, regressor.num_parameters),
+            regressor.parameter_names,
+        )
         datasheet = datasheet_parameters(robot, world.profile)
         say(f"designing the excitation ({request.harmonics} harmonics, {request.period_s:g} s)")
-        design = design_excitation(spec, regressor, base, datasheet, request.harmonics, request.period_s,
-                                   optimise=request.optimise)
-        validation_design = design_excitation(spec, regressor, base, datasheet, request.harmonics, request.period_s,
-                                              seed=VALIDATION_SEED, optimise=False)
+        design = design_excitation(
+            spec, regressor, base, datasheet, request.harmonics, request.period_s, optimise=request.optimise
+        )
+        validation_design = design_excitation(
+            spec, regressor, base, datasheet, request.harmonics, request.period_s, seed=VALIDATION_SEED, optimise=False
+        )
         samples = np.linspace(0.0, 2.0 * request.period_s, 400)
         configurations = np.vstack([d.excitation.sample(samples)[0] for d in (design, validation_design)])
         servo = max_servo(robot, world.profile, request.control_period_s, configurations)
         inertia_range = (servo.inertia_min, servo.inertia_max)
         runs = {}
-        for what, chosen, periods in (("excitation", design, request.periods),
-                                      ("validation", validation_design, request.validation_periods)):
+        for what, chosen, periods in (
+            ("excitation", design, request.periods),
+            ("validation", validation_design, request.validation_periods),
+        ):
             say(f"running the {what} trajectory: {(periods + 1) * request.period_s:g} s on the {world.profile} world")
-            telemetry = run_excitation(robot, world, chosen.excitation, periods, servo.gains,
-                                       request.control_period_s, inertia_range)
+            telemetry = run_excitation(
+                robot, world, chosen.excitation, periods, servo.gains, request.control_period_s, inertia_range
+            )
             check_excitation_run(telemetry, robot, what)
-            runs[what] = measure(telemetry, regressor, request.period_s, request.harmonics, request.control_period_s,
-                                 delayed=realistic)
+            runs[what] = measure(
+                telemetry, regressor, request.period_s, request.harmonics, request.control_period_s, delayed=realistic
+            )
         say("estimating")
         fitting, checking = runs["excitation"], runs["validation"]
         estimate = weighted_least_squares(base.regressor(fitting.Y), fitting.tau)
         fit = consistent_parameters(base, estimate, datasheet, n)
 
         true_pi = world_parameters(robot, world)
-        predicted = {"datasheet": checking.Y @ datasheet, "identified": base.regressor(checking.Y) @ estimate.beta,
-                     "consistent": checking.Y @ fit.pi}
+        predicted = {
+            "datasheet": checking.Y @ datasheet,
+            "identified": base.regressor(checking.Y) @ estimate.beta,
+            "consistent": checking.Y @ fit.pi,
+        }
         errors = {name: _relative_rms(checking.tau, tau) for name, tau in predicted.items()}
 
         robot_dir = directory / ROBOT_FOLDER
         model_file = spec.model_path.stem + "_identified.urdf"
-        world_record = {"profile": world.profile, "model_error": world.model_error,
-                        "friction_error": world.friction_error if realistic else None, "seed": world.seed}
-        source = (f"identified by csm-pipeline identify from {spec.name} on the {world.profile} world (model error "
-                  f"{world.model_error:g}, friction error {world.friction_error if realistic else 0:g}, seed "
-                  f"{world.seed})")
-        findings = _Findings(request, spec, world_record, design, validation_design, servo, fitting, base, estimate,
-                             fit, datasheet, true_pi, errors)
+        world_record = {
+            "profile": world.profile,
+            "model_error": world.model_error,
+            "friction_error": world.friction_error if realistic else None,
+            "seed": world.seed,
+        }
+        source = (
+            f"identified by csm-pipeline identify from {spec.name} on the {world.profile} world (model error "
+            f"{world.model_error:g}, friction error {world.friction_error if realistic else 0:g}, seed "
+            f"{world.seed})"
+        )
+        findings = _Findings(
+            request,
+            spec,
+            world_record,
+            design,
+            validation_design,
+            servo,
+            fitting,
+            base,
+            estimate,
+            fit,
+            datasheet,
+            true_pi,
+            errors,
+        )
         summary = findings.summary(robot_dir / DESCRIPTION_FILE)
         urdf = identified_urdf(robot, fit.pi)
         description = identified_description(robot, fit.pi, model_file, world_record, source)
@@ -290,8 +361,9 @@ def identify_robot(request: IdentifyRequest, out_dir: Path | None = None, *,
             write_atomically(robot_dir / name, lambda stream, text=text: stream.write(text.encode()))
             written.append(robot_dir / name)
         summary["run_time_s"] = time.perf_counter() - started
-        outcome = IdentifyOutcome(summary, {"t": checking.t, "measured": checking.tau, **predicted}, directory,
-                                  robot_dir, written)
+        outcome = IdentifyOutcome(
+            summary, {"t": checking.t, "measured": checking.tau, **predicted}, directory, robot_dir, written
+        )
         for name, content in (documents(outcome) if documents is not None else {}).items():
             write_atomically(directory / name, lambda stream, content=content: stream.write(content))
             written.append(directory / name)

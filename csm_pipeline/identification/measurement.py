@@ -52,8 +52,9 @@ def _periodic_derivative(x: np.ndarray, dt: float) -> np.ndarray:
     return (np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0)) / (2.0 * dt)
 
 
-def measure(telemetry: Telemetry, regressor: Regressor, period_s: float, harmonics: int, control_period_s: float,
-            delayed: bool) -> Measurement:
+def measure(
+    telemetry: Telemetry, regressor: Regressor, period_s: float, harmonics: int, control_period_s: float, delayed: bool
+) -> Measurement:
     """The averaged period of ``telemetry`` (its first period, the ramp, dropped). ``delayed``: the world applies
     each torque from the next tick (the realistic world)."""
     ticks = round(period_s / control_period_s)
@@ -72,5 +73,13 @@ def measure(telemetry: Telemetry, regressor: Regressor, period_s: float, harmoni
     step = max(1, int(1.0 / (DECIMATED_RATE_PER_CUTOFF * cutoff * control_period_s)))
     kept = slice(0, None, step)
     Y_filtered = _periodic_filter(Y.reshape(ticks, -1), sos).reshape(Y.shape)[kept]
-    return Measurement(np.arange(ticks)[kept] * control_period_s, q[kept], v[kept], a[kept], Y_filtered,
-                       _periodic_filter(tau, sos)[kept], cutoff, periods)
+    return Measurement(
+        np.arange(ticks)[kept] * control_period_s,
+        q[kept],
+        v[kept],
+        a[kept],
+        Y_filtered,
+        _periodic_filter(tau, sos)[kept],
+        cutoff,
+        periods,
+    )

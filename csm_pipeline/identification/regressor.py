@@ -45,7 +45,8 @@ class Regressor:
         self._columns = np.concatenate([NUM_PARAMETERS * (i - 1) + _FROM_PINOCCHIO for i in ids])
         links = [f"{name}." for name in self.joint_names]
         self.parameter_names = tuple(f"{link}{p}" for link in links for p in PARAMETER_NAMES) + tuple(
-            f"{name}.{kind}" for kind in DRIVE_PARAMETERS for name in self.joint_names)
+            f"{name}.{kind}" for kind in DRIVE_PARAMETERS for name in self.joint_names
+        )
         self.num_parameters = (NUM_PARAMETERS + len(DRIVE_PARAMETERS)) * n
 
     def rigid(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -71,8 +72,14 @@ class Regressor:
         return np.concatenate((self.rigid(q, v, a), drive), axis=2)
 
 
-def drake_parameters(plant: MultibodyPlant, context: Context, instance, armature: np.ndarray,
-                     viscous: np.ndarray | None = None, coulomb: np.ndarray | None = None) -> np.ndarray:
+def drake_parameters(
+    plant: MultibodyPlant,
+    context: Context,
+    instance,
+    armature: np.ndarray,
+    viscous: np.ndarray | None = None,
+    coulomb: np.ndarray | None = None,
+) -> np.ndarray:
     """π (13 n) of the plant's links as ``context`` holds them (a world's model error included), with the given
     armature and friction per joint (None: none)."""
     joints = actuated_joints(plant, instance)
@@ -91,6 +98,11 @@ def drake_parameters(plant: MultibodyPlant, context: Context, instance, armature
             total += transform(pi_body, X.rotation().matrix(), X.translation())
         rigid.append(total)
     zeros = np.zeros(n)
-    return np.concatenate([*rigid, np.asarray(armature, dtype=float),
-                           zeros if viscous is None else np.asarray(viscous, dtype=float),
-                           zeros if coulomb is None else np.asarray(coulomb, dtype=float)])
+    return np.concatenate(
+        [
+            *rigid,
+            np.asarray(armature, dtype=float),
+            zeros if viscous is None else np.asarray(viscous, dtype=float),
+            zeros if coulomb is None else np.asarray(coulomb, dtype=float),
+        ]
+    )

@@ -13,8 +13,11 @@ import numpy as np
 
 REPORT_FILE = "identify.md"
 FIGURE_FILE = "identify_torque.png"
-_MODELS = (("datasheet", "datasheet model"), ("consistent", "identified model (robot/)"),
-           ("identified", "identified base parameters (least squares)"))
+_MODELS = (
+    ("datasheet", "datasheet model"),
+    ("consistent", "identified model (robot/)"),
+    ("identified", "identified base parameters (least squares)"),
+)
 
 
 def _per_joint_row(label: str, values: Mapping, fmt: str) -> str:
@@ -25,22 +28,27 @@ def identify_markdown(summary: Mapping) -> str:
     """identify.md of an identify.json summary."""
     world, excitation, names = summary["world"], summary["excitation"], list(summary["joint_torque_sigma"])
     header = "| | " + " | ".join(names) + " |\n|---|" + "---:|" * len(names)
-    friction_world = "" if world["profile"] == "ideal" else (
-        f", friction error {world['friction_error']:g}")
+    friction_world = "" if world["profile"] == "ideal" else (f", friction error {world['friction_error']:g}")
     lines = [
         f"# Identification of {summary['robot']}",
         "",
-        (f"World: **{world['profile']}**, model error {world['model_error']:g}{friction_world}, seed {world['seed']}. "
-        f"Run time {summary['run_time_s']:.0f} s."),
+        (
+            f"World: **{world['profile']}**, model error {world['model_error']:g}{friction_world}, "
+            f"seed {world['seed']}. Run time {summary['run_time_s']:.0f} s."
+        ),
         "",
         "## Excitation",
         "",
-        (f"- {excitation['harmonics']} harmonics of a {excitation['period_s']:g} s period per joint (Fourier series), "
-        f"one ramp period then {excitation['periods']} measured, under `pd` at `max` "
-        f"({', '.join(f'{w:.0f}' for w in summary['servo']['bandwidth_rad_s'].values())} rad/s)"),
-        (f"- criterion: {excitation['criterion']}: **{excitation['condition_number']:.3g}** "
-        f"(validation trajectory {excitation['validation_condition_number']:.3g}); of the weighted regressor in SI "
-        f"units {summary['weighted_condition_number']:.3g}"),
+        (
+            f"- {excitation['harmonics']} harmonics of a {excitation['period_s']:g} s period per joint "
+            f"(Fourier series), one ramp period then {excitation['periods']} measured, under `pd` at `max` "
+            f"({', '.join(f'{w:.0f}' for w in summary['servo']['bandwidth_rad_s'].values())} rad/s)"
+        ),
+        (
+            f"- criterion: {excitation['criterion']}: **{excitation['condition_number']:.3g}** "
+            f"(validation trajectory {excitation['validation_condition_number']:.3g}); of the weighted regressor in SI "
+            f"units {summary['weighted_condition_number']:.3g}"
+        ),
         f"- measured: {summary['measurement']['signals']}; {summary['measurement']['filter']}",
         "",
         "Peak ratios to the limits:",
@@ -52,8 +60,10 @@ def identify_markdown(summary: Mapping) -> str:
         "",
         "## Torque on the validation trajectory",
         "",
-        ("Relative RMS error per joint (RMS of measured − predicted over RMS of measured), on a trajectory not used "
-        "for fitting; *over joints* is the RMS of the joints' figures."),
+        (
+            "Relative RMS error per joint (RMS of measured − predicted over RMS of measured), on a trajectory not used "
+            "for fitting; *over joints* is the RMS of the joints' figures."
+        ),
         "",
         "| | " + " | ".join(names) + " | over joints |\n|---|" + "---:|" * (len(names) + 1),
     ]
@@ -77,9 +87,11 @@ def identify_markdown(summary: Mapping) -> str:
         "",
         "## Base parameters",
         "",
-        (f"{len(summary['base_parameters'])} base parameters (QR with column pivoting), estimated by weighted least "
-        f"squares (IDIM-WLS). The consistent model reproduces them within "
-        f"{summary['consistent_fit']['max_deviation_sigma']:.3g} standard deviations."),
+        (
+            f"{len(summary['base_parameters'])} base parameters (QR with column pivoting), estimated by weighted least "
+            f"squares (IDIM-WLS). The consistent model reproduces them within "
+            f"{summary['consistent_fit']['max_deviation_sigma']:.3g} standard deviations."
+        ),
         "",
         "| base parameter | estimate | σ (%) | world | consistent model |",
         "|---|---:|---:|---:|---:|",
@@ -107,14 +119,15 @@ def torque_figure_png(validation: Mapping[str, np.ndarray], joint_names: list[st
         ax = axes[k]
         ax.plot(t, validation["measured"][:, k], color="black", linewidth=1.6, label="measured")
         ax.plot(t, validation["datasheet"][:, k], color="tab:red", linewidth=1.0, label="datasheet model")
-        ax.plot(t, validation["consistent"][:, k], color="tab:blue", linewidth=1.0, linestyle="--",
-                label="identified model")
+        ax.plot(
+            t, validation["consistent"][:, k], color="tab:blue", linewidth=1.0, linestyle="--", label="identified model"
+        )
         ax.set_ylabel(f"{name} (N·m or N)", fontsize=8)
         ax.tick_params(labelsize=7)
         ax.grid(True, alpha=0.3)
     for ax in axes[n:]:
         ax.set_visible(False)
-    for ax in axes[max(n - columns, 0):n]:
+    for ax in axes[max(n - columns, 0) : n]:
         ax.set_xlabel("time in the validation period (s)", fontsize=8)
     axes[0].legend(fontsize=7, loc="upper right")
     figure.suptitle("Validation trajectory: measured (commanded) torque against the models", fontsize=10)
@@ -127,5 +140,7 @@ def torque_figure_png(validation: Mapping[str, np.ndarray], joint_names: list[st
 def identify_documents(outcome) -> dict[str, bytes]:
     """identify.md and the figure of an :class:`~csm_pipeline.identification.identify.IdentifyOutcome`."""
     names = list(outcome.summary["joint_torque_sigma"])
-    return {REPORT_FILE: identify_markdown(outcome.summary).encode(),
-            FIGURE_FILE: torque_figure_png(outcome.validation, names)}
+    return {
+        REPORT_FILE: identify_markdown(outcome.summary).encode(),
+        FIGURE_FILE: torque_figure_png(outcome.validation, names),
+    }
