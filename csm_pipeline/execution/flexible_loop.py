@@ -60,6 +60,25 @@ class JointDrive:
         return self.link_inertia + self.motor_inertia if scheduled else nominal_inertia
 
 
+def datasheet_drives(drive, link_inertia_min: np.ndarray, link_inertia_max: np.ndarray) -> list[list[JointDrive]]:
+    """Per joint, its linear drive model at its smallest and its largest link inertia, with the datasheet's
+    ``drive`` (:class:`~csm_pipeline.robots.drive.DriveParameters`)."""
+    return [
+        [
+            JointDrive(
+                float(drive.motor_inertia[i]),
+                float(J),
+                float(drive.stiffness[i]),
+                float(drive.damping[i]),
+                float(drive.viscous_friction[i]),
+                float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]),
+            )
+            for J in (link_inertia_min[i], link_inertia_max[i])
+        ]
+        for i in range(len(link_inertia_min))
+    ]
+
+
 def _expm(matrix: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring of a Taylor series (small matrices)."""
     norm = np.linalg.norm(matrix, ord=np.inf)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, max_bandwidth
+from csm_pipeline.execution.flexible_loop import MAX_RULE, datasheet_drives, max_bandwidth
 from csm_pipeline.execution.servo import (
     DEFAULT_DAMPING,
     ServoGains,
@@ -71,20 +71,7 @@ def max_servo(
         drive = robot.spec.drive
         link = diagonals - robot.spec.armature
         low, high, rule = link.min(axis=0), link.max(axis=0), MAX_RULE
-        variants = [
-            [
-                JointDrive(
-                    float(drive.motor_inertia[i]),
-                    float(J),
-                    float(drive.stiffness[i]),
-                    float(drive.damping[i]),
-                    float(drive.viscous_friction[i]),
-                    float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]),
-                )
-                for J in (low[i], high[i])
-            ]
-            for i in range(robot.spec.num_joints)
-        ]
+        variants = datasheet_drives(drive, low, high)
         bandwidth = max_bandwidth(damping, nominal, variants, period_s, velocity_filter_alpha(period_s))
     gains = ServoGains.from_rule(bandwidth, damping, nominal, robot.spec.effort_limits)
     return MaxServo(gains, rule, low, high)

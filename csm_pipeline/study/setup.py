@@ -19,7 +19,7 @@ from csm_pipeline.execution.control_laws import (
     StanfordScheme,
 )
 from csm_pipeline.execution.drive_feedforward import DriveFeedforward
-from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, gain_margin, max_bandwidth
+from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, datasheet_drives, gain_margin, max_bandwidth
 from csm_pipeline.execution.servo import (
     PAPER_BANDWIDTH,
     max_stable_bandwidth,
@@ -142,21 +142,7 @@ def drive_variants(robot: Robot, world: TaskWorld) -> list[list[JointDrive]]:
     """Per joint, its linear drive model at the smallest and the largest link inertia of the task on the
     nominal model, with the datasheet's drive (a servo is designed from what is known, not from the world's own
     inertias or drives)."""
-    drive = robot.spec.drive
-    return [
-        [
-            JointDrive(
-                float(drive.motor_inertia[i]),
-                float(J),
-                float(drive.stiffness[i]),
-                float(drive.damping[i]),
-                float(drive.viscous_friction[i]),
-                float(2.0 * np.pi * drive.current_loop_bandwidth_hz[i]),
-            )
-            for J in (world.nominal_link_inertia_min[i], world.nominal_link_inertia_max[i])
-        ]
-        for i in range(robot.spec.num_joints)
-    ]
+    return datasheet_drives(robot.spec.drive, world.nominal_link_inertia_min, world.nominal_link_inertia_max)
 
 
 def plan_with(
@@ -216,13 +202,6 @@ def make_law(
     if name == "computed-torque":
         return ComputedTorque(robot.plant, robot.tool_frame.body().name())
     raise ConfigError("run", "controller", name, f"allowed: {', '.join(ALL_CONTROLLERS)}")
-
-
-def nominal_inertia(robot: Robot) -> np.ndarray:
-    """The diagonal of the inertia matrix at the home pose: the servo gain rule's J_ii."""
-    context = robot.plant.CreateDefaultContext()
-    robot.plant.SetPositions(context, np.asarray(robot.spec.home_q))
-    return np.diag(robot.plant.CalcMassMatrix(context)).copy()
 
 
 def smallest_inertia_ratio(table: ConfigurationSpaceTable, nominal: np.ndarray) -> np.ndarray:
