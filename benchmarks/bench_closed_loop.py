@@ -46,6 +46,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from csm_pipeline.execution import controller_system
 from csm_pipeline.execution.control_laws import PAPER_TABLE
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import simulate
 from csm_pipeline.io.table_store import load_or_build
@@ -56,7 +57,6 @@ from csm_pipeline.study.requests import ALL_CONTROLLERS, RunRequest
 from csm_pipeline.study.setup import (
     drive_feedforward,
     make_law,
-    nominal_inertia,
     servo_settings,
     simulation_config,
     table_levels,

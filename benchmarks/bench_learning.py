@@ -22,6 +22,7 @@ import argparse
 import time
 
 from csm_pipeline.execution.learning import LearningConfig, simulate_cycles
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.io.table_store import load_or_build
@@ -32,7 +33,6 @@ from csm_pipeline.study.setup import (
     drive_feedforward,
     drive_variants,
     make_law,
-    nominal_inertia,
     servo_settings,
     simulation_config,
     table_levels,

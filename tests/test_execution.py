@@ -22,12 +22,12 @@ from csm_pipeline.execution.control_laws import (
     StanfordScheme,
 )
 from csm_pipeline.execution.controller_system import TorqueController, telemetry_layout
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, ServoGains, max_stable_bandwidth, sampled_loop_radius
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, add_robot_model, load_robot
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.run import run_experiment
-from csm_pipeline.study.setup import nominal_inertia
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.payload import Payload

@@ -18,6 +18,7 @@ from csm_pipeline.execution.control_laws import (
     StanfordScheme,
 )
 from csm_pipeline.execution.controller_system import TorqueController
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.payload_knowledge import PayloadKnowledge
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.io.table_store import cache_path, load_table, save_table
@@ -26,7 +27,6 @@ from csm_pipeline.robots import ExactInverseDynamics, load_robot, shipped_robot_
 from csm_pipeline.robots.dynamics import spatial_inertia
 from csm_pipeline.robots.inertial_parameters import from_central, transform, unpack
 from csm_pipeline.robots.pinocchio_reference import pinocchio_model
-from csm_pipeline.study.setup import nominal_inertia
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.table.accounting import accounting, accuracy, random_states, torque_error
 from csm_pipeline.tasks import Part, load_task

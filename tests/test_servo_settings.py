@@ -10,13 +10,14 @@ import pytest
 from conftest import run_cli
 
 from csm_pipeline.errors import ConfigError
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, BandwidthChoice
 from csm_pipeline.io.records import to_record
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.setup import nominal_inertia, servo_settings, table_levels
+from csm_pipeline.study.setup import servo_settings, table_levels
 from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.model_error import DRIVE_FACTORS, draw_drive_perturbation

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from csm_pipeline.execution.flexible_loop import MAX_MARGIN, JointDrive, gain_margin, loop_radius
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.servo import BandwidthChoice, ServoGains
 from csm_pipeline.execution.simulate import simulate
@@ -19,7 +20,6 @@ from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.setup import (
     drive_feedforward,
     make_law,
-    nominal_inertia,
     servo_settings,
     simulation_config,
     table_levels,

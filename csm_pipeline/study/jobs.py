@@ -18,6 +18,7 @@ import numpy as np
 
 from csm_pipeline.errors import TableModelMismatchError
 from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.simulate import SimulationLog, simulate
 from csm_pipeline.io import plan_store
 from csm_pipeline.io.table_store import load_or_build
@@ -29,7 +30,6 @@ from csm_pipeline.study.results import RunResult, run_result
 from csm_pipeline.study.setup import (
     drive_feedforward,
     make_law,
-    nominal_inertia,
     planning_dynamics,
     servo_settings,
     simulation_config,
