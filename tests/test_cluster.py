@@ -342,7 +342,8 @@ def test_bad_cluster_and_monte_carlo_options_are_refused(options, fragment):
 
 def test_commands_without_a_scheduler_never_import_dask(tmp_path):
     code = (
-        "import sys; from csm_pipeline import cli, sweep, tune, jobs; from csm_pipeline.reports import directory; "
+        "import sys; from csm_pipeline import cli; from csm_pipeline.study import cluster, jobs, sweep, tune; "
+        "from csm_pipeline.reports import directory; "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))"
     )
     # not from the source tree (python -c puts the working directory first on the path): the installed package,
