@@ -437,7 +437,7 @@ def test_metrics_are_finite_and_cycle_times_consistent_with_the_plan(run_at_spee
             "peak_effort_ratio",
             "saturated_fraction",
         ):
-            assert math.isfinite(m[key]), (name, key)
+            assert math.isfinite(getattr(m, key)), (name, key)
         assert m.cycle_time_s == pytest.approx(m.motion_time_s + m.settle_time_s + m.dwell_time_s, abs=1e-9)
         assert m.fine_motion_time_s + m.gross_motion_time_s == pytest.approx(m.motion_time_s, abs=1e-9)
         share = m.composition
