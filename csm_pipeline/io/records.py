@@ -132,8 +132,13 @@ def write_result(path, result) -> None:
 def read_result(path, kind: type):
     """The ``kind`` saved at ``path`` by :func:`write_result` (of this :data:`FORMAT_VERSION`); a file that does
     not hold one is an :class:`~csm_pipeline.errors.OutputPathError` naming it."""
+    return result_of(path, read_record(path), kind)
+
+
+def result_of(path, record: dict, kind: type):
+    """The ``kind`` in ``record``, read from ``path`` (the file an error names)."""
     try:
-        return from_record(kind, read_record(path))
+        return from_record(kind, record)
     except (RecordError, TypeError) as exc:
         raise OutputPathError(
             path,

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from csm_pipeline.errors import OutputPathError, excerpt
-from csm_pipeline.io.records import read_result
+from csm_pipeline.io.records import result_of
 from csm_pipeline.io.run_store import RESULTS_FILE, directory_lock, read_record
 from csm_pipeline.io.sweep_store import collect, collect_samples
 from csm_pipeline.reports.files import write_monte_carlo_reports, write_reports
@@ -18,33 +18,29 @@ from csm_pipeline.reports.throughput import summary
 from csm_pipeline.study.results import RunResult, SweepResult
 
 
-def saved_run_results(directory: Path) -> list[RunResult]:
-    """A run or sweep directory's run results, one per speed (a Monte Carlo sweep: its first seed's)."""
+def saved_results(directory: Path) -> tuple[list[RunResult], dict[int, list[RunResult]] | None]:
+    """A run or sweep directory's run results, one per speed (a Monte Carlo sweep: its first seed's), and a Monte
+    Carlo sweep's run results per seed (None: not one), from its folders or its ``results.json``."""
     if (directory / "results").is_dir():
-        runs = collect(directory, RunResult)
+        runs, samples = collect(directory, RunResult), collect_samples(directory, RunResult)
     elif (directory / RESULTS_FILE).is_file():
-        runs = list(_saved(directory).runs)
+        saved = _saved(directory)
+        runs = list(saved.runs)
+        samples = None if saved.samples is None else {sample.seed: list(sample.runs) for sample in saved.samples}
     else:
         raise OutputPathError(directory, "holds no results.json (run) or results/ folder (sweep)")
     if not runs:
         raise OutputPathError(directory, "holds no finished results yet")
-    return runs
-
-
-def saved_samples(directory: Path) -> dict[int, list[RunResult]] | None:
-    """A Monte Carlo sweep's run results per seed, from its folders or its ``results.json`` (None: not one)."""
-    if (directory / "results").is_dir():
-        return collect_samples(directory, RunResult)
-    samples = _saved(directory).samples
-    return None if samples is None else {sample.seed: list(sample.runs) for sample in samples}
+    return runs, samples
 
 
 def _saved(directory: Path) -> SweepResult:
-    """The directory's ``results.json``: a sweep's, or a run's as a sweep of one speed."""
+    """The directory's ``results.json``, read once: a sweep's, or a run's as a sweep of one speed."""
     path = directory / RESULTS_FILE
-    if "runs" in read_record(path):
-        return read_result(path, SweepResult)
-    run = read_result(path, RunResult)
+    record = read_record(path)
+    if "runs" in record:
+        return result_of(path, record, SweepResult)
+    run = result_of(path, record, RunResult)
     return SweepResult(run.format_version, run.task, (run.speed,), (run,))
 
 
@@ -56,7 +52,7 @@ def report_directory(
     with directory_lock(directory, "report"):
         saved = run_results is None
         if saved:
-            run_results, samples = saved_run_results(directory), saved_samples(directory)
+            run_results, samples = saved_results(directory)
         try:
             result = summary(run_results)
             paths = write_reports(directory, result)
