@@ -410,7 +410,7 @@ def test_effort_limits_cover_acceleration_against_gravity_with_payload(seed: int
 
 
 def test_drive_stiffness_gives_the_stated_lowest_resonances_over_the_task() -> None:
-    """The generator chose K for its DRIVE_RESONANCE_HZ (about 10, 10, 15, 25, 25, 25 Hz) over assembly_task."""
+    """The generator's K gives its DRIVE_RESONANCE_HZ (about 19, 20, 15, 25, 25, 25 Hz) over assembly_task."""
     from csm_pipeline.planning.planner import plan_task
     from csm_pipeline.robots import load_robot
     from csm_pipeline.tasks import load_task

@@ -383,3 +383,40 @@ def test_ideal_world_without_model_error_reproduces_the_rigid_regression_exactly
         ), name
         for key in set(expected) - {"success", "saturated_fraction", *times}:
             assert got[key] == pytest.approx(expected[key], rel=1e-10, abs=0.0), (name, key)
+
+
+def test_the_plans_link_inertias_are_pinocchios_at_its_own_samples():
+    """The link-side M_jj along the plan, before the part is grasped, against Pinocchio's CRBA at each segment's
+    samples taken one at a time (no rotor inertia: the realistic world's plant); and the run's range holds them."""
+    import pinocchio as pin
+
+    from csm_pipeline.planning.plan import Event
+    from csm_pipeline.robots.pinocchio_reference import pinocchio_model
+    from csm_pipeline.world.task_analysis import SAMPLES_PER_SEGMENT, segment_link_inertias
+
+    task = load_task("assembly_task")
+    robot = load_robot(task.robot)
+    plan = plan_task(task, 2.0)
+    model, order = pinocchio_model(pin, robot)
+    model.armature[:] = 0.0
+    data = model.createData()
+    ranges = segment_link_inertias(robot, plan, task)
+    world = analyse_task_world(robot, WorldConfig("realistic", 0.0, 0), plan, task, 1e-3)
+    checked = 0
+    for item in plan.items:
+        if isinstance(item, Event):
+            if item.kind == "grasp":
+                break  # the part's inertia is Drake's payload model, not Pinocchio's arm
+            continue
+        k = plan.segments.index(item)
+        diagonals = []
+        for t in np.linspace(item.t_start_s, item.t_start_s + item.duration_s, SAMPLES_PER_SEGMENT):
+            q = np.zeros(model.nq)
+            q[order] = np.asarray(item.q(np.array([t]))).reshape(-1)
+            diagonals.append(np.diag(pin.crba(model, data, q))[order])
+        np.testing.assert_allclose(ranges[k][0], np.min(diagonals, axis=0), rtol=1e-9)
+        np.testing.assert_allclose(ranges[k][1], np.max(diagonals, axis=0), rtol=1e-9)
+        assert np.all(world.nominal_link_inertia_min <= ranges[k][0] + 1e-12)
+        assert np.all(ranges[k][1] <= world.nominal_link_inertia_max + 1e-12)
+        checked += 1
+    assert checked >= 1

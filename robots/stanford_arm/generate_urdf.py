@@ -170,12 +170,14 @@ DRIVE_GEAR_RATIO = np.array([62.6111, 107.815, 62.5, 76.0364, 71.923, 76.686])
 # (The 1974 spec's 12-bit potentiometers, about 1.5 mrad, or its stated 1 mm repeatability with encoders,
 # would put the tool point's quantisation above the assembly task's 0.5 mm insertion tolerance.)
 DRIVE_ENCODER_COUNTS = np.array([1000.0] * 6)
-# Stiffness (assumed, no published figure): chosen so that the lowest locked-motor resonance
-# sqrt(K / M_jj) / 2 pi over assembly_task (the part held where it is held, largest link-side M_jj:
-# 20.13, 21.47 kg m^2; 7.136 kg; 0.1436, 0.1394, 0.00037 kg m^2) is about 10 Hz for joints 1-2, 15 Hz for
-# the boom and 25 Hz for the wrist. Joint 6's link (the hand about its own axis) is so light that 25 Hz
-# needs only 9.3 N m/rad: the torque it transmits is its tiny inertia times the acceleration.
-DRIVE_RESONANCE_HZ = np.array([10.0, 10.0, 15.0, 25.0, 25.0, 25.0])
+# Stiffness (assumed, no published figure): the lowest locked-motor resonance sqrt(K / M_jj) / 2 pi over
+# assembly_task (the part held where it is held, largest link-side M_jj: 5.65, 5.21 kg m^2; 7.136 kg;
+# 0.1434, 0.1394, 0.00037 kg m^2) is about 19 and 20 Hz for joints 1-2, 15 Hz for the boom and 25 Hz for the
+# wrist. (K was chosen for 10 Hz on joints 1-2 from a task analysis that mixed the sampled configurations
+# across joints, 20.1 and 21.5 kg m^2; it is kept, the resonance stated as it is.) Joint 6's link (the hand
+# about its own axis) is so light that 25 Hz needs only 9.3 N m/rad: the torque it transmits is its tiny
+# inertia times the acceleration.
+DRIVE_RESONANCE_HZ = np.array([19.0, 20.3, 15.0, 25.0, 25.0, 25.0])
 DRIVE_STIFFNESS = np.array([8.0e4, 8.5e4, 6.3e4, 3.5e3, 3.4e3, 9.3])  # N m/rad (N/m for joint 3)
 # Transmission damping (assumed): 5 % of critical on the locked-motor mode, D = 2 (0.05) sqrt(K M_jj,max),
 # the light damping of a gear train with a compliant shaft.
