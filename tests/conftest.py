@@ -86,7 +86,12 @@ def assert_usage_error(result: CliResult, *fragments: str) -> None:
 @pytest.fixture(scope="session", autouse=True)
 def isolated_cache(tmp_path_factory) -> Path:
     """Tables built by tests (in-process or by the CLI) go to a cache of this test session only."""
-    cache_home = tmp_path_factory.mktemp("xdg-cache")
+    # pytest-xdist's workers share one cache (under their common base): a table is built once per session, and
+    # the cache's writes are atomic (docs/architecture.md), so workers that build the same table at once agree
+    root = tmp_path_factory.getbasetemp()
+    shared = root.parent if os.environ.get("PYTEST_XDIST_WORKER") else root
+    cache_home = shared / "xdg-cache"
+    cache_home.mkdir(exist_ok=True)
     os.environ["XDG_CACHE_HOME"] = str(cache_home)
     return cache_home
 

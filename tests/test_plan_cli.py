@@ -1,9 +1,9 @@
-"""``csm-pipeline plan`` as a user runs it: JSON that rebuilds the path, the text table, bad speeds, time."""
+"""``csm-pipeline plan`` as a user runs it: JSON that rebuilds the path, the text table, bad speeds (its wall time
+is benchmarks/bench_plan.py's)."""
 
 from __future__ import annotations
 
 import json
-import time
 from itertools import pairwise
 
 import numpy as np
@@ -16,15 +16,13 @@ from csm_pipeline.tasks import load_task
 
 @pytest.fixture(scope="module")
 def plan_json():
-    started = time.perf_counter()
     result = run_cli("plan", "assembly_task", "--speed", "2.0", "--json")
-    elapsed = time.perf_counter() - started
     assert result.returncode == 0, result.stderr
-    return json.loads(result.stdout), elapsed
+    return json.loads(result.stdout)
 
 
 def test_plan_json_has_the_documented_fields(plan_json):
-    data, _ = plan_json
+    data = plan_json
     assert (data["task"], data["robot"], data["speed"]) == ("assembly_task", "stanford_arm", 2.0)
     task = load_task("assembly_task")
     moves = [i for i, s in enumerate(task.steps) if type(s).__name__ == "MoveStep"]
@@ -48,7 +46,7 @@ def test_plan_json_has_the_documented_fields(plan_json):
 
 
 def test_plan_json_samples_rebuild_the_path(plan_json):
-    data, _ = plan_json
+    data = plan_json
     for segment in data["segments"]:
         t = np.array(segment["samples"]["t_s"])
         q = np.array(segment["samples"]["q"])
@@ -59,11 +57,6 @@ def test_plan_json_samples_rebuild_the_path(plan_json):
         np.testing.assert_allclose(q[-1], segment["target"]["q"], atol=1e-9)
     for before, after in pairwise(data["segments"]):
         np.testing.assert_allclose(before["samples"]["q"][-1], after["samples"]["q"][0], atol=1e-9)
-
-
-def test_plan_at_speed_2_is_fast(plan_json):
-    _, elapsed = plan_json
-    assert elapsed < 20.0
 
 
 def test_plan_text_table_lists_every_step():

@@ -147,6 +147,7 @@ def test_tool_error_and_torque_ratio(recorded, outcome):
     _, contents, _ = recorded
     limits = contents.static["/limits/effort"]
     assert limits["joint"] == list(JOINTS)
+    waits = 0
     for name in CONTROLLERS:
         log = outcome.logs[name]
         base = f"/controllers/{name}"
@@ -158,11 +159,13 @@ def test_tool_error_and_torque_ratio(recorded, outcome):
         assert ratio.shape == log.tau.shape
         np.testing.assert_array_equal(ratio, (log.tau_commanded / np.array(limits["effort_limit"])).astype(np.float32))
         np.testing.assert_allclose(np.clip(ratio, -1, 1) * log.effort_limits, log.tau, rtol=FLOAT32_EPS, atol=1e-12)
-        # the ticks, plus NaN rows where this controller waits for a slower one
+        # the ticks, plus NaN rows where this controller waits for a slower one (the slowest never waits)
         t_aligned, aligned_error = contents.scalars(f"{base}/tool_error_mm", timeline=ALIGNED_TIMELINE)
-        assert np.all(np.diff(t_aligned) > 0) and np.isnan(aligned_error).sum() > 0
+        assert np.all(np.diff(t_aligned) > 0)
+        waits += int(np.isnan(aligned_error).sum())
         assert contents.scalars(f"{base}/tool_error_mm", timeline=TIMELINE)[0].size == 0  # on aligned_time only
         assert f"{base}/cell" not in contents.entities  # neither controller uses the table
+    assert waits > 0  # the faster controller waits at the steps where the slower one settles longer
     _, bounds = contents.scalars("/limits/effort_ratio", timeline=ALIGNED_TIMELINE)
     np.testing.assert_array_equal(bounds, [[1.0, -1.0], [1.0, -1.0]])
 
@@ -644,7 +647,7 @@ def headless_viewer(tmp_path):
                     pytest.fail(f"the viewer did not answer within {VIEWER_LOAD_TIMEOUT_S:g} s: {exc}")
                 time.sleep(0.1)
         try:  # its first frame: without a Vulkan driver the viewer answers, then exits when it first renders
-            client.save_screenshot(str(tmp_path / "first-frame.png"))
+            _screenshot(client, tmp_path / "first-frame.png")
         except Exception as exc:
             try:
                 code = process.wait(timeout=10)
@@ -659,6 +662,20 @@ def headless_viewer(tmp_path):
         except subprocess.TimeoutExpired:
             process.kill()
             process.wait(timeout=10)
+
+
+def _screenshot(client, path, view_id=None) -> None:
+    """``client.save_screenshot``, asked again while the viewer is still painting: one request waits at most 15 s
+    (Rerun's own deadline), which software rendering on a loaded machine can exceed; the test waits for the
+    picture, up to ``VIEWER_LOAD_TIMEOUT_S``, not for a moment."""
+    deadline = time.monotonic() + VIEWER_LOAD_TIMEOUT_S
+    while True:
+        try:
+            client.save_screenshot(str(path), **({} if view_id is None else {"view_id": view_id}))
+            return
+        except TimeoutError:
+            if time.monotonic() > deadline:
+                raise
 
 
 def _viewer_log_gist(log_path) -> str:
@@ -694,12 +711,12 @@ def test_the_real_viewer_shows_every_view_of_the_default_blueprint(recorded, hea
     assert sum(v.visible for v in state.views) <= 8
     # The whole window first: the call returns once the viewer has painted every view of the layout, which a
     # screenshot of one view needs (right after loading, a view not painted yet is "not found").
-    headless_viewer.save_screenshot(str(tmp_path / "viewer.png"))
+    _screenshot(headless_viewer, tmp_path / "viewer.png")
     assert imread(tmp_path / "viewer.png").shape[:2] == (1080, 1920)
     for view in state.views:
         assert view.visible and view.reports == [], (view.name, view.reports)
         shot = tmp_path / f"{view.view_class}-{view.view_id}.png"
-        headless_viewer.save_screenshot(str(shot), view_id=view.view_id)
+        _screenshot(headless_viewer, shot, view.view_id)
         pixels = imread(shot)
         assert pixels.shape[0] > 100 and pixels.shape[1] > 100, (view.name, pixels.shape)
         assert pixels[..., :3].std() > 0.02, f"{view.name}: a blank screenshot"
