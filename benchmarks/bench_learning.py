@@ -13,13 +13,16 @@ saturated share of ticks and whether the run passed, and checks the targets:
 One cycle is one full realistic run (tens of seconds on the shared machine); the cycles run one after another.
 
 Run: python benchmarks/bench_learning.py [--cycles 10] [--speed 4] [--controller csm] [--gain 0.5]
-[--settle-window 0.1] [--fine-entry-tolerance MM]
+[--settle-window 0.1] [--fine-entry-tolerance MM] [--error-source motor|link-estimate] [--seed 0]
+[--corner-per-move] [--lead-ticks 1]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+
+import numpy as np
 
 from csm_pipeline.execution.learning import LearningConfig, simulate_cycles
 from csm_pipeline.execution.max_servo import nominal_inertia
@@ -56,6 +59,21 @@ def main() -> None:
     )
     parser.add_argument("--task", default="assembly_task")
     parser.add_argument(
+        "--error-source",
+        default=LearningConfig.error_source,
+        choices=("motor", "link-estimate"),
+        help="what the update learns from: the motor encoder's error or the estimated link error",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="the realistic world's seed")
+    parser.add_argument(
+        "--lead-ticks", type=int, default=LearningConfig.lead_ticks, help="how far ahead L reads the error (ticks)"
+    )
+    parser.add_argument(
+        "--corner-per-move",
+        action="store_true",
+        help="Q's corner per move, on the link inertias each move meets (default: per joint, over the task)",
+    )
+    parser.add_argument(
         "--fine-entry-tolerance",
         type=float,
         default=None,
@@ -67,7 +85,11 @@ def main() -> None:
     robot = load_robot(task.robot)
     request = (
         RunRequest(
-            task.name, args.speed, controllers=(args.controller,), fine_entry_tolerance_mm=args.fine_entry_tolerance
+            task.name,
+            args.speed,
+            controllers=(args.controller,),
+            fine_entry_tolerance_mm=args.fine_entry_tolerance,
+            seed=args.seed,
         )
         .validated()
         .for_robot(robot)
@@ -79,13 +101,22 @@ def main() -> None:
     servo = servo_settings(request, robot, table, nominal, world, task).controllers[args.controller]
     gains = ServoGains.from_rule(servo.bandwidth_rad_s, request.damping, nominal, robot.spec.effort_limits)
     law = make_law(args.controller, robot, table, request.lookup, nominal)
-    learning = LearningConfig(cycles=args.cycles, gain=args.gain, settle_window_s=args.settle_window)
+    learning = LearningConfig(
+        cycles=args.cycles,
+        gain=args.gain,
+        settle_window_s=args.settle_window,
+        error_source=args.error_source,
+        corner_per_move=args.corner_per_move,
+        lead_ticks=args.lead_ticks,
+    )
     start = time.perf_counter()
     header = "cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s"
     entry = "the task's" if args.fine_entry_tolerance is None else f"{args.fine_entry_tolerance:g} mm"
     print(
         f"{args.task} at speed {args.speed:g}, {args.controller}+ilc, gain {learning.gain:g}, "
-        f"settle window {learning.settle_window_s:g} s, fine entry tolerance {entry}, {args.cycles} cycles"
+        f"settle window {learning.settle_window_s:g} s, fine entry tolerance {entry}, "
+        f"error source {learning.error_source}, corner {'per move' if args.corner_per_move else 'per joint'}, "
+        f"lead {learning.lead_ticks} ticks, seed {args.seed}, {args.cycles} cycles"
     )
 
     def report(cycle: int, log) -> None:
@@ -114,6 +145,17 @@ def main() -> None:
     )
     design = run.design
     print("Q corner per joint (Hz): " + ", ".join(f"{c:.2f}" for c in design.corner_hz))
+    if design.segment_corner_hz:
+        moves = np.array(design.segment_corner_hz)
+        print(
+            "per-move corners per joint, min–max (Hz): "
+            + ", ".join(f"{lo:.1f}–{hi:.1f}" for lo, hi in zip(moves.min(0), moves.max(0), strict=True))
+        )
+    print("error source per joint: " + ", ".join(design.source(i) for i in range(len(design.corner_hz))))
+    learned = np.concatenate(run.learned.torque)
+    print(
+        "learned correction RMS per joint (N·m or N): " + ", ".join(f"{x:.3g}" for x in np.sqrt(np.mean(learned**2, 0)))
+    )
     print("convergence factor sup |Q (1 − γLP)| per joint: " + ", ".join(f"{f:.3f}" for f in design.frequency_factor))
     metrics = run.metrics()
     fine = [m.fine_max_error_mm for m in metrics]

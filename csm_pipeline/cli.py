@@ -23,6 +23,9 @@ from csm_pipeline.study.requests import (
     ALL_CONTROLLERS,
     DEFAULT_MAX_SPEED,
     DEFAULT_SPEEDS,
+    LEARNING_CONTROLLERS,
+    LEARNING_ERRORS,
+    MAX_CYCLES,
     TORQUE_MODELS,
     TUNE_BANDWIDTHS,
     RunRequest,
@@ -128,9 +131,31 @@ _controllers = click.option(
     default="all",
     show_default=True,
     metavar="NAME[,NAME...]",
-    help=f"{', '.join(ALL_CONTROLLERS)}, or all. csm-1978 is the paper's design (its table M = 8, nearest, 16 bit, "
-    f"and its {PAPER_BANDWIDTH_RAD_S:g} rad/s servo); pd-max is pd at max.",
+    help=f"{', '.join(ALL_CONTROLLERS)}, or all (these), and the learning {', '.join(LEARNING_CONTROLLERS)} (the "
+    "base law plus a feedforward learned from cycle to cycle; see --cycles). csm-1978 is the paper's design (its "
+    f"table M = 8, nearest, 16 bit, and its {PAPER_BANDWIDTH_RAD_S:g} rad/s servo); pd-max is pd at max.",
 )
+_cycles = click.option(
+    "--cycles",
+    type=int,
+    default=RunRequest.cycles,
+    show_default=True,
+    metavar="N",
+    help=f"Run the cycle N times in one world (1 <= N <= {MAX_CYCLES}): a learning controller "
+    f"({', '.join(LEARNING_CONTROLLERS)}) carries its correction from each cycle to the next, and its figures are "
+    "its last cycle's (report.md: every cycle's); any other controller is simulated once, its cycles in one world "
+    "being all the same. N > 1 needs a learning controller.",
+)
+_learn_from = click.option(
+    "--learn-from",
+    type=click.Choice(LEARNING_ERRORS),
+    default=RunRequest.learn_from,
+    show_default=True,
+    help="What a learning controller learns from: the motor encoders' error (Q's corner per joint), or the link's "
+    "error estimated from the encoders and its own torque on the datasheet's drive (Q's corner per move, an "
+    "8-tick phase lead). Which is better depends on the arm: docs/learning.md.",
+)
+_learning = _options(_cycles, _learn_from)
 _table_choice = _options(
     click.option(
         "--levels",
@@ -203,8 +228,17 @@ _world = _options(
         help="Seed of the model-error draw (and of the encoder noise, if any).",
     ),
 )
+_model = click.option(
+    "--model",
+    default=None,
+    metavar="DIR|identified",
+    help="What the controllers know of the arm (table, servo max, control laws, drive feedforward, the "
+    "planner's dynamics): the datasheet [default], the robot folder written by identify into DIR, or "
+    "identified: the arm identified first on each run's own world (model error, friction error, seed; identify's "
+    "defaults), kept in the model cache. The world is always the datasheet arm with --model-error.",
+)
 # What a run does, shared by run and sweep (tune chooses the speeds and the bandwidths itself).
-_run_choices = _options(_split_speeds, _controllers, _table_choice, _servo, _torque_model, _world)
+_run_choices = _options(_split_speeds, _controllers, _learning, _table_choice, _servo, _torque_model, _world, _model)
 _payload = _options(
     click.option(
         "--payload-knowledge",
@@ -419,7 +453,7 @@ def run(task, jobs, no_cache, out_dir, spawn, connect_url, no_record, **options)
     """
     from csm_pipeline.reports.directory import report_directory
     from csm_pipeline.reports.rows import format_table
-    from csm_pipeline.reports.run_table import LEGEND, run_rows, run_verdict
+    from csm_pipeline.reports.run_table import LEGEND, cycle_lines, run_rows, run_verdict
     from csm_pipeline.study.run import execute_run
 
     request = _run_request(task=task, use_cache=not no_cache, **options)
@@ -438,6 +472,8 @@ def run(task, jobs, no_cache, out_dir, spawn, connect_url, no_record, **options)
             request, out_dir, progress=_say, jobs=jobs, warn=_warn, simulated=simulated, finish=finish
         )
     click.echo(format_table(run_rows(outcome.result)))
+    for line in cycle_lines(outcome.result):
+        click.echo(line)
     click.echo(LEGEND)
     click.echo(run_verdict(outcome.result))
     click.echo(f"results: {run_dir / 'results.json'}; reports: {run_dir / 'report.md'}")
@@ -499,7 +535,9 @@ def sweep(
         )
 
     with _ProgressBar("sweep") as bar:
-        outcome, (summary, recording) = execute_sweep(request, out_dir, progress=bar, warn=_warn, finish=finish)
+        outcome, (summary, recording) = execute_sweep(
+            request, out_dir, progress=bar, warn=_warn, say=_say, finish=finish
+        )
     click.echo(f"{outcome.ran} runs done, {outcome.skipped} already saved, in {outcome.directory}")
     click.echo(format_table(throughput_rows(summary)))
     click.echo(f"reports: {outcome.directory / 'report.md'}")
@@ -540,6 +578,7 @@ def report(directory: Path) -> None:
     "--max-speed", type=float, default=DEFAULT_MAX_SPEED, show_default=True, help="The fastest speed factor tried."
 )
 @_controllers
+@_learning
 @_table_choice
 @click.option(
     "--bandwidth",
@@ -553,6 +592,7 @@ def report(directory: Path) -> None:
 )
 @_drive_feedforward
 @_world
+@_model
 @_payload
 @_cluster
 @_out
@@ -587,7 +627,11 @@ def tune(
     )
     with _ProgressBar("tune") as bar:
         outcome = execute_tune(
-            request, out_dir, progress=bar, finish=lambda done: write_tune_reports(done.directory, done.summary)
+            request,
+            out_dir,
+            progress=bar,
+            say=_say,
+            finish=lambda done: write_tune_reports(done.directory, done.summary),
         )
     if as_json:
         click.echo(json.dumps(outcome.summary, indent=2))
@@ -607,20 +651,23 @@ def table() -> None:
 @table.command("build")
 @click.argument("robot")
 @_table_build
+@_model
 @click.option(
     "--out",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
     help="Also write the table to this new .npz file (an existing file is not overwritten).",
 )
-def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, out) -> None:
-    """Build ROBOT's table from Drake and save it (to the cache and/or --out)."""
+def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, model, out) -> None:
+    """Build ROBOT's table (--model DIR: that model's of ROBOT) from Drake and save it (to the cache and/or
+    --out)."""
     from csm_pipeline.reports.table_info import build_table_file, format_table_info
+    from csm_pipeline.study.models import table_robot
     from csm_pipeline.table import TableRequest
 
     with _ProgressBar("building table") as bar:
         info = build_table_file(
-            robot,
+            table_robot(robot, model),
             TableRequest.from_text(levels, dtype, prune),
             out=out,
             use_cache=not no_cache,
@@ -633,27 +680,30 @@ def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, out) -> No
 @table.command("info")
 @click.argument("robot_or_file")
 @_table_build
-def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json) -> None:
-    """Accounting and accuracy of ROBOT's table (cached, built if missing) or of a table FILE (.npz)."""
+@_model
+def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json, model) -> None:
+    """Accounting and accuracy of ROBOT's table (--model DIR: that model's of ROBOT; cached, built if missing)
+    or of a table FILE (.npz)."""
     from csm_pipeline.io.table_store import names_table_file
     from csm_pipeline.reports.table_info import format_table_info
     from csm_pipeline.reports.table_info import table_info as describe
+    from csm_pipeline.study.models import table_robot
     from csm_pipeline.table import TableRequest
 
     def rebuilding(exc) -> None:
         click.echo(f"warning: {exc}; rebuilding", err=True)
 
-    chosen = levels != str(DEFAULT_LEVELS) or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache
+    chosen = levels != str(DEFAULT_LEVELS) or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache or model
     if names_table_file(robot_or_file) and chosen:
         raise ConfigError(
             "table info",
             "options",
             robot_or_file,
-            "--levels, --dtype, --prune and --no-cache choose a ROBOT's table; a FILE is read as it is",
+            "--levels, --dtype, --prune, --no-cache and --model choose a ROBOT's table; a FILE is read as it is",
         )
     with _ProgressBar("building table") as bar:
         info = describe(
-            robot_or_file,
+            robot_or_file if names_table_file(robot_or_file) else table_robot(robot_or_file, model),
             TableRequest.from_text(levels, dtype, prune),
             use_cache=not no_cache,
             jobs=jobs,

@@ -269,7 +269,7 @@ def test_a_worker_pools_helper_threads_never_take_ctrl_c():
     interrupted run above hung so once), and the waiting thread's own mask is as it was."""
     before = set(os.listdir("/proc/self/task"))
     main_blocked = _sigint_blocked(str(threading.get_native_id()))
-    with PoolRunner(JobContext("no jobs", None, None, None), 2):
+    with PoolRunner(JobContext("no jobs", None, {}, ""), 2):
         helpers = set(os.listdir("/proc/self/task")) - before
         assert len(helpers) >= 3  # the pool's worker, task and result handlers
         assert all(_sigint_blocked(thread) for thread in helpers)
@@ -297,7 +297,7 @@ def test_a_ctrl_c_flagged_just_before_the_wait_for_results_stops_the_command():
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as at a terminal, whatever pytest inherited
     try:
         with pytest.raises(KeyboardInterrupt):
-            with PoolRunner(JobContext("no jobs", None, None, None), 1) as runner:
+            with PoolRunner(JobContext("no jobs", None, {}, ""), 1) as runner:
                 runner._finished = results = FlaggedBeforeTheWait()
                 runner.running = 1
                 runner.next_finished()

@@ -1,10 +1,12 @@
 """Identification's model and estimate, checked against independent references on exact data: the regressor
-against Drake's inverse dynamics, the base parameters against those of the true model (Drake's torque at other
-random states, fitted on the base columns), the written robot folder against the identified base parameters."""
+against Drake's inverse dynamics, the base parameters against those of the true model (Pinocchio's inverse dynamics
+of the true arm at other random states, fitted on the base columns), the written robot folder against the
+identified base parameters."""
 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from pydrake.multibody.tree import MultibodyForces
 
@@ -25,6 +27,7 @@ from csm_pipeline.identification.estimation import (
 from csm_pipeline.identification.excitation import design_excitation
 from csm_pipeline.identification.regressor import Regressor, drake_parameters
 from csm_pipeline.robots import ExactInverseDynamics, load_robot
+from csm_pipeline.robots.pinocchio_reference import pinocchio_model
 from csm_pipeline.world import WorldConfig
 from csm_pipeline.world.truth import truth_plant
 
@@ -98,16 +101,48 @@ def exact_measurement(robot, regressor, base, plant, context, periods_samples=40
     return q, v, a, drake_torques(plant, context, q, v, a), datasheet
 
 
+def pinocchio_truth(robot, plant, context):
+    """Pinocchio's model of the true arm, assembled from the truth plant's own spatial inertias (each joint's child
+    link and the links welded to it, in the joint's frame) by Pinocchio's algebra, not by this project's parameter
+    packing; the armature is the datasheet's, which the ideal world keeps."""
+    model, _ = pinocchio_model(pin, robot)
+    for name in robot.spec.joint_names:
+        child = plant.GetJointByName(name).child_body()
+        total = pin.Inertia.Zero()
+        for body in plant.GetBodiesWeldedTo(child):
+            if body.index() == plant.world_body().index():
+                continue
+            M_Bo = body.CalcSpatialInertiaInBodyFrame(context)
+            com = M_Bo.get_com()
+            I_Bcm = M_Bo.Shift(com).CalcRotationalInertia().CopyToFullMatrix3()
+            X_CB = plant.CalcRelativeTransform(context, child.body_frame(), body.body_frame())
+            total += pin.SE3(X_CB.rotation().matrix(), X_CB.translation()).act(pin.Inertia(M_Bo.get_mass(), com, I_Bcm))
+        model.inertias[model.getJointId(name)] = total
+    return model
+
+
 def test_ideal_world_base_parameters_recovered_exactly(stanford, true_world):
-    """Exact data of the true (perturbed) arm: β̂ equals the true model's base parameters, referenced by Drake's
-    torque at other random states fitted on the base columns."""
+    """Exact data of the true (perturbed) arm (Drake's torque on the excitation): β̂ equals the true model's base
+    parameters, computed independently: Pinocchio's inverse dynamics of the true arm at other random states, fitted
+    on the base columns."""
     robot, regressor, base = stanford
     plant, context, _ = true_world
     q, v, a, tau, _ = exact_measurement(robot, regressor, base, plant, context)
     estimate = weighted_least_squares(base.regressor(regressor(q, v, a)), tau)
+    model = pinocchio_truth(robot, plant, context)
+    data = model.createData()
+    _, order = pinocchio_model(pin, robot)
     qr, vr, ar = random_states(robot.spec.position_lower, robot.spec.position_upper, count=300, seed=11)
+    pin_torques = []
+    for qk, vk, ak in zip(qr, vr, ar, strict=True):
+        qp, vp, ap = np.zeros(model.nq), np.zeros(model.nv), np.zeros(model.nv)
+        qp[order], vp[order], ap[order] = qk, vk, ak
+        pin_torques.append(pin.rnea(model, data, qp, vp, ap)[order])
+    pin_torques = np.array(pin_torques)
+    # the two references of the true arm agree: a wrong truth model would not pass by accident
+    np.testing.assert_allclose(pin_torques, drake_torques(plant, context, qr, vr, ar), rtol=0, atol=1e-9)
     Yr = base.regressor(regressor(qr, vr, ar)).reshape(-1, base.count)
-    reference, *_ = np.linalg.lstsq(Yr, drake_torques(plant, context, qr, vr, ar).reshape(-1), rcond=None)
+    reference, *_ = np.linalg.lstsq(Yr, pin_torques.reshape(-1), rcond=None)
     scale = np.abs(reference) + 1e-6 * np.max(np.abs(reference))  # a parameter that is zero: absolute at the scale
     assert np.max(np.abs(estimate.beta - reference) / scale) < 1e-6
 

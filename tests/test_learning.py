@@ -25,6 +25,7 @@ from csm_pipeline.execution.learning import (
     design_learning,
     iteration_matrix,
     learning_operator,
+    link_estimate,
     move_errors,
     nominal_lifted_map,
     simulate_cycles,
@@ -38,10 +39,15 @@ from csm_pipeline.execution.simulate import (
     StepRecord,
     simulate,
 )
-from csm_pipeline.planning.plan import GrossSegment, Plan, ReachedTarget
+from csm_pipeline.planning.plan import FineSegment, GrossSegment, Plan, ReachedTarget
+from csm_pipeline.planning.planner import plan_task
+from csm_pipeline.robots import load_robot
+from csm_pipeline.tasks import load_task
 from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
 from csm_pipeline.world import WorldConfig
 from csm_pipeline.world.sensors import velocity_filter_alpha
+from csm_pipeline.world.task_analysis import segment_link_inertias
+from csm_pipeline.world.truth import truth_plant
 
 PERIOD_S = 1e-3
 MASS, RADIUS, IZZ = 3.0, 0.3, 0.02
@@ -152,6 +158,10 @@ def test_learning_operator_and_update_against_a_hand_computed_case():
     # j = 0: e1 = 2, e1 − e0 = 1, Σ e0..e1 = 3 → 0.5 (6 + 5 + 3) = 7;  j = 1: e2 = 0, −2, Σ = 3 → 0.5 (0 − 10 + 3)
     # j = 2: e3 = −1, −1, Σ = 2 → 0.5 (−3 − 5 + 2);  j = 3: e4 = 0 (past the end), +1, Σ = 2 → 0.5 (0 + 5 + 2)
     np.testing.assert_allclose(learning_operator(e, kp, kd, ki, gain, T), [7.0, -3.5, -3.0, 3.5], rtol=1e-12)
+    # a lead of two ticks: the same PID on the error one tick further on (its integral from the window's start)
+    shifted = np.r_[e[1:], 0.0]
+    expected = learning_operator(shifted, kp, kd, ki, gain, T) + gain * ki * T * e[0]
+    np.testing.assert_allclose(learning_operator(e, kp, kd, ki, gain, T, lead_ticks=2), expected, rtol=1e-12)
 
     corner_hz, ticks = 50.0, 12
     b, a = butter(2, corner_hz / 500.0)
@@ -245,47 +255,81 @@ def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_set
     assert any(overlaps)  # and a window outlasted its settle
 
 
-def test_error_over_cycles_contracts_by_the_designed_factor(joint):
+def test_the_link_estimate_follows_the_worlds_link(joint):
+    """From the motor encoder and the commands alone, with the datasheet's drive, the link angle is estimated to
+    within τ_c / K (the deflection the friction leaves unknown at rest, 0.15 mrad) and five encoder counts
+    (0.08 mrad), a tenth of what the motor encoder misses of it (the drive's deflection, up to 2.8 mrad); the test
+    reads the world's true link angle to check, the estimate never does."""
+    robot, gains, _, task = joint
+    plan = plan_of(robot, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
+    law = ComputedTorque(robot.plant, "link")
+    feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
+    log = simulate(plan, robot, task, law, gains, realistic(friction_error=0.0), feedforward)
+    drive = robot.spec.drive
+    estimate = link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, PERIOD_S)
+    error = np.abs(estimate - log.q)[:, 0]
+    missed = np.abs(log.q_measured - log.q)[:, 0]
+    tolerance = COULOMB / STIFFNESS + 5 * drive.encoder_resolution[0]
+    assert error.max() <= tolerance, (error.max(), tolerance)
+    assert error.max() <= 0.1 * missed.max(), (error.max(), missed.max())
+
+
+@pytest.mark.parametrize(("source", "per_move", "lead"), [("motor", False, 1), ("link-estimate", True, 8)])
+def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_move, lead):
     """On the flexible joint with friction (the world's drive the datasheet's), the correction's change from cycle
-    to cycle contracts by at most the lifted factor ρ = ‖Q (I − L P)‖₂ of the nominal loop, and so does the change of
-    the measured error; the error falls monotonically, and the tool point tracks better."""
+    to cycle contracts by at most the lifted factor ρ = ‖Q (I − L P)‖₂ of the nominal loop (P to the motor's
+    position, or to the link's for the link estimate; Q at each move's corner for a per-move design, L with its
+    lead), and so does the change of the measured error; the error falls monotonically, and the tool point tracks
+    better."""
     robot, gains, drives, task = joint
     plan = plan_of(robot, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
-    learning = LearningConfig(cycles=5, settle_window_s=0.05)
-    design = design_learning(learning, gains, drives, PERIOD_S)
-    ticks = max(design.window_ticks(s, PERIOD_S) for s in plan.segments)
-    rho = float(convergence_factor(design, gains, drives, PERIOD_S, ticks)[0])
-    assert rho < 1.0 and design.frequency_factor[0] < 1.0
+    learning = LearningConfig(
+        cycles=5, settle_window_s=0.05, error_source=source, corner_per_move=per_move, lead_ticks=lead
+    )
     law = ComputedTorque(robot.plant, "link")
     feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
     run = simulate_cycles(plan, robot, task, law, gains, realistic(friction_error=0.0), feedforward, learning, drives)
+    design = run.design
+    assert design.error_sources == (source,) and bool(design.segment_corner_hz) == per_move
+    ticks = max(design.window_ticks(s, PERIOD_S) for s in plan.segments)
+    moves = range(len(plan.segments)) if per_move else [None]
+    rho = max(float(convergence_factor(design, gains, drives, PERIOD_S, ticks, segment_index=m)[0]) for m in moves)
+    assert rho < 1.0 and design.frequency_factor[0] < 1.0
     window = [u.shape[0] for u in run.learned.torque]
-    errors = [stacked(move_errors(log, plan, window, PERIOD_S)) for log in run.logs]
+    errors = [stacked(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive)) for log in run.logs]
     corrections = [stacked(c.torque) for c in (*run.corrections, run.learned)]
     du = [np.linalg.norm(b - a) for a, b in pairwise(corrections)]
     de = [np.linalg.norm(b - a) for a, b in pairwise(errors)]
     metrics = run.metrics()
+    tool_max = [max(s.max_error_mm for s in m.steps if s.max_error_mm is not None) for m in metrics]
+    norms = [np.linalg.norm(e) for e in errors]
     assert all(m.success for m in metrics)
     for k in range(len(du) - 1):
         assert du[k + 1] <= rho * du[k], (k, du, rho)
     # the error's change follows while it is above what does not repeat (stick-slip, encoder counts)
     for k in range(2):
         assert de[k + 1] <= 1.05 * rho * de[k], (k, de, rho)
-    norms = [np.linalg.norm(e) for e in errors]
     assert all(b < a for a, b in pairwise(norms)), norms
-    assert norms[-1] < 0.5 * norms[0]
-    tool_max = [max(s.max_error_mm for s in m.steps if s.max_error_mm is not None) for m in metrics]
-    assert tool_max[-1] < 0.85 * tool_max[0], tool_max  # the link: what the motor encoder sees of it
+    floor = 0.0  # what learning cannot remove: for the link estimate, its own error (the friction at rest)
+    if source == "link-estimate":
+        last = run.logs[-1]
+        estimate = link_estimate(last.q_measured, last.tau_commanded, robot.spec.drive, last.effort_limits, PERIOD_S)
+        floor = float(np.linalg.norm(estimate - last.q))
+    assert norms[-1] < 0.5 * norms[0] + floor, (norms, floor)
+    # the link: the motor encoder sees part of it; the estimate, with Q passing the drive's swing, most
+    assert tool_max[-1] < (0.85 if source == "motor" else 1 / 3) * tool_max[0], tool_max
 
 
-def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint):
+@pytest.mark.parametrize("source", ["motor", "link-estimate"])
+def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint, source):
     """A seeded random torque, a new draw each cycle (not repeatable), on top of the learned one: the error's
     departure from the undisturbed cycles stays within ‖P‖ (‖δu_k‖ + ‖d_k‖), ‖δu_k‖ ≤ Σ_j ρ^(k−1−j) ‖Q L P‖ ‖d_j‖
-    (δu_{k+1} = Q (I − L P) δu_k − Q L P d_k on the nominal loop), a bound that does not grow with the cycles."""
+    (δu_{k+1} = Q (I − L P) δu_k − Q L P d_k on the nominal loop, P to what the error source measures), a bound
+    that does not grow with the cycles."""
     robot, gains, drives, task = joint
     plan = plan_of(robot, [(0.8, 0.5, 0.1), (0.0, 0.5, 0.1)])
-    learning = LearningConfig(cycles=3)
-    design = design_learning(learning, gains, drives, PERIOD_S)
+    learning = LearningConfig(cycles=3, error_source=source)
+    design = design_learning(learning, gains, drives, PERIOD_S, drive=robot.spec.drive)
     window = [design.window_ticks(s, PERIOD_S) for s in plan.segments]
     alpha = velocity_filter_alpha(PERIOD_S)
     law = ComputedTorque(robot.plant, "link")
@@ -304,7 +348,7 @@ def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint):
         for d in disturbances:
             applied = tuple(u + x for u, x in zip(correction.torque, d, strict=True))
             log = simulate(plan, robot, task, law, gains, config, feedforward, torque_offsets=applied)
-            errors.append(move_errors(log, plan, window, PERIOD_S))
+            errors.append(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive))
             correction = update_correction(correction, log, plan, gains, design, PERIOD_S)
         return errors
 
@@ -312,7 +356,7 @@ def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint):
     quiet = cycles([tuple(np.zeros((rows, 1)) for rows in window)] * learning.cycles)
     disturbed = cycles(disturbances)
     for m, rows in enumerate(window):
-        P = nominal_lifted_map(gains, 0, drives[0][0], PERIOD_S, alpha, rows)
+        P = nominal_lifted_map(gains, 0, drives[0][0], PERIOD_S, alpha, rows, source)
         iteration = iteration_matrix(design, gains, 0, drives[0][0], PERIOD_S, alpha, rows)
         rho = np.linalg.norm(iteration, 2)
         # Q L P = Q − Q (I − L P)
@@ -333,6 +377,9 @@ def test_learning_refuses_what_it_cannot_design(joint):
         LearningConfig(gain=1.5),
         LearningConfig(corner_hz=600.0),
         LearningConfig(settle_window_s=-1.0),
+        LearningConfig(error_source="tool"),
+        LearningConfig(corner_per_move=1),
+        LearningConfig(lead_ticks=0),
     ):
         with pytest.raises(ConfigError):
             bad.checked(PERIOD_S)
@@ -346,3 +393,28 @@ def test_learning_refuses_what_it_cannot_design(joint):
         )
     with pytest.raises(ConfigError, match="torque_offsets"):
         simulate(plan, robot, task, law, gains, realistic(), torque_offsets=(np.zeros((3, 1)),))
+
+
+def test_each_moves_link_inertias_are_those_of_its_own_configurations():
+    """The per-move ranges a per-move corner is designed on: on the Stanford arm's assembly task, before the grasp
+    (no part in the hand), each move's range holds the nominal plant's link-side M_jj at its start, middle and end
+    configurations, and a fine move's (a few millimetres) spans under 2 % on every joint."""
+    task = load_task("assembly_task")
+    robot = load_robot(task.robot)
+    plan = plan_task(task, 4.0)
+    nominal = truth_plant(robot, WorldConfig("realistic", model_error=0.0))
+    context = nominal.plant.CreateDefaultContext()
+    grasp = min(e.t_start_s for e in plan.events if e.kind == "grasp")
+    ranges = segment_link_inertias(robot, plan, task)
+    checked = 0
+    for segment, (low, high) in zip(plan.segments, ranges, strict=True):
+        if segment.t_end_s > grasp:
+            continue
+        for t in (segment.t_start_s, segment.t_start_s + 0.5 * segment.duration_s, segment.t_end_s):
+            nominal.plant.SetPositions(context, nominal.instance, segment.q(np.array([t]))[0])
+            diagonal = np.diag(nominal.plant.CalcMassMatrix(context))
+            assert np.all(low <= diagonal * (1 + 1e-9)) and np.all(diagonal <= high * (1 + 1e-9)), (segment.name, t)
+        if isinstance(segment, FineSegment):
+            assert np.all(high <= 1.02 * low), (segment.name, low, high)
+        checked += 1
+    assert checked >= 3

@@ -206,15 +206,15 @@ def test_a_jobs_plan_is_kept_only_with_the_cache(monkeypatch):
         return set(plans.glob(f"{task.name}-*.npz")) if plans.exists() else set()
 
     before = kept()
-    off = jobs.JobContext("plan-store-test|off", task, None, None, plan_cache=False)
-    jobs._cached_plan(off, robot, 1.7, 1.7, "exact")
+    off = jobs.JobContext("plan-store-test|off", task, {}, "", plan_cache=False)
+    jobs._cached_plan(off, robot, None, 1.7, 1.7, "exact")
     assert kept() == before
-    on = jobs.JobContext("plan-store-test|on", task, None, None, plan_cache=True)
-    made = jobs._cached_plan(on, robot, 1.7, 1.7, "exact")
+    on = jobs.JobContext("plan-store-test|on", task, {}, "", plan_cache=True)
+    made = jobs._cached_plan(on, robot, None, 1.7, 1.7, "exact")
     assert len(kept() - before) == 1
 
     def no_planning(*args, **kwargs):
         raise AssertionError("planned although the plan was kept")
 
     monkeypatch.setattr(planner, "plan_task", no_planning)
-    assert jobs._cached_plan(on, robot, 1.7, 1.7, "exact").to_dict() == made.to_dict()
+    assert jobs._cached_plan(on, robot, None, 1.7, 1.7, "exact").to_dict() == made.to_dict()

@@ -121,14 +121,14 @@ def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
 
 
 @pytest.mark.parametrize(
-    "name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True), ("stanford", False, False)]
+    "name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True), ("stanford", True, False)]
 )
 def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, fails_above):
-    """On the realistic world pd and csm at max settle the task; at 1.5 × max the loop rings and the run fails.
-    Stanford's schedule raises its gains where the link is heaviest, which its motor-side loop cannot afford, so
-    its max is lower and at speed 2 its pre-grasp misses the 1 mm settle; at 1.5 × its loop rings too (more than
-    3 × on some joint), but the run passes: its 3 dB margin is set at its heaviest pose, which the task only
-    passes through (the linear analysis leaves out the dry friction that damps what little grows there)."""
+    """On the realistic world every controller at max settles the task; at 1.5 × max the loop rings and the run
+    fails. Stanford's schedule raises its gains where the link is heaviest, so its max is lower; at 1.5 × its loop
+    rings too (more than 3 × on some joint), but the run passes: its 3 dB margin is set at its heaviest pose, which
+    the task only passes through (the linear analysis leaves out the dry friction that damps what little grows
+    there)."""
     request, task, robot, table, plan, world = speed_2
     request = replace(request, controllers=(name,))
     nominal = nominal_inertia(robot)

@@ -9,14 +9,17 @@ cycle updates it from the error its own encoders measured in that cycle:
 
 per joint and per move, where
 
-* e_k is the motor-side error the servo itself acts on, e = θ_d + δ − θ_m (δ the transmission offset of the
-  drive feedforward, θ_m the encoder reading), over the move's window (below). Never the world's true link
-  position: what a cell's controller can measure is what it learns from.
+* e_k is, by default, the motor-side error the servo itself acts on, e = θ_d + δ − θ_m (δ the transmission
+  offset of the drive feedforward, θ_m the encoder reading), over the move's window (below); or
+  (``error_source="link-estimate"``) the link's, e = θ_d − q̂, with q̂ estimated after the cycle from the
+  encoder and the controller's own commands through the datasheet's drive (:func:`link_estimate`). Never the
+  world's true link position: what a cell's controller can measure is what it learns from.
 * L is the servo's own PID on the error one tick ahead (``LEAD_TICKS``, the loop's one period of computation
-  delay), times the learning gain γ: (L e)_j = γ (K_p e_{j+1} + K_d (e_{j+1} − e_j)/T + K_i T Σ_{i≤j+1} e_i),
-  with the error taken as zero past the window's end. With P the lifted nominal closed-loop map from the
-  correction to the error (e = e_0 − P u), L P is the servo's complementary sensitivity, ≈ 1 below its
-  bandwidth, so each cycle removes the share γ of the repeating error there.
+  delay; ``lead_ticks`` ahead for a linear phase lead), times the learning gain γ:
+  (L e)_j = γ (K_p e_{j+1} + K_d (e_{j+1} − e_j)/T + K_i T Σ_{i≤j+1} e_i), with the error taken as zero past the
+  window's end. With P the lifted nominal closed-loop map from the correction to the error (e = e_0 − P u),
+  L P is the servo's complementary sensitivity, ≈ 1 below its bandwidth, so each cycle removes the share γ of
+  the repeating error there.
 * Q is a zero-phase low-pass: the second-order Butterworth run forward and then backward over the window, each
   from rest, Q = Hᵀ H, so ‖Q‖₂ ≤ 1 (``scipy.signal.filtfilt``'s padded edges would not keep that bound) and the
   correction ends at zero at the window's end. Above the servo's bandwidth the closed loop's phase lag makes
@@ -25,6 +28,8 @@ per joint and per move, where
   (:func:`design_learning`) is the highest up to half the servo bandwidth (ω / 4π) at which the frequency-domain
   factor below stays within ``FACTOR_LIMIT`` at every link inertia the joint meets: a joint whose loop is lightly
   damped at its heaviest pose (the Stanford arm's waist, its gains set at home) learns only below that resonance.
+  With ``corner_per_move`` the corner is set per move and joint instead, on the link inertias that move meets
+  (± ``INERTIA_MARGIN``), up to ``MOVE_CORNER_CAP`` of Nyquist: the factor alone bounds it.
 
 Convergence (Bristow, Tharayil & Alleyne 2006; Norrlöf & Gunnarsson 2002): the change of the correction from
 cycle to cycle obeys Δu_{k+1} = Q (I − L P) Δu_k on the nominal linearised loop, so the update converges
@@ -52,10 +57,10 @@ learned: its length is not repeatable, and the servo's integral holds the arm th
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.signal import butter, freqz, lfilter
+from scipy.signal import butter, filtfilt, freqz, lfilter
 from scipy.sparse.linalg import svds
 
 from csm_pipeline.errors import ConfigError
@@ -68,8 +73,10 @@ from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, sim
 from csm_pipeline.execution.trajectory_source import segment_ticks
 from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot
+from csm_pipeline.robots.drive import DriveParameters
 from csm_pipeline.tasks import Task
 from csm_pipeline.world.sensors import velocity_filter_alpha
+from csm_pipeline.world.task_analysis import segment_link_inertias
 
 LEAD_TICKS = 1  # the torque of tick j is applied from tick j + 1: its effect is read one tick later
 FILTER_ORDER = 2
@@ -80,8 +87,12 @@ FACTOR_LIMIT = 0.9  # the designed factor's ceiling: a margin for the world's de
 CORNER_BISECTIONS = 20
 FREQUENCIES = 2000
 CORRECTION_SLOT = 6  # loop_matrix's state entry of the command computed at a tick (applied from the next)
+OUTPUT_SLOTS = {"motor": 0, "link-estimate": 2}  # loop_matrix's state entry each error source measures: θ_m, q
 DENSE_NORM_TICKS = 400  # up to this window the 2-norm is taken from the full SVD, above by Lanczos
 MOVE_KINDS = ("gross", "fine")
+INERTIA_MARGIN = 0.2  # a per-move design's margin on the move's nominal link inertias: model error, payload
+MOVE_CORNER_CAP = 0.9  # of the Nyquist frequency: a per-move corner's ceiling, the factor bounding it below
+ESTIMATE_CORNER_HZ = 60.0  # the link estimate's low-pass: above the drives' swing (10–50 Hz), below most counts' noise
 
 
 @dataclass(frozen=True)
@@ -89,12 +100,21 @@ class LearningConfig:
     """``cycles``: how many times the cycle runs (the first without a correction); ``gain``: γ, the share of
     the servo's PID applied to one cycle's error, 0 < γ ≤ 1; ``corner_hz``: Q's corner, one for every joint
     (None: per joint, :func:`design_learning`'s); ``settle_window_s``: how far into each move's settle the
-    correction reaches (s, ≥ 0)."""
+    correction reaches (s, ≥ 0); ``error_source``: what e is, ``"motor"`` (the encoder's error, what the servo
+    acts on) or ``"link-estimate"`` (the link's, estimated from the encoder and the commands by
+    :func:`link_estimate`); ``corner_per_move``: Q's corner set per move and joint on the link inertias that
+    move meets (± ``INERTIA_MARGIN``) instead of per joint on the whole task's, and up to ``MOVE_CORNER_CAP`` of
+    the Nyquist frequency rather than half the servo bandwidth (ignored where ``corner_hz`` is set);
+    ``lead_ticks``: how far ahead L reads the error (≥ 1; the loop's delay is one tick, more is the linear phase
+    lead of Longman 2000, which keeps 1 − γ L P inside the unit circle past the loop's lag)."""
 
     cycles: int = 10
     gain: float = DEFAULT_GAIN
     corner_hz: float | None = None
     settle_window_s: float = DEFAULT_SETTLE_WINDOW_S
+    error_source: str = "motor"
+    corner_per_move: bool = False
+    lead_ticks: int = LEAD_TICKS
 
     def checked(self, period_s: float) -> LearningConfig:
         if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:
@@ -121,6 +141,13 @@ class LearningConfig:
             or not (np.isfinite(window) and window >= 0)
         ):
             raise ConfigError("learning", "settle_window_s", window, "must be a finite number >= 0 (s)")
+        lead = self.lead_ticks
+        if isinstance(lead, bool) or not isinstance(lead, int) or lead < 1:
+            raise ConfigError("learning", "lead_ticks", lead, "must be an integer >= 1")
+        if not isinstance(self.corner_per_move, bool):
+            raise ConfigError("learning", "corner_per_move", self.corner_per_move, "must be true or false")
+        if self.error_source not in OUTPUT_SLOTS:
+            raise ConfigError("learning", "error_source", self.error_source, f"one of {', '.join(OUTPUT_SLOTS)}")
         return self
 
 
@@ -128,12 +155,27 @@ class LearningConfig:
 class LearningDesign:
     """The update as designed for one servo: γ, Q's corner per joint (Hz), the settle window (s) and, per joint,
     the frequency-domain factor sup_ω |Q| |1 − γ L P| over its drives (< 1: monotone convergence on the nominal
-    loop)."""
+    loop); per joint, the error source it learns from (empty: the motor's for all) and, where one is
+    ``"link-estimate"``, the datasheet drive its estimate uses."""
 
     gain: float
     corner_hz: np.ndarray
     settle_window_s: float
     frequency_factor: np.ndarray
+    error_sources: tuple[str, ...] = ()
+    drive: DriveParameters | None = None
+    segment_corner_hz: tuple[np.ndarray, ...] = ()
+    segment_factor: tuple[np.ndarray, ...] = ()
+    lead_ticks: int = LEAD_TICKS
+
+    def corner(self, segment_index: int, joint_index: int) -> float:
+        """Q's corner (Hz) on one move and joint: the move's own (``corner_per_move``), else the joint's."""
+        corners = self.segment_corner_hz[segment_index] if self.segment_corner_hz else self.corner_hz
+        return float(corners[joint_index])
+
+    def source(self, joint_index: int) -> str:
+        """The error source joint ``joint_index`` learns from."""
+        return self.error_sources[joint_index] if self.error_sources else "motor"
 
     def window_ticks(self, segment, period_s: float) -> int:
         """The ticks of one move's window: its trajectory's and ``settle_window_s`` of its settle."""
@@ -178,21 +220,76 @@ def zero_phase_filter(x: np.ndarray, corner_hz: float, period_s: float) -> np.nd
     return lfilter(b, a, forward[::-1], axis=0)[::-1]
 
 
-def learning_operator(e: np.ndarray, kp: float, kd: float, ki: float, gain: float, period_s: float) -> np.ndarray:
-    """L e for one joint's error over one window (ticks,): γ times the servo's PID on the error ``LEAD_TICKS``
+def learning_operator(
+    e: np.ndarray, kp: float, kd: float, ki: float, gain: float, period_s: float, lead_ticks: int = LEAD_TICKS
+) -> np.ndarray:
+    """L e for one joint's error over one window (ticks,): γ times the servo's PID on the error ``lead_ticks``
     ahead, the error zero past the window's end."""
     ticks = len(e)
-    padded = np.r_[np.asarray(e, dtype=float), np.zeros(LEAD_TICKS)]
-    ahead = padded[LEAD_TICKS : LEAD_TICKS + ticks]
-    before = padded[LEAD_TICKS - 1 : LEAD_TICKS - 1 + ticks]
-    integral = period_s * np.cumsum(padded)[LEAD_TICKS : LEAD_TICKS + ticks]
+    padded = np.r_[np.asarray(e, dtype=float), np.zeros(lead_ticks)]
+    ahead = padded[lead_ticks : lead_ticks + ticks]
+    before = padded[lead_ticks - 1 : lead_ticks - 1 + ticks]
+    integral = period_s * np.cumsum(padded)[lead_ticks : lead_ticks + ticks]
     return gain * (kp * ahead + kd * (ahead - before) / period_s + ki * integral)
 
 
-def move_errors(log: SimulationLog, plan: Plan, rows: Sequence[int], period_s: float) -> list[np.ndarray | None]:
-    """Per plan segment, the motor-side error e = θ_d + δ − θ_m (``rows[m]``, n) the controller measured from
-    the move's start tick on (row k at its k-th tick, through whatever steps follow it), zero past the log's end;
-    None for a move the log does not hold through its trajectory (a run that stopped before)."""
+def link_estimate(
+    theta_m: np.ndarray,
+    tau_commanded: np.ndarray,
+    drive: DriveParameters,
+    effort_limits: np.ndarray,
+    period_s: float,
+    corner_hz: float = ESTIMATE_CORNER_HZ,
+) -> np.ndarray:
+    """The link position q̂ (ticks, n) estimated after a cycle from what the controller has: its motor encoder
+    readings θ_m and its own commands, with the datasheet's drive. The motor's torque balance gives the
+    transmission's torque, τ_s = τ_m − J_m θ̈_m − b θ̇_m − τ_c s(θ̇_m), and the spring-damper its deflection d,
+    D ḋ + K d = τ_s; then q̂ = θ_m − d. τ_m is the command saturated at the effort limits, applied one tick
+    after it is computed (the current loop's lag, a fraction of a tick, left out) and averaged over the two
+    ticks a central second difference spans; θ_m and τ_m both pass the same zero-phase low-pass at
+    ``corner_hz`` (offline, so its phase is free), which keeps the encoder's counts out of θ̈_m. The Coulomb
+    sign s ramps linearly over one count per tick: at rest the friction is anything within ±τ_c, taken as 0."""
+    T = period_s
+    theta = np.asarray(theta_m, dtype=float)
+    applied = np.clip(np.asarray(tau_commanded, dtype=float), -effort_limits, effort_limits)
+    held = np.vstack([applied[:1], applied[:-1]])  # the torque over [t_k, t_k+1): the command of tick k − 1
+    torque = 0.5 * (np.vstack([held[:1], held[:-1]]) + held)  # the mean over [t_k−1, t_k+1)
+    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / T))
+    theta_f = filtfilt(b, a, theta, axis=0)
+    torque_f = filtfilt(b, a, torque, axis=0)
+    velocity = np.gradient(theta_f, T, axis=0)
+    acceleration = np.gradient(velocity, T, axis=0)
+    ramp = drive.encoder_resolution / T
+    sign = np.clip(velocity / ramp, -1.0, 1.0)
+    spring = (
+        torque_f
+        - drive.motor_inertia * acceleration
+        - drive.viscous_friction * velocity
+        - drive.coulomb_friction * sign
+    )
+    # D ḋ + K d = τ_s, exact for τ_s held over each tick (D = 0: d = τ_s / K)
+    pole = np.exp(-drive.stiffness * T / np.where(drive.damping > 0, drive.damping, np.inf))
+    static = spring / drive.stiffness
+    deflection = np.empty_like(static)
+    deflection[0] = static[0]
+    for k in range(1, len(static)):
+        deflection[k] = pole * deflection[k - 1] + (1.0 - pole) * static[k]
+    return theta_f - deflection
+
+
+def move_errors(
+    log: SimulationLog,
+    plan: Plan,
+    rows: Sequence[int],
+    period_s: float,
+    sources: Sequence[str] = (),
+    drive: DriveParameters | None = None,
+) -> list[np.ndarray | None]:
+    """Per plan segment, the error (``rows[m]``, n) the controller measured from the move's start tick on (row k
+    at its k-th tick, through whatever steps follow it), zero past the log's end; None for a move the log does
+    not hold through its trajectory (a run that stopped before). ``sources``, per joint (empty: all
+    ``"motor"``): ``"motor"``, the motor-side error e = θ_d + δ − θ_m; ``"link-estimate"``, the link's,
+    e = θ_d − q̂ (:func:`link_estimate` with the datasheet ``drive``)."""
     if log.transmission_offset is None:
         raise ConfigError(
             "learning",
@@ -202,6 +299,12 @@ def move_errors(log: SimulationLog, plan: Plan, rows: Sequence[int], period_s: f
         )
     ticks = np.rint(log.t / period_s).astype(np.int64)
     error = log.q_d + log.transmission_offset - log.q_measured
+    estimated = np.array([source == "link-estimate" for source in sources], dtype=bool)
+    if np.any(estimated):
+        if drive is None:
+            raise ConfigError("learning", "drive", None, "the link estimate needs the datasheet's drive")
+        link = link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, period_s)
+        error[:, estimated] = (log.q_d - link)[:, estimated]
     starts = {step.step_index: step for step in log.steps if step.kind in MOVE_KINDS}
     out: list[np.ndarray | None] = []
     for segment, count in zip(plan.segments, rows, strict=True):
@@ -234,16 +337,19 @@ def update_correction(
     """u ← Q (u + L e) per move and joint, from the error the controller measured in ``log`` (a cycle run with
     ``correction``); a move the log does not hold keeps its correction."""
     n = len(plan.joint_names)
-    errors = move_errors(log, plan, [u.shape[0] for u in correction.torque], period_s)
+    rows = [u.shape[0] for u in correction.torque]
+    errors = move_errors(log, plan, rows, period_s, design.error_sources, design.drive)
     torque = []
-    for u, e in zip(correction.torque, errors, strict=True):
+    for m, (u, e) in enumerate(zip(correction.torque, errors, strict=True)):
         if e is None:
             torque.append(u)
             continue
         updated = np.empty_like(u)
         for i in range(n):
-            step = learning_operator(e[:, i], gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s)
-            updated[:, i] = zero_phase_filter(u[:, i] + step, design.corner_hz[i], period_s)
+            step = learning_operator(
+                e[:, i], gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s, design.lead_ticks
+            )
+            updated[:, i] = zero_phase_filter(u[:, i] + step, design.corner(m, i), period_s)
         torque.append(updated)
     return LearnedCorrection(tuple(torque), correction.updates + 1)
 
@@ -254,17 +360,23 @@ def _joint_loop(gains: ServoGains, i: int, joint: JointDrive, period_s: float, a
 
 
 def nominal_lifted_map(
-    gains: ServoGains, joint_index: int, joint: JointDrive, period_s: float, alpha: float, ticks: int
+    gains: ServoGains,
+    joint_index: int,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    ticks: int,
+    source: str = "motor",
 ) -> np.ndarray:
-    """P (ticks × ticks): the motor position's response at tick k to a unit correction at tick j, on one joint's
-    nominal sampled loop (:func:`~csm_pipeline.execution.flexible_loop.loop_matrix`, the servo's gains); the
-    error falls by P u."""
+    """P (ticks × ticks): the response at tick k of what ``source`` measures (the motor position, or the link's)
+    to a unit correction at tick j, on one joint's nominal sampled loop
+    (:func:`~csm_pipeline.execution.flexible_loop.loop_matrix`, the servo's gains); the error falls by P u."""
     matrix = _joint_loop(gains, joint_index, joint, period_s, alpha)
     state = np.zeros(matrix.shape[0])
     state[CORRECTION_SLOT] = 1.0
     response = np.zeros(ticks)
     for k in range(1, ticks):
-        response[k] = state[0]
+        response[k] = state[OUTPUT_SLOTS[source]]
         state = matrix @ state
     lifted = np.zeros((ticks, ticks))
     for j in range(ticks):
@@ -280,14 +392,20 @@ def iteration_matrix(
     period_s: float,
     alpha: float,
     ticks: int,
+    segment_index: int | None = None,
 ) -> np.ndarray:
-    """Q (I − L P) on one joint's nominal loop over a window of ``ticks``: Δu_{k+1} = Q (I − L P) Δu_k."""
+    """Q (I − L P) on one joint's nominal loop over a window of ``ticks``: Δu_{k+1} = Q (I − L P) Δu_k; Q at
+    the joint's corner, or at one move's (``segment_index``, a per-move design)."""
     i = joint_index
-    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks)
+    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks, design.source(i))
     learned = np.column_stack(
-        [learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s) for column in lifted.T]
+        [
+            learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s, design.lead_ticks)
+            for column in lifted.T
+        ]
     )
-    return zero_phase_filter(np.eye(ticks) - learned, design.corner_hz[i], period_s)
+    corner = design.corner_hz[i] if segment_index is None else design.corner(segment_index, i)
+    return zero_phase_filter(np.eye(ticks) - learned, corner, period_s)
 
 
 def convergence_factor(
@@ -297,17 +415,18 @@ def convergence_factor(
     period_s: float,
     ticks: int,
     alpha: float | None = None,
+    segment_index: int | None = None,
 ) -> np.ndarray:
     """Per joint, ρ = ‖Q (I − L P)‖₂ over a window of ``ticks``, the largest over that joint's ``drives`` (its
-    nominal linear drive at several link inertias, e.g. the task's smallest and largest); < 1: the update
-    converges monotonically on the nominal loop. ``alpha``: the encoders' velocity filter pole (None: the
-    realistic world's at ``period_s``)."""
+    nominal linear drive at several link inertias, e.g. the task's smallest and largest, or one move's); < 1: the
+    update converges monotonically on the nominal loop. ``alpha``: the encoders' velocity filter pole (None: the
+    realistic world's at ``period_s``); ``segment_index``: Q at that move's corners (a per-move design)."""
     alpha = velocity_filter_alpha(period_s) if alpha is None else alpha
     factors = []
     for i, variants in enumerate(drives):
         norms = []
         for joint in variants:
-            matrix = iteration_matrix(design, gains, i, joint, period_s, alpha, ticks)
+            matrix = iteration_matrix(design, gains, i, joint, period_s, alpha, ticks, segment_index)
             if ticks <= DENSE_NORM_TICKS:
                 norms.append(float(np.linalg.norm(matrix, 2)))
             else:
@@ -318,10 +437,19 @@ def convergence_factor(
 
 
 def frequency_factor(
-    gain: float, corner_hz: float, gains: ServoGains, joint_index: int, joint: JointDrive, period_s: float, alpha: float
+    gain: float,
+    corner_hz: float,
+    gains: ServoGains,
+    joint_index: int,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    source: str = "motor",
+    lead_ticks: int = LEAD_TICKS,
 ) -> float:
     """sup_ω |Q(e^{jωT})| |1 − γ L(e^{jωT}) P(e^{jωT})| on one joint's nominal loop, over ``FREQUENCIES`` points
-    log-spaced from 0.01 rad/s to Nyquist: the lifted factor's limit for long windows."""
+    log-spaced from 0.01 rad/s to Nyquist: the lifted factor's limit for long windows. P is the map to what
+    ``source`` measures (the motor position, or the link's); L reads the error ``lead_ticks`` ahead."""
     i, T = joint_index, period_s
     matrix = _joint_loop(gains, i, joint, T, alpha)
     w = np.geomspace(0.01, np.pi / T, FREQUENCIES)
@@ -329,9 +457,12 @@ def frequency_factor(
     entry = np.zeros(matrix.shape[0])
     entry[CORRECTION_SLOT] = 1.0
     identity = np.eye(matrix.shape[0])
-    # P(z) = c (zI − M)⁻¹ b: the motor position's transfer from the correction
-    plant = np.array([np.linalg.solve(zk * identity - matrix, entry)[0] for zk in z])
-    lead = z**LEAD_TICKS
+    # P(z) = c (zI − M)⁻¹ b: the measured position's transfer from the correction
+    shifted = z[:, None, None] * identity - matrix
+    plant = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[
+        :, OUTPUT_SLOTS[source], 0
+    ]
+    lead = z**lead_ticks
     learn = gain * (gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z))
     b, a = butter(FILTER_ORDER, corner_hz / (0.5 / T))
     _, response = freqz(b, a, worN=w * T)
@@ -344,30 +475,86 @@ def design_learning(
     drives: Sequence[Sequence[JointDrive]],
     period_s: float,
     alpha: float | None = None,
+    drive: DriveParameters | None = None,
+    segment_drives: Sequence[Sequence[Sequence[JointDrive]]] | None = None,
 ) -> LearningDesign:
     """Q's corner per joint: ``learning.corner_hz``, or the highest up to ``CORNER_FRACTION`` × the servo
-    bandwidth / 2π at which :func:`frequency_factor` stays within ``FACTOR_LIMIT`` on every one of the joint's
-    ``drives`` (bisection); and the factor there."""
+    bandwidth / 2π at which :func:`frequency_factor` (for the joint's error source's output) stays within
+    ``FACTOR_LIMIT`` on every one of the joint's ``drives`` (bisection); and the factor there. ``drive``: the
+    datasheet's, which the link estimate needs. With ``error_source`` ``"link-estimate"`` a joint learns from the
+    link estimate only where its link, at its heaviest over the task, has at least the rotor's inertia: the
+    transmission then carries the torque that moves the link, and the estimate's τ_s is not the small difference of
+    the motor's large torques (J_m θ̈_m, friction), whose datasheet errors would make it; else the joint learns
+    from the motor's error. ``segment_drives``: per plan segment,
+    per joint, its nominal drives at the link inertias that move meets, for ``learning.corner_per_move``: there
+    each move's corner is the highest up to ``MOVE_CORNER_CAP`` × Nyquist at which the factor stays within
+    ``FACTOR_LIMIT`` on those drives with their link inertias ± ``INERTIA_MARGIN``."""
     learning.checked(period_s)
+    if learning.error_source == "link-estimate":
+        if drive is None:
+            raise ConfigError(
+                "learning", "error_source", "link-estimate", "the link estimate needs the datasheet's drive"
+            )
+        heavy = [max(v.link_inertia for v in variants) >= variants[0].motor_inertia for variants in drives]
+        sources = tuple("link-estimate" if ok else "motor" for ok in heavy)
+    else:
+        sources = ("motor",) * len(drives)
     alpha = velocity_filter_alpha(period_s) if alpha is None else alpha
     bandwidth_hz = np.broadcast_to(gains.bandwidth_rad_s, gains.kp.shape) / (2.0 * np.pi)
 
-    def factor(i: int, corner: float) -> float:
-        return max(frequency_factor(learning.gain, corner, gains, i, joint, period_s, alpha) for joint in drives[i])
+    def factor(i: int, corner: float, variants: Sequence[JointDrive]) -> float:
+        return max(
+            frequency_factor(learning.gain, corner, gains, i, joint, period_s, alpha, sources[i], learning.lead_ticks)
+            for joint in variants
+        )
 
-    corners, factors = [], []
-    for i in range(len(drives)):
-        high = min(CORNER_FRACTION * bandwidth_hz[i], 0.9 * 0.5 / period_s)
+    def designed(i: int, variants: Sequence[JointDrive], high: float) -> tuple[float, float]:
         corner = float(learning.corner_hz) if learning.corner_hz is not None else high
-        if learning.corner_hz is None and factor(i, high) > FACTOR_LIMIT:
+        if learning.corner_hz is None and factor(i, high, variants) > FACTOR_LIMIT:
             low = high / 2.0**10
             for _ in range(CORNER_BISECTIONS):
                 middle = np.sqrt(low * high)
-                low, high = (middle, high) if factor(i, middle) <= FACTOR_LIMIT else (low, middle)
+                low, high = (middle, high) if factor(i, middle, variants) <= FACTOR_LIMIT else (low, middle)
             corner = low
+        return corner, factor(i, corner, variants)
+
+    corners, factors = [], []
+    for i in range(len(drives)):
+        corner, worst = designed(i, drives[i], min(CORNER_FRACTION * bandwidth_hz[i], 0.9 * 0.5 / period_s))
         corners.append(corner)
-        factors.append(factor(i, corner))
-    return LearningDesign(float(learning.gain), np.array(corners), float(learning.settle_window_s), np.array(factors))
+        factors.append(worst)
+    segment_corners, segment_factors = [], []
+    if learning.corner_per_move and learning.corner_hz is None:
+        if segment_drives is None:
+            raise ConfigError("learning", "corner_per_move", True, "a per-move design needs each move's drives")
+        for per_joint in segment_drives:
+            pairs = [
+                designed(i, _widened(variants), MOVE_CORNER_CAP * 0.5 / period_s)
+                for i, variants in enumerate(per_joint)
+            ]
+            segment_corners.append(np.array([c for c, _ in pairs]))
+            segment_factors.append(np.array([f for _, f in pairs]))
+    return LearningDesign(
+        float(learning.gain),
+        np.array(corners),
+        float(learning.settle_window_s),
+        np.array(factors),
+        sources,
+        drive if "link-estimate" in sources else None,
+        tuple(segment_corners),
+        tuple(segment_factors),
+        learning.lead_ticks,
+    )
+
+
+def _widened(variants: Sequence[JointDrive]) -> list[JointDrive]:
+    """The smallest and largest link inertia of ``variants``, each ± ``INERTIA_MARGIN``."""
+    inertias = [v.link_inertia for v in variants]
+    low = min(variants, key=lambda v: v.link_inertia)
+    return [
+        replace(low, link_inertia=(1.0 - INERTIA_MARGIN) * min(inertias)),
+        replace(low, link_inertia=(1.0 + INERTIA_MARGIN) * max(inertias)),
+    ]
 
 
 def simulate_cycles(
@@ -383,12 +570,16 @@ def simulate_cycles(
     initial: LearnedCorrection | None = None,
     progress: Callable[[int, float], None] | None = None,
     on_cycle: Callable[[int, SimulationLog], None] | None = None,
+    model: Robot | None = None,
 ) -> LearningRun:
     """Run the plan ``learning.cycles`` times in one world (each cycle from the plan's start, the same seed),
     the controller learning its correction from each cycle for the next. ``drives``: per joint, the nominal
     linear drives the update is designed on (:func:`design_learning`; ConfigError where it does not converge);
     ``initial``: the correction of the first cycle (None: zero); ``progress``: called with the cycle (from 0)
-    and its simulated time (s); ``on_cycle``: called with the cycle (from 0) and its log as each one ends."""
+    and its simulated time (s); ``on_cycle``: called with the cycle (from 0) and its log as each one ends;
+    ``model``: the controller's model of ``robot``, which the update's design and link estimate use (None: the
+    datasheet, ``robot`` itself; the world is always ``robot`` under ``config.world``)."""
+    model = robot if model is None else model
     period = config.period_s
     if config.world.profile != "realistic":
         raise ConfigError(
@@ -399,8 +590,15 @@ def simulate_cycles(
         )
     if len(drives) != robot.spec.num_joints:
         raise ConfigError("learning", "drives", len(drives), f"one list of drives per joint ({robot.spec.num_joints})")
-    design = design_learning(learning, gains, drives, period)
-    if np.any(design.frequency_factor >= 1.0):
+    moves = None
+    if learning.corner_per_move:
+        base = [joint[0] for joint in drives]  # each joint's datasheet drive, its link inertia set per move
+        moves = [
+            [[replace(base[i], link_inertia=float(x)) for x in (low[i], high[i])] for i in range(len(drives))]
+            for low, high in segment_link_inertias(model, plan, task)
+        ]
+    design = design_learning(learning, gains, drives, period, drive=model.spec.drive, segment_drives=moves)
+    if np.any(design.frequency_factor >= 1.0) or any(np.any(f >= 1.0) for f in design.segment_factor):
         joints = ", ".join(str(i) for i in np.flatnonzero(design.frequency_factor >= 1.0))
         raise ConfigError(
             "learning",

@@ -19,12 +19,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from csm_pipeline.io.run_store import ROBOT_DESCRIPTION_FILE
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS, unpack
 from csm_pipeline.robots.loader import actuated_joints
 
 DRAKE_NAMESPACE = "http://drake.mit.edu"
-DESCRIPTION_FILE = "robot.yaml"
+DESCRIPTION_FILE = ROBOT_DESCRIPTION_FILE
 _ROTOR_TAGS = {f"{{{DRAKE_NAMESPACE}}}rotor_inertia", f"{{{DRAKE_NAMESPACE}}}gear_ratio"}
 
 

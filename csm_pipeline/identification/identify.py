@@ -37,6 +37,8 @@ from csm_pipeline.identification.measurement import Measurement, measure
 from csm_pipeline.identification.regressor import Regressor, drake_parameters
 from csm_pipeline.io.atomic import write_atomically
 from csm_pipeline.io.run_store import (
+    IDENTIFY_FILE,
+    ROBOT_FOLDER,
     job_directory,
     new_run_dir,
     refuse_existing,
@@ -47,8 +49,6 @@ from csm_pipeline.world import DEFAULT_MODEL_ERROR, WorldConfig
 from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
 from csm_pipeline.world.truth import truth_plant
 
-IDENTIFY_FILE = "identify.json"
-ROBOT_FOLDER = "robot"
 VALIDATION_SEED = 1  # the validation trajectory's coefficients: another seeded draw, not optimised
 
 

@@ -54,6 +54,9 @@ SWEEP_FOLDERS = ("results", "logs")  # a sweep's per-job results and tick logs
 TUNE_REQUEST_FILE = "tune_request.json"  # what a tune directory was started with
 TUNE_FILE = "tune.json"
 TUNE_RUNS_FOLDER = "tune_runs"
+IDENTIFY_FILE = "identify.json"  # an identify directory's figures
+ROBOT_FOLDER = "robot"  # the robot folder identify writes beside them
+ROBOT_DESCRIPTION_FILE = "robot.yaml"  # in it, what load_robot reads
 
 
 def refuse_existing(directory: Path, names: tuple[str, ...]) -> None:
@@ -290,6 +293,9 @@ def read_json(path: Path) -> object:
 
 RESULTS_FILE = "results.json"  # a run's results, or a sweep's combined ones
 REPORT_FILES = ("report.md", "report.json", "metrics.csv", "cycle_time_vs_precision.png")
+
+
+CYCLES_FIGURE = "error_per_cycle.png"  # a report's, when a learning controller ran more than one cycle
 
 
 TUNE_REPORT_FILES = ("tune.md", "tune_runs.png")

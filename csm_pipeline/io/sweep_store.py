@@ -118,7 +118,7 @@ def sample_seeds(directory: Path) -> list[int]:
 def collect(directory: Path, kind: type, seed: int | None = None) -> list:
     """The saved job results grouped into one run result (a ``kind``: the run result class) per speed; in a Monte
     Carlo sweep directory, those of ``seed`` (default: its first seed). A job's file holds its run without the
-    other controllers and its own metrics (``run``, ``controller``, ``metrics``)."""
+    other controllers and its own metrics (``run``, ``controller``, ``metrics``; a learning controller's ``cycles``)."""
     if seed is None:
         seeds = sample_seeds(directory)
         seed = seeds[0] if seeds else None
@@ -127,8 +127,10 @@ def collect(directory: Path, kind: type, seed: int | None = None) -> list:
     for path in sorted((directory / "results").glob(pattern)):
         job = read_record(path)
         try:
-            run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}})
+            run = by_speed.setdefault(job["run"]["speed"], {**job["run"], "controllers": {}, "cycles": {}})
             run["controllers"][job["controller"]] = job["metrics"]
+            if job.get("cycles"):  # a learning controller's every cycle (a job saved before them has none)
+                run["cycles"][job["controller"]] = job["cycles"]
         except (KeyError, TypeError) as exc:
             raise OutputPathError(path, f"not a csm-pipeline job result (lacks {excerpt(str(exc))})") from None
     try:

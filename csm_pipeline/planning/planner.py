@@ -49,9 +49,11 @@ def plan_task(
     inverse_dynamics: InverseDynamics | None = None,
     *,
     fine_speed: float | None = None,
+    robot: Robot | None = None,
 ) -> Plan:
     """Plan ``task`` (a :class:`Task`, a shipped task name or a task file path): gross moves at speed factor
-    ``speed``, fine moves at ``fine_speed`` (default: ``speed``).
+    ``speed``, fine moves at ``fine_speed`` (default: ``speed``), on ``robot`` (default: the task's; the
+    controllers' model of it plans on that model's limits and dynamics).
 
     ``inverse_dynamics(q, v, a) -> tau`` models the arm for the torque constraint of gross and fine moves
     (default: Drake's exact inverse dynamics of the robot plant); while the part is held its contribution is
@@ -60,7 +62,7 @@ def plan_task(
     speed = check_speed(speed)
     fine_speed = speed if fine_speed is None else check_speed(fine_speed, "--fine-speed")
     task = task if isinstance(task, Task) else load_task(task)
-    robot = load_robot(task.robot)
+    robot = load_robot(task.robot) if robot is None else robot
     limits = scale_limits(robot.spec, task, speed)
     fine_limits = limits if fine_speed == speed else scale_limits(robot.spec, task, fine_speed)
     frame = task.tool.frame or robot.spec.tool_frame

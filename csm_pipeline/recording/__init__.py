@@ -85,6 +85,10 @@ otherwise; nothing derived from another entity, and nothing every controller sha
                                                    saturation, run conditions and per-step tables
 =================================================  ===========================================================
 
+A learning controller that ran more than one cycle (``run --cycles N``) is recorded as two controllers,
+``<c>/cycle_1`` (its first cycle) and ``<c>/cycle_<N>`` (its last), each with every entity above
+(:func:`~csm_pipeline.recording.run.cycle_entries`).
+
 ``q_actual``, ``tool_error_mm`` and ``effort_ratio`` have one extra NaN row wherever a controller waits for a
 slower one (the plot breaks there). The 3D scene's poses are logged at ``scene_rate_hz`` (default 30 Hz, video
 rate: they are the forward kinematics of ``q_actual``, which is stored at every tick), the static tool paths at

@@ -23,12 +23,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
 
 from csm_pipeline.recording.run import ALIGNED_TIMELINE, RunLayout
 
 ERROR_RANGE_FACTOR = 1.6  # the error view's y range: 0 to this × the largest settle tolerance
 EFFORT_RANGE = (-1.6, 1.6)  # torque / limit
+
+
+def _entity(controller: str) -> str:
+    """A controller's entity path, each part escaped (``csm+ilc/cycle_1``: the ``+`` is a query's operator)."""
+    return "/".join(rr.escape_entity_path_part(part) for part in controller.split("/"))
 
 
 def _scene_view(run: RunLayout) -> rrb.Spatial3DView:
@@ -38,7 +44,7 @@ def _scene_view(run: RunLayout) -> rrb.Spatial3DView:
     extent = float(np.max(upper - lower))
     # a three-quarter view from +x, -y and above, far enough back to hold the workspace box
     eye = center + extent * np.array([0.75, -0.95, 0.55])
-    hidden = {f"{p}/world/{c}/robot": rrb.EntityBehavior(visible=False) for c in run.controllers[1:]}
+    hidden = {f"{p}/world/{_entity(c)}/robot": rrb.EntityBehavior(visible=False) for c in run.controllers[1:]}
     return rrb.Spatial3DView(
         name=f"3D: {run.controllers[0]} arm; tool paths of all" if run.controllers else "3D",
         origin=f"{p}/world",
@@ -56,7 +62,8 @@ def _error_view(run: RunLayout) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(
         name=f"tool-point error (mm) vs settle tolerance, y 0–{top:g} mm (zoom out for gross moves)",
         origin=f"{p}/",
-        contents=[f"+ {p}/controllers/{c}/tool_error_mm" for c in run.controllers] + [f"+ {p}/steps/tolerance_mm"],
+        contents=[f"+ {p}/controllers/{_entity(c)}/tool_error_mm" for c in run.controllers]
+        + [f"+ {p}/steps/tolerance_mm"],
         axis_y=rrb.ScalarAxis(range=(0.0, top), zoom_lock=False),
         plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
     )
@@ -67,7 +74,8 @@ def _effort_view(run: RunLayout) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(
         name="commanded torque / limit, every joint, coloured by controller (beyond ±1: saturated)",
         origin=f"{p}/",
-        contents=[f"+ {p}/controllers/{c}/effort_ratio" for c in run.controllers] + [f"+ {p}/limits/effort_ratio"],
+        contents=[f"+ {p}/controllers/{_entity(c)}/effort_ratio" for c in run.controllers]
+        + [f"+ {p}/limits/effort_ratio"],
         axis_y=rrb.ScalarAxis(range=EFFORT_RANGE, zoom_lock=False),
         plot_legend=rrb.PlotLegend(visible=False),
     )

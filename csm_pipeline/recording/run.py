@@ -24,8 +24,9 @@ from csm_pipeline.recording.scene import (
     quaternions_xyzw,
     translation,
 )
-from csm_pipeline.reports.documents import controller_color, step_table
+from csm_pipeline.reports.documents import CYCLE_ENTRY, controller_color, step_table
 from csm_pipeline.robots import Robot
+from csm_pipeline.study.results import RunResult
 from csm_pipeline.tasks import Task
 
 TIMELINE = "sim_time"  # duration timeline: simulation time (s)
@@ -116,6 +117,24 @@ def _aligned_scalars(
     if pauses.size:
         gaps = np.full((pauses.size,) + np.shape(values)[1:], np.nan)
         _scalars(rec, path, _aligned(aligned[pauses] + 0.5 * dt[pauses]), gaps, single)
+
+
+def cycle_entries(
+    result: RunResult, logs: Mapping[str, SimulationLog], first_logs: Mapping[str, SimulationLog]
+) -> tuple[dict[str, SimulationLog], dict[str, ControllerMetrics]]:
+    """The logs and metrics of a run by the name each is recorded under: a learning controller ``<c>`` that ran
+    N > 1 cycles as ``<c>/cycle_1`` (its first cycle, ``first_logs``) and ``<c>/cycle_<N>`` (its last), which
+    ``aligned_time`` draws one over the other with the rest; any other controller under its own name."""
+    entries, metrics = {}, {}
+    for name, log in logs.items():
+        cycles = result.cycles.get(name, ())
+        if len(cycles) > 1 and name in first_logs:
+            for number, cycle_log, cycle_metrics in ((1, first_logs[name], cycles[0]), (len(cycles), log, cycles[-1])):
+                entries[f"{name}{CYCLE_ENTRY}{number}"] = cycle_log
+                metrics[f"{name}{CYCLE_ENTRY}{number}"] = cycle_metrics
+        else:
+            entries[name], metrics[name] = log, result.controllers[name]
+    return entries, metrics
 
 
 def log_run_entities(

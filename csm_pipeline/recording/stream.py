@@ -35,9 +35,17 @@ from urllib.parse import urlsplit
 import rerun as rr
 
 from csm_pipeline.errors import ConfigError, CsmPipelineError, OutputPathError
+from csm_pipeline.execution.metrics import ControllerMetrics
 from csm_pipeline.execution.simulate import SimulationLog
 from csm_pipeline.recording.blueprint import default_blueprint
-from csm_pipeline.recording.run import SCENE_RATE_HZ, RunLayout, log_run_entities, log_summary, speed_prefix
+from csm_pipeline.recording.run import (
+    SCENE_RATE_HZ,
+    RunLayout,
+    cycle_entries,
+    log_run_entities,
+    log_summary,
+    speed_prefix,
+)
 from csm_pipeline.recording.scene import RobotScene
 from csm_pipeline.reports.world import world_text
 from csm_pipeline.robots import Robot, load_robot
@@ -201,9 +209,16 @@ class Recording:
 
     # --- logging ----------------------------------------------------------------------------------------------
 
-    def log_run(self, result: RunResult, logs: Mapping[str, SimulationLog], *, sweep: bool = False) -> None:
+    def log_run(
+        self,
+        result: RunResult,
+        logs: Mapping[str, SimulationLog],
+        *,
+        sweep: bool = False,
+        metrics: Mapping[str, ControllerMetrics] | None = None,
+    ) -> None:
         """Log one run: its result (the task, the speed and the controllers' metrics are read), ``logs`` its
-        controllers' logs by name.
+        controllers' logs by name (``metrics``: theirs by the same names; None: the result's).
 
         ``sweep=False`` (``run``): entities at ``/world/...`` and ``/controllers/...``; ``sweep=True``: under
         ``/speed_<s>/`` (``s`` = the run's speed factor, ``%g``), so that several speeds share one recording.
@@ -221,13 +236,15 @@ class Recording:
             robot=self._robot(task.robot),
             task=task,
             speed=speed,
-            metrics=result.controllers,
+            metrics=result.controllers if metrics is None else metrics,
             prefix=speed_prefix(speed) if sweep else "",
         )
 
     def log_outcome(self, outcome, *, sweep: bool = False) -> None:
-        """:meth:`log_run` of a :class:`~csm_pipeline.study.run.RunOutcome`."""
-        self.log_run(outcome.result, outcome.logs, sweep=sweep)
+        """:meth:`log_run` of a :class:`~csm_pipeline.study.run.RunOutcome`, a learning controller's first and
+        last cycles side by side (:func:`~csm_pipeline.recording.run.cycle_entries`)."""
+        logs, metrics = cycle_entries(outcome.result, outcome.logs, outcome.first_logs)
+        self.log_run(outcome.result, logs, sweep=sweep, metrics=metrics)
 
     def log_logs(
         self,

@@ -20,6 +20,9 @@ tolerances are never compared with the precision.
 * ``cycle_time_vs_precision.png`` — one curve per controller across speeds: precision (mm, log scale) against
   cycle time (s); failed runs marked with a black cross; the levels P of the equal-precision table as labelled
   lines, each in its own style.
+* ``error_per_cycle.png`` (:mod:`.cycles`; only when a learning controller ran more than one cycle, and
+  embedded in report.md's *Cycles* section with its per-cycle table) — each learning controller's fine-move max
+  and RMS error against the cycle.
 """
 
 from __future__ import annotations
@@ -27,9 +30,10 @@ from __future__ import annotations
 import csv
 import io
 
+from csm_pipeline.io.run_store import CYCLES_FIGURE
 from csm_pipeline.reports.run_table import bandwidth_range
-from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM, Row
-from csm_pipeline.reports.world import payload_line, world_lines
+from csm_pipeline.reports.throughput import PRECISION_LEVELS_MM, CycleRow, Row
+from csm_pipeline.reports.world import model_line, payload_line, world_lines
 
 CSV_COLUMNS = (
     "speed",
@@ -57,12 +61,21 @@ CONTROLLER_COLORS = {  # RGB, the same in the recording's views and the report's
     "pd": (255, 127, 14),
     "stanford": (44, 160, 44),
     "computed-torque": (214, 39, 40),
+    "csm+ilc": (148, 103, 189),
+    "computed-torque+ilc": (140, 86, 75),
 }
-_OTHER_COLORS = [(140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34)]
+_OTHER_COLORS = [(227, 119, 194), (127, 127, 127), (188, 189, 34), (255, 152, 150)]
+CYCLE_ENTRY = "/cycle_"  # the recording's name of a learning controller's cycle: ``<c>/cycle_<k>``
+FIRST_CYCLE_PALE = 0.55  # the first cycle's colour: this share of the way to white, the last's at full
 
 
 def controller_color(name: str) -> tuple[int, int, int]:
-    return CONTROLLER_COLORS.get(name) or _OTHER_COLORS[sum(map(ord, name)) % len(_OTHER_COLORS)]
+    """RGB of controller ``name``; a recorded cycle ``<c>/cycle_<k>`` takes ``<c>``'s, paler for the first."""
+    base, _, cycle = name.partition(CYCLE_ENTRY)
+    color = CONTROLLER_COLORS.get(base) or _OTHER_COLORS[sum(map(ord, base)) % len(_OTHER_COLORS)]
+    if cycle == "1":
+        return tuple(round(c + FIRST_CYCLE_PALE * (255 - c)) for c in color)
+    return color
 
 
 PRECISION_DEFINITION = (
@@ -157,6 +170,43 @@ def results_table(rows: list[Row]) -> list[str]:
     return lines
 
 
+CYCLES_NOTE = (
+    "Each learning controller ran the cycle {cycles} times in one world (the same seed), carrying the "
+    "feedforward correction it learned from each cycle into the next; its row in the tables above is its last "
+    "cycle's (what the learned cell does). Every other controller was simulated once: nothing carries over "
+    "between its cycles and its world (the model-error draw, the encoders) is seeded per run, so all its cycles "
+    "are the one shown."
+)
+
+
+def cycle_table(cycles: list[CycleRow]) -> list[str]:
+    """Markdown lines: every cycle of every learning controller, then its first cycle beside its last, then the
+    figure of its error per cycle."""
+    lines = [
+        CYCLES_NOTE.format(cycles=max(row.cycle for row in cycles)),
+        "",
+        "| speed | controller | cycle | cycle (s) | precision (mm) | fine RMS (mm) | settle (s) | saturated | result |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|:---|",
+    ]
+    for row in cycles:
+        lines.append(
+            f"| {row.speed:g} | {row.controller} | {row.cycle} | {row.cycle_time_s:.3f} | "
+            f"{_num(row.fine_max_error_mm)} | {_num(row.fine_rms_error_mm)} | {row.settle_time_s:.3f} | "
+            f"{_pct(row.saturated_fraction)} | {'pass' if row.success else '**fail**'} |"
+        )
+    lines += ["", "First cycle → last:", ""]
+    for speed, name in dict.fromkeys((row.speed, row.controller) for row in cycles):
+        runs = [row for row in cycles if (row.speed, row.controller) == (speed, name)]
+        first, last = runs[0], runs[-1]
+        lines.append(
+            f"- {name} at speed {speed:g}: precision {_num(first.fine_max_error_mm)} → "
+            f"{_num(last.fine_max_error_mm)} mm, fine RMS {_num(first.fine_rms_error_mm)} → "
+            f"{_num(last.fine_rms_error_mm)} mm, cycle {first.cycle_time_s:.3f} → {last.cycle_time_s:.3f} s, "
+            f"settle {first.settle_time_s:.3f} → {last.settle_time_s:.3f} s (cycle 1 → {last.cycle})"
+        )
+    return [*lines, "", f"![fine-move max and RMS error per cycle]({CYCLES_FIGURE})"]
+
+
 def step_table(steps) -> list[str]:
     """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
     lines = [
@@ -191,6 +241,7 @@ def recording_summary_markdown(summary: dict) -> str:
         "## Run conditions",
         "",
         *world_lines(summary["world"], summary["servo"]),
+        model_line(summary.get("model")),
         "",
         payload_line(summary["payload"]),
         "",
@@ -236,6 +287,7 @@ def markdown(summary: dict) -> str:
         "## Run conditions",
         "",
         *world_lines(summary["world"], summary["servo"]),
+        model_line(summary.get("model")),
         f"- payload: {payload_line(summary['payload']) or 'not recorded'}",
         "",
         "## Configuration-space table",
@@ -264,6 +316,10 @@ def markdown(summary: dict) -> str:
         *results_table(rows),
         *_motion_lines(rows),
         "",
+    ]
+    if summary["cycles"]:
+        lines += ["## Cycles", "", *cycle_table(summary["cycles"]), ""]
+    lines += [
         "## Saturation",
         "",
         *_saturation_lines(rows),
@@ -430,6 +486,22 @@ LEVEL_COLORS = ("#1b7837", "#2166ac", "#b2182b", "#762a83", "#8c510a")
 FAILED_MARKER = "X"
 
 
+def mark_failed(axes, x, y, markersize: float, labelled: bool, label: str) -> bool:
+    """Black crosses over the points (x, y) of runs that did not pass, ``label`` in the legend only the first time
+    (``labelled``: it is there already); True, the label now being there."""
+    axes.plot(
+        x,
+        y,
+        marker=FAILED_MARKER,
+        markersize=markersize,
+        color="black",
+        linestyle="none",
+        zorder=5,
+        label=None if labelled else label,
+    )
+    return True
+
+
 def cycle_time_plot_png(summary: dict) -> bytes:
     return precision_plot_png(
         *cycle_time_figure(summary),
@@ -458,17 +530,9 @@ def cycle_time_figure(summary: dict):
         (line,) = axes.plot(x, y, marker="o", label=name, color=[c / 255 for c in controller_color(name)])
         for xi, yi, s, ok in zip(x, y, speeds, passed, strict=True):
             if not ok:
-                axes.plot(
-                    [xi],
-                    [yi],
-                    marker=FAILED_MARKER,
-                    markersize=11,
-                    color="black",
-                    linestyle="none",
-                    zorder=5,
-                    label=None if failed_labelled else "did not pass (a move did not settle, or diverged)",
+                failed_labelled = mark_failed(
+                    axes, [xi], [yi], 11, failed_labelled, "did not pass (a move did not settle, or diverged)"
                 )
-                failed_labelled = True
             axes.annotate(
                 f"×{s:g}", (xi, yi), textcoords="offset points", xytext=(5, 4), fontsize=7, color=line.get_color()
             )

@@ -6,21 +6,33 @@ from pathlib import Path
 
 from csm_pipeline.io.atomic import write_atomically
 from csm_pipeline.io.records import to_record
-from csm_pipeline.io.run_store import FORMAT_VERSION, MONTE_CARLO_FILES, REPORT_FILES, TUNE_REPORT_FILES, write_json
+from csm_pipeline.io.run_store import (
+    CYCLES_FIGURE,
+    FORMAT_VERSION,
+    MONTE_CARLO_FILES,
+    REPORT_FILES,
+    TUNE_REPORT_FILES,
+    write_json,
+)
 from csm_pipeline.reports.documents import cycle_time_plot_png, markdown, metrics_csv
 from csm_pipeline.study.results import RunResult
 
 
 def write_reports(directory: Path, summary: dict) -> list[Path]:
+    """The report files; with a learning controller's cycles, also the figure of its error per cycle."""
     contents = {
         "report.md": markdown(summary).encode(),
         "metrics.csv": metrics_csv(summary).encode(),
         "cycle_time_vs_precision.png": cycle_time_plot_png(summary),
     }
+    if summary["cycles"]:
+        from csm_pipeline.reports.cycles import cycles_plot_png  # matplotlib's second figure: only when asked for
+
+        contents[CYCLES_FIGURE] = cycles_plot_png(summary)
     write_json(directory / "report.json", to_record(summary))
     for name, data in contents.items():
         write_atomically(directory / name, lambda stream, data=data: stream.write(data))
-    return [directory / name for name in REPORT_FILES]
+    return [directory / name for name in REPORT_FILES] + ([directory / CYCLES_FIGURE] if summary["cycles"] else [])
 
 
 def write_tune_reports(directory: Path, summary: dict) -> list[Path]:

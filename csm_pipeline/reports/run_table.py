@@ -16,10 +16,11 @@ TERM_CODES = {
     "payload": "P",
     "friction": "F",
     "transmission": "T",
+    "learned correction": "L",
 }
 LEGEND = (
     "model: R rigid body (G + J + C), G gravity, D diagonal inertia, P payload, F friction, T transmission "
-    "feedforward; bandwidth: the servo's per-joint range, rad/s"
+    "feedforward, L learned correction; bandwidth: the servo's per-joint range, rad/s"
 )
 
 
@@ -73,6 +74,25 @@ def run_rows(result: RunResult) -> list[tuple[str, ...]]:
             )
         )
     return rows
+
+
+def cycle_lines(result: RunResult) -> list[str]:
+    """Per learning controller that ran more than one cycle, its first cycle beside its last (the row above)."""
+
+    def fmt(value) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
+    lines = []
+    for name, cycles in result.cycles.items():
+        if len(cycles) > 1:
+            first, last = cycles[0], cycles[-1]
+            lines.append(
+                f"{name}: its row is cycle {len(cycles)} of {len(cycles)}; cycle 1 → {len(cycles)}: fine max "
+                f"{fmt(first.fine_max_error_mm)} → {fmt(last.fine_max_error_mm)} mm, fine RMS "
+                f"{fmt(first.fine_rms_error_mm)} → {fmt(last.fine_rms_error_mm)} mm, cycle "
+                f"{first.cycle_time_s:.3f} → {last.cycle_time_s:.3f} s (the others: the same every cycle)"
+            )
+    return lines
 
 
 def run_verdict(result: RunResult) -> str:

@@ -14,6 +14,9 @@ results.json).
 * **throughput at precision P**: per controller, the highest cycles/hour among its successful runs whose
   fine-move max error is at most P mm, for P in :data:`PRECISION_LEVELS_MM` — the cycle-time-versus-precision
   curve read at fixed precisions, with the CSM's gain over pd and stanford at each (None where undefined).
+* **cycles** (``run --cycles N`` with a learning controller): per speed, learning controller and cycle, its
+  cycle time, fine-move max and RMS error, settle time, saturated share and pass (:class:`CycleRow`); that
+  controller's row above is its last cycle's.
 * **time-optimal bound** per speed: the cycle with every gross move at its torque-limited time-optimal
   duration, fine moves and dwells as planned, and no settling — no controller can beat it at that speed;
   and the **torque floor**: every move at its torque-limited duration (``bound_duration_s``), dwells, no
@@ -54,6 +57,42 @@ class Row:
     steps: tuple[StepMetrics, ...] = ()
     model_terms: tuple[str, ...] = ()  # what the controller modelled
     bandwidth_rad_s: tuple[float, ...] = ()  # its servo's bandwidth per joint
+
+
+@dataclass(frozen=True)
+class CycleRow:
+    """One cycle of a learning controller's run at one speed (``cycle`` from 1)."""
+
+    speed: float
+    controller: str
+    cycle: int
+    cycle_time_s: float
+    fine_max_error_mm: float | None
+    fine_rms_error_mm: float | None
+    settle_time_s: float
+    saturated_fraction: float
+    success: bool
+
+
+def cycle_rows(run_results: list[RunResult]) -> list[CycleRow]:
+    """Every cycle of every learning controller that ran more than one, speed by speed."""
+    return [
+        CycleRow(
+            run.speed,
+            name,
+            k,
+            m.cycle_time_s,
+            m.fine_max_error_mm,
+            m.fine_rms_error_mm,
+            m.settle_time_s,
+            m.saturated_fraction,
+            m.success,
+        )
+        for run in sorted(run_results, key=lambda r: r.speed)
+        for name, cycles in run.cycles.items()
+        if len(cycles) > 1
+        for k, m in enumerate(cycles, start=1)
+    ]
 
 
 def rows(run_results: list[RunResult]) -> list[Row]:
@@ -179,8 +218,9 @@ def torque_floor(run_results: list[RunResult]) -> float:
 
 
 def summary(run_results: list[RunResult]) -> dict:
-    """Everything a report shows (``report.json``): the first run's table, servo, world and part, a
-    :class:`Row` per (speed, controller), and the throughput figures."""
+    """Everything a report shows (``report.json``): the first run's table, servo, world, part and controllers'
+    model, a :class:`Row` per (speed, controller), the throughput figures and the learning controllers'
+    cycles."""
     if not run_results:
         raise ValueError("no run results to report")
     first = run_results[0]
@@ -194,6 +234,7 @@ def summary(run_results: list[RunResult]) -> dict:
         "servo": first.servo,
         "world": first.world,
         "payload": first.payload,
+        "model": first.model,
         "speeds": sorted({r.speed for r in run_results}),
         "rows": table_rows,
         "best_throughput": best,
@@ -203,6 +244,7 @@ def summary(run_results: list[RunResult]) -> dict:
         "time_optimal_bound_s": {str(k): v for k, v in sorted(time_optimal_bounds(run_results).items())},
         "torque_floor_s": torque_floor(run_results),
         "tolerances_mm": _fine_tolerances(first),
+        "cycles": cycle_rows(run_results),
     }
 
 

@@ -79,6 +79,16 @@ def tune_markdown(summary: dict) -> str:
         "",
         *(
             [
+                f"Cycles: every run repeats the cycle {summary['cycles']} times in its world; a learning "
+                "controller's figures are its last cycle's (the learned cell), any other's are the same every "
+                "cycle.",
+                "",
+            ]
+            if summary.get("cycles", 1) > 1
+            else []
+        ),
+        *(
+            [
                 f"Monte Carlo: every figure below is a 95th percentile over {summary['model_error_samples']} seeded "
                 "worlds (what the controller achieves on at least 95 % of the arms; nearest rank); the answer must "
                 "pass within the precision on at least 95 % of them.",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from csm_pipeline.study.models import DATASHEET, ModelSummary
 from csm_pipeline.study.results import PayloadSummary, RunResult, ServoSettings
 from csm_pipeline.world.task_analysis import WorldSummary
 
@@ -56,6 +57,20 @@ def world_lines(world: WorldSummary | None, servo: ServoSettings | None) -> list
     return lines
 
 
+def model_line(model: ModelSummary | None) -> str:
+    """What the controllers were built from, in one line (a result from before ``--model``: the datasheet)."""
+    if model is None or model.model == DATASHEET:
+        return "- controllers' model: the datasheet (the task's robot)"
+    world = model.identified_on
+    where = (
+        ""
+        if world is None
+        else f", identified on the {world['profile']} world (model error {world['model_error']:g}, seed "
+        f"{world['seed']})"
+    )
+    return f"- controllers' model: {model.model}{where}; the world: the datasheet arm with its model error"
+
+
 def payload_line(payload: PayloadSummary | None) -> str:
     """What the controllers knew of the part ('' for results that do not say)."""
     if payload is None:
@@ -75,4 +90,9 @@ def payload_line(payload: PayloadSummary | None) -> str:
 
 
 def world_text(run: RunResult) -> str:
-    return "\n".join(["# World", "", *world_lines(run.world, run.servo), "", payload_line(run.payload)]) + "\n"
+    return (
+        "\n".join(
+            ["# World", "", *world_lines(run.world, run.servo), model_line(run.model), "", payload_line(run.payload)]
+        )
+        + "\n"
+    )

@@ -38,13 +38,36 @@ ALIASES = {PD_MAX: "pd"}
 ALIAS_NOTE = "pd-max is pd at --bandwidth max, now the default for every controller"
 
 
-ALL_CONTROLLERS = CONTROLLER_NAMES
+ALL_CONTROLLERS = CONTROLLER_NAMES  # ``all``: the laws without learning
+LEARNING_SUFFIX = "+ilc"  # a base law plus the feedforward correction it learns from cycle to cycle
+LEARNING_CONTROLLERS = ("csm+ilc", "computed-torque+ilc")  # named explicitly, never part of ``all``
+KNOWN_CONTROLLERS = (*ALL_CONTROLLERS, *LEARNING_CONTROLLERS)
+LEARNING_TERM = "learned correction"
+LEARNING_ERRORS = ("motor", "link-estimate")  # what a learning controller learns from (LearningConfig.error_source)
+MAX_CYCLES = 1000
 SCHEDULED = ("stanford",)  # gains scheduled by J_ii(θ) / J_ii(home): its own loop, its own max
 DRIVE_AWARE = ("csm", "computed-torque")  # the laws that add the drive feedforward (the paper's Eq. 1 has none)
 PAYLOAD_AWARE = ("csm", "stanford", "computed-torque")  # the laws that use a declared part
 
 
 TORQUE_MODELS = ("exact", "table")
+
+
+def is_learning(name: str) -> bool:
+    """Whether controller ``name`` learns a feedforward correction from cycle to cycle."""
+    return name in LEARNING_CONTROLLERS
+
+
+def base_controller(name: str) -> str:
+    """The law a controller runs: a learning controller's without its suffix, any other's its own name."""
+    return name.removesuffix(LEARNING_SUFFIX) if is_learning(name) else name
+
+
+IDENTIFIED = "identified"  # --model: identify the arm on each run's own world first
+
+
+# Fields added after sweep and tune directories were first saved: at these defaults, not part of their identity.
+LATER_DEFAULTS = {"cycles": 1, "learn_from": "motor", "model": None}
 
 
 @dataclass(frozen=True)
@@ -74,6 +97,9 @@ class RunRequest:
     payload_knowledge: str = "declared"  # what the controllers are told of the part at grasp: none | declared
     payload_error: float = 0.0  # the declared mass and inertia are the part's × (1 + payload_error)
     fine_entry_tolerance_mm: float | None = None  # at most this settle tolerance before a fine move (None: the task's)
+    cycles: int = 1  # the cycle run this many times in one world; a learning controller learns from each
+    learn_from: str = "motor"  # a learning controller's error: the motor encoders' or the link's estimate
+    model: str | None = None  # the controllers' model: None the datasheet, an identify folder, or IDENTIFIED
 
     @classmethod
     def from_options(
@@ -98,7 +124,16 @@ class RunRequest:
     def for_robot(self, robot: Robot) -> RunRequest:
         """The request with its world profile set for ``robot`` (:meth:`world_config`), checked against it."""
         self.bandwidth.resolve(np.ones(robot.spec.num_joints), robot.spec.num_joints)  # one value or one per joint
-        return replace(self, world=self.world_config(robot).profile)
+        profile = self.world_config(robot).profile
+        learning = [c for c in self.controllers if is_learning(c)]
+        if learning and profile != "realistic":
+            raise ConfigError(
+                "run",
+                "controller",
+                learning[0],
+                "learns on the realistic world only (its update is designed on that world's drive loop)",
+            )
+        return replace(self, world=profile)
 
     def world_config(self, robot: Robot) -> WorldConfig:
         """The world this request runs on (the default: realistic when the robot states its drives)."""
@@ -137,10 +172,10 @@ class RunRequest:
         for option, value in (("--gross-speed", self.gross_speed), ("--fine-speed", self.fine_speed)):
             if value is not None:
                 check_speed(value, option)
-        unknown = [c for c in self.controllers if c not in ALL_CONTROLLERS]
+        unknown = [c for c in self.controllers if c not in KNOWN_CONTROLLERS]
         if unknown or not self.controllers:
             raise ConfigError(
-                "run", "controller", unknown[0] if unknown else "", f"allowed: {', '.join(ALL_CONTROLLERS)}, all"
+                "run", "controller", unknown[0] if unknown else "", f"allowed: {', '.join(KNOWN_CONTROLLERS)}, all"
             )
         if len(set(self.controllers)) != len(self.controllers):
             raise ConfigError("run", "controller", ",".join(self.controllers), "name each controller once")
@@ -162,6 +197,8 @@ class RunRequest:
         self.payload.checked()
         if self.torque_model not in TORQUE_MODELS:
             raise ConfigError("run", "torque_model", self.torque_model, f"allowed: {', '.join(TORQUE_MODELS)}")
+        if self.model is not None and (not isinstance(self.model, str) or not self.model.strip()):
+            raise ConfigError("--model", "model", self.model, f"give a folder written by identify, or {IDENTIFIED}")
         entry = self.fine_entry_tolerance_mm
         if entry is not None and (isinstance(entry, bool) or not (np.isfinite(entry) and entry > 0)):
             raise ConfigError("run", "fine_entry_tolerance_mm", entry, "must be a number of mm > 0")
@@ -169,7 +206,35 @@ class RunRequest:
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError("run", name, value, "must be a finite number >= 0")
+        self.checked_cycles()
         return self
+
+    def identity(self, without: tuple[str, ...]) -> dict:
+        """The request's fields but ``without`` as a sweep's or tune's identity records them (tuples as lists);
+        a field added since directories were first saved (:data:`LATER_DEFAULTS`) is left out at its default, so
+        such a directory still resumes."""
+        return {
+            k: (list(v) if isinstance(v, tuple) else v)
+            for k, v in asdict(self).items()
+            if k not in without and not (k in LATER_DEFAULTS and v == LATER_DEFAULTS[k])
+        }
+
+    def checked_cycles(self) -> None:
+        """``cycles``: an integer in [1, MAX_CYCLES]; above 1 only with a learning controller to run them (any
+        other controller's cycles in one world are one and the same)."""
+        cycles = self.cycles
+        if isinstance(cycles, bool) or not isinstance(cycles, int) or not 1 <= cycles <= MAX_CYCLES:
+            raise ConfigError("run", "--cycles", cycles, f"must be an integer in [1, {MAX_CYCLES}]")
+        if self.learn_from not in LEARNING_ERRORS:
+            raise ConfigError("run", "--learn-from", self.learn_from, f"allowed: {', '.join(LEARNING_ERRORS)}")
+        if cycles > 1 and not any(is_learning(c) for c in self.controllers):
+            raise ConfigError(
+                "run",
+                "--cycles",
+                cycles,
+                f"repeats the cycle for a learning controller: name one ({', '.join(LEARNING_CONTROLLERS)}); "
+                "any other controller's cycles in one world are all the same",
+            )
 
 
 def controller_names(text: str) -> tuple[str, ...]:
@@ -261,11 +326,7 @@ class SweepRequest:
     def identity(self) -> dict:
         """What makes two sweeps the same (resume is only allowed onto the same); controllers as a set. Where
         the jobs run is not part of it: a sweep started on a cluster may resume locally."""
-        run = {
-            k: (list(v) if isinstance(v, tuple) else v)
-            for k, v in asdict(self.run).items()
-            if k not in ("speed", "use_cache")
-        }
+        run = self.run.identity(("speed", "use_cache"))
         run["controllers"] = sorted(run["controllers"])
         identity = {"run": run, "speeds": list(self.speeds)}
         if self.model_error_samples is not None:
@@ -347,12 +408,7 @@ class TuneRequest:
 
     def identity(self) -> dict:
         """What makes two tunes the same (resume is only allowed onto the same); controllers as a set."""
-        run = {
-            k: (list(v) if isinstance(v, tuple) else v)
-            for k, v in asdict(self.run).items()
-            if k not in ("speed", "use_cache", "controllers")
-        }
-        run.pop("bandwidth")  # the candidates are the gain axis
+        run = self.run.identity(("speed", "use_cache", "controllers", "bandwidth"))  # bandwidths: the gain axis
         identity = {
             "run": run,
             "controllers": sorted(self.run.controllers),

@@ -4,7 +4,7 @@ the tables, and each controller's metrics (:class:`RunResult`; ``results.json`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -13,7 +13,8 @@ from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.io.run_store import FORMAT_VERSION
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import PARAMETER_NAMES
-from csm_pipeline.study.requests import PAYLOAD_AWARE, RunRequest
+from csm_pipeline.study.models import ModelSummary
+from csm_pipeline.study.requests import PAYLOAD_AWARE, RunRequest, base_controller
 from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.table.accounting import accounting
 from csm_pipeline.world.task_analysis import TaskWorld, WorldSummary
@@ -131,7 +132,9 @@ class TableSummary:
 @dataclass(frozen=True)
 class RunResult:
     """One speed of a run (``results.json``): the request, the plan, the servo settings, the world, the part,
-    the tables (``table_csm_1978``: the paper's, if csm-1978 ran) and each controller's metrics."""
+    the tables (``table_csm_1978``: the paper's, if csm-1978 ran) and each controller's metrics. ``cycles``: per
+    learning controller, every cycle's metrics in the order run (its ``controllers`` entry is the last's, what
+    the learned cell does); a controller without learning runs one cycle, the same in every cycle of one world."""
 
     format_version: int
     task: str
@@ -148,6 +151,8 @@ class RunResult:
     table: TableSummary
     table_csm_1978: TableSummary | None
     controllers: dict[str, ControllerMetrics]
+    cycles: dict[str, tuple[ControllerMetrics, ...]] = field(default_factory=dict)
+    model: ModelSummary | None = None  # the controllers' model (None: a result from before --model, the datasheet)
 
 
 def run_result(
@@ -160,8 +165,12 @@ def run_result(
     world: TaskWorld,
     metrics: dict[str, ControllerMetrics],
     paper: ConfigurationSpaceTable | None = None,
+    cycles: dict[str, tuple[ControllerMetrics, ...]] | None = None,
+    model: ModelSummary | None = None,
 ) -> RunResult:
-    """The result of one speed (``paper``: csm-1978's table, if it ran)."""
+    """The result of one speed on the world of ``robot`` (the task's; ``paper``: csm-1978's table, if it ran;
+    ``cycles``: the learning controllers' metrics per cycle; ``model``: the controllers' model, whose tables
+    ``table`` and ``paper`` are)."""
     gross, fine = request.speeds
     segments = tuple(
         PlanSegmentSummary(s.step_index, s.name, s.kind, s.duration_s, getattr(s, "bound_duration_s", None))
@@ -183,6 +192,8 @@ def run_result(
         table=TableSummary.of(table),
         table_csm_1978=None if paper is None else TableSummary.of(paper),
         controllers=dict(metrics),
+        cycles=dict(cycles or {}),
+        model=model,
     )
 
 
@@ -195,7 +206,9 @@ def payload_summary(request: RunRequest, task, robot: Robot) -> PayloadSummary:
         error=request.payload_error,
         declared_parameters=None if declared is None else dict(zip(PARAMETER_NAMES, declared.tolist(), strict=True)),
         frame="the hand body's origin and axes",
-        compensated_by=() if declared is None else tuple(c for c in request.controllers if c in PAYLOAD_AWARE),
+        compensated_by=()
+        if declared is None
+        else tuple(c for c in request.controllers if base_controller(c) in PAYLOAD_AWARE),
     )
 
 
@@ -208,6 +221,7 @@ class JobRecord:
     controller: str
     run: RunResult  # its ``controllers`` empty
     metrics: ControllerMetrics
+    cycles: tuple[ControllerMetrics, ...] = ()  # a learning controller's, every cycle's (``metrics``: the last's)
 
 
 @dataclass(frozen=True)
@@ -239,3 +253,4 @@ class PointRecord:
     fine_speed: float
     metrics: ControllerMetrics
     seed: int | None = None
+    cycles: tuple[ControllerMetrics, ...] = ()  # a learning controller's, every cycle's (``metrics``: the last's)

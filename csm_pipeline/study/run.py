@@ -12,16 +12,16 @@ import math
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TypeVar
 
 import numpy as np
 
-from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import SimulationLog
 from csm_pipeline.io.records import write_result
 from csm_pipeline.io.run_store import (
+    CYCLES_FIGURE,
     RECORDING_FILE,
     REPORT_FILES,
     RESULTS_FILE,
@@ -36,7 +36,8 @@ from csm_pipeline.io.run_store import (
 )
 from csm_pipeline.progress import Say, SimulationProgress
 from csm_pipeline.robots import load_robot
-from csm_pipeline.study.jobs import controller_job, job_plan, prepare_context, simulation_clocks
+from csm_pipeline.study.jobs import ControllerRun, controller_job, job_plan, prepare_context, simulation_clocks
+from csm_pipeline.study.models import DATASHEET, check_model_option
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.results import RunResult, run_result
 from csm_pipeline.study.setup import table_levels
@@ -49,11 +50,13 @@ T = TypeVar("T")  # what a command's finish adds
 
 @dataclass(frozen=True)
 class RunOutcome:
-    """A run's result, its controllers' tick logs (for the recording) and the table it used."""
+    """A run's result, its controllers' tick logs (for the recording; a learning controller's: its last cycle's),
+    the table it used, and each learning controller's first cycle's log (``first_logs``)."""
 
     result: RunResult
     logs: dict[str, SimulationLog]
     table: ConfigurationSpaceTable
+    first_logs: dict[str, SimulationLog] = field(default_factory=dict)
 
 
 WATCH_S = 0.25  # how often a run's progress is reported
@@ -79,15 +82,19 @@ def run_experiment(
     request = request.for_robot(robot)
     say = progress or (lambda message: None)
     say(f"table: {robot.spec.name}, {table_levels(request, robot)} levels")
-    job_request, context = prepare_context(request, use_cache=request.use_cache, task=task, robot=robot)  # levels set
-    table, paper = context.table, context.paper
+    job_request, context = prepare_context(  # levels set
+        request, use_cache=request.use_cache, task=task, robot=robot, progress=say
+    )
+    model = context.model(request.seed)
+    if model.summary.model != DATASHEET:
+        say(f"model: {model.summary.model}")
     gross, fine = request.speeds
     say(f"plan: {task.name} at speed {gross:g} (gross), {fine:g} (fine)")
     plan, world, servo = job_plan(context, job_request)
     say(f"world: {world.config.profile}, model error {world.config.model_error:g} (seed {world.config.seed})")
     for line in servo.warnings(robot.spec.joint_names):
         (warn or say)(line)
-    logs: dict[str, SimulationLog] = {}
+    runs: dict[str, ControllerRun] = {}
     clocks = simulation_clocks(len(request.controllers))
     with _watching(clocks, plan.motion_time_s, simulated), LocalWorkers(jobs).runner(context, len(clocks)) as runner:
         for slot, name in enumerate(request.controllers):
@@ -95,13 +102,29 @@ def run_experiment(
             say(f"simulate: {name} at {np.min(bandwidth):.4g}-{np.max(bandwidth):.4g} rad/s")
             runner.submit(name, controller_job, (job_request, name, slot), name)
         while runner.running:
-            name, log = runner.next_finished()
-            logs[name] = log
+            name, finished = runner.next_finished()
+            runs[name] = finished
             clocks[request.controllers.index(name)] = math.inf  # done: counts in full
-    logs = {name: logs[name] for name in request.controllers}
-    metrics = {name: run_metrics(log) for name, log in logs.items()}
+    runs = {name: runs[name] for name in request.controllers}
+    metrics = {name: run.metrics for name, run in runs.items()}
+    cycles = {name: run.cycles for name, run in runs.items() if run.cycles}
     return RunOutcome(
-        result=run_result(request, task, robot, table, plan, servo, world, metrics, paper), logs=logs, table=table
+        result=run_result(
+            request,
+            task,
+            robot,
+            model.table,
+            plan,
+            servo,
+            world,
+            metrics,
+            model.paper,
+            cycles=cycles,
+            model=model.summary,
+        ),
+        logs={name: run.log for name, run in runs.items()},
+        table=model.table,
+        first_logs={name: run.first for name, run in runs.items() if run.first is not None},
     )
 
 
@@ -154,7 +177,8 @@ def execute_run(
     run_dir)`` (what the command adds: the reports, the recording) while the directory is still held."""
     request = request.validated()
     task = load_task(request.task)
-    request.for_robot(load_robot(task.robot))  # refused before a directory is claimed
+    robot = load_robot(task.robot)
+    check_model_option(request.for_robot(robot), robot)  # refused before a directory is claimed
     with job_directory(
         new_run_dir(task.name) if out_dir is None else out_dir, "run", created=out_dir is None
     ) as run_dir:
@@ -164,6 +188,7 @@ def execute_run(
             (
                 RESULTS_FILE,
                 *REPORT_FILES,
+                CYCLES_FIGURE,
                 RECORDING_FILE,
                 SWEEP_FILE,
                 *SWEEP_FOLDERS,

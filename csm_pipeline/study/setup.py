@@ -20,6 +20,7 @@ from csm_pipeline.execution.control_laws import (
 )
 from csm_pipeline.execution.drive_feedforward import DriveFeedforward
 from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, datasheet_drives, gain_margin, max_bandwidth
+from csm_pipeline.execution.learning import LearningConfig
 from csm_pipeline.execution.servo import (
     PAPER_BANDWIDTH,
     max_stable_bandwidth,
@@ -29,7 +30,16 @@ from csm_pipeline.execution.simulate import SimulationConfig
 from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import Robot, load_robot
-from csm_pipeline.study.requests import ALL_CONTROLLERS, DRIVE_AWARE, PAYLOAD_AWARE, SCHEDULED, RunRequest
+from csm_pipeline.study.requests import (
+    DRIVE_AWARE,
+    KNOWN_CONTROLLERS,
+    LEARNING_TERM,
+    PAYLOAD_AWARE,
+    SCHEDULED,
+    RunRequest,
+    base_controller,
+    is_learning,
+)
 from csm_pipeline.study.results import ControllerServo, ServoSettings
 from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, detect_dependence
 from csm_pipeline.tasks import load_task
@@ -54,16 +64,18 @@ def simulation_config(request: RunRequest, robot: Robot, world: TaskWorld) -> Si
 
 def model_terms(name: str, request: RunRequest, robot: Robot, task, profile: str) -> tuple[str, ...]:
     """What controller ``name`` models: the rigid arm (or its gravity and diagonal inertia), the declared part,
-    and in the realistic world the drive terms of the request."""
-    rigid = {"pd": (), "stanford": ("gravity", "diagonal inertia")}.get(name, ("rigid body",))
-    part = ("payload",) if name in PAYLOAD_AWARE and request.payload.declared(robot, task) is not None else ()
-    drive = request.drive_feedforward if name in DRIVE_AWARE and profile == "realistic" else ()
-    return (*rigid, *part, *drive)
+    in the realistic world the drive terms of the request, and a learning controller its learned correction."""
+    law = base_controller(name)
+    rigid = {"pd": (), "stanford": ("gravity", "diagonal inertia")}.get(law, ("rigid body",))
+    part = ("payload",) if law in PAYLOAD_AWARE and request.payload.declared(robot, task) is not None else ()
+    drive = request.drive_feedforward if law in DRIVE_AWARE and profile == "realistic" else ()
+    learned = (LEARNING_TERM,) if is_learning(name) else ()
+    return (*rigid, *part, *drive, *learned)
 
 
 def drive_feedforward(name: str, request: RunRequest, robot: Robot, profile: str) -> DriveFeedforward | None:
     """The drive feedforward of controller ``name`` from the datasheet (None: it has none)."""
-    if name not in DRIVE_AWARE or profile != "realistic" or not request.drive_feedforward:
+    if base_controller(name) not in DRIVE_AWARE or profile != "realistic" or not request.drive_feedforward:
         return None
     return DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, request.drive_feedforward)
 
@@ -80,7 +92,8 @@ def servo_settings(
 ) -> ServoSettings:
     """Every requested controller's servo (results.json ``servo``): ``max`` from its own loop on the nominal
     model (the Stanford scheme's schedule makes its loop see the inertia its gains are set at everywhere), its
-    bandwidth (csm-1978: the paper's), and the gain margin there. The world's own values are never used."""
+    bandwidth (csm-1978: the paper's), and the gain margin there; a learning controller's servo is its base
+    law's. The world's own values are never used."""
     n = robot.spec.num_joints
     if world.config.profile == "ideal":
         ratio = smallest_inertia_ratio(table, nominal)
@@ -122,10 +135,13 @@ def servo_settings(
             )
 
         rule = MAX_RULE
-    maxima = {scheduled: loop_max(scheduled) for scheduled in {name in SCHEDULED for name in request.controllers}}
+    maxima = {
+        scheduled: loop_max(scheduled)
+        for scheduled in {base_controller(name) in SCHEDULED for name in request.controllers}
+    }
     controllers = {}
     for name in request.controllers:
-        scheduled = name in SCHEDULED
+        scheduled = base_controller(name) in SCHEDULED
         choice = PAPER_BANDWIDTH if name == CSM_1978 else request.bandwidth
         bandwidth = choice.resolve(maxima[scheduled], n)
         controllers[name] = ControllerServo(
@@ -136,6 +152,20 @@ def servo_settings(
             model_terms(name, request, robot, task, world.config.profile),
         )
     return ServoSettings(request.damping, request.period_s, nominal, rule, controllers)
+
+
+LINK_LEAD_TICKS = 8  # the link-estimate design's phase lead: it raises the shoulder's corner ~20 -> 51-95 Hz
+
+
+def learning_config(request: RunRequest) -> LearningConfig:
+    """A learning controller's update for ``request``: from the motor encoders' error (Q's corner per joint), or
+    from the link's estimated error with Q's corner per move and a phase lead, the design that learns the link's
+    swing (docs/learning.md#learning-from-the-link; which is better depends on the arm)."""
+    if request.learn_from == "motor":
+        return LearningConfig(cycles=request.cycles)
+    return LearningConfig(
+        cycles=request.cycles, error_source="link-estimate", corner_per_move=True, lead_ticks=LINK_LEAD_TICKS
+    )
 
 
 def drive_variants(robot: Robot, world: TaskWorld) -> list[list[JointDrive]]:
@@ -188,7 +218,10 @@ def make_law(
     nominal: np.ndarray,
     paper: ConfigurationSpaceTable | None = None,
 ) -> ControlLaw:
-    """The controller ``name``'s model term; ``paper``: the paper's table (:data:`PAPER_TABLE`), for csm-1978."""
+    """The controller ``name``'s model term (a learning controller's: its base law's; the correction it learns
+    is added by :func:`~csm_pipeline.execution.learning.simulate_cycles`); ``paper``: the paper's table
+    (:data:`PAPER_TABLE`), for csm-1978."""
+    name = base_controller(name)
     if name == "pd":
         return IndependentJointPD(robot.spec.num_joints)
     if name == CSM_1978:
@@ -201,7 +234,7 @@ def make_law(
         return ConfigurationSpaceMethod(table, lookup)
     if name == "computed-torque":
         return ComputedTorque(robot.plant, robot.tool_frame.body().name())
-    raise ConfigError("run", "controller", name, f"allowed: {', '.join(ALL_CONTROLLERS)}")
+    raise ConfigError("run", "controller", name, f"allowed: {', '.join(KNOWN_CONTROLLERS)}")
 
 
 def smallest_inertia_ratio(table: ConfigurationSpaceTable, nominal: np.ndarray) -> np.ndarray:

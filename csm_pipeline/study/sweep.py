@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeVar
 
-from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.io.records import write_result
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
@@ -38,6 +37,7 @@ from csm_pipeline.progress import Progress, Say
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, job_plan, prepare_context, simulate_job
+from csm_pipeline.study.models import check_model_option
 from csm_pipeline.study.requests import RunRequest, SweepRequest
 from csm_pipeline.study.results import JobRecord, RunResult, SeedRuns, SweepResult
 from csm_pipeline.study.workers import Workers
@@ -62,19 +62,22 @@ def run_sweep(
     progress: Progress | None = None,
     workers: Workers | None = None,
     warn: Callable[[str], None] | None = None,
+    say: Say | None = None,
 ) -> SweepOutcome:
     """Run (or resume) the sweep in ``directory`` on ``workers`` (default: the request's: a local pool, or the
-    cluster at its scheduler); ``warn``: a line per controller whose loop is unstable, before the jobs start."""
+    cluster at its scheduler); ``warn``: a line per controller whose loop is unstable, before the jobs start;
+    ``say``: a line per identification (``--model identified``), before them."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
     request = replace(request, run=request.run.for_robot(robot))
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
+    check_model_option(request.run, robot)  # so is a model that is not one of the task's robot
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
-            return run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
+            return run_sweep(request, directory, progress=progress, workers=workers, warn=warn, say=say)
     with claimed_directory(directory, SWEEP_FILE, request.identity(), "sweep", (RESULTS_FILE,)) as directory:
-        return _run_claimed(request, directory, progress, workers, warn)
+        return _run_claimed(request, directory, progress, workers, warn, say)
 
 
 def _run_claimed(
@@ -83,9 +86,11 @@ def _run_claimed(
     progress: Progress | None,
     workers: Workers,
     warn: Callable[[str], None] | None,
+    say: Say | None,
 ) -> SweepOutcome:
-    run_request, context = prepare_context(request.run)  # once, before the workers: all get one table
     seeds = request.seeds
+    # once, before the workers: all get the models and tables (--model identified: one per seed)
+    run_request, context = prepare_context(request.run, seeds=seeds, progress=say)
     jobs = [
         (speed, seed, name)
         for speed in request.speeds
@@ -128,6 +133,7 @@ def execute_sweep(
     *,
     progress: Progress | None = None,
     warn: Say | None = None,
+    say: Say | None = None,
     finish: Callable[[SweepOutcome], T] | None = None,
 ) -> tuple[SweepOutcome, T | None]:
     """The ``sweep`` command: run (or resume) the sweep, write the combined ``results.json``, then
@@ -136,7 +142,7 @@ def execute_sweep(
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-sweep")
         with job_directory(directory, "sweep", created=out_dir is None):
-            outcome = run_sweep(request, directory, progress=progress, workers=workers, warn=warn)
+            outcome = run_sweep(request, directory, progress=progress, workers=workers, warn=warn, say=say)
             samples = (
                 None
                 if outcome.samples is None
@@ -163,8 +169,9 @@ def _job(
     as the bytes of its file."""
     run_request, speed, seed, name, keep_log = argument
     request = replace(run_request, speed=speed) if seed is None else replace(run_request, speed=speed, seed=seed)
-    log, run = simulate_job(context, request, name)
-    return JobRecord(FORMAT_VERSION, name, run, run_metrics(log)), log_bytes(log) if keep_log else None
+    simulated, run = simulate_job(context, request, name)
+    record = JobRecord(FORMAT_VERSION, name, run, simulated.metrics, simulated.cycles)
+    return record, log_bytes(simulated.log) if keep_log else None
 
 
 def _save(directory: Path, speed: float, seed: int | None, name: str, record: JobRecord, log: bytes | None) -> None:

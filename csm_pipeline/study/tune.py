@@ -40,7 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from csm_pipeline.execution.metrics import ControllerMetrics, run_metrics
+from csm_pipeline.execution.metrics import ControllerMetrics
 from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.execution.simulate import settle_tolerances
 from csm_pipeline.io.records import read_result, write_result
@@ -56,10 +56,11 @@ from csm_pipeline.io.run_store import (
     new_run_dir,
     write_json,
 )
-from csm_pipeline.progress import Progress
+from csm_pipeline.progress import Progress, Say
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
 from csm_pipeline.study.jobs import JobContext, check_table_size, planned, prepare_context, simulate_job
+from csm_pipeline.study.models import check_model_option
 from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, RunRequest, TuneRequest
 from csm_pipeline.study.results import PointRecord
 from csm_pipeline.study.search import LOWEST_SPEED, GainSearchResult, Outcome, Point, gain_search, max_gain_runs
@@ -90,10 +91,15 @@ def verify_path(directory: Path, controller: str, seed: int | None = None) -> Pa
 
 
 def run_tune(
-    request: TuneRequest, directory: Path, *, progress: Progress | None = None, workers: Workers | None = None
+    request: TuneRequest,
+    directory: Path,
+    *,
+    progress: Progress | None = None,
+    workers: Workers | None = None,
+    say: Say | None = None,
 ) -> TuneOutcome:
     """Run (or resume) the tune in ``directory`` on ``workers`` (default: the request's: a local pool, or the
-    cluster at its scheduler)."""
+    cluster at its scheduler); ``say``: a line per identification (``--model identified``), before the runs."""
     request = request.validated()
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
@@ -102,27 +108,35 @@ def run_tune(
         run=replace(request.run.for_robot(robot), fine_entry_tolerance_mm=FINE_ENTRY_FRACTION * request.precision_mm),
     )
     check_table_size(request.run, robot)  # a table too big to build is refused before the claim
+    check_model_option(request.run, robot)  # so is a model that is not one of the task's robot
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
-            return run_tune(request, directory, progress=progress, workers=workers)
+            return run_tune(request, directory, progress=progress, workers=workers, say=say)
     with claimed_directory(
         directory, TUNE_REQUEST_FILE, request.identity(), "tune", (RESULTS_FILE, SWEEP_FILE)
     ) as directory:
-        return _tune_claimed(request, directory, task.name, robot.spec.name, progress, workers)
+        return _tune_claimed(request, directory, task.name, robot.spec.name, progress, workers, say)
 
 
 def _tune_claimed(
-    request: TuneRequest, directory: Path, task: str, robot: str, progress: Progress | None, workers: Workers
+    request: TuneRequest,
+    directory: Path,
+    task: str,
+    robot: str,
+    progress: Progress | None,
+    workers: Workers,
+    say: Say | None,
 ) -> TuneOutcome:
-    run_request, context = prepare_context(request.run)  # once, before the workers
+    seeds = tuple(request.run.seed if seed is None else seed for seed in request.seeds)
+    run_request, context = prepare_context(request.run, seeds=seeds, progress=say)  # once, before the workers
     names = request.run.controllers
     candidates = {name: {b.text: b for b in request.candidates(name)} for name in names}
 
     def plan_duration_s(point: Point) -> float:
-        """A cycle at ``point`` is never shorter than its plan (moves and dwells): the gain search's bound."""
-        return planned(
-            context, replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed)
-        ).motion_time_s
+        """A cycle at ``point`` is never shorter than its plan (moves and dwells): the gain search's bound (the
+        shortest seed's, where each seed's model plans its own)."""
+        at = replace(run_request, gross_speed=point.gross_speed, fine_speed=point.fine_speed)
+        return min(planned(context, replace(at, seed=seed)).motion_time_s for seed in seeds)
 
     searches = {
         name: gain_search(
@@ -151,6 +165,7 @@ def execute_tune(
     out_dir: Path | None,
     *,
     progress: Progress | None = None,
+    say: Say | None = None,
     finish: Callable[[TuneOutcome], object] | None = None,
 ) -> TuneOutcome:
     """The ``tune`` command: run (or resume) the searches and write ``tune.json``, then ``finish(outcome)``
@@ -159,7 +174,7 @@ def execute_tune(
     with job_workers(request.jobs, request.scheduler) as workers:  # first: an unreachable scheduler writes nothing
         directory = out_dir if out_dir is not None else new_run_dir(f"{load_task(request.run.task).name}-tune")
         with job_directory(directory, "tune", created=out_dir is None):
-            outcome = run_tune(request, directory, progress=progress, workers=workers)
+            outcome = run_tune(request, directory, progress=progress, workers=workers, say=say)
             if finish is not None:
                 finish(outcome)
     return outcome
@@ -330,9 +345,16 @@ def _point_job(
     )
     if seed is not None:
         request = replace(request, seed=seed)
-    log, _ = simulate_job(context, request, name)
+    simulated, _ = simulate_job(context, request, name)
     return PointRecord(
-        FORMAT_VERSION, name, bandwidth.text, point.gross_speed, point.fine_speed, run_metrics(log), seed
+        FORMAT_VERSION,
+        name,
+        bandwidth.text,
+        point.gross_speed,
+        point.fine_speed,
+        simulated.metrics,
+        seed,
+        simulated.cycles,
     )
 
 
@@ -453,6 +475,7 @@ def tune_summary(
         "precision_mm": request.precision_mm,
         "max_speed": request.max_speed,
         "world": request.run.world,
+        "cycles": request.run.cycles,  # a learning controller's figures are its last cycle's
         "settle_tolerances": tolerances,
         "fine_entry_fraction": FINE_ENTRY_FRACTION,
         "bandwidths": [b.text for b in request.bandwidths],
