@@ -21,6 +21,7 @@ from csm_pipeline.execution.learning import (
     LearnedCorrection,
     LearningConfig,
     LearningDesign,
+    admissible_correction,
     convergence_factor,
     design_learning,
     iteration_matrix,
@@ -186,39 +187,69 @@ def test_learning_operator_and_update_against_a_hand_computed_case():
     q_measured = q_d + offset - np.array([0.0, 1.0, 2.0, 0.5, -1.0, 3.0, 7.0, 7.0])[:, None] * 1e-3
     step = StepRecord(0, "m", "gross", 0.0, 4 * PERIOD_S, 5 * PERIOD_S, True, 1.0, None)
     zeros = np.zeros((8, 1))
-    log = SimulationLog(
-        "pd",
-        t,
-        zeros,
-        zeros,
-        q_measured,
-        zeros,
-        q_d,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        zeros,
-        np.zeros(8, dtype=np.int64),
-        np.zeros(8, dtype=bool),
-        (step,),
-        None,
-        np.ones(1),
-        np.ones(1),
-        0.0,
-        transmission_offset=offset,
-    )
+    u = np.array([0.1, 0.2, 0.3, 0.2, 0.1, 0.0])
+    feedforward = np.array([5.0, 20.0, 40.0, 50.0, 40.0, 20.0, 5.0, 0.0])  # the law's own model torque
+
+    def log_of(effort_limit: float) -> SimulationLog:
+        tau_model = (feedforward + np.r_[u, 0.0, 0.0])[:, None]  # the correction played from the move's start
+        return SimulationLog(
+            "pd",
+            t,
+            zeros,
+            zeros,
+            q_measured,
+            zeros,
+            q_d,
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+            tau_model,
+            np.zeros(8, dtype=np.int64),
+            np.zeros(8, dtype=bool),
+            (step,),
+            None,
+            np.array([effort_limit]),
+            np.ones(1),
+            0.0,
+            transmission_offset=offset,
+        )
+
     measured = np.array([0.0, 1.0, 2.0, 0.5, -1.0, 3.0]) * 1e-3  # tick 5, the next step's, is in the window too
-    np.testing.assert_allclose(move_errors(log, plan, [6], PERIOD_S)[0][:, 0], measured, atol=1e-15)
+    np.testing.assert_allclose(move_errors(log_of(100.0), plan, [6], PERIOD_S)[0][:, 0], measured, atol=1e-15)
     gains = ServoGains.from_rule(40.0, 1.0, np.array([0.3]), np.array([100.0]))
     design = LearningDesign(0.5, np.array([100.0]), 2 * PERIOD_S, np.array([0.5]))
-    u = np.array([0.1, 0.2, 0.3, 0.2, 0.1, 0.0])
-    learned = update_correction(LearnedCorrection((u[:, None],)), log, plan, gains, design, PERIOD_S)
+    learned = update_correction(LearnedCorrection((u[:, None],)), log_of(100.0), plan, gains, design, PERIOD_S)
     expected = zero_phase_filter(
         u + learning_operator(measured, gains.kp[0], gains.kd[0], gains.ki[0], 0.5, PERIOD_S), 100.0, PERIOD_S
     )
-    np.testing.assert_allclose(learned.torque[0][:, 0], expected, rtol=1e-12)
+    np.testing.assert_allclose(learned.torque[0][:, 0], expected, rtol=1e-12)  # within the amplifier's range
     assert learned.updates == 1
+    # an amplifier of 45: f + u held within ±45 (f alone beyond it at tick 3: the correction may only pull back)
+    limited = update_correction(LearnedCorrection((u[:, None],)), log_of(45.0), plan, gains, design, PERIOD_S)
+    high = np.maximum(45.0 - feedforward[:6], 0.0)
+    low = np.minimum(-45.0 - feedforward[:6], 0.0)
+    np.testing.assert_allclose(limited.torque[0][:, 0], np.clip(expected, low, high), rtol=1e-12)
+    assert np.any(expected > high)  # the projection acted
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_projection_onto_the_amplifiers_range_is_a_nonexpansive_box(seed):
+    """admissible_correction: f + u within ±limits (or zero where f alone is beyond), u itself where it already is,
+    and ‖P x − P y‖ ≤ ‖x − y‖, the property that keeps the update's contraction."""
+    rng = np.random.default_rng(seed)
+    limits = np.array([10.0, 2.0, 50.0])
+    feedforward = rng.uniform(-1.3, 1.3, size=(200, 3)) * limits
+    x, y = rng.normal(scale=20.0, size=(2, 200, 3))
+    px, py = admissible_correction(x, feedforward, limits), admissible_correction(y, feedforward, limits)
+    inside = np.abs(feedforward) <= limits
+    assert np.all(np.abs(feedforward + px)[inside] <= np.broadcast_to(limits, feedforward.shape)[inside] + 1e-12)
+    beyond = ~inside
+    assert np.all(np.sign(px[beyond]) != np.sign(feedforward[beyond]))  # only pulls back, or zero
+    assert np.all(np.abs(px[beyond]) <= np.abs(x[beyond]))
+    within = np.abs(feedforward + x) <= limits
+    np.testing.assert_array_equal(px[within & inside], x[within & inside])
+    assert np.linalg.norm(px - py) <= np.linalg.norm(x - y)
 
 
 def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_settle_waits(joint):

@@ -5,7 +5,7 @@ reversals, the link's sag, the drives' deflection, the model's own error) repeat
 controller's torque the controller adds a correction u on the tick grid of each planned move, and after each
 cycle updates it from the error its own encoders measured in that cycle:
 
-    u_{k+1} = Q (u_k + L e_k),
+    u_{k+1} = Π Q (u_k + L e_k),
 
 per joint and per move, where
 
@@ -30,6 +30,9 @@ per joint and per move, where
   damped at its heaviest pose (the Stanford arm's waist, its gains set at home) learns only below that resonance.
   With ``corner_per_move`` the corner is set per move and joint instead, on the link inertias that move meets
   (± ``INERTIA_MARGIN``), up to ``MOVE_CORNER_CAP`` of Nyquist: the factor alone bounds it.
+* Π projects the result onto what the amplifier can deliver beside the controller's own feedforward
+  (:func:`admissible_correction`): where the drive clips, the correction has no effect, and an unprojected
+  update would grow there cycle after cycle.
 
 Convergence (Bristow, Tharayil & Alleyne 2006; Norrlöf & Gunnarsson 2002): the change of the correction from
 cycle to cycle obeys Δu_{k+1} = Q (I − L P) Δu_k on the nominal linearised loop, so the update converges
@@ -297,7 +300,6 @@ def move_errors(
             log.controller,
             "has no transmission offset: learning needs the controller's own motor setpoint (a log from simulate)",
         )
-    ticks = np.rint(log.t / period_s).astype(np.int64)
     error = log.q_d + log.transmission_offset - log.q_measured
     estimated = np.array([source == "link-estimate" for source in sources], dtype=bool)
     if np.any(estimated):
@@ -305,25 +307,52 @@ def move_errors(
             raise ConfigError("learning", "drive", None, "the link estimate needs the datasheet's drive")
         link = link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, period_s)
         error[:, estimated] = (log.q_d - link)[:, estimated]
+    return [
+        _windowed(error, span, count)
+        for span, count in zip(_window_spans(log, plan, rows, period_s), rows, strict=True)
+    ]
+
+
+def _window_spans(log: SimulationLog, plan: Plan, rows: Sequence[int], period_s: float) -> list[tuple[int, int] | None]:
+    """Per plan segment, the log rows its window covers, (first row, count), the count cut at the log's end; None
+    for a move the log does not hold through its trajectory."""
+    ticks = np.rint(log.t / period_s).astype(np.int64)
     starts = {step.step_index: step for step in log.steps if step.kind in MOVE_KINDS}
-    out: list[np.ndarray | None] = []
+    spans: list[tuple[int, int] | None] = []
     for segment, count in zip(plan.segments, rows, strict=True):
         step = starts.get(segment.step_index)
         if step is None:
-            out.append(None)
+            spans.append(None)
             continue
         start = round(step.t_start_s / period_s)
         length = min(count, int(ticks[-1]) + 1 - start)
         first = int(np.searchsorted(ticks, start))
         held = ticks[first : first + length]
         whole = held.size == length and np.all(held == start + np.arange(length))
-        if length < segment_ticks(segment.duration_s, period_s) or not whole:
-            out.append(None)
-            continue
-        window = np.zeros((count, error.shape[1]))
-        window[:length] = error[first : first + length]
-        out.append(window)
-    return out
+        spans.append(None if length < segment_ticks(segment.duration_s, period_s) or not whole else (first, length))
+    return spans
+
+
+def _windowed(values: np.ndarray, span: tuple[int, int] | None, count: int) -> np.ndarray | None:
+    """``count`` rows of ``values`` from the span's first row, zero past the span; None without a span."""
+    if span is None:
+        return None
+    first, length = span
+    window = np.zeros((count, values.shape[1]))
+    window[:length] = values[first : first + length]
+    return window
+
+
+def admissible_correction(u: np.ndarray, feedforward: np.ndarray, effort_limits: np.ndarray) -> np.ndarray:
+    """The correction ``u`` (rows, n) projected onto what the amplifier can deliver on top of the controller's own
+    feedforward ``feedforward`` (rows, n): f + u within ±``effort_limits``, the box widened to hold zero where f
+    alone is beyond them (there the correction may only pull back). Where the amplifier clips, a correction has no
+    effect and the error it should remove stays, so an unprojected update grows without bound there (windup);
+    projected, it stops at the limit. A projection onto a box is nonexpansive, so with the box fixed the update
+    keeps its contraction ρ."""
+    low = np.minimum(-effort_limits - feedforward, 0.0)
+    high = np.maximum(effort_limits - feedforward, 0.0)
+    return np.clip(u, low, high)
 
 
 def update_correction(
@@ -335,12 +364,20 @@ def update_correction(
     period_s: float,
 ) -> LearnedCorrection:
     """u ← Q (u + L e) per move and joint, from the error the controller measured in ``log`` (a cycle run with
-    ``correction``); a move the log does not hold keeps its correction."""
+    ``correction``), projected onto what the amplifier can deliver beside the controller's own feedforward in that
+    cycle (:func:`admissible_correction`); a move the log does not hold keeps its correction."""
     n = len(plan.joint_names)
     rows = [u.shape[0] for u in correction.torque]
     errors = move_errors(log, plan, rows, period_s, design.error_sources, design.drive)
+    spans = _window_spans(log, plan, rows, period_s)
+    applied = np.zeros_like(log.tau_model)  # the correction added at each row: every window from its move's start
+    for u, span in zip(correction.torque, spans, strict=True):
+        if span is not None:
+            first, length = span
+            applied[first : first + length] += u[:length]
+    feedforward = log.tau_model - applied  # the controller's own model torque, without the correction
     torque = []
-    for m, (u, e) in enumerate(zip(correction.torque, errors, strict=True)):
+    for m, (u, e, span) in enumerate(zip(correction.torque, errors, spans, strict=True)):
         if e is None:
             torque.append(u)
             continue
@@ -350,7 +387,7 @@ def update_correction(
                 e[:, i], gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s, design.lead_ticks
             )
             updated[:, i] = zero_phase_filter(u[:, i] + step, design.corner(m, i), period_s)
-        torque.append(updated)
+        torque.append(admissible_correction(updated, _windowed(feedforward, span, len(u)), log.effort_limits))
     return LearnedCorrection(tuple(torque), correction.updates + 1)
 
 

@@ -95,8 +95,8 @@ def prepare_context(
     """Build (or read) the controllers' models (:func:`~.models.controller_models`; ``seeds``: the worlds the
     jobs meet, default the request's) and the tables the jobs need, in this process: the request with its levels
     set, and the context every worker is given (``task`` and ``robot``: the request's, when the caller has
-    loaded them; ``progress``: a line per identification). Its key holds a digest of the task's content, so a
-    process that runs a task file again after it changed plans it again."""
+    loaded them; ``progress``: a line per identification and per table). Its key holds a digest of the task's
+    content, so a process that runs a task file again after it changed plans it again."""
     task = load_task(run_request.task) if task is None else task
     robot = load_robot(task.robot) if robot is None else robot
     seeds = (run_request.seed,) if seeds is None else seeds
@@ -109,6 +109,8 @@ def prepare_context(
         if sha not in tables:  # seeds that share a model share its tables
             # the model's own table dimensions: an identified arm's small offsets may add one (the budget holds)
             levels_of[sha] = table_levels(run_request, model)
+            if progress is not None:
+                progress(f"table: {model.spec.name}, {levels_of[sha]} levels")
             table = load_or_build(model, TableRequest(levels=levels_of[sha]), use_cache=use_cache)
             paper = load_or_build(model, PAPER_TABLE, use_cache=use_cache) if paper_runs else None
             tables[sha] = (table, paper)

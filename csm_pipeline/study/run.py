@@ -40,7 +40,6 @@ from csm_pipeline.study.jobs import ControllerRun, controller_job, job_plan, pre
 from csm_pipeline.study.models import DATASHEET, check_model_option
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.results import RunResult, run_result
-from csm_pipeline.study.setup import table_levels
 from csm_pipeline.study.workers import LocalWorkers, interrupts_to_this_thread
 from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.tasks import load_task
@@ -81,7 +80,6 @@ def run_experiment(
     robot = load_robot(task.robot)
     request = request.for_robot(robot)
     say = progress or (lambda message: None)
-    say(f"table: {robot.spec.name}, {table_levels(request, robot)} levels")
     job_request, context = prepare_context(  # levels set
         request, use_cache=request.use_cache, task=task, robot=robot, progress=say
     )
