@@ -76,12 +76,16 @@ def check_model(model: Robot, truth: Robot, path: Path) -> None:
         )
 
 
-def check_model_option(request: RunRequest, truth: Robot) -> None:
+def check_model_option(request: RunRequest, truth: Robot) -> Robot:
     """Refuse a ``--model`` folder that is missing or not a model of ``truth``, before a command claims its
-    directory."""
-    if request.model not in (None, IDENTIFIED):
-        path = description_path(request.model)
-        check_model(load_robot(path), truth, path)
+    directory; the robot the controllers' table is built from, as far as it is known before any identification:
+    the folder's model, else ``truth`` (the datasheet; an identified arm is known once it is identified)."""
+    if request.model in (None, IDENTIFIED):
+        return truth
+    path = description_path(request.model)
+    model = load_robot(path)
+    check_model(model, truth, path)
+    return model
 
 
 def table_robot(robot: str, model: str | None) -> str:

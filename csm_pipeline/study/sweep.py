@@ -71,8 +71,8 @@ def run_sweep(
     task = load_task(request.run.task)
     robot = load_robot(task.robot)
     request = replace(request, run=request.run.for_robot(robot))
-    check_table_size(request.run, robot)  # a table too big to build is refused before the claim
-    check_model_option(request.run, robot)  # so is a model that is not one of the task's robot
+    # a model that is not one of the task's robot, and a table of it too big to build, are refused before the claim
+    check_table_size(request.run, check_model_option(request.run, robot))
     if workers is None:
         with job_workers(request.jobs, request.scheduler) as workers:  # an unreachable scheduler: before the claim
             return run_sweep(request, directory, progress=progress, workers=workers, warn=warn, say=say)
