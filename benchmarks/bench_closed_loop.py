@@ -59,9 +59,8 @@ from csm_pipeline.study.setup import (
     make_law,
     servo_settings,
     simulation_config,
-    table_levels,
+    table_request,
 )
-from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world import WorldConfig, build_world
 from csm_pipeline.world.task_analysis import analyse_task_world
@@ -105,7 +104,7 @@ def main() -> None:
     paper = load_or_build(robot, PAPER_TABLE)
     for profile in ("ideal", "realistic"):
         request = RunRequest(args.task, args.speed, world=profile).validated()
-        table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+        table = load_or_build(robot, table_request(request, robot))
         world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
         servo = servo_settings(request, robot, table, nominal, world, task)
         config = simulation_config(request, robot, world)

@@ -38,9 +38,8 @@ from csm_pipeline.study.setup import (
     make_law,
     servo_settings,
     simulation_config,
-    table_levels,
+    table_request,
 )
-from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
 
@@ -94,7 +93,7 @@ def main() -> None:
         .validated()
         .for_robot(robot)
     )
-    table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+    table = load_or_build(robot, table_request(request, robot))
     plan = plan_task(task, request.speed)
     world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
     nominal = nominal_inertia(robot)

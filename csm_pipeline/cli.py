@@ -161,8 +161,8 @@ _table_choice = _options(
         "--levels",
         type=int,
         default=None,
-        help=f"Table levels per dimension [default: the most within {DEFAULT_CELL_BUDGET:,} cells: 16 for "
-        "the Stanford arm, 9 for the UR5].",
+        help=f"Table levels per dimension, over every joint the coefficients depend on [default: the most within "
+        f"{DEFAULT_CELL_BUDGET:,} cells, over the joints worth their resolution: 16 over 4 on both shipped arms].",
     ),
     click.option(
         "--lookup",

@@ -17,8 +17,7 @@ from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.setup import servo_settings, table_levels
-from csm_pipeline.table import TableRequest
+from csm_pipeline.study.setup import servo_settings, table_request
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.model_error import DRIVE_FACTORS, draw_drive_perturbation
 from csm_pipeline.world.task_analysis import analyse_task_world
@@ -84,7 +83,7 @@ def test_max_comes_from_the_datasheet_not_from_the_world():
     settings = []
     for seed in (0, 7):
         request = RunRequest(task.name, 2.0, seed=seed, controllers=("pd", "stanford")).validated().for_robot(robot)
-        table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+        table = load_or_build(robot, table_request(request, robot))
         world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
         settings.append(servo_settings(request, robot, table, nominal_inertia(robot), world, task))
     assert to_record(settings[0]) == to_record(settings[1])

@@ -22,9 +22,8 @@ from csm_pipeline.study.setup import (
     make_law,
     servo_settings,
     simulation_config,
-    table_levels,
+    table_request,
 )
-from csm_pipeline.table import TableRequest
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
 
@@ -98,7 +97,7 @@ def speed_2():
     task = load_task("assembly_task")
     robot = load_robot(task.robot)
     request = RunRequest(task.name, 2.0).validated().for_robot(robot)
-    table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+    table = load_or_build(robot, table_request(request, robot))
     plan = plan_task(task, request.speed)
     world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
     return request, task, robot, table, plan, world

@@ -62,7 +62,8 @@ def cache_path(robot: Robot, request: TableRequest, cache_dir: Path | None = Non
     levels = f"M{request.levels}" + "".join(f"-{k}{m}" for k, m in sorted((request.per_joint_levels or {}).items()))
     prune = "" if request.prune_threshold is None else f"-prune{request.prune_threshold:g}"
     payload = "" if request.payload else "-nopayload"
-    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}{payload}{TABLE_SUFFIX}"
+    held = "".join(f"-held-{name}" for name in sorted(request.held_joints))
+    name = f"{spec.name}-{spec.content_sha256[:12]}-{levels}-{request.dtype}{prune}{payload}{held}{TABLE_SUFFIX}"
     return (cache_dir or default_cache_dir()) / name
 
 

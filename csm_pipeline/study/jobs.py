@@ -39,9 +39,9 @@ from csm_pipeline.study.setup import (
     planning_dynamics,
     servo_settings,
     simulation_config,
-    table_levels,
+    table_request,
 )
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest
+from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.table.build import check_build_size
 from csm_pipeline.tasks import Task, load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
@@ -80,7 +80,7 @@ class JobContext:
 def check_table_size(run_request: RunRequest, robot: Robot) -> None:
     """Refuse the run's table levels if the table would be too big to build (:func:`check_build_size`), before
     the command claims a directory."""
-    check_build_size(robot, TableRequest(levels=table_levels(run_request, robot)))
+    check_build_size(robot, table_request(run_request, robot))
 
 
 def prepare_context(
@@ -107,11 +107,13 @@ def prepare_context(
     for seed, (model, summary) in controller_models(run_request, robot, task.robot, seeds, progress=progress).items():
         sha = model.spec.content_sha256
         if sha not in tables:  # seeds that share a model share its tables
-            # the model's own table dimensions: an identified arm's small offsets may add one (the budget holds)
-            levels_of[sha] = table_levels(run_request, model)
+            # the model's own table design: an identified arm depends on every joint a little (table_request)
+            chosen = table_request(run_request, model)
+            levels_of[sha] = chosen.levels
             if progress is not None:
-                progress(f"table: {model.spec.name}, {levels_of[sha]} levels")
-            table = load_or_build(model, TableRequest(levels=levels_of[sha]), use_cache=use_cache)
+                held = "".join(f", {name} held at home" for name in chosen.held_joints)
+                progress(f"table: {model.spec.name}, {levels_of[sha]} levels{held}")
+            table = load_or_build(model, chosen, use_cache=use_cache)
             paper = load_or_build(model, PAPER_TABLE, use_cache=use_cache) if paper_runs else None
             tables[sha] = (table, paper)
         run_request.payload.declared(model, task)  # a part the controllers cannot be told of is refused here

@@ -80,7 +80,7 @@ class RunRequest:
     gross_speed: float | None = None  # the gross moves' speed factor; None: ``speed``
     fine_speed: float | None = None  # the fine moves' speed factor; None: ``speed``
     controllers: tuple[str, ...] = ALL_CONTROLLERS
-    levels: int | None = None  # None: the cell-budget default (see table_levels)
+    levels: int | None = None  # None: the cell-budget default (see table_request)
     lookup: str = "multilinear"  # csm's and stanford's lookup in the run's table (csm-1978 always nearest)
     bandwidth: BandwidthChoice = BandwidthChoice()  # max
     damping: float = DEFAULT_DAMPING

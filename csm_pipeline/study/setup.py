@@ -4,8 +4,6 @@ and the simulator's configuration. The world's own values are never used here.""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
@@ -41,13 +39,13 @@ from csm_pipeline.study.requests import (
     is_learning,
 )
 from csm_pipeline.study.results import ControllerServo, ServoSettings
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, detect_dependence
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, design_table
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
 
-# Default table resolution of a run: the most levels per dimension that keep the table within this many
-# cells (16 for the Stanford arm's 4-D table, 9 for the UR5's 5-D one).
+# Default table size of a run: the most levels per dimension that keep the table within this many cells, over
+# the dimensions design_table chooses (16 levels over 4 joints on both shipped arms).
 DEFAULT_CELL_BUDGET = 65536
 
 
@@ -192,7 +190,7 @@ def plan_with(
         return plan_task(task_name, gross, fine_speed=fine)
     task = load_task(task_name)
     robot = load_robot(task.robot)
-    table = load_or_build(robot, TableRequest(levels=table_levels(request, robot)))
+    table = load_or_build(robot, table_request(request, robot))
     return plan_task(task, gross, planning_dynamics(torque_model, table), fine_speed=fine)
 
 
@@ -201,13 +199,14 @@ def planning_dynamics(torque_model: str, table: ConfigurationSpaceTable):
     return None if torque_model == "exact" else table.lookup("multilinear").inverse_dynamics
 
 
-def table_levels(request: RunRequest, robot: Robot) -> int:
-    """The request's levels, or the most levels per dimension within ``DEFAULT_CELL_BUDGET`` cells."""
+def table_request(request: RunRequest, robot: Robot) -> TableRequest:
+    """The run's table: the request's levels over every joint the coefficients depend on, or by default the
+    design within ``DEFAULT_CELL_BUDGET`` cells (:func:`~csm_pipeline.table.design_table`: the budget's levels,
+    holding a weakly coupled joint at home where the other dimensions' resolution is worth more)."""
     if request.levels is not None:
-        return request.levels
-    dependence = detect_dependence(robot)
-    dims = max(len(dependence.inertia_joints), len(dependence.gravity_joints), 1)
-    return max(2, int(math.floor(DEFAULT_CELL_BUDGET ** (1.0 / dims) + 1e-9)))
+        return TableRequest(levels=request.levels)
+    design = design_table(robot, DEFAULT_CELL_BUDGET)
+    return TableRequest(levels=design.levels, held_joints=design.held_joints)
 
 
 def make_law(

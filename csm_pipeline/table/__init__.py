@@ -2,6 +2,7 @@
 
 from csm_pipeline.table.build import DEFAULT_LEVELS, FORMAT_VERSION, TableRequest, build_table
 from csm_pipeline.table.dependence import Dependence, detect_dependence
+from csm_pipeline.table.design import TableDesign, design_table
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
@@ -23,8 +24,10 @@ __all__ = [
     "Dependence",
     "Grid",
     "TableLookup",
+    "TableDesign",
     "TableMetadata",
     "TableRequest",
     "build_table",
+    "design_table",
     "detect_dependence",
 ]

@@ -66,6 +66,9 @@ class TableRequest:
     dtype: str = "float64"
     prune_threshold: float | None = None
     payload: bool = True  # also store the payload terms (:mod:`.payload`)
+    # joints the coefficients depend on that the table holds at home instead (:mod:`.design`: at the same cells
+    # the other dimensions' resolution is worth more than their weak dependence)
+    held_joints: tuple[str, ...] = ()
 
     @classmethod
     def from_text(cls, levels: str, dtype: str = "float64", prune_threshold: float | None = None) -> TableRequest:
@@ -100,6 +103,9 @@ class TableRequest:
             raise ConfigError("table", "payload", self.payload, "must be true or false")
         if self.prune_threshold is not None and not (np.isfinite(self.prune_threshold) and self.prune_threshold > 0):
             raise ConfigError("table", "prune", self.prune_threshold, "must be a finite number > 0 (N·m)")
+        for name in self.held_joints:
+            if name not in joint_names:
+                raise ConfigError("table", "held_joints", name, f"not a joint; joints: {', '.join(joint_names)}")
         return self
 
     def levels_for(self, joint_name: str) -> int:
@@ -185,6 +191,8 @@ def _planned_tables(
     slot start, slot stop); refuses per-joint levels of a joint no table depends on, and a size over
     ``MAX_BUILD_BYTES``."""
     spec = robot.spec
+    held = {spec.joint_names.index(name) for name in request.held_joints}
+    dependence = _without(dependence, held)
     dims = {spec.joint_names[j] for j in (*dependence.gravity_joints, *dependence.inertia_joints)}
     for name in sorted(set(request.per_joint_levels or {}) - dims):
         raise ConfigError(
@@ -207,7 +215,7 @@ def _planned_tables(
             _GroupPlan(
                 "P",
                 "payload",
-                detect_payload_dependence(robot, frame),
+                _without(detect_payload_dependence(robot, frame), held),
                 (k * n, k * p * (1 + n)),
                 np.concatenate([np.tile(blocks[a:b], k) for a, b in per_block]),
                 np.concatenate([np.tile(scale[a:b], k) for a, b in per_block]),
@@ -216,6 +224,16 @@ def _planned_tables(
     specs = [(plan, group) for plan in plans for group in plan.groups(spec, request)]
     _check_build_size(spec.name, request, [(grid, stop - start) for _, (_, grid, start, stop) in specs])
     return frame, specs
+
+
+def _without(dependence: Dependence, held: set[int]) -> Dependence:
+    """``dependence`` with the ``held`` joints taken out of both groups (held at home while the nodes are
+    computed, like every joint the table does not depend on)."""
+    return dataclasses.replace(
+        dependence,
+        gravity_joints=tuple(j for j in dependence.gravity_joints if j not in held),
+        inertia_joints=tuple(j for j in dependence.inertia_joints if j not in held),
+    )
 
 
 def _check_build_size(robot_name: str, request: TableRequest, groups: list[tuple[Grid, int]]) -> None:
