@@ -87,3 +87,18 @@ def test_a_held_joint_must_be_a_joint_and_names_its_own_cache_file():
         TableRequest(levels=4, held_joints=("wrist",)).validated(robot.spec.joint_names)
     held = TableRequest(levels=4, held_joints=("joint5",))
     assert cache_path(robot, held) != cache_path(robot, TableRequest(levels=4))
+
+
+def test_the_held_joints_are_kept_in_the_table_file_and_its_summary(tmp_path):
+    """A table built with a held joint says so in its metadata, through its file, and in a run's table summary."""
+    from csm_pipeline.io.table_store import load_table, save_table
+    from csm_pipeline.study.results import TableSummary
+
+    robot = load_robot("stanford_arm")
+    table = build_table(robot, TableRequest(levels=2, held_joints=("joint5",), payload=False), jobs=1)
+    assert table.metadata.held_joints == ("joint5",)
+    assert "joint5" not in {robot.spec.joint_names[j] for t in table.tables for j in t.grid.joints}
+    save_table(table, tmp_path / "t.npz", "stanford_arm")
+    loaded = load_table(tmp_path / "t.npz", robot)
+    assert loaded.metadata.held_joints == ("joint5",)
+    assert TableSummary.of(loaded).held_joints == ("joint5",)

@@ -80,6 +80,7 @@ def save_table(table: ConfigurationSpaceTable, path: Path, robot_source: str, *,
         "dtype": meta.dtype,
         "prune_threshold": meta.prune_threshold,
         "dtype_added_rel_rms": meta.dtype_added_rel_rms,
+        "held_joints": list(meta.held_joints),
         "tables": [_part_header(part) for part in table.tables],
         "payload": None
         if table.payload is None
@@ -142,6 +143,7 @@ def load_table(path: Path, robot: Robot | None = None) -> ConfigurationSpaceTabl
         prune_threshold=header["prune_threshold"],
         format_version=int(header["format_version"]),
         dtype_added_rel_rms={str(k): float(v) for k, v in header["dtype_added_rel_rms"].items()},
+        held_joints=tuple(header.get("held_joints", ())),  # absent from files written before the table design
     )
     return ConfigurationSpaceTable(metadata, parts, arrays["velocity_limits"], arrays["acceleration_limits"], payload)
 

@@ -292,7 +292,13 @@ def markdown(summary: dict) -> str:
         "",
         "## Configuration-space table",
         "",
-        f"- dimensions: {', '.join(table.table_dims)}; levels {table.levels}; {table.cells} cells",
+        f"- dimensions: {', '.join(table.table_dims)}; levels {table.levels}; {table.cells} cells"
+        + (
+            f"; held at home: {', '.join(table.held_joints)} (the default design: at these cells, more accurate "
+            "than a dimension for them)"
+            if table.held_joints
+            else ""
+        ),
         f"- coefficients per cell: {stages['nominal']} nominal, {stages['after_symmetry']} after symmetry, "
         f"{stages['after_zeros']} after zeros, {stages['after_duplicates']} after duplicates, "
         f"{stages['after_pruning']} stored",

@@ -108,6 +108,7 @@ class TableSummary:
     payload_coefficients_per_cell: dict[str, int] | None = None
     payload_words: int | None = None
     payload_bytes: int | None = None
+    held_joints: tuple[str, ...] = ()  # joints the coefficients depend on that the table holds at home
 
     @classmethod
     def of(cls, table: ConfigurationSpaceTable) -> TableSummary:
@@ -126,6 +127,7 @@ class TableSummary:
             payload_coefficients_per_cell=counts.get("payload_coefficients_per_cell"),
             payload_words=counts.get("payload_words"),
             payload_bytes=counts.get("payload_bytes"),
+            held_joints=table.metadata.held_joints,
         )
 
 

@@ -167,6 +167,7 @@ def build_table(
             dtype="float64",
             prune_threshold=request.prune_threshold,
             format_version=FORMAT_VERSION,
+            held_joints=tuple(request.held_joints),
         ),
         tables=tuple(parts),
         payload=None if frame is None else PayloadTerms(frame, tuple(built["payload"])),

@@ -195,6 +195,7 @@ class TableMetadata:
     prune_threshold: float | None
     format_version: int
     dtype_added_rel_rms: dict[str, float] = field(default_factory=dict)
+    held_joints: tuple[str, ...] = ()  # joints it depends on a little, held at home (TableRequest.held_joints)
 
 
 @dataclass(frozen=True)
