@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from csm_pipeline.robots import Robot
+from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
-from csm_pipeline.table.coefficients import gravity_term
+from csm_pipeline.table.coefficients import SlotLayout, gravity_term
 from csm_pipeline.table.dependence import detect_dependence
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
@@ -34,8 +35,9 @@ MAX_HELD = 2  # at most this many of the weakest joints are tried without their 
 @dataclass(frozen=True)
 class TableDesign:
     """The chosen grid: ``levels`` per dimension over ``dimensions`` (joint names), ``held_joints`` the joints the
-    coefficients depend on that the table holds at home; ``estimated_error`` its largest relative G or M error
-    over the samples, and ``candidates`` every candidate's (dimensions, levels, error)."""
+    coefficients depend on that the table holds at home; ``estimated_error`` its largest relative lookup error
+    over the samples and groups (:func:`coefficient_groups`), and ``candidates`` every candidate's (dimensions,
+    levels, error)."""
 
     levels: int
     dimensions: tuple[str, ...]
@@ -118,16 +120,18 @@ def coefficient_groups(robot: Robot) -> list[CoefficientGroup]:
     if frame is not None:
         evaluator = PayloadEvaluator(robot, frame)
         payload = detect_payload_dependence(robot, frame)
+        gravity_slots = NUM_PARAMETERS * robot.spec.num_joints  # the payload's G comes first and needs no bias
+        no_pairs = np.zeros(SlotLayout(robot.spec.num_joints).num_pairs, dtype=bool)  # J alone: C is not wanted
         groups += [
             CoefficientGroup(
                 "payload G",
-                lambda q: evaluator.blocks(q)[0],
+                lambda q: evaluator.slots(q, 0, gravity_slots),
                 payload.gravity_joints,
                 np.asarray(payload.gravity_change),
             ),
             CoefficientGroup(
                 "payload J",
-                lambda q: evaluator.blocks(q)[1],
+                lambda q: evaluator.blocks(q, no_pairs)[1],
                 payload.inertia_joints,
                 np.asarray(payload.inertia_change),
             ),
