@@ -19,7 +19,6 @@ import numpy as np
 
 from csm_pipeline.errors import TableModelMismatchError
 from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
-from csm_pipeline.execution.learning import simulate_cycles
 from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.metrics import ControllerMetrics, run_metrics
 from csm_pipeline.execution.simulate import SimulationLog, simulate
@@ -265,6 +264,8 @@ def simulate_controller(
     )
     if not is_learning(name):
         return ControllerRun(simulate(*arguments, progress))
+    from csm_pipeline.execution.learning import simulate_cycles  # SciPy's signal tools: imported only to learn
+
     cycles, planned_s = run_request.cycles, plan.motion_time_s
 
     def cycle_progress(cycle: int, t_s: float) -> None:

@@ -4,6 +4,8 @@ and the simulator's configuration. The world's own values are never used here.""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from csm_pipeline.errors import ConfigError
@@ -18,7 +20,6 @@ from csm_pipeline.execution.control_laws import (
 )
 from csm_pipeline.execution.drive_feedforward import DriveFeedforward
 from csm_pipeline.execution.flexible_loop import MAX_RULE, JointDrive, datasheet_drives, gain_margin, max_bandwidth
-from csm_pipeline.execution.learning import LearningConfig
 from csm_pipeline.execution.servo import (
     PAPER_BANDWIDTH,
     max_stable_bandwidth,
@@ -43,6 +44,9 @@ from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, design_tab
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
+
+if TYPE_CHECKING:
+    from csm_pipeline.execution.learning import LearningConfig
 
 # Default table size of a run: the most levels per dimension that keep the table within this many cells, over
 # the dimensions design_table chooses (16 levels over 4 joints on both shipped arms).
@@ -159,6 +163,8 @@ def learning_config(request: RunRequest) -> LearningConfig:
     """A learning controller's update for ``request``: from the motor encoders' error (Q's corner per joint), or
     from the link's estimated error with Q's corner per move and a phase lead, the design that learns the link's
     swing (docs/learning.md#learning-from-the-link; which is better depends on the arm)."""
+    from csm_pipeline.execution.learning import LearningConfig  # SciPy's signal tools: imported only to learn
+
     if request.learn_from == "motor":
         return LearningConfig(cycles=request.cycles)
     return LearningConfig(
