@@ -31,9 +31,8 @@ from csm_pipeline.study.requests import (
     RunRequest,
     alias_notes,
 )
-from csm_pipeline.study.setup import DEFAULT_CELL_BUDGET
 from csm_pipeline.table import LOOKUP_MODES, STORAGE_DTYPES
-from csm_pipeline.table.build import DEFAULT_LEVELS
+from csm_pipeline.table.design import DEFAULT_CELL_BUDGET
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES
 from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
 
@@ -305,10 +304,11 @@ _recording = _options(
 _table_build = _options(
     click.option(
         "--levels",
-        default=str(DEFAULT_LEVELS),
-        show_default=True,
+        default=None,
         metavar="M[,JOINT=M...]",
-        help="Grid levels per table dimension; per-joint overrides after a comma.",
+        help="Grid levels per table dimension, over every joint the coefficients depend on; per-joint overrides "
+        "after a comma [default: the table a run uses, the most levels within "
+        f"{DEFAULT_CELL_BUDGET:,} cells over the joints worth their resolution].",
     ),
     click.option(
         "--dtype",
@@ -661,14 +661,13 @@ def table() -> None:
 def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, model, out) -> None:
     """Build ROBOT's table (--model DIR: that model's of ROBOT) from Drake and save it (to the cache and/or
     --out)."""
-    from csm_pipeline.reports.table_info import build_table_file, format_table_info
+    from csm_pipeline.reports.table_info import TableChoice, build_table_file, format_table_info
     from csm_pipeline.study.models import table_robot
-    from csm_pipeline.table import TableRequest
 
     with _ProgressBar("building table") as bar:
         info = build_table_file(
             table_robot(robot, model),
-            TableRequest.from_text(levels, dtype, prune),
+            TableChoice(levels, dtype, prune),
             out=out,
             use_cache=not no_cache,
             jobs=jobs,
@@ -685,15 +684,14 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json, mod
     """Accounting and accuracy of ROBOT's table (--model DIR: that model's of ROBOT; cached, built if missing)
     or of a table FILE (.npz)."""
     from csm_pipeline.io.table_store import names_table_file
-    from csm_pipeline.reports.table_info import format_table_info
+    from csm_pipeline.reports.table_info import TableChoice, format_table_info
     from csm_pipeline.reports.table_info import table_info as describe
     from csm_pipeline.study.models import table_robot
-    from csm_pipeline.table import TableRequest
 
     def rebuilding(exc) -> None:
         click.echo(f"warning: {exc}; rebuilding", err=True)
 
-    chosen = levels != str(DEFAULT_LEVELS) or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache or model
+    chosen = levels is not None or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache or model
     if names_table_file(robot_or_file) and chosen:
         raise ConfigError(
             "table info",
@@ -704,7 +702,7 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json, mod
     with _ProgressBar("building table") as bar:
         info = describe(
             robot_or_file if names_table_file(robot_or_file) else table_robot(robot_or_file, model),
-            TableRequest.from_text(levels, dtype, prune),
+            TableChoice(levels, dtype, prune),
             use_cache=not no_cache,
             jobs=jobs,
             progress=bar,

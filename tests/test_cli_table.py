@@ -9,6 +9,14 @@ from pathlib import Path
 import pytest
 from conftest import assert_usage_error, run_cli
 
+from csm_pipeline.io.table_store import cache_path
+from csm_pipeline.reports.table_info import TableChoice
+from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import table_request
+from csm_pipeline.table import TableRequest
+from csm_pipeline.tasks import load_task
+
 REQUIRED_KEYS = {
     "table_dims",
     "levels",
@@ -70,6 +78,27 @@ def test_info_text_on_a_robot_uses_the_cache(built):
     second = run_cli("table", "info", "ur5", "--levels", "3")
     assert second.stdout == first.stdout
     assert cached.stat().st_mtime_ns == stamp  # read from the cache, not rebuilt and rewritten
+
+
+@pytest.mark.parametrize("task, held", [("assembly_task", ()), ("ur5_assembly_task", ("wrist_3_joint",))])
+def test_without_levels_the_table_commands_name_the_table_a_run_uses(task, held):
+    robot = load_robot(load_task(task).robot)
+    ran = table_request(RunRequest(task, 1.0).validated(), robot)
+    chosen = TableChoice(None, "float64", None).request(robot)
+    assert chosen == ran.validated(robot.spec.joint_names)
+    assert (chosen.levels, chosen.held_joints) == (16, held)
+    assert TableChoice("3", "float32", 0.5).request(robot) == TableRequest(
+        levels=3, dtype="float32", prune_threshold=0.5
+    )
+
+
+def test_info_without_levels_describes_the_run_table_and_its_held_joints():
+    robot = load_robot("stanford_arm")
+    result = run_cli("table", "info", "stanford_arm", "--json", "--jobs", "2")
+    assert result.returncode == 0, result.stderr
+    info = json.loads(result.stdout)
+    assert (info["levels"], info["held_joints"]) == (16, [])
+    assert info["file"] == str(cache_path(robot, table_request(RunRequest("assembly_task", 2.0).validated(), robot)))
 
 
 @pytest.mark.parametrize(

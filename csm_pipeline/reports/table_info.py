@@ -7,6 +7,7 @@ lookup mode against Drake's exact inverse dynamics, and the error each narrower 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 from csm_pipeline.errors import TableFileError
@@ -22,8 +23,27 @@ from csm_pipeline.io.table_store import (
 )
 from csm_pipeline.progress import Progress
 from csm_pipeline.robots import Robot, load_robot
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, build_table
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, build_table, designed_request
 from csm_pipeline.table.accounting import accounting, accuracy
+
+
+@dataclass(frozen=True)
+class TableChoice:
+    """A robot's table as the table commands name it: ``levels`` as ``--levels`` text (``M`` or
+    ``M,JOINT=M,...``; None: the table a run uses by default, :func:`~csm_pipeline.table.designed_request`), the
+    storage dtype and the pruning threshold (N·m, None: none)."""
+
+    levels: str | None = None
+    dtype: str = "float64"
+    prune_threshold: float | None = None
+
+    def request(self, robot: Robot) -> TableRequest:
+        """The table request for ``robot``, validated."""
+        if self.levels is None:
+            request = designed_request(robot, dtype=self.dtype, prune_threshold=self.prune_threshold)
+        else:
+            request = TableRequest.from_text(self.levels, self.dtype, self.prune_threshold)
+        return request.validated(robot.spec.joint_names)
 
 
 def describe(table: ConfigurationSpaceTable, robot: Robot, path: Path | None) -> dict:
@@ -37,7 +57,7 @@ def describe(table: ConfigurationSpaceTable, robot: Robot, path: Path | None) ->
 
 def build_table_file(
     robot_name: str,
-    request: TableRequest,
+    choice: TableChoice,
     *,
     out: Path | None,
     use_cache: bool,
@@ -49,7 +69,7 @@ def build_table_file(
     if out is not None:
         check_new_table_file(out)
     robot = load_robot(robot_name)
-    request = request.validated(robot.spec.joint_names)
+    request = choice.request(robot)
     table = build_table(robot, request, jobs=jobs, progress=progress)
     written = None
     for path in ([out] if out is not None else []) + ([cache_path(robot, request)] if use_cache else []):
@@ -60,20 +80,21 @@ def build_table_file(
 
 def table_info(
     robot_or_file: str,
-    request: TableRequest,
+    choice: TableChoice,
     *,
     use_cache: bool,
     jobs: int | None,
     progress: Progress | None,
     on_rebuild: Callable[[TableFileError], None] | None = None,
 ) -> dict:
-    """Describe a table file (``.npz``) or the table of a robot (from the cache, built if missing)."""
+    """Describe a table file (``.npz``, read as it is: ``choice`` is not used) or the table of a robot that
+    ``choice`` names (from the cache, built if missing)."""
     path = Path(robot_or_file)
     if names_table_file(path):
         robot = load_robot(read_table_header(path)["robot_source"])
         return describe(load_table(path, robot), robot, path)
     robot = load_robot(robot_or_file)
-    request = request.validated(robot.spec.joint_names)
+    request = choice.request(robot)
     table = load_or_build(robot, request, use_cache=use_cache, jobs=jobs, progress=progress, on_rebuild=on_rebuild)
     return describe(table, robot, cache_path(robot, request) if use_cache else None)
 
@@ -83,7 +104,7 @@ def format_table_info(info: dict) -> str:
     lines = [
         f"robot {info['robot']} (n = {info['n']}), model {info['model_sha256'][:16]}",
         f"table dimensions: {', '.join(info['table_dims']) or '(none)'}; levels {info['levels']}; "
-        f"{info['cells']} cells",
+        f"{info['cells']} cells" + (f"; held at home: {', '.join(info['held_joints'])}" if info["held_joints"] else ""),
     ]
     for part in info["tables"]:
         lines.append(

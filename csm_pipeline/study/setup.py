@@ -40,17 +40,13 @@ from csm_pipeline.study.requests import (
     is_learning,
 )
 from csm_pipeline.study.results import ControllerServo, ServoSettings
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, design_table
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, designed_request
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
 
 if TYPE_CHECKING:
     from csm_pipeline.execution.learning import LearningConfig
-
-# Default table size of a run: the most levels per dimension that keep the table within this many cells, over
-# the dimensions design_table chooses (16 levels over 4 joints on both shipped arms).
-DEFAULT_CELL_BUDGET = 65536
 
 
 def simulation_config(request: RunRequest, robot: Robot, world: TaskWorld) -> SimulationConfig:
@@ -207,12 +203,11 @@ def planning_dynamics(torque_model: str, table: ConfigurationSpaceTable):
 
 def table_request(request: RunRequest, robot: Robot) -> TableRequest:
     """The run's table: the request's levels over every joint the coefficients depend on, or by default the
-    design within ``DEFAULT_CELL_BUDGET`` cells (:func:`~csm_pipeline.table.design_table`: the budget's levels,
-    holding a weakly coupled joint at home where the other dimensions' resolution is worth more)."""
+    design (:func:`~csm_pipeline.table.designed_request`: the cell budget's levels, holding a weakly coupled joint
+    at home where the other dimensions' resolution is worth more)."""
     if request.levels is not None:
         return TableRequest(levels=request.levels)
-    design = design_table(robot, DEFAULT_CELL_BUDGET)
-    return TableRequest(levels=design.levels, held_joints=design.held_joints)
+    return designed_request(robot)
 
 
 def make_law(

@@ -2,7 +2,7 @@
 
 from csm_pipeline.table.build import DEFAULT_LEVELS, FORMAT_VERSION, TableRequest, build_table
 from csm_pipeline.table.dependence import Dependence, detect_dependence
-from csm_pipeline.table.design import TableDesign, design_table
+from csm_pipeline.table.design import DEFAULT_CELL_BUDGET, TableDesign, design_table, designed_request
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
@@ -14,6 +14,7 @@ from csm_pipeline.table.table import (
 )
 
 __all__ = [
+    "DEFAULT_CELL_BUDGET",
     "DEFAULT_LEVELS",
     "FORMAT_VERSION",
     "LOOKUP_MODES",
@@ -29,5 +30,6 @@ __all__ = [
     "TableRequest",
     "build_table",
     "design_table",
+    "designed_request",
     "detect_dependence",
 ]

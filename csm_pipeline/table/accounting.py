@@ -47,6 +47,7 @@ def accounting(table: ConfigurationSpaceTable) -> dict:
         "robot": table.metadata.robot_name,
         "n": n,
         "table_dims": [names[j] for j in dims],
+        "held_joints": list(table.metadata.held_joints),
         "levels": next(iter(levels.values())) if uniform and levels else [levels[names[j]] for j in dims],
         "cells": sum(part.grid.num_nodes for part in table.tables),
         "coefficients_per_cell": {

@@ -22,12 +22,15 @@ import numpy as np
 
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
-from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
+from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS, TableRequest
 from csm_pipeline.table.coefficients import SlotLayout, gravity_term
 from csm_pipeline.table.dependence import detect_dependence
 from csm_pipeline.table.grid import Grid
 from csm_pipeline.table.payload import PayloadEvaluator, detect_payload_dependence, payload_frame
 
+# The default table's size: the most levels per dimension that keep it within this many cells, over the dimensions
+# design_table chooses (16 levels over 4 joints on both shipped arms).
+DEFAULT_CELL_BUDGET = 65536
 DESIGN_SAMPLES = 64  # seeded configurations per candidate: 2^d + 1 evaluations each
 MAX_HELD = 2  # at most this many of the weakest joints are tried without their dimension
 
@@ -183,3 +186,10 @@ def _lookup_error(robot: Robot, joints: tuple[int, ...], levels: int, q: np.ndar
             looked_up += weight * np.asarray(evaluate(at))
         worst = max(worst, float(np.max(np.abs(looked_up - values))) / scale)
     return worst
+
+
+def designed_request(robot: Robot, cell_budget: int = DEFAULT_CELL_BUDGET, **fields) -> TableRequest:
+    """The default table of ``robot``: :func:`design_table`'s levels and held joints within ``cell_budget`` cells;
+    ``fields``: the request's other fields (dtype, prune threshold, payload)."""
+    design = design_table(robot, cell_budget)
+    return TableRequest(levels=design.levels, held_joints=design.held_joints, **fields)
