@@ -155,7 +155,10 @@ def main() -> None:
     print(
         "learned correction RMS per joint (N·m or N): " + ", ".join(f"{x:.3g}" for x in np.sqrt(np.mean(learned**2, 0)))
     )
-    print("convergence factor sup |Q (1 − γLP)| per joint: " + ", ".join(f"{f:.3f}" for f in design.frequency_factor))
+    print(
+        "convergence factor per joint (the larger of frequency and lifted): "
+        + ", ".join(f"{f:.3f}" for f in design.factor)
+    )
     metrics = run.metrics()
     fine = [m.fine_max_error_mm for m in metrics]
     settle = [m.settle_time_s for m in metrics]

@@ -18,6 +18,7 @@ from csm_pipeline.execution.control_laws import ComputedTorque, IndependentJoint
 from csm_pipeline.execution.drive_feedforward import DRIVE_TERMS, DriveFeedforward
 from csm_pipeline.execution.flexible_loop import JointDrive
 from csm_pipeline.execution.learning import (
+    FACTOR_LIMIT,
     LearnedCorrection,
     LearningConfig,
     LearningDesign,
@@ -27,12 +28,14 @@ from csm_pipeline.execution.learning import (
     iteration_matrix,
     learning_operator,
     link_estimate,
+    move_drives,
     move_errors,
     nominal_lifted_map,
     simulate_cycles,
     update_correction,
     zero_phase_filter,
 )
+from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.execution.simulate import (
     SimulationConfig,
@@ -40,14 +43,17 @@ from csm_pipeline.execution.simulate import (
     StepRecord,
     simulate,
 )
+from csm_pipeline.io.table_store import load_or_build
 from csm_pipeline.planning.plan import FineSegment, GrossSegment, Plan, ReachedTarget
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
+from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.setup import drive_variants, learning_config, servo_settings, table_request
 from csm_pipeline.tasks import load_task
 from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
 from csm_pipeline.world import WorldConfig
 from csm_pipeline.world.sensors import velocity_filter_alpha
-from csm_pipeline.world.task_analysis import segment_link_inertias
+from csm_pipeline.world.task_analysis import analyse_task_world, segment_link_inertias
 from csm_pipeline.world.truth import truth_plant
 
 PERIOD_S = 1e-3
@@ -325,7 +331,7 @@ def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_m
     ticks = max(design.window_ticks(s, PERIOD_S) for s in plan.segments)
     moves = range(len(plan.segments)) if per_move else [None]
     rho = max(float(convergence_factor(design, gains, drives, PERIOD_S, ticks, segment_index=m)[0]) for m in moves)
-    assert rho < 1.0 and design.frequency_factor[0] < 1.0
+    assert rho < 1.0 and design.factor[0] < 1.0
     window = [u.shape[0] for u in run.learned.torque]
     errors = [stacked(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive)) for log in run.logs]
     corrections = [stacked(c.torque) for c in (*run.corrections, run.learned)]
@@ -449,3 +455,35 @@ def test_each_moves_link_inertias_are_those_of_its_own_configurations():
             assert np.all(high <= 1.02 * low), (segment.name, low, high)
         checked += 1
     assert checked >= 3
+
+
+def test_the_link_estimate_design_converges_on_every_moves_whole_window():
+    """The design ``run --learn-from link-estimate`` uses on the Stanford arm's assembly task at speed 4 (per-move
+    corners, an 8-tick lead): on every move and joint, ρ = ‖Q (I − L P)‖₂ over the move's whole window, on the
+    drives that move was designed on, is below 1, the monotone-convergence condition; the frequency-domain factor
+    alone allowed corners of 220 Hz on the wrists, where ρ over the window was 1.6."""
+    task = load_task("assembly_task")
+    robot = load_robot(task.robot)
+    request = RunRequest(task.name, 4.0, controllers=("csm+ilc",), cycles=2, learn_from="link-estimate")
+    request = request.validated().for_robot(robot)
+    plan = plan_task(task, request.speed)
+    world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
+    nominal = nominal_inertia(robot)
+    table = load_or_build(robot, table_request(request, robot))
+    servo = servo_settings(request, robot, table, nominal, world, task).controllers["csm+ilc"]
+    gains = ServoGains.from_rule(servo.bandwidth_rad_s, request.damping, nominal, robot.spec.effort_limits)
+    drives = drive_variants(robot, world)
+    design = design_learning(
+        learning_config(request),
+        gains,
+        drives,
+        request.period_s,
+        drive=robot.spec.drive,
+        segment_drives=move_drives(drives, robot, plan, task),
+    )
+    assert len(design.segment_drives) == len(plan.segments)
+    for m, segment in enumerate(plan.segments):
+        ticks = design.window_ticks(segment, request.period_s)
+        rho = convergence_factor(design, gains, design.segment_drives[m], request.period_s, ticks, segment_index=m)
+        assert np.all(rho < 1.0), (m, rho, design.segment_corner_hz[m])
+        assert np.all(design.segment_factor[m] <= FACTOR_LIMIT + 1e-9), (m, design.segment_factor[m])

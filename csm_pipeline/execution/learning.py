@@ -25,11 +25,11 @@ per joint and per move, where
   correction ends at zero at the window's end. Above the servo's bandwidth the closed loop's phase lag makes
   |1 − γ L P| exceed 1, where learning would amplify: Q cuts the correction off below it, and keeps the encoder's
   quantisation, which L's derivative raises, out of the learned torque. Its corner per joint
-  (:func:`design_learning`) is the highest up to half the servo bandwidth (ω / 4π) at which the frequency-domain
-  factor below stays within ``FACTOR_LIMIT`` at every link inertia the joint meets: a joint whose loop is lightly
+  (:func:`design_learning`) is the highest up to half the servo bandwidth (ω / 4π) at which both convergence
+  factors below stay within ``FACTOR_LIMIT`` at every link inertia the joint meets: a joint whose loop is lightly
   damped at its heaviest pose (the Stanford arm's waist, its gains set at home) learns only below that resonance.
   With ``corner_per_move`` the corner is set per move and joint instead, on the link inertias that move meets
-  (± ``INERTIA_MARGIN``), up to ``MOVE_CORNER_CAP`` of Nyquist: the factor alone bounds it.
+  (± ``INERTIA_MARGIN``), up to ``MOVE_CORNER_CAP`` of Nyquist: the factors alone bound it.
 * Π projects the result onto what the amplifier can deliver beside the controller's own feedforward
   (:func:`admissible_correction`): where the drive clips, the correction has no effect, and an unprojected
   update would grow there cycle after cycle.
@@ -43,8 +43,12 @@ monotonically in the 2-norm when
 and then ‖Δu_{k+1}‖ ≤ ρ ‖Δu_k‖ and e_k − e_∞ = −P (u_k − u_∞) falls geometrically at ρ. :func:`convergence_factor`
 computes ρ per joint on the lifted sampled loop of :mod:`~csm_pipeline.execution.flexible_loop` (the datasheet's
 drive, the nominal link inertias, the servo's gains: the same loop whose margin sets ``max``) over a window of
-given length; its long-window limit is the frequency-domain factor sup_ω |Q(e^{jωT})| |1 − γ L P(e^{jωT})|, which
-:func:`design_learning` uses, independent of the moves' lengths.
+given length. Its long-window limit in the window's interior is the frequency-domain factor
+sup_ω |Q(e^{jωT})| |1 − γ L P(e^{jωT})|, independent of the moves' lengths; but at the window's end, where L reads
+the error ahead past it and Q's backward pass starts from rest, a correction can grow even where that factor is
+below 1 (with the corner high and the phase lead long: the Stanford arm's wrists at 220 Hz, ρ = 1.6 where the
+frequency factor was 0.9). ρ grows with the window and, where the end sets it, is within 1 % of its long-window
+value by ``CHECK_TICKS``, so :func:`design_learning` bounds both: the frequency factor and ρ over ``CHECK_TICKS``.
 
 Indexing: the settle waits differ from cycle to cycle, so the correction is indexed per move by the tick since
 that move's own start (its trajectory's tick k, wherever the cycle's earlier settles put it), over a window of
@@ -88,6 +92,10 @@ DEFAULT_SETTLE_WINDOW_S = 0.1
 CORNER_FRACTION = 0.5  # of the servo bandwidth: below where the loop's phase lag turns |1 − γ L P| above 1
 FACTOR_LIMIT = 0.9  # the designed factor's ceiling: a margin for the world's departure from the nominal loop
 CORNER_BISECTIONS = 20
+# the lifted factor's check window (ticks): it grows with the window, and where the window's ends set it (the
+# error read ahead past the end, Q from rest) it is within 1 % of its long-window value by then
+CHECK_TICKS = 200
+LIFTED_BISECTIONS = 12  # over the 10 octaves below the frequency-domain corner: 0.2 % of an octave
 FREQUENCIES = 2000
 CORRECTION_SLOT = 6  # loop_matrix's state entry of the command computed at a tick (applied from the next)
 OUTPUT_SLOTS = {"motor": 0, "link-estimate": 2}  # loop_matrix's state entry each error source measures: θ_m, q
@@ -157,19 +165,21 @@ class LearningConfig:
 @dataclass(frozen=True)
 class LearningDesign:
     """The update as designed for one servo: γ, Q's corner per joint (Hz), the settle window (s) and, per joint,
-    the frequency-domain factor sup_ω |Q| |1 − γ L P| over its drives (< 1: monotone convergence on the nominal
-    loop); per joint, the error source it learns from (empty: the motor's for all) and, where one is
-    ``"link-estimate"``, the datasheet drive its estimate uses."""
+    its factor over its drives, the larger of sup_ω |Q| |1 − γ L P| and ‖Q (I − L P)‖₂ over ``CHECK_TICKS``
+    (< 1: monotone convergence on the nominal loop); per joint, the error source it learns from (empty: the motor's
+    for all) and, where one is ``"link-estimate"``, the datasheet drive its estimate uses; for a per-move design,
+    per move and joint its corner, its factor and the drives it was designed on."""
 
     gain: float
     corner_hz: np.ndarray
     settle_window_s: float
-    frequency_factor: np.ndarray
+    factor: np.ndarray
     error_sources: tuple[str, ...] = ()
     drive: DriveParameters | None = None
     segment_corner_hz: tuple[np.ndarray, ...] = ()
     segment_factor: tuple[np.ndarray, ...] = ()
     lead_ticks: int = LEAD_TICKS
+    segment_drives: tuple[tuple[tuple[JointDrive, ...], ...], ...] = ()  # per move and joint, the drives designed on
 
     def corner(self, segment_index: int, joint_index: int) -> float:
         """Q's corner (Hz) on one move and joint: the move's own (``corner_per_move``), else the joint's."""
@@ -434,15 +444,30 @@ def iteration_matrix(
     """Q (I − L P) on one joint's nominal loop over a window of ``ticks``: Δu_{k+1} = Q (I − L P) Δu_k; Q at
     the joint's corner, or at one move's (``segment_index``, a per-move design)."""
     i = joint_index
-    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks, design.source(i))
+    corner = design.corner_hz[i] if segment_index is None else design.corner(segment_index, i)
+    return _iteration(design.gain, corner, gains, i, joint, period_s, alpha, ticks, design.source(i), design.lead_ticks)
+
+
+def _iteration(
+    gain: float,
+    corner_hz: float,
+    gains: ServoGains,
+    i: int,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    ticks: int,
+    source: str,
+    lead_ticks: int,
+) -> np.ndarray:
+    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks, source)
     learned = np.column_stack(
         [
-            learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s, design.lead_ticks)
+            learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], gain, period_s, lead_ticks)
             for column in lifted.T
         ]
     )
-    corner = design.corner_hz[i] if segment_index is None else design.corner(segment_index, i)
-    return zero_phase_filter(np.eye(ticks) - learned, corner, period_s)
+    return zero_phase_filter(np.eye(ticks) - learned, corner_hz, period_s)
 
 
 def convergence_factor(
@@ -516,15 +541,16 @@ def design_learning(
     segment_drives: Sequence[Sequence[Sequence[JointDrive]]] | None = None,
 ) -> LearningDesign:
     """Q's corner per joint: ``learning.corner_hz``, or the highest up to ``CORNER_FRACTION`` × the servo
-    bandwidth / 2π at which :func:`frequency_factor` (for the joint's error source's output) stays within
-    ``FACTOR_LIMIT`` on every one of the joint's ``drives`` (bisection); and the factor there. ``drive``: the
+    bandwidth / 2π at which :func:`frequency_factor` (for the joint's error source's output) and the lifted factor
+    over ``CHECK_TICKS`` both stay within ``FACTOR_LIMIT`` on every one of the joint's ``drives`` (bisection), and
+    the larger factor there. ``drive``: the
     datasheet's, which the link estimate needs. With ``error_source`` ``"link-estimate"`` a joint learns from the
     link estimate only where its link, at its heaviest over the task, has at least the rotor's inertia: the
     transmission then carries the torque that moves the link, and the estimate's τ_s is not the small difference of
     the motor's large torques (J_m θ̈_m, friction), whose datasheet errors would make it; else the joint learns
     from the motor's error. ``segment_drives``: per plan segment,
     per joint, its nominal drives at the link inertias that move meets, for ``learning.corner_per_move``: there
-    each move's corner is the highest up to ``MOVE_CORNER_CAP`` × Nyquist at which the factor stays within
+    each move's corner is the highest up to ``MOVE_CORNER_CAP`` × Nyquist at which both factors stay within
     ``FACTOR_LIMIT`` on those drives with their link inertias ± ``INERTIA_MARGIN``."""
     learning.checked(period_s)
     if learning.error_source == "link-estimate":
@@ -545,32 +571,62 @@ def design_learning(
             for joint in variants
         )
 
+    def lifted(i: int, corner: float, variants: Sequence[JointDrive]) -> float:
+        return max(
+            float(
+                np.linalg.norm(
+                    _iteration(
+                        learning.gain,
+                        corner,
+                        gains,
+                        i,
+                        joint,
+                        period_s,
+                        alpha,
+                        CHECK_TICKS,
+                        sources[i],
+                        learning.lead_ticks,
+                    ),
+                    2,
+                )
+            )
+            for joint in variants
+        )
+
+    def highest(within: Callable[[float], bool], low: float, high: float, steps: int) -> float:
+        """The highest corner in [low, high] (log bisection) that ``within`` accepts, ``within(low)`` assumed."""
+        if within(high):
+            return high
+        for _ in range(steps):
+            middle = np.sqrt(low * high)
+            low, high = (middle, high) if within(middle) else (low, middle)
+        return low
+
     def designed(i: int, variants: Sequence[JointDrive], high: float) -> tuple[float, float]:
-        corner = float(learning.corner_hz) if learning.corner_hz is not None else high
-        if learning.corner_hz is None and factor(i, high, variants) > FACTOR_LIMIT:
-            low = high / 2.0**10
-            for _ in range(CORNER_BISECTIONS):
-                middle = np.sqrt(low * high)
-                low, high = (middle, high) if factor(i, middle, variants) <= FACTOR_LIMIT else (low, middle)
-            corner = low
-        return corner, factor(i, corner, variants)
+        if learning.corner_hz is not None:
+            corner = float(learning.corner_hz)
+        else:
+            corner = highest(lambda c: factor(i, c, variants) <= FACTOR_LIMIT, high / 2.0**10, high, CORNER_BISECTIONS)
+            corner = highest(
+                lambda c: lifted(i, c, variants) <= FACTOR_LIMIT, corner / 2.0**10, corner, LIFTED_BISECTIONS
+            )
+        return corner, max(factor(i, corner, variants), lifted(i, corner, variants))
 
     corners, factors = [], []
     for i in range(len(drives)):
         corner, worst = designed(i, drives[i], min(CORNER_FRACTION * bandwidth_hz[i], 0.9 * 0.5 / period_s))
         corners.append(corner)
         factors.append(worst)
-    segment_corners, segment_factors = [], []
+    segment_corners, segment_factors, designed_on = [], [], []
     if learning.corner_per_move and learning.corner_hz is None:
         if segment_drives is None:
             raise ConfigError("learning", "corner_per_move", True, "a per-move design needs each move's drives")
         for per_joint in segment_drives:
-            pairs = [
-                designed(i, _widened(variants), MOVE_CORNER_CAP * 0.5 / period_s)
-                for i, variants in enumerate(per_joint)
-            ]
+            widened = tuple(_widened(variants) for variants in per_joint)
+            pairs = [designed(i, variants, MOVE_CORNER_CAP * 0.5 / period_s) for i, variants in enumerate(widened)]
             segment_corners.append(np.array([c for c, _ in pairs]))
             segment_factors.append(np.array([f for _, f in pairs]))
+            designed_on.append(widened)
     return LearningDesign(
         float(learning.gain),
         np.array(corners),
@@ -581,16 +637,30 @@ def design_learning(
         tuple(segment_corners),
         tuple(segment_factors),
         learning.lead_ticks,
+        tuple(designed_on),
     )
 
 
-def _widened(variants: Sequence[JointDrive]) -> list[JointDrive]:
+def _widened(variants: Sequence[JointDrive]) -> tuple[JointDrive, ...]:
     """The smallest and largest link inertia of ``variants``, each ± ``INERTIA_MARGIN``."""
     inertias = [v.link_inertia for v in variants]
     low = min(variants, key=lambda v: v.link_inertia)
-    return [
+    return (
         replace(low, link_inertia=(1.0 - INERTIA_MARGIN) * min(inertias)),
         replace(low, link_inertia=(1.0 + INERTIA_MARGIN) * max(inertias)),
+    )
+
+
+def move_drives(
+    drives: Sequence[Sequence[JointDrive]], model: Robot, plan: Plan, task: Task
+) -> list[list[list[JointDrive]]]:
+    """Per plan segment and joint, the joint's datasheet drive (``drives[i][0]``) at the smallest and largest link
+    inertia of ``model`` over that move (:func:`~csm_pipeline.world.task_analysis.segment_link_inertias`): what a
+    per-move design (``corner_per_move``) is designed on."""
+    base = [joint[0] for joint in drives]
+    return [
+        [[replace(base[i], link_inertia=float(x)) for x in (low[i], high[i])] for i in range(len(drives))]
+        for low, high in segment_link_inertias(model, plan, task)
     ]
 
 
@@ -627,22 +697,16 @@ def simulate_cycles(
         )
     if len(drives) != robot.spec.num_joints:
         raise ConfigError("learning", "drives", len(drives), f"one list of drives per joint ({robot.spec.num_joints})")
-    moves = None
-    if learning.corner_per_move:
-        base = [joint[0] for joint in drives]  # each joint's datasheet drive, its link inertia set per move
-        moves = [
-            [[replace(base[i], link_inertia=float(x)) for x in (low[i], high[i])] for i in range(len(drives))]
-            for low, high in segment_link_inertias(model, plan, task)
-        ]
+    moves = move_drives(drives, model, plan, task) if learning.corner_per_move else None
     design = design_learning(learning, gains, drives, period, drive=model.spec.drive, segment_drives=moves)
-    if np.any(design.frequency_factor >= 1.0) or any(np.any(f >= 1.0) for f in design.segment_factor):
-        joints = ", ".join(str(i) for i in np.flatnonzero(design.frequency_factor >= 1.0))
+    if np.any(design.factor >= 1.0) or any(np.any(f >= 1.0) for f in design.segment_factor):
+        joints = ", ".join(str(i) for i in np.flatnonzero(design.factor >= 1.0))
         raise ConfigError(
             "learning",
             "corner_hz",
             learning.corner_hz,
             f"the update does not converge on the nominal "
-            f"loop of joint(s) {joints} (sup |Q (1 − γLP)| = {design.frequency_factor.max():.3g} >= 1): "
+            f"loop of joint(s) {joints} (factor {design.factor.max():.3g} >= 1): "
             "lower the gain or the corner, or leave the corner to the design",
         )
     correction = LearnedCorrection.zero(plan, design, period) if initial is None else initial
