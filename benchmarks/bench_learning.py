@@ -14,7 +14,7 @@ One cycle is one full realistic run (tens of seconds on the shared machine); the
 
 Run: python benchmarks/bench_learning.py [--cycles 10] [--speed 4] [--controller csm] [--gain 0.5]
 [--settle-window 0.1] [--fine-entry-tolerance MM] [--error-source motor|link-estimate] [--seed 0]
-[--corner-per-move] [--lead-ticks 1]
+[--corner-per-move] [--lead-ticks 1] [--full-updates 3]
 """
 
 from __future__ import annotations
@@ -68,6 +68,12 @@ def main() -> None:
         "--lead-ticks", type=int, default=LearningConfig.lead_ticks, help="how far ahead L reads the error (ticks)"
     )
     parser.add_argument(
+        "--full-updates",
+        type=int,
+        default=LearningConfig.full_updates,
+        help="full steps before the steps shrink as N/(k+1) (0: every step full)",
+    )
+    parser.add_argument(
         "--corner-per-move",
         action="store_true",
         help="Q's corner per move, on the link inertias each move meets (default: per joint, over the task)",
@@ -107,6 +113,7 @@ def main() -> None:
         error_source=args.error_source,
         corner_per_move=args.corner_per_move,
         lead_ticks=args.lead_ticks,
+        full_updates=args.full_updates or None,
     )
     start = time.perf_counter()
     header = "cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s"
@@ -115,7 +122,8 @@ def main() -> None:
         f"{args.task} at speed {args.speed:g}, {args.controller}+ilc, gain {learning.gain:g}, "
         f"settle window {learning.settle_window_s:g} s, fine entry tolerance {entry}, "
         f"error source {learning.error_source}, corner {'per move' if args.corner_per_move else 'per joint'}, "
-        f"lead {learning.lead_ticks} ticks, seed {args.seed}, {args.cycles} cycles"
+        f"lead {learning.lead_ticks} ticks, full steps {learning.full_updates or 'all'}, seed {args.seed}, "
+        f"{args.cycles} cycles"
     )
 
     def report(cycle: int, log) -> None:
@@ -159,6 +167,13 @@ def main() -> None:
         "convergence factor per joint (the larger of frequency and lifted): "
         + ", ".join(f"{f:.3f}" for f in design.factor)
     )
+    corrections = [np.concatenate(c.torque) for c in (*run.corrections, run.learned)]
+    changes = [float(np.linalg.norm(b - a)) for a, b in zip(corrections[1:], corrections[2:], strict=False)]
+    if changes:
+        print(
+            "change of the correction per cycle, ‖u_k+1 − u_k‖ / ‖u_2 − u_1‖: "
+            + ", ".join(f"{c / changes[0]:.3f}" for c in changes)
+        )
     metrics = run.metrics()
     fine = [m.fine_max_error_mm for m in metrics]
     settle = [m.settle_time_s for m in metrics]

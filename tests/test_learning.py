@@ -237,6 +237,16 @@ def test_learning_operator_and_update_against_a_hand_computed_case():
     low = np.minimum(-45.0 - feedforward[:6], 0.0)
     np.testing.assert_allclose(limited.torque[0][:, 0], np.clip(expected, low, high), rtol=1e-12)
     assert np.any(expected > high)  # the projection acted
+    # the relaxed step: full for the first 3 updates, then 3/(k + 1) of the way from u to the full step's result
+    relaxed = replace(design, full_updates=3)
+    assert [relaxed.step(k) for k in range(6)] == [1.0, 1.0, 1.0, 0.75, 0.6, 0.5]
+    assert design.step(10) == 1.0  # None: every step full
+    for updates, beta in ((2, 1.0), (5, 0.5)):
+        later = update_correction(
+            LearnedCorrection((u[:, None],), updates), log_of(100.0), plan, gains, relaxed, PERIOD_S
+        )
+        np.testing.assert_allclose(later.torque[0][:, 0], (1 - beta) * u + beta * expected, rtol=1e-12)
+        assert later.updates == updates + 1
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -341,8 +351,8 @@ def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_m
     tool_max = [max(s.max_error_mm for s in m.steps if s.max_error_mm is not None) for m in metrics]
     norms = [np.linalg.norm(e) for e in errors]
     assert all(m.success for m in metrics)
-    for k in range(len(du) - 1):
-        assert du[k + 1] <= rho * du[k], (k, du, rho)
+    for k in range(len(du) - 1):  # the update after k + 1 earlier ones: a step β, a factor 1 − β (1 − ρ)
+        assert du[k + 1] <= (1 - design.step(k + 1) * (1 - rho)) * du[k], (k, du, rho)
     # the error's change follows while it is above what does not repeat (stick-slip, encoder counts)
     for k in range(2):
         assert de[k + 1] <= 1.05 * rho * de[k], (k, de, rho)
@@ -417,6 +427,8 @@ def test_learning_refuses_what_it_cannot_design(joint):
         LearningConfig(error_source="tool"),
         LearningConfig(corner_per_move=1),
         LearningConfig(lead_ticks=0),
+        LearningConfig(full_updates=0),
+        LearningConfig(full_updates=True),
     ):
         with pytest.raises(ConfigError):
             bad.checked(PERIOD_S)

@@ -5,7 +5,7 @@ reversals, the link's sag, the drives' deflection, the model's own error) repeat
 controller's torque the controller adds a correction u on the tick grid of each planned move, and after each
 cycle updates it from the error its own encoders measured in that cycle:
 
-    u_{k+1} = Π Q (u_k + L e_k),
+    u_{k+1} = (1 − β_k) u_k + β_k Π Q (u_k + L e_k),
 
 per joint and per move, where
 
@@ -33,6 +33,11 @@ per joint and per move, where
 * Π projects the result onto what the amplifier can deliver beside the controller's own feedforward
   (:func:`admissible_correction`): where the drive clips, the correction has no effect, and an unprojected
   update would grow there cycle after cycle.
+* β_k is the step: 1 for the first ``full_updates`` updates, then ``full_updates`` / (k + 1) for the update after
+  cycle k + 1 (a Robbins–Monro step, Σβ = ∞, Σβ² < ∞). Part of what a cycle measures does not repeat (where the
+  fine moves start on the settle's 5 ms checks, stick-slip), and a full step carries all of it into the next
+  cycle's correction, which then never settles. The relaxed step averages it out and keeps the full step's fixed
+  point, u = Π Q (u + L e).
 
 Convergence (Bristow, Tharayil & Alleyne 2006; Norrlöf & Gunnarsson 2002): the change of the correction from
 cycle to cycle obeys Δu_{k+1} = Q (I − L P) Δu_k on the nominal linearised loop, so the update converges
@@ -40,7 +45,8 @@ monotonically in the 2-norm when
 
     ρ = ‖Q (I − L P)‖₂ < 1,
 
-and then ‖Δu_{k+1}‖ ≤ ρ ‖Δu_k‖ and e_k − e_∞ = −P (u_k − u_∞) falls geometrically at ρ. :func:`convergence_factor`
+and then ‖Δu_{k+1}‖ ≤ ρ ‖Δu_k‖ and e_k − e_∞ = −P (u_k − u_∞) falls geometrically at ρ; with the relaxed step,
+‖Δu_{k+1}‖ ≤ (1 − β_k (1 − ρ)) ‖Δu_k‖, still monotone. :func:`convergence_factor`
 computes ρ per joint on the lifted sampled loop of :mod:`~csm_pipeline.execution.flexible_loop` (the datasheet's
 drive, the nominal link inertias, the servo's gains: the same loop whose margin sets ``max``) over a window of
 given length. Its long-window limit in the window's interior is the frequency-domain factor
@@ -89,6 +95,8 @@ LEAD_TICKS = 1  # the torque of tick j is applied from tick j + 1: its effect is
 FILTER_ORDER = 2
 DEFAULT_GAIN = 0.5
 DEFAULT_SETTLE_WINDOW_S = 0.1
+# full steps before they shrink: the repeating error falls to (1 − γ)³ = 1/8 of its first on the nominal loop first
+DEFAULT_FULL_UPDATES = 3
 CORNER_FRACTION = 0.5  # of the servo bandwidth: below where the loop's phase lag turns |1 − γ L P| above 1
 FACTOR_LIMIT = 0.9  # the designed factor's ceiling: a margin for the world's departure from the nominal loop
 CORNER_BISECTIONS = 20
@@ -117,7 +125,9 @@ class LearningConfig:
     move meets (± ``INERTIA_MARGIN``) instead of per joint on the whole task's, and up to ``MOVE_CORNER_CAP`` of
     the Nyquist frequency rather than half the servo bandwidth (ignored where ``corner_hz`` is set);
     ``lead_ticks``: how far ahead L reads the error (≥ 1; the loop's delay is one tick, more is the linear phase
-    lead of Longman 2000, which keeps 1 − γ L P inside the unit circle past the loop's lag)."""
+    lead of Longman 2000, which keeps 1 − γ L P inside the unit circle past the loop's lag); ``full_updates``: how
+    many updates take the full step before the steps shrink as ``full_updates`` / (k + 1) (None: every step
+    full)."""
 
     cycles: int = 10
     gain: float = DEFAULT_GAIN
@@ -126,6 +136,7 @@ class LearningConfig:
     error_source: str = "motor"
     corner_per_move: bool = False
     lead_ticks: int = LEAD_TICKS
+    full_updates: int | None = DEFAULT_FULL_UPDATES
 
     def checked(self, period_s: float) -> LearningConfig:
         if isinstance(self.cycles, bool) or not isinstance(self.cycles, int) or self.cycles < 1:
@@ -155,6 +166,9 @@ class LearningConfig:
         lead = self.lead_ticks
         if isinstance(lead, bool) or not isinstance(lead, int) or lead < 1:
             raise ConfigError("learning", "lead_ticks", lead, "must be an integer >= 1")
+        full = self.full_updates
+        if full is not None and (isinstance(full, bool) or not isinstance(full, int) or full < 1):
+            raise ConfigError("learning", "full_updates", full, "must be an integer >= 1, or None (every step full)")
         if not isinstance(self.corner_per_move, bool):
             raise ConfigError("learning", "corner_per_move", self.corner_per_move, "must be true or false")
         if self.error_source not in OUTPUT_SLOTS:
@@ -180,6 +194,13 @@ class LearningDesign:
     segment_factor: tuple[np.ndarray, ...] = ()
     lead_ticks: int = LEAD_TICKS
     segment_drives: tuple[tuple[tuple[JointDrive, ...], ...], ...] = ()  # per move and joint, the drives designed on
+    full_updates: int | None = None  # LearningConfig.full_updates (None: every step full)
+
+    def step(self, updates: int) -> float:
+        """β, the step of the update after ``updates`` earlier ones (from 0)."""
+        if self.full_updates is None or updates < self.full_updates:
+            return 1.0
+        return self.full_updates / (updates + 1)
 
     def corner(self, segment_index: int, joint_index: int) -> float:
         """Q's corner (Hz) on one move and joint: the move's own (``corner_per_move``), else the joint's."""
@@ -373,9 +394,10 @@ def update_correction(
     design: LearningDesign,
     period_s: float,
 ) -> LearnedCorrection:
-    """u ← Q (u + L e) per move and joint, from the error the controller measured in ``log`` (a cycle run with
-    ``correction``), projected onto what the amplifier can deliver beside the controller's own feedforward in that
-    cycle (:func:`admissible_correction`); a move the log does not hold keeps its correction."""
+    """u ← (1 − β) u + β Π Q (u + L e) per move and joint, from the error the controller measured in ``log`` (a
+    cycle run with ``correction``), Π the projection onto what the amplifier can deliver beside the controller's own
+    feedforward in that cycle (:func:`admissible_correction`, applied to the result too), β the design's step after
+    ``correction.updates`` updates; a move the log does not hold keeps its correction."""
     n = len(plan.joint_names)
     rows = [u.shape[0] for u in correction.torque]
     errors = move_errors(log, plan, rows, period_s, design.error_sources, design.drive)
@@ -386,6 +408,7 @@ def update_correction(
             first, length = span
             applied[first : first + length] += u[:length]
     feedforward = log.tau_model - applied  # the controller's own model torque, without the correction
+    beta = design.step(correction.updates)
     torque = []
     for m, (u, e, span) in enumerate(zip(correction.torque, errors, spans, strict=True)):
         if e is None:
@@ -397,7 +420,11 @@ def update_correction(
                 e[:, i], gains.kp[i], gains.kd[i], gains.ki[i], design.gain, period_s, design.lead_ticks
             )
             updated[:, i] = zero_phase_filter(u[:, i] + step, design.corner(m, i), period_s)
-        torque.append(admissible_correction(updated, _windowed(feedforward, span, len(u)), log.effort_limits))
+        own = _windowed(feedforward, span, len(u))
+        updated = admissible_correction(updated, own, log.effort_limits)
+        if beta < 1.0:
+            updated = admissible_correction((1.0 - beta) * u + beta * updated, own, log.effort_limits)
+        torque.append(updated)
     return LearnedCorrection(tuple(torque), correction.updates + 1)
 
 
@@ -638,6 +665,7 @@ def design_learning(
         tuple(segment_factors),
         learning.lead_ticks,
         tuple(designed_on),
+        learning.full_updates,
     )
 
 
