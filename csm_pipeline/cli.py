@@ -150,9 +150,9 @@ _learn_from = click.option(
     type=click.Choice(LEARNING_ERRORS),
     default=RunRequest.learn_from,
     show_default=True,
-    help="What a learning controller learns from: the motor encoders' error (Q's corner per joint), or the link's "
-    "error estimated from the encoders and its own torque on the datasheet's drive (Q's corner per move, an "
-    "8-tick phase lead). Which is better depends on the arm: docs/learning.md.",
+    help="What a learning controller learns from: the link's error estimated from the encoders and its own torque "
+    "on the datasheet's drive (Q's corner per move, an 8-tick phase lead), or the motor encoders' error (Q's corner "
+    "per joint). The link estimate learns more on both shipped arms: docs/learning.md.",
 )
 _learning = _options(_cycles, _learn_from)
 _table_choice = _options(

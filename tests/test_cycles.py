@@ -6,6 +6,7 @@ first and last cycles, and a sweep that gives the run's numbers."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pytest
 from conftest import assert_usage_error, flexible_link_robot, run_cli
@@ -106,6 +107,12 @@ def test_cycles_and_learning_controllers_are_checked(task_file):
     sweep = SweepRequest(RunRequest("assembly_task"))
     assert "cycles" not in sweep.identity()["run"]
     assert SweepRequest(RunRequest("assembly_task", controllers=(LEARNING,), cycles=2)).identity()["run"]["cycles"] == 2
+    # what a controller learns from: not part of a sweep that does not learn; the motor's, the update learning
+    # directories were saved with before it was a choice, left out so they resume; the link estimate recorded
+    assert "learn_from" not in sweep.identity()["run"]
+    learning = RunRequest("assembly_task", controllers=(LEARNING,), cycles=2)
+    assert SweepRequest(learning).identity()["run"]["learn_from"] == "link-estimate"
+    assert "learn_from" not in SweepRequest(replace(learning, learn_from="motor")).identity()["run"]
 
 
 def test_a_learning_run_gives_the_librarys_cycles_and_its_first_is_the_base_law(learned, task_file):
@@ -115,7 +122,8 @@ def test_a_learning_run_gives_the_librarys_cycles_and_its_first_is_the_base_law(
     assert list(results["cycles"]) == [LEARNING] and len(cycles) == CYCLES
     assert results["controllers"][LEARNING] == cycles[-1]  # the headline: the learned cell, its last cycle
     assert cycles[0] == results["controllers"][BASE]  # no correction yet: the base law, number for number
-    # the motor-side update converges on this loop (tests/test_learning.py): the fine move's tracking improves
+    # the default update, from the link estimate, converges on this loop (tests/test_learning.py): the fine move's
+    # tracking improves
     assert cycles[-1]["fine_rms_error_mm"] < 0.9 * cycles[0]["fine_rms_error_mm"]
     assert cycles[-1]["fine_max_error_mm"] < cycles[0]["fine_max_error_mm"]
     servo = results["servo"]["controllers"]
@@ -124,7 +132,7 @@ def test_a_learning_run_gives_the_librarys_cycles_and_its_first_is_the_base_law(
     assert f"{LEARNING}: its row is cycle {CYCLES} of {CYCLES}" in result.stdout
 
     # the library's own call on the same plan, world and servo gives the same numbers
-    assert library_cycles(task_file, "motor") == cycles
+    assert library_cycles(task_file, "link-estimate") == cycles
 
 
 def library_cycles(task_file, learn_from: str) -> list:
@@ -153,23 +161,26 @@ def library_cycles(task_file, learn_from: str) -> list:
     return to_record(tuple(library.metrics()))
 
 
-def test_learning_from_the_link_estimate_is_the_librarys_link_design(learned, task_file):
-    """``--learn-from link-estimate``: the run's cycles are the library's link-estimate update (corner per move,
-    phase lead), not the motor-side one, and learn too; a value outside the two is refused."""
+def test_learning_from_the_motor_encoders_is_the_librarys_motor_design(learned, task_file):
+    """``--learn-from motor``: the run's cycles are the library's motor-side update (corner per joint, one-tick
+    lead), not the default link-estimate one, and learn too; a value outside the two is refused."""
     with pytest.raises(ConfigError, match="--learn-from"):
         RunRequest("assembly_task", controllers=(LEARNING,), learn_from="tool").validated()
+    assert RunRequest("t").learn_from == "link-estimate"
     config = learning_config(RunRequest("t", cycles=CYCLES, learn_from="link-estimate"))
     assert (config.error_source, config.corner_per_move, config.lead_ticks) == ("link-estimate", True, 8)
-    out = task_file.parent / "run-link"
+    config = learning_config(RunRequest("t", cycles=CYCLES, learn_from="motor"))
+    assert (config.error_source, config.corner_per_move, config.lead_ticks) == ("motor", False, 1)
+    out = task_file.parent / "run-motor"
     result = run_cli(
-        "run", str(task_file), "--controller", LEARNING, "--cycles", str(CYCLES), "--learn-from", "link-estimate",
+        "run", str(task_file), "--controller", LEARNING, "--cycles", str(CYCLES), "--learn-from", "motor",
         "--levels", LEVELS, "--out", str(out), "--no-record",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     cycles = json.loads((out / "results.json").read_text())["cycles"][LEARNING]
-    assert cycles == library_cycles(task_file, "link-estimate")
-    motor = json.loads((learned[0] / "results.json").read_text())["cycles"][LEARNING]
-    assert cycles[0] == motor[0] and cycles[-1] != motor[-1]  # the same first cycle, another update
+    assert cycles == library_cycles(task_file, "motor")
+    link = json.loads((learned[0] / "results.json").read_text())["cycles"][LEARNING]
+    assert cycles[0] == link[0] and cycles[-1] != link[-1]  # the same first cycle, another update
     assert cycles[-1]["fine_max_error_mm"] < cycles[0]["fine_max_error_mm"]
 
 

@@ -98,7 +98,7 @@ class RunRequest:
     payload_error: float = 0.0  # the declared mass and inertia are the part's × (1 + payload_error)
     fine_entry_tolerance_mm: float | None = None  # at most this settle tolerance before a fine move (None: the task's)
     cycles: int = 1  # the cycle run this many times in one world; a learning controller learns from each
-    learn_from: str = "motor"  # a learning controller's error: the motor encoders' or the link's estimate
+    learn_from: str = "link-estimate"  # a learning controller's error: the link's estimate or the motor encoders'
     model: str | None = None  # the controllers' model: None the datasheet, an identify folder, or IDENTIFIED
 
     @classmethod
@@ -212,7 +212,9 @@ class RunRequest:
     def identity(self, without: tuple[str, ...]) -> dict:
         """The request's fields but ``without`` as a sweep's or tune's identity records them (tuples as lists);
         a field added since directories were first saved (:data:`LATER_DEFAULTS`) is left out at its default, so
-        such a directory still resumes."""
+        such a directory still resumes, and so is ``learn_from`` where no controller learns (it changes nothing)."""
+        if not any(is_learning(c) for c in self.controllers):
+            without = (*without, "learn_from")
         return {
             k: (list(v) if isinstance(v, tuple) else v)
             for k, v in asdict(self).items()

@@ -152,13 +152,13 @@ def servo_settings(
     return ServoSettings(request.damping, request.period_s, nominal, rule, controllers)
 
 
-LINK_LEAD_TICKS = 8  # the link-estimate design's phase lead: it raises the shoulder's corner ~20 -> 51-95 Hz
+LINK_LEAD_TICKS = 8  # the link-estimate design's phase lead: it raises the shoulder's corner ~20 -> 49 Hz
 
 
 def learning_config(request: RunRequest) -> LearningConfig:
-    """A learning controller's update for ``request``: from the motor encoders' error (Q's corner per joint), or
-    from the link's estimated error with Q's corner per move and a phase lead, the design that learns the link's
-    swing (docs/learning.md#learning-from-the-link; which is better depends on the arm)."""
+    """A learning controller's update for ``request``: from the link's estimated error with Q's corner per move
+    and a phase lead, the design that learns the link's swing (docs/learning.md#learning-from-the-link; the better
+    one on both shipped arms), or from the motor encoders' error (Q's corner per joint)."""
     from csm_pipeline.execution.learning import LearningConfig  # SciPy's signal tools: imported only to learn
 
     if request.learn_from == "motor":
