@@ -487,6 +487,22 @@ def _iteration(
     source: str,
     lead_ticks: int,
 ) -> np.ndarray:
+    residual = _lifted_residual(gain, gains, i, joint, period_s, alpha, ticks, source, lead_ticks)
+    return zero_phase_filter(residual, corner_hz, period_s)
+
+
+def _lifted_residual(
+    gain: float,
+    gains: ServoGains,
+    i: int,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    ticks: int,
+    source: str,
+    lead_ticks: int,
+) -> np.ndarray:
+    """I − L P over a window of ``ticks``: the lifted iteration before Q."""
     lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks, source)
     learned = np.column_stack(
         [
@@ -494,7 +510,7 @@ def _iteration(
             for column in lifted.T
         ]
     )
-    return zero_phase_filter(np.eye(ticks) - learned, corner_hz, period_s)
+    return np.eye(ticks) - learned
 
 
 def convergence_factor(
@@ -539,7 +555,22 @@ def frequency_factor(
     """sup_ω |Q(e^{jωT})| |1 − γ L(e^{jωT}) P(e^{jωT})| on one joint's nominal loop, over ``FREQUENCIES`` points
     log-spaced from 0.01 rad/s to Nyquist: the lifted factor's limit for long windows. P is the map to what
     ``source`` measures (the motor position, or the link's); L reads the error ``lead_ticks`` ahead."""
-    i, T = joint_index, period_s
+    w, residual = _learning_residual(gain, gains, joint_index, joint, period_s, alpha, source, lead_ticks)
+    return _filtered_sup(w, residual, corner_hz, period_s)
+
+
+def _learning_residual(
+    gain: float,
+    gains: ServoGains,
+    i: int,
+    joint: JointDrive,
+    period_s: float,
+    alpha: float,
+    source: str,
+    lead_ticks: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The frequencies ω (rad/s) and |1 − γ L P| there: the part of the frequency factor Q's corner leaves alone."""
+    T = period_s
     matrix = _joint_loop(gains, i, joint, T, alpha)
     w = np.geomspace(0.01, np.pi / T, FREQUENCIES)
     z = np.exp(1j * w * T)
@@ -553,9 +584,14 @@ def frequency_factor(
     ]
     lead = z**lead_ticks
     learn = gain * (gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z))
-    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / T))
-    _, response = freqz(b, a, worN=w * T)
-    return float(np.max(np.abs(response) ** 2 * np.abs(1.0 - learn * plant)))
+    return w, np.abs(1.0 - learn * plant)
+
+
+def _filtered_sup(w: np.ndarray, residual: np.ndarray, corner_hz: float, period_s: float) -> float:
+    """sup_ω |Q(e^{jωT})| × ``residual``, Q the zero-phase Butterworth at ``corner_hz`` (|Q| = |H|²)."""
+    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / period_s))
+    _, response = freqz(b, a, worN=w * period_s)
+    return float(np.max(np.abs(response) ** 2 * residual))
 
 
 def design_learning(
@@ -592,32 +628,24 @@ def design_learning(
     alpha = velocity_filter_alpha(period_s) if alpha is None else alpha
     bandwidth_hz = np.broadcast_to(gains.bandwidth_rad_s, gains.kp.shape) / (2.0 * np.pi)
 
+    # what Q's corner leaves alone, per joint and drive, computed once for all the corners the bisections try
+    residuals: dict[tuple[int, JointDrive], tuple[tuple[np.ndarray, np.ndarray], np.ndarray]] = {}
+
+    def residual(i: int, joint: JointDrive) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+        if (i, joint) not in residuals:
+            terms = (learning.gain, gains, i, joint, period_s, alpha)
+            residuals[i, joint] = (
+                _learning_residual(*terms, sources[i], learning.lead_ticks),
+                _lifted_residual(*terms, CHECK_TICKS, sources[i], learning.lead_ticks),
+            )
+        return residuals[i, joint]
+
     def factor(i: int, corner: float, variants: Sequence[JointDrive]) -> float:
-        return max(
-            frequency_factor(learning.gain, corner, gains, i, joint, period_s, alpha, sources[i], learning.lead_ticks)
-            for joint in variants
-        )
+        return max(_filtered_sup(*residual(i, joint)[0], corner, period_s) for joint in variants)
 
     def lifted(i: int, corner: float, variants: Sequence[JointDrive]) -> float:
         return max(
-            float(
-                np.linalg.norm(
-                    _iteration(
-                        learning.gain,
-                        corner,
-                        gains,
-                        i,
-                        joint,
-                        period_s,
-                        alpha,
-                        CHECK_TICKS,
-                        sources[i],
-                        learning.lead_ticks,
-                    ),
-                    2,
-                )
-            )
-            for joint in variants
+            float(np.linalg.norm(zero_phase_filter(residual(i, joint)[1], corner, period_s), 2)) for joint in variants
         )
 
     def highest(within: Callable[[float], bool], low: float, high: float, steps: int) -> float:
