@@ -18,10 +18,13 @@ from functools import lru_cache
 import numpy as np
 
 from csm_pipeline.errors import TableModelMismatchError
-from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE
+from csm_pipeline.execution.control_laws import CSM_1978, PAPER_TABLE, ControlLaw
+from csm_pipeline.execution.drive_feedforward import DriveFeedforward
+from csm_pipeline.execution.flexible_loop import JointDrive
 from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.metrics import ControllerMetrics, run_metrics
-from csm_pipeline.execution.simulate import SimulationLog, simulate
+from csm_pipeline.execution.servo import ServoGains
+from csm_pipeline.execution.simulate import SimulationConfig, SimulationLog, simulate
 from csm_pipeline.io import plan_store
 from csm_pipeline.io.table_store import load_or_build, robot_source
 from csm_pipeline.planning.dynamics import arm_models
@@ -241,42 +244,70 @@ class ControllerRun:
         return self.cycles[-1] if self.cycles else run_metrics(self.log)
 
 
-def simulate_controller(
-    context: JobContext, run_request: RunRequest, name: str, progress: Callable[[float], None] | None = None
-) -> ControllerRun:
-    """Controller ``name`` on the context's task at the request's speeds (``levels`` set); a learning controller
-    runs ``run_request.cycles`` cycles in one world (:func:`~csm_pipeline.execution.learning.simulate_cycles`,
-    its update designed on the model's drives, :func:`~csm_pipeline.study.setup.drive_variants`). The world is
-    the task's robot; the control law, its gains, drive feedforward and learning design come from the
-    controllers' model. ``progress``: called with the simulated time (s), a learning controller's cycles scaled
-    into one plan's duration (a run's progress counts each controller up to that)."""
+@dataclass(frozen=True)
+class ControllerSetup:
+    """What one controller's simulation takes, as :func:`simulate_controller` builds it: the world's robot
+    (``truth``), the controllers' model of it (``model``), the plan, the law, its gains, the simulation's
+    configuration, the drive feedforward, and per joint the nominal drives a learning update is designed on."""
+
+    plan: Plan
+    truth: Robot
+    model: Robot
+    task: Task
+    law: ControlLaw
+    gains: ServoGains
+    config: SimulationConfig
+    feedforward: DriveFeedforward | None
+    drives: list[list[JointDrive]]
+
+    def arguments(self) -> tuple:
+        """The leading arguments of :func:`~csm_pipeline.execution.simulate.simulate` (and of ``simulate_cycles``)."""
+        return (self.plan, self.truth, self.task, self.law, self.gains, self.config, self.feedforward)
+
+
+def controller_setup(context: JobContext, run_request: RunRequest, name: str) -> ControllerSetup:
+    """Controller ``name``'s simulation on the context's task at the request's speeds (``levels`` set): the world is
+    the task's robot; the control law, its gains, drive feedforward and a learning update's drives come from the
+    controllers' model."""
     truth, robot, model = _robots(context, run_request)
     plan, world, servo = job_plan(context, run_request)
-    law = make_law(name, robot, model.table, run_request.lookup, servo.nominal_inertia, model.paper)
-    arguments = (
+    return ControllerSetup(
         plan,
         truth,
+        robot,
         context.task,
-        law,
+        make_law(name, robot, model.table, run_request.lookup, servo.nominal_inertia, model.paper),
         servo.gains(name, robot.spec.effort_limits),
         simulation_config(run_request, robot, world),
         drive_feedforward(name, run_request, robot, world.config.profile),
+        drive_variants(robot, world),
     )
+
+
+def simulate_controller(
+    context: JobContext, run_request: RunRequest, name: str, progress: Callable[[float], None] | None = None
+) -> ControllerRun:
+    """Controller ``name`` (:func:`controller_setup`); a learning controller runs ``run_request.cycles`` cycles in
+    one world (:func:`~csm_pipeline.execution.learning.simulate_cycles`, the request's update,
+    :func:`~csm_pipeline.study.setup.learning_config`, designed on the model's drives). ``progress``: called with
+    the simulated time (s), a learning controller's cycles scaled into one plan's duration (a run's progress counts
+    each controller up to that)."""
+    setup = controller_setup(context, run_request, name)
     if not is_learning(name):
-        return ControllerRun(simulate(*arguments, progress))
+        return ControllerRun(simulate(*setup.arguments(), progress))
     from csm_pipeline.execution.learning import simulate_cycles  # SciPy's signal tools: imported only to learn
 
-    cycles, planned_s = run_request.cycles, plan.motion_time_s
+    cycles, planned_s = run_request.cycles, setup.plan.motion_time_s
 
     def cycle_progress(cycle: int, t_s: float) -> None:
         progress(planned_s * (cycle + min(t_s / planned_s, 1.0)) / cycles)
 
     learned = simulate_cycles(
-        *arguments,
+        *setup.arguments(),
         learning_config(run_request),
-        drive_variants(robot, world),
+        setup.drives,
         progress=None if progress is None else cycle_progress,
-        model=robot,
+        model=setup.model,
     )
     return ControllerRun(learned.logs[-1], tuple(learned.metrics()), learned.logs[0])
 
