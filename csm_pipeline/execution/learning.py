@@ -472,45 +472,56 @@ def iteration_matrix(
     the joint's corner, or at one move's (``segment_index``, a per-move design)."""
     i = joint_index
     corner = design.corner_hz[i] if segment_index is None else design.corner(segment_index, i)
-    return _iteration(design.gain, corner, gains, i, joint, period_s, alpha, ticks, design.source(i), design.lead_ticks)
+    update = _JointUpdate(design.gain, gains, i, joint, period_s, alpha, design.source(i), design.lead_ticks)
+    return zero_phase_filter(update.lifted_residual(ticks), corner, period_s)
 
 
-def _iteration(
-    gain: float,
-    corner_hz: float,
-    gains: ServoGains,
-    i: int,
-    joint: JointDrive,
-    period_s: float,
-    alpha: float,
-    ticks: int,
-    source: str,
-    lead_ticks: int,
-) -> np.ndarray:
-    residual = _lifted_residual(gain, gains, i, joint, period_s, alpha, ticks, source, lead_ticks)
-    return zero_phase_filter(residual, corner_hz, period_s)
+@dataclass(frozen=True)
+class _JointUpdate:
+    """One joint's update on one nominal drive, apart from Q: what Q's corner leaves alone, in frequency and lifted."""
 
+    gain: float
+    gains: ServoGains
+    i: int
+    joint: JointDrive
+    period_s: float
+    alpha: float
+    source: str
+    lead_ticks: int
 
-def _lifted_residual(
-    gain: float,
-    gains: ServoGains,
-    i: int,
-    joint: JointDrive,
-    period_s: float,
-    alpha: float,
-    ticks: int,
-    source: str,
-    lead_ticks: int,
-) -> np.ndarray:
-    """I − L P over a window of ``ticks``: the lifted iteration before Q."""
-    lifted = nominal_lifted_map(gains, i, joint, period_s, alpha, ticks, source)
-    learned = np.column_stack(
-        [
-            learning_operator(column, gains.kp[i], gains.kd[i], gains.ki[i], gain, period_s, lead_ticks)
-            for column in lifted.T
+    def frequency_residual(self) -> tuple[np.ndarray, np.ndarray]:
+        """The frequencies ω (rad/s), ``FREQUENCIES`` log-spaced from 0.01 rad/s to Nyquist, and |1 − γ L P| there."""
+        i, T, gains = self.i, self.period_s, self.gains
+        matrix = _joint_loop(gains, i, self.joint, T, self.alpha)
+        w = np.geomspace(0.01, np.pi / T, FREQUENCIES)
+        z = np.exp(1j * w * T)
+        entry = np.zeros(matrix.shape[0])
+        entry[CORRECTION_SLOT] = 1.0
+        identity = np.eye(matrix.shape[0])
+        # P(z) = c (zI − M)⁻¹ b: the measured position's transfer from the correction
+        shifted = z[:, None, None] * identity - matrix
+        plant = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[
+            :, OUTPUT_SLOTS[self.source], 0
         ]
-    )
-    return np.eye(ticks) - learned
+        lead = z**self.lead_ticks
+        learn = self.gain * (
+            gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z)
+        )
+        return w, np.abs(1.0 - learn * plant)
+
+    def lifted_residual(self, ticks: int) -> np.ndarray:
+        """I − L P over a window of ``ticks``: the lifted iteration before Q."""
+        i, gains = self.i, self.gains
+        lifted = nominal_lifted_map(gains, i, self.joint, self.period_s, self.alpha, ticks, self.source)
+        learned = np.column_stack(
+            [
+                learning_operator(
+                    column, gains.kp[i], gains.kd[i], gains.ki[i], self.gain, self.period_s, self.lead_ticks
+                )
+                for column in lifted.T
+            ]
+        )
+        return np.eye(ticks) - learned
 
 
 def convergence_factor(
@@ -555,36 +566,8 @@ def frequency_factor(
     """sup_ω |Q(e^{jωT})| |1 − γ L(e^{jωT}) P(e^{jωT})| on one joint's nominal loop, over ``FREQUENCIES`` points
     log-spaced from 0.01 rad/s to Nyquist: the lifted factor's limit for long windows. P is the map to what
     ``source`` measures (the motor position, or the link's); L reads the error ``lead_ticks`` ahead."""
-    w, residual = _learning_residual(gain, gains, joint_index, joint, period_s, alpha, source, lead_ticks)
-    return _filtered_sup(w, residual, corner_hz, period_s)
-
-
-def _learning_residual(
-    gain: float,
-    gains: ServoGains,
-    i: int,
-    joint: JointDrive,
-    period_s: float,
-    alpha: float,
-    source: str,
-    lead_ticks: int,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The frequencies ω (rad/s) and |1 − γ L P| there: the part of the frequency factor Q's corner leaves alone."""
-    T = period_s
-    matrix = _joint_loop(gains, i, joint, T, alpha)
-    w = np.geomspace(0.01, np.pi / T, FREQUENCIES)
-    z = np.exp(1j * w * T)
-    entry = np.zeros(matrix.shape[0])
-    entry[CORRECTION_SLOT] = 1.0
-    identity = np.eye(matrix.shape[0])
-    # P(z) = c (zI − M)⁻¹ b: the measured position's transfer from the correction
-    shifted = z[:, None, None] * identity - matrix
-    plant = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[
-        :, OUTPUT_SLOTS[source], 0
-    ]
-    lead = z**lead_ticks
-    learn = gain * (gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z))
-    return w, np.abs(1.0 - learn * plant)
+    update = _JointUpdate(gain, gains, joint_index, joint, period_s, alpha, source, lead_ticks)
+    return _filtered_sup(*update.frequency_residual(), corner_hz, period_s)
 
 
 def _filtered_sup(w: np.ndarray, residual: np.ndarray, corner_hz: float, period_s: float) -> float:
@@ -633,11 +616,8 @@ def design_learning(
 
     def residual(i: int, joint: JointDrive) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
         if (i, joint) not in residuals:
-            terms = (learning.gain, gains, i, joint, period_s, alpha)
-            residuals[i, joint] = (
-                _learning_residual(*terms, sources[i], learning.lead_ticks),
-                _lifted_residual(*terms, CHECK_TICKS, sources[i], learning.lead_ticks),
-            )
+            update = _JointUpdate(learning.gain, gains, i, joint, period_s, alpha, sources[i], learning.lead_ticks)
+            residuals[i, joint] = (update.frequency_residual(), update.lifted_residual(CHECK_TICKS))
         return residuals[i, joint]
 
     def factor(i: int, corner: float, variants: Sequence[JointDrive]) -> float:
