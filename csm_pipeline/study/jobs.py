@@ -248,7 +248,8 @@ class ControllerRun:
 class ControllerSetup:
     """What one controller's simulation takes, as :func:`simulate_controller` builds it: the world's robot
     (``truth``), the controllers' model of it (``model``), the plan, the law, its gains, the simulation's
-    configuration, the drive feedforward, and per joint the nominal drives a learning update is designed on."""
+    configuration, the drive feedforward, and, for a learning controller, per joint the nominal drives its update is
+    designed on."""
 
     plan: Plan
     truth: Robot
@@ -258,7 +259,7 @@ class ControllerSetup:
     gains: ServoGains
     config: SimulationConfig
     feedforward: DriveFeedforward | None
-    drives: list[list[JointDrive]]
+    drives: list[list[JointDrive]] | None  # a learning controller's only
 
     def arguments(self) -> tuple:
         """The leading arguments of :func:`~csm_pipeline.execution.simulate.simulate` (and of ``simulate_cycles``)."""
@@ -280,7 +281,7 @@ def controller_setup(context: JobContext, run_request: RunRequest, name: str) ->
         servo.gains(name, robot.spec.effort_limits),
         simulation_config(run_request, robot, world),
         drive_feedforward(name, run_request, robot, world.config.profile),
-        drive_variants(robot, world),
+        drive_variants(robot, world) if is_learning(name) else None,  # a bare model without a drive: none
     )
 
 
