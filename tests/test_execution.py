@@ -159,7 +159,7 @@ def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
         desired=np.zeros(3 * n),
         tau_model=np.zeros(n),
         actuation=np.zeros(n),
-        telemetry=np.zeros(10 * n + 3),
+        telemetry=np.zeros(11 * n + 3),
     )
 
     def tick(**change):
@@ -184,7 +184,7 @@ def test_the_compiled_servo_refuses_arrays_of_the_wrong_size_or_type(gains):
         ("x", np.zeros(n)),
         ("desired", np.zeros(3 * n, dtype=np.float32)),
         ("tau_model", np.zeros(2 * n)[::2]),
-        ("telemetry", np.zeros(10 * n)),
+        ("telemetry", np.zeros(10 * n + 3)),  # the layout before the torque offset had its slot
     ):
         with pytest.raises((ValueError, BufferError), match=f"^{name} must be" if name != "tau_model" else None):
             tick(**{name: wrong})

@@ -219,6 +219,7 @@ def test_learning_operator_and_update_against_a_hand_computed_case():
             np.ones(1),
             0.0,
             transmission_offset=offset,
+            torque_offset=np.r_[u, 0.0, 0.0][:, None],
         )
 
     measured = np.array([0.0, 1.0, 2.0, 0.5, -1.0, 3.0]) * 1e-3  # tick 5, the next step's, is in the window too
@@ -231,6 +232,10 @@ def test_learning_operator_and_update_against_a_hand_computed_case():
     )
     np.testing.assert_allclose(learned.torque[0][:, 0], expected, rtol=1e-12)  # within the amplifier's range
     assert learned.updates == 1
+    with pytest.raises(ConfigError, match="torque offset"):  # the update subtracts the correction the log played
+        update_correction(
+            LearnedCorrection((u[:, None],)), replace(log_of(100.0), torque_offset=None), plan, gains, design, PERIOD_S
+        )
     # an amplifier of 45: f + u held within ±45 (f alone beyond it at tick 3: the correction may only pull back)
     limited = update_correction(LearnedCorrection((u[:, None],)), log_of(45.0), plan, gains, design, PERIOD_S)
     high = np.maximum(45.0 - feedforward[:6], 0.0)
@@ -269,10 +274,11 @@ def test_the_projection_onto_the_amplifiers_range_is_a_nonexpansive_box(seed):
 
 
 def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_settle_waits(joint):
-    """Two runs whose first move settles for different times: in both, the torque the controller adds at a tick is
-    the sum over the moves of row k of each move's window at that move's k-th tick (a window that outlasts its
-    settle goes on into the next move, adding), zero after the windows; and the error the update reads for each
-    move is the rows from that move's own start."""
+    """Two runs whose first move settles for different times: in both, the torque the controller adds at a tick (and
+    the log's ``torque_offset``, which the update subtracts to find the controller's own feedforward) is the sum over
+    the moves of row k of each move's window at that move's k-th tick (a window that outlasts its settle goes on into
+    the next move, adding), zero after the windows; and the error the update reads for each move is the rows from
+    that move's own start."""
     robot, gains, _, task = joint
     plan = plan_of(robot, [(0.5, 0.3, 0.05), (0.0, 0.3, 0.05)])
     design = LearningDesign(0.5, np.array([3.0]), 0.25, np.array([0.5]))
@@ -290,6 +296,7 @@ def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_set
             rows = min(window[m], ticks[-1] + 1 - start)
             expected[(ticks >= start) & (ticks < start + rows)] += correction.torque[m][:rows, 0]
         np.testing.assert_allclose(added, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(log.torque_offset[:, 0], expected, rtol=0, atol=1e-12)  # the log records it
         errors = move_errors(log, plan, window, PERIOD_S)
         second = log.steps[1]
         start = round(second.t_start_s / PERIOD_S)

@@ -19,8 +19,8 @@
        e = θ_d + δ − q,  ė = θ̇_d + δ̇ − θ̇,  ∫e ← clamp(∫e + T e, ±integral_bound),
        τ_commanded = τ_model + τ_f + u + s ⊙ (K_p e + K_d ė + K_i ∫e),  τ_applied = clamp(τ_commanded, ±effort_limits),
 
-   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model + τ_f + u, cell, clamped, t, ∫e, δ]
-   (10n + 3, telemetry_layout) into telemetry, whose ∫e, δ and t are read first as the previous tick's (a Drake
+   τ_applied into actuation (n) and [q, θ̇, desired, τ_applied, τ_commanded, τ_model + τ_f + u, cell, clamped, t, ∫e, δ,
+   u] (11n + 3, telemetry_layout) into telemetry, whose ∫e, δ and t are read first as the previous tick's (a Drake
    update's output starts as a copy of the state it updates; t < 0 before the first tick). */
 
 #define PY_SSIZE_T_CLEAN
@@ -104,7 +104,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     const int corrected = nargs == 12 && args[11] != Py_None;
     /* q, x, desired, tau_model, schedule (when not a number), actuation, telemetry, correction (when given) */
     const int index[8] = {1, 2, 3, 4, 5, 9, 10, 11};
-    const Py_ssize_t counts[8] = {n, 2 * n, 3 * n, n, n, n, 10 * n + 3, n};
+    const Py_ssize_t counts[8] = {n, 2 * n, 3 * n, n, n, n, 11 * n + 3, n};
     const char *names[8] = {"q", "x", "desired", "tau_model", "schedule", "actuation", "telemetry", "correction"};
     Py_buffer views[8] = {{0}};
     for (int i = 0; i < 8; i++) {
@@ -150,6 +150,7 @@ static PyObject *tick(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
     telemetry[8 * n] = cell;
     telemetry[8 * n + 1] = clamped;
     telemetry[8 * n + 2] = t;
+    for (int i = 0; i < n; i++) telemetry[10 * n + 3 + i] = corrected ? correction[i] : 0.0;
     release(views, 8);
     Py_RETURN_NONE;
 }

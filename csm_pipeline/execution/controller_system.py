@@ -7,10 +7,11 @@ feedforward of :mod:`~csm_pipeline.execution.learning`; unconnected: none); outp
 (n, the saturated torque applied until the next tick) and ``telemetry``: what the last tick saw and did,
 [θ, θ̇ (2n, as the controller read them), θ_d, θ̇_d, θ̈_d (3n), τ_applied, τ_commanded, τ_model (3n, τ_model with
 the friction feedforward and the torque offset), table cell, clamped flag, tick time, ∫e (n), the transmission
-offset δ (n)] (10n + 3), so one logger records the whole loop (:func:`telemetry_layout`). Every ``period_s`` the
-system reads its inputs, evaluates its :class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the drive
-feedforward (:mod:`~csm_pipeline.execution.drive_feedforward`), the torque offset and the shared PID servo and
-saturates at the actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
+offset δ (n), the torque offset (n)] (11n + 3), so one logger records the whole loop (:func:`telemetry_layout`).
+Every ``period_s`` the system reads its inputs, evaluates its
+:class:`~csm_pipeline.execution.control_laws.ControlLaw`, adds the drive feedforward
+(:mod:`~csm_pipeline.execution.drive_feedforward`), the torque offset and the shared PID servo and saturates at
+the actuators' effort limits (that arithmetic and the telemetry's packing are one compiled step,
 :mod:`csm_pipeline.execution._servo`). Its per-simulation working memory (a table lookup or a plant context for the
 exact inverse dynamics) lives in a cache entry, not in the system.
 """
@@ -40,6 +41,7 @@ def telemetry_layout(n: int) -> dict[str, slice]:
         "t": slice(base + 2, base + 3),
         "integral": slice(base + 3, base + 3 + n),
         "transmission_offset": slice(base + 3 + n, base + 3 + 2 * n),
+        "torque_offset": slice(base + 3 + 2 * n, base + 3 + 3 * n),
     }
     return layout
 
@@ -70,7 +72,7 @@ class TorqueController(LeafSystem):
         self._payload = self.DeclareVectorInputPort("payload", NUM_PARAMETERS)
         self._torque_offset = self.DeclareVectorInputPort("torque_offset", n)
         layout = telemetry_layout(n)
-        initial = np.zeros(10 * n + 3)
+        initial = np.zeros(11 * n + 3)
         initial[layout["cell"]] = -1.0
         initial[layout["t"]] = -1.0  # no tick yet
         self._actuation_state = self.DeclareDiscreteState(n)

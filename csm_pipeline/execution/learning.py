@@ -398,16 +398,15 @@ def update_correction(
     cycle run with ``correction``), Π the projection onto what the amplifier can deliver beside the controller's own
     feedforward in that cycle (:func:`admissible_correction`, applied to the result too), β the design's step after
     ``correction.updates`` updates; a move the log does not hold keeps its correction."""
+    if log.torque_offset is None:
+        raise ConfigError(
+            "learning", "log", log.controller, "has no torque offset: the update needs the correction it played"
+        )
     n = len(plan.joint_names)
     rows = [u.shape[0] for u in correction.torque]
     errors = move_errors(log, plan, rows, period_s, design.error_sources, design.drive)
     spans = _window_spans(log, plan, rows, period_s)
-    applied = np.zeros_like(log.tau_model)  # the correction added at each row: every window from its move's start
-    for u, span in zip(correction.torque, spans, strict=True):
-        if span is not None:
-            first, length = span
-            applied[first : first + length] += u[:length]
-    feedforward = log.tau_model - applied  # the controller's own model torque, without the correction
+    feedforward = log.tau_model - log.torque_offset  # the controller's own model torque, without the correction
     beta = design.step(correction.updates)
     torque = []
     for m, (u, e, span) in enumerate(zip(correction.torque, errors, spans, strict=True)):

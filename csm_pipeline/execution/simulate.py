@@ -126,6 +126,8 @@ class SimulationLog:
     tool_points: dict = field(default_factory=dict)  # "actual", "desired": (K, 3) tool points (m)
     # the controller's transmission offset δ (rad or m): its motor setpoint is θ_d + δ (None: not recorded)
     transmission_offset: np.ndarray | None = None
+    # the torque offset (the learned correction) added to the command at each tick (None: not recorded)
+    torque_offset: np.ndarray | None = None
 
 
 DIVERGENCE_CHECK_S = 0.1
@@ -285,6 +287,7 @@ def simulate(
         bandwidth_rad_s=np.broadcast_to(gains.bandwidth_rad_s, (n,)).astype(float),
         payload_mass_kg=0.0 if task.part is None else task.part.mass_kg,
         transmission_offset=columns["transmission_offset"],
+        torque_offset=columns["torque_offset"],
     )
     log.tool_points.update(executive.tool_points(log.q, log.q_d))
     return log
