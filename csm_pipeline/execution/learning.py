@@ -324,6 +324,18 @@ def move_errors(
     not hold through its trajectory (a run that stopped before). ``sources``, per joint (empty: all
     ``"motor"``): ``"motor"``, the motor-side error e = θ_d + δ − θ_m; ``"link-estimate"``, the link's,
     e = θ_d − q̂ (:func:`link_estimate` with the datasheet ``drive``)."""
+    return _move_windows(log, plan, rows, period_s, sources, drive)[0]
+
+
+def _move_windows(
+    log: SimulationLog,
+    plan: Plan,
+    rows: Sequence[int],
+    period_s: float,
+    sources: Sequence[str],
+    drive: DriveParameters | None,
+) -> tuple[list[np.ndarray | None], list[tuple[int, int] | None]]:
+    """:func:`move_errors`' windows, and the log rows each covers (:func:`_window_spans`)."""
     if log.transmission_offset is None:
         raise ConfigError(
             "learning",
@@ -338,10 +350,8 @@ def move_errors(
             raise ConfigError("learning", "drive", None, "the link estimate needs the datasheet's drive")
         link = link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, period_s)
         error[:, estimated] = (log.q_d - link)[:, estimated]
-    return [
-        _windowed(error, span, count)
-        for span, count in zip(_window_spans(log, plan, rows, period_s), rows, strict=True)
-    ]
+    spans = _window_spans(log, plan, rows, period_s)
+    return [_windowed(error, span, count) for span, count in zip(spans, rows, strict=True)], spans
 
 
 def _window_spans(log: SimulationLog, plan: Plan, rows: Sequence[int], period_s: float) -> list[tuple[int, int] | None]:
@@ -404,8 +414,7 @@ def update_correction(
         )
     n = len(plan.joint_names)
     rows = [u.shape[0] for u in correction.torque]
-    errors = move_errors(log, plan, rows, period_s, design.error_sources, design.drive)
-    spans = _window_spans(log, plan, rows, period_s)
+    errors, spans = _move_windows(log, plan, rows, period_s, design.error_sources, design.drive)
     feedforward = log.tau_model - log.torque_offset  # the controller's own model torque, without the correction
     beta = design.step(correction.updates)
     torque = []
