@@ -48,11 +48,11 @@ class SeedOutcome:
     fine_max_mm: tuple[float, ...]
     settle_s: tuple[float, ...]
     cycle_s: tuple[float, ...]
-    changes: tuple[float, ...]  # ‖u_k+1 − u_k‖ over the cycle, from the second update on, relative to the first
 
 
-def run_seed(args: argparse.Namespace, seed: int) -> SeedOutcome:
-    """The cycles on ``seed``'s world: the study's setup, the request's update with the options given."""
+def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOutcome:
+    """The cycles on ``seed``'s world: the study's setup, the request's update with the options given; ``live``:
+    each line printed as it comes too."""
     task = load_task(args.task)
     robot = load_robot(task.robot)
     name = args.controller + LEARNING_SUFFIX
@@ -72,82 +72,80 @@ def run_seed(args: argparse.Namespace, seed: int) -> SeedOutcome:
     if args.full_updates is not None:
         overrides["full_updates"] = args.full_updates or None  # 0: every step full
     learning = replace(learning_config(job_request), **overrides)
-    lines = [
+    lines = []
+
+    def say(line: str) -> None:
+        lines.append(line)
+        if live:
+            print(line, flush=True)
+
+    say(
         f"{args.task} at speed {args.speed:g}, {name}, learning from {learning.error_source}, "
         f"gain {learning.gain:g}, settle window {learning.settle_window_s:g} s, "
         f"corner {'per move' if learning.corner_per_move else 'per joint'}, lead {learning.lead_ticks} ticks, "
-        f"full steps {learning.full_updates or 'all'}, seed {seed}, {args.cycles} cycles",
-        "cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s",
-    ]
+        f"full steps {learning.full_updates or 'all'}, seed {seed}, {args.cycles} cycles"
+    )
+    say("cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s")
     start = time.perf_counter()
 
     def report(cycle: int, log) -> None:
         m = run_metrics(log)
-        lines.append(
+        say(
             f"{cycle + 1:5d}  {m.cycle_time_s:7.3f}  {m.settle_time_s:8.3f}  {m.fine_max_error_mm:11.3f}  "
             f"{m.fine_rms_error_mm:11.3f}  {100 * m.saturated_fraction:8.1f}%  {'yes' if m.success else 'NO '}"
             f"  {time.perf_counter() - start:6.0f}"
         )
-        if args.jobs == 1:
-            print(lines[-1] if cycle else "\n".join(lines), flush=True)
 
     run = simulate_cycles(*setup.arguments(), learning, setup.drives, on_cycle=report, model=setup.model)
     design = run.design
-    lines.append("Q corner per joint (Hz): " + ", ".join(f"{c:.2f}" for c in design.corner_hz))
+    say("Q corner per joint (Hz): " + ", ".join(f"{c:.2f}" for c in design.corner_hz))
     if design.segment_corner_hz:
         moves = np.array(design.segment_corner_hz)
-        lines.append(
+        say(
             "per-move corners per joint, min–max (Hz): "
             + ", ".join(f"{lo:.1f}–{hi:.1f}" for lo, hi in zip(moves.min(0), moves.max(0), strict=True))
         )
-    lines.append("error source per joint: " + ", ".join(design.source(i) for i in range(len(design.corner_hz))))
+    say("error source per joint: " + ", ".join(design.source(i) for i in range(len(design.corner_hz))))
     learned = np.concatenate(run.learned.torque)
-    lines.append(
+    say(
         "learned correction RMS per joint (N·m or N): " + ", ".join(f"{x:.3g}" for x in np.sqrt(np.mean(learned**2, 0)))
     )
-    lines.append(
+    say(
         "convergence factor per joint (the larger of frequency and lifted): "
         + ", ".join(f"{f:.3f}" for f in design.factor)
     )
     corrections = [np.concatenate(c.torque) for c in (*run.corrections, run.learned)]
     steps = [float(np.linalg.norm(b - a)) for a, b in zip(corrections[1:], corrections[2:], strict=False)]
-    changes = tuple(c / steps[0] for c in steps) if steps and steps[0] > 0 else ()
-    if changes:
-        lines.append(
-            "change of the correction per cycle, ‖u_k+1 − u_k‖ / ‖u_2 − u_1‖: " + ", ".join(f"{c:.3f}" for c in changes)
+    if steps and steps[0] > 0:
+        say(
+            "change of the correction per cycle, ‖u_k+1 − u_k‖ / ‖u_2 − u_1‖: "
+            + ", ".join(f"{c / steps[0]:.3f}" for c in steps)
         )
     metrics = run.metrics()
-    outcome = SeedOutcome(
-        seed,
-        "",
-        tuple(m.fine_max_error_mm for m in metrics),
-        tuple(m.settle_time_s for m in metrics),
-        tuple(m.cycle_time_s for m in metrics),
-        changes,
-    )
-    fine, settle = outcome.fine_max_mm, outcome.settle_s
-    lines.append(
+    fine = tuple(m.fine_max_error_mm for m in metrics)
+    settle = tuple(m.settle_time_s for m in metrics)
+    say(
         f"fine max: cycle 1 {fine[0]:.3f} mm, last {fine[-1]:.3f} mm ({fine[-1] / fine[0]:.2f} × cycle 1; "
-        f"target <= 0.33) -> {'met' if third(outcome) else 'NOT met'}"
+        f"target <= 0.33) -> {'met' if third(fine) else 'NOT met'}"
     )
-    lines.append(
-        f"largest rise above the best before: {100 * rise(outcome):.1f} % (target <= 5 %) -> "
-        f"{'met' if rise(outcome) <= 0.05 else 'NOT met'}"
+    say(
+        f"largest rise above the best before: {100 * rise(fine):.1f} % (target <= 5 %) -> "
+        f"{'met' if rise(fine) <= 0.05 else 'NOT met'}"
     )
-    lines.append(
+    say(
         f"settle: cycle 1 {settle[0]:.3f} s, last {settle[-1]:.3f} s -> "
         f"{'falls' if settle[-1] < settle[0] else 'does NOT fall'}"
     )
-    return replace(outcome, text="\n".join(lines))
+    return SeedOutcome(seed, "\n".join(lines), fine, settle, tuple(m.cycle_time_s for m in metrics))
 
 
-def third(outcome: SeedOutcome) -> bool:
-    return outcome.fine_max_mm[-1] <= outcome.fine_max_mm[0] / 3
+def third(fine: tuple[float, ...]) -> bool:
+    """Whether the last cycle's fine-move max is at most 1/3 of cycle 1's."""
+    return fine[-1] <= fine[0] / 3
 
 
-def rise(outcome: SeedOutcome) -> float:
+def rise(fine: tuple[float, ...]) -> float:
     """The largest fine-move max above the best of the cycles before it, as a fraction."""
-    fine = outcome.fine_max_mm
     return max((fine[k] / min(fine[:k]) - 1.0 for k in range(1, len(fine))), default=0.0)
 
 
@@ -172,11 +170,7 @@ def main() -> None:
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     if args.jobs == 1:
-        outcomes = []
-        for seed in seeds:
-            outcome = run_seed(args, seed)
-            print("\n".join(outcome.text.splitlines()[len(outcome.fine_max_mm) + 2 :]), flush=True)
-            outcomes.append(outcome)
+        outcomes = [run_seed(args, seed, live=True) for seed in seeds]
     else:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             outcomes = list(pool.map(run_seed, [args] * len(seeds), seeds))
@@ -187,13 +181,15 @@ def main() -> None:
         for o in outcomes:
             fine, ratio = o.fine_max_mm, o.fine_max_mm[-1] / o.fine_max_mm[0]
             print(
-                f"{o.seed:4d}  {fine[0]:.3f} → {fine[-1]:.3f}{'':16s}{ratio:5.2f}  {100 * rise(o):10.0f} %  "
+                f"{o.seed:4d}  {fine[0]:.3f} → {fine[-1]:.3f}{'':16s}{ratio:5.2f}  {100 * rise(fine):10.0f} %  "
                 f"{o.settle_s[0]:.3f} → {o.settle_s[-1]:.3f}{'':8s}{o.cycle_s[0]:.3f} → {o.cycle_s[-1]:.3f}"
             )
+        thirds = sum(third(o.fine_max_mm) for o in outcomes)
+        steady = sum(rise(o.fine_max_mm) <= 0.05 for o in outcomes)
+        falls = sum(o.settle_s[-1] < o.settle_s[0] for o in outcomes)
         print(
-            f"targets over {len(outcomes)} seeds: last <= 1/3 of cycle 1 on {sum(map(third, outcomes))}; "
-            f"no rise above 5 % on {sum(rise(o) <= 0.05 for o in outcomes)}; "
-            f"settle falls on {sum(o.settle_s[-1] < o.settle_s[0] for o in outcomes)}"
+            f"targets over {len(outcomes)} seeds: last <= 1/3 of cycle 1 on {thirds}; no rise above 5 % on {steady}; "
+            f"settle falls on {falls}"
         )
 
 
