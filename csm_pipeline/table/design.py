@@ -8,8 +8,9 @@ weighs each candidate — the joints found, and those with their one or two weak
 make: per seeded configuration within the limits, the multilinear lookup of G and M on the candidate's grid
 (the dropped joints, like every joint no table depends on, held at home while the nodes are computed) against
 Drake's exact values, relative to their largest magnitude. The candidate with the smallest largest error wins;
-a tie keeps more dimensions. On the shipped arms it is the dependence itself (their weakest joints change the
-inertia terms by 20 %), so their default tables are what the budget gave before.
+a tie keeps more dimensions. On the Stanford arm it is the dependence itself (its weakest joint changes the
+inertia terms by 20 %); the UR5 holds its last wrist joint at home (5 % of the inertia terms, none of the payload's,
+its ±2π joints 90° apart at 9 levels over five), which keeps 16 levels over the other four.
 """
 
 from __future__ import annotations
