@@ -4,6 +4,7 @@ resolution, and an interrupted tune resumes."""
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import pytest
 from conftest import assert_usage_error, run_cli
 
 from csm_pipeline.execution.servo import BandwidthChoice
-from csm_pipeline.io.run_store import TUNE_FILE, TUNE_RUNS_FOLDER
+from csm_pipeline.io.run_store import SETUP_FILE, TUNE_FILE, TUNE_RUNS_FOLDER
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.run import run_experiment
 
@@ -109,6 +110,19 @@ def test_a_tune_directory_refuses_other_settings(tuned):
     out, _ = tuned
     changed = [arg if arg != "0.6" else "0.7" for arg in TUNE]
     assert_usage_error(run_cli("tune", *changed, "--out", str(out)), "precision_mm")
+
+
+def test_a_tune_whose_saved_runs_had_another_model_is_refused(tmp_path, tuned):
+    out = tmp_path / "stale"
+    shutil.copytree(tuned[0], out)
+    setup = json.loads((out / SETUP_FILE).read_text())
+    setup["seeds"]["0"]["model_sha256"] = "0" * 64  # as if its runs had another identified model
+    (out / SETUP_FILE).write_text(json.dumps(setup))
+    assert_usage_error(
+        run_cli("tune", *TUNE, "--out", str(out)),
+        f"{SETUP_FILE}: seeds.0.model_sha256 = ",
+        "ran its saved runs with '000",
+    )
 
 
 def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):

@@ -6,6 +6,7 @@ import csv
 import io
 import json
 import os
+import shutil
 from pathlib import Path
 
 import matplotlib.image
@@ -14,7 +15,7 @@ import pytest
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
 
 from csm_pipeline.io.records import read_result
-from csm_pipeline.io.run_store import LOCK_FILE, REPORT_FILES, directory_lock
+from csm_pipeline.io.run_store import LOCK_FILE, REPORT_FILES, SETUP_FILE, directory_lock
 from csm_pipeline.study.results import RunResult
 
 HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"
@@ -179,6 +180,43 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, complete
     assert not list(out.rglob("*.tmp")) and not (out / LOCK_FILE).exists()
     assert (out / "report.json").read_text() == (complete_sweep / "report.json").read_text()
     assert (out / "metrics.csv").read_text() == (complete_sweep / "metrics.csv").read_text()
+
+
+@pytest.mark.parametrize("recorded_in", ["setup file", "saved run"])
+def test_a_sweep_whose_saved_runs_had_another_table_is_refused(tmp_path, complete_sweep, recorded_in):
+    out = tmp_path / "stale"
+    shutil.copytree(complete_sweep, out)
+    if recorded_in == "setup file":  # as another csm-pipeline resolved the defaults
+        source = out / SETUP_FILE
+        setup = json.loads(source.read_text())
+        assert setup["seeds"]["0"]["levels"] == 4 and setup["seeds"]["0"]["table_dims"]
+        setup["seeds"]["0"]["levels"] = 9
+        source.write_text(json.dumps(setup))
+    else:  # a directory saved before the setup file: each run records its table
+        (out / SETUP_FILE).unlink()
+        source = out / "results" / "speed_1.5" / "computed-torque.json"
+        record = json.loads(source.read_text())
+        record["run"]["table"]["levels"] = 9
+        source.write_text(json.dumps(record))
+    files = {path: path.stat().st_mtime_ns for path in out.rglob("*") if path.is_file()}
+    assert_usage_error(
+        run_cli("sweep", "assembly_task", *SWEEP, "--out", str(out), "--jobs", "1"),
+        f"{source}: seeds.0.levels = 4",
+        "ran its saved runs with 9",
+        "use another --out",
+    )
+    assert {path: path.stat().st_mtime_ns for path in out.rglob("*") if path.is_file()} == files
+
+
+def test_a_sweep_saved_before_its_setup_file_resumes_and_records_it(tmp_path, complete_sweep):
+    out = tmp_path / "older"
+    shutil.copytree(complete_sweep, out)
+    setup = (out / SETUP_FILE).read_text()
+    (out / SETUP_FILE).unlink()
+    resumed = run_cli("sweep", "assembly_task", *SWEEP, "--out", str(out), "--jobs", "1")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "0 runs done, 4 already saved" in resumed.stdout
+    assert (out / SETUP_FILE).read_text() == setup
 
 
 @pytest.mark.parametrize(

@@ -52,6 +52,7 @@ RECORDING_FILE = "recording.rrd"
 SWEEP_FILE = "sweep.json"
 SWEEP_FOLDERS = ("results", "logs")  # a sweep's per-job results and tick logs
 TUNE_REQUEST_FILE = "tune_request.json"  # what a tune directory was started with
+SETUP_FILE = "setup.json"  # what a sweep's or tune's defaults resolved to: per seed, the model and its table
 TUNE_FILE = "tune.json"
 TUNE_RUNS_FOLDER = "tune_runs"
 IDENTIFY_FILE = "identify.json"  # an identify directory's figures
@@ -86,6 +87,45 @@ def claim_directory(directory: Path, marker: str, identity: dict, kind: str, for
                 directory, f"holds {name}; a {kind} never takes over another job's directory, use another --out"
             )
     write_json(path, identity)
+
+
+def check_setup(directory: Path, setup: dict, kind: str, earlier: tuple[tuple[Path, dict], ...] = ()) -> None:
+    """Record what the defaults of a resumable job resolved to (``setup``: per seed the controllers' model and its
+    table, in :data:`SETUP_FILE`), or check that the directory's saved runs had the same. The request alone does
+    not say it: a csm-pipeline with another default table design or identification would mix its runs with the
+    saved ones, so a difference is refused naming the first. ``earlier``: for a directory saved before this file,
+    saved runs' files and what each records of the same (compared where it says it)."""
+    path = directory / SETUP_FILE
+    setup = {"format_version": FORMAT_VERSION, **setup}
+    if path.exists():
+        _refuse_difference(path, read_record(path), setup, kind)
+        return
+    for source, recorded in earlier:
+        _refuse_difference(source, recorded, _within(setup, recorded), kind)
+    write_json(path, setup)
+
+
+def _refuse_difference(source: Path, previous: dict, current: dict, kind: str) -> None:
+    field, old, new = _first_difference(previous, current)
+    if field:
+        raise ConfigError(
+            str(source),
+            field,
+            new,
+            f"this directory's {kind} ran its saved runs with {excerpt(old)}; this csm-pipeline resolves its defaults "
+            "otherwise (a newer default table or identification): use another --out",
+        )
+
+
+def _within(current: dict, recorded: dict) -> dict:
+    """The part of ``current`` whose keys ``recorded`` has."""
+    return {
+        key: _within(current[key], value)
+        if isinstance(value, dict) and isinstance(current[key], dict)
+        else current[key]
+        for key, value in recorded.items()
+        if key in current
+    }
 
 
 def _first_difference(previous: dict, current: dict, prefix: str = "") -> tuple[str, object, object]:
@@ -263,7 +303,8 @@ def claimed_directory(
     run of the same job left anywhere under it. Yields the directory.
 
     A job that fails before it saved anything (a refusal found late, e.g. a target no configuration reaches)
-    leaves the directory as it found it: the claim it made is taken back (and a directory it made removed)."""
+    leaves the directory as it found it: the claim it made is taken back (with its :data:`SETUP_FILE`, and a
+    directory it made removed)."""
     with job_directory(directory, kind) as directory:
         claimed = not (directory / marker).exists()
         claim_directory(directory, marker, identity, kind, foreign)
@@ -275,8 +316,10 @@ def claimed_directory(
             yield directory
         except BaseException:
             made = set(directory.rglob("*")) - before
-            if claimed and not any(path.is_file() for path in made):  # it saved nothing
-                for folder in sorted(made, key=lambda path: len(path.parts), reverse=True):
+            setup = directory / SETUP_FILE  # part of the claim, written once the defaults are resolved
+            if claimed and not any(path.is_file() and path != setup for path in made):  # it saved nothing
+                setup.unlink(missing_ok=True)
+                for folder in sorted(made - {setup}, key=lambda path: len(path.parts), reverse=True):
                     folder.rmdir()
                 (directory / marker).unlink()
             raise

@@ -32,7 +32,7 @@ from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.study.models import ModelSummary, controller_models
 from csm_pipeline.study.requests import RunRequest, is_learning
-from csm_pipeline.study.results import RunResult, run_result
+from csm_pipeline.study.results import RunResult, TableSummary, run_result
 from csm_pipeline.study.setup import (
     drive_feedforward,
     drive_variants,
@@ -77,6 +77,30 @@ class JobContext:
     def model(self, seed: int) -> ControllerModel:
         """The controllers' model on seed ``seed``'s world."""
         return self.models[seed] if seed in self.models else self.models[None]
+
+
+@dataclass(frozen=True)
+class SeedSetup:
+    """What a job's defaults resolved to on one seed's world, which its request does not say (a sweep's or tune's
+    :data:`~csm_pipeline.io.run_store.SETUP_FILE`): the controllers' model's content digest and its table's grid."""
+
+    model_sha256: str
+    table_dims: tuple[str, ...]
+    levels: int | tuple[int, ...]
+    held_joints: tuple[str, ...]
+    payload_table_dims: tuple[str, ...] | None
+
+    @classmethod
+    def of(cls, model: ControllerModel) -> SeedSetup:
+        table = TableSummary.of(model.table)
+        return cls(
+            model.summary.content_sha256, table.table_dims, table.levels, table.held_joints, table.payload_table_dims
+        )
+
+
+def job_setup(context: JobContext, seeds: tuple[int, ...]) -> dict[int, SeedSetup]:
+    """Per seed of ``seeds``, what its jobs' defaults resolved to (:class:`SeedSetup`)."""
+    return {seed: SeedSetup.of(context.model(seed)) for seed in seeds}
 
 
 def check_table_size(run_request: RunRequest, robot: Robot) -> None:

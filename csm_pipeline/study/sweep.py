@@ -23,20 +23,30 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TypeVar
 
-from csm_pipeline.io.records import write_result
+from csm_pipeline.io.records import to_record, write_result
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     RESULTS_FILE,
     SWEEP_FILE,
+    check_setup,
     claimed_directory,
     job_directory,
     new_run_dir,
+    read_record,
 )
 from csm_pipeline.io.sweep_store import collect, job_paths, log_bytes, save_log_bytes
 from csm_pipeline.progress import Progress, Say
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
-from csm_pipeline.study.jobs import JobContext, check_table_size, job_plan, prepare_context, simulate_job
+from csm_pipeline.study.jobs import (
+    JobContext,
+    SeedSetup,
+    check_table_size,
+    job_plan,
+    job_setup,
+    prepare_context,
+    simulate_job,
+)
 from csm_pipeline.study.models import check_model_option
 from csm_pipeline.study.requests import RunRequest, SweepRequest
 from csm_pipeline.study.results import JobRecord, RunResult, SeedRuns, SweepResult
@@ -97,7 +107,10 @@ def _run_claimed(
         for seed in (seeds or (None,))
         for name in request.run.controllers
     ]
-    pending = [job for job in jobs if not job_paths(directory, job[0], job[2], job[1]).result.exists()]
+    saved = [job for job in jobs if job_paths(directory, job[0], job[2], job[1]).result.exists()]
+    setup = job_setup(context, seeds or (run_request.seed,))
+    check_setup(directory, {"seeds": to_record(setup)}, "sweep", _recorded_setups(directory, saved, run_request.seed))
+    pending = [job for job in jobs if job not in saved]
     if pending and warn is not None:  # the servo at the first speed to run (the bandwidths barely move with it)
         _, _, servo = job_plan(context, replace(run_request, speed=pending[0][0]))
         for line in servo.warnings(load_robot(context.task.robot).spec.joint_names):
@@ -156,6 +169,27 @@ def execute_sweep(
             )
             finished = finish(outcome) if finish is not None else None
     return outcome, finished
+
+
+def _recorded_setups(
+    directory: Path, saved: list[tuple[float, int | None, str]], default_seed: int
+) -> tuple[tuple[Path, dict], ...]:
+    """What the first saved run of each seed records of its model and table (:class:`SeedSetup`'s fields), for a
+    directory saved before its setup file (the check then compares them)."""
+    first: dict[int, Path] = {}
+    for speed, seed, name in saved:
+        first.setdefault(default_seed if seed is None else seed, job_paths(directory, speed, name, seed).result)
+    recorded = []
+    for seed, path in first.items():
+        run = read_record(path).get("run")
+        table = run.get("table") if isinstance(run, dict) else None
+        if not isinstance(table, dict):
+            continue  # not a job result: collecting the results names it
+        said = {key: table[key] for key in SeedSetup.__dataclass_fields__ if key in table}
+        if isinstance(run.get("model"), dict) and "content_sha256" in run["model"]:  # a run from before --model: none
+            said["model_sha256"] = run["model"]["content_sha256"]
+        recorded.append((path, {"seeds": {str(seed): said}}))
+    return tuple(recorded)
 
 
 def _label(speed: float, seed: int | None, name: str) -> str:

@@ -43,7 +43,7 @@ from pathlib import Path
 from csm_pipeline.execution.metrics import ControllerMetrics
 from csm_pipeline.execution.servo import BandwidthChoice
 from csm_pipeline.execution.simulate import settle_tolerances
-from csm_pipeline.io.records import read_result, write_result
+from csm_pipeline.io.records import read_result, to_record, write_result
 from csm_pipeline.io.run_store import (
     FORMAT_VERSION,
     RESULTS_FILE,
@@ -51,6 +51,7 @@ from csm_pipeline.io.run_store import (
     TUNE_FILE,
     TUNE_REQUEST_FILE,
     TUNE_RUNS_FOLDER,
+    check_setup,
     claimed_directory,
     job_directory,
     new_run_dir,
@@ -59,7 +60,7 @@ from csm_pipeline.io.run_store import (
 from csm_pipeline.progress import Progress, Say
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.cluster import job_workers
-from csm_pipeline.study.jobs import JobContext, check_table_size, planned, prepare_context, simulate_job
+from csm_pipeline.study.jobs import JobContext, check_table_size, job_setup, planned, prepare_context, simulate_job
 from csm_pipeline.study.models import check_model_option
 from csm_pipeline.study.requests import FINE_ENTRY_FRACTION, RunRequest, TuneRequest
 from csm_pipeline.study.results import PointRecord
@@ -129,6 +130,7 @@ def _tune_claimed(
 ) -> TuneOutcome:
     seeds = tuple(request.run.seed if seed is None else seed for seed in request.seeds)
     run_request, context = prepare_context(request.run, seeds=seeds, progress=say)  # once, before the workers
+    check_setup(directory, {"seeds": to_record(job_setup(context, seeds))}, "tune")
     names = request.run.controllers
     candidates = {name: {b.text: b for b in request.candidates(name)} for name in names}
 
