@@ -20,7 +20,7 @@ import fcntl
 import json
 import os
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -89,18 +89,20 @@ def claim_directory(directory: Path, marker: str, identity: dict, kind: str, for
     write_json(path, identity)
 
 
-def check_setup(directory: Path, setup: dict, kind: str, earlier: tuple[tuple[Path, dict], ...] = ()) -> None:
+def check_setup(
+    directory: Path, setup: dict, kind: str, earlier: Callable[[], Iterable[tuple[Path, dict]]] = tuple
+) -> None:
     """Record what the defaults of a resumable job resolved to (``setup``: per seed the controllers' model and its
     table, in :data:`SETUP_FILE`), or check that the directory's saved runs had the same. The request alone does
     not say it: a csm-pipeline with another default table design or identification would mix its runs with the
     saved ones, so a difference is refused naming the first. ``earlier``: for a directory saved before this file,
-    saved runs' files and what each records of the same (compared where it says it)."""
+    saved runs' files and what each records of the same (compared where it says it), read only then."""
     path = directory / SETUP_FILE
     setup = {"format_version": FORMAT_VERSION, **setup}
     if path.exists():
         _refuse_difference(path, read_record(path), setup, kind)
         return
-    for source, recorded in earlier:
+    for source, recorded in earlier():
         _refuse_difference(source, recorded, _within(setup, recorded), kind)
     write_json(path, setup)
 

@@ -109,7 +109,9 @@ def _run_claimed(
     ]
     saved = [job for job in jobs if job_paths(directory, job[0], job[2], job[1]).result.exists()]
     setup = job_setup(context, seeds or (run_request.seed,))
-    check_setup(directory, {"seeds": to_record(setup)}, "sweep", _recorded_setups(directory, saved, run_request.seed))
+    check_setup(
+        directory, {"seeds": to_record(setup)}, "sweep", lambda: _recorded_setups(directory, saved, run_request.seed)
+    )
     pending = [job for job in jobs if job not in saved]
     if pending and warn is not None:  # the servo at the first speed to run (the bandwidths barely move with it)
         _, _, servo = job_plan(context, replace(run_request, speed=pending[0][0]))
