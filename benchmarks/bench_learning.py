@@ -18,7 +18,10 @@ seed ends the output. One cycle is one full realistic run (about 2 s on a quiet 
 
 Run: python benchmarks/bench_learning.py [--task assembly_task] [--speed 4] [--cycles 10] [--seeds 0]
 [--jobs 1] [--controller csm] [--learn-from link-estimate|motor] [--gain G] [--settle-window S]
-[--lead-ticks K] [--full-updates N] [--fine-entry-tolerance MM]
+[--lead-ticks K] [--full-updates N] [--fine-entry-tolerance MM] [--model identified|DIR]
+
+``--model identified`` builds the controllers, the table, the plan and the update's drives from each seed's arm as
+``identify`` measured it on that seed's world (read from the model cache after the first time), as ``run --model``.
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
         seed=seed,
         cycles=args.cycles,
         learn_from=args.learn_from,
+        model=args.model,
     )
     job_request, context = prepare_context(request.validated().for_robot(robot), task=task, robot=robot)
     setup = controller_setup(context, job_request, name)
@@ -83,7 +87,8 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
         f"{args.task} at speed {args.speed:g}, {name}, learning from {learning.error_source}, "
         f"gain {learning.gain:g}, settle window {learning.settle_window_s:g} s, "
         f"corner {'per move' if learning.corner_per_move else 'per joint'}, lead {learning.lead_ticks} ticks, "
-        f"full steps {learning.full_updates or 'all'}, seed {seed}, {args.cycles} cycles"
+        f"full steps {learning.full_updates or 'all'}, seed {seed}, {args.cycles} cycles, "
+        f"model {args.model or 'datasheet'}"
     )
     say("cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s")
     start = time.perf_counter()
@@ -158,6 +163,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=1, help="processes, one seed each")
     parser.add_argument("--controller", default="csm", choices=("csm", "computed-torque"))
     parser.add_argument("--learn-from", default=RunRequest.learn_from, choices=LEARNING_ERRORS)
+    parser.add_argument(
+        "--model", default=None, help="the controllers' model, as run --model (identified: each seed's own arm)"
+    )
     parser.add_argument("--gain", type=float, default=None, help="γ (default: the update's)")
     parser.add_argument("--settle-window", type=float, default=None, help="how far into a settle it learns (s)")
     parser.add_argument("--lead-ticks", type=int, default=None, help="how far ahead L reads the error (ticks)")
