@@ -15,7 +15,15 @@ import pytest
 from conftest import Terminal, assert_usage_error, interrupt_held, run_cli
 
 from csm_pipeline.io.records import read_result
-from csm_pipeline.io.run_store import LOCK_FILE, REPORT_FILES, SETUP_FILE, directory_lock
+from csm_pipeline.io.run_store import (
+    LOCK_FILE,
+    REPORT_FILES,
+    SETUP_FILE,
+    SWEEP_FILE,
+    check_setup,
+    claimed_directory,
+    directory_lock,
+)
 from csm_pipeline.study.results import RunResult
 
 HELD_SWEEP = Path(__file__).parent / "data" / "held_sweep.py"
@@ -206,6 +214,20 @@ def test_a_sweep_whose_saved_runs_had_another_table_is_refused(tmp_path, complet
         "use another --out",
     )
     assert {path: path.stat().st_mtime_ns for path in out.rglob("*") if path.is_file()} == files
+
+
+@pytest.mark.parametrize("saved", [False, True])
+def test_a_job_that_saved_nothing_takes_its_claim_and_setup_back(tmp_path, saved):
+    out = tmp_path / "given"
+    out.mkdir()
+    with pytest.raises(RuntimeError), claimed_directory(out, SWEEP_FILE, {"run": {}}, "sweep", ()) as directory:
+        check_setup(directory, {"seeds": {"0": {"levels": 16}}}, "sweep")
+        if saved:
+            (directory / "results").mkdir()
+            (directory / "results" / "job.json").write_text("{}")
+        raise RuntimeError("a refusal found late")
+    left = sorted(path.name for path in out.iterdir())
+    assert left == (sorted(["results", SETUP_FILE, SWEEP_FILE]) if saved else [])
 
 
 def test_a_sweep_saved_before_its_setup_file_resumes_and_records_it(tmp_path, complete_sweep):
