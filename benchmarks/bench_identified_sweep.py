@@ -9,6 +9,7 @@ and cycle time of both, the success rates, each seed's figures, and the verdict 
 95th percentiles no worse and at least one better, for every point.
 
 Run: python benchmarks/bench_identified_sweep.py [--out DIR] [--speeds 2,4] [--samples 5] [--jobs 2]
+[--table-cells N]
 """
 
 from __future__ import annotations
@@ -24,9 +25,17 @@ from csm_pipeline.study.statistics import seed_rows, statistics
 from csm_pipeline.study.sweep import execute_sweep
 
 
-def sweep(task: str, model: str | None, speeds, samples: int, jobs: int | None, directory: Path) -> dict:
+def sweep(
+    task: str,
+    model: str | None,
+    speeds,
+    samples: int,
+    jobs: int | None,
+    directory: Path,
+    table_cells: int | None = None,
+) -> dict:
     request = SweepRequest(
-        RunRequest(task, controllers=("csm", "computed-torque"), model=model),
+        RunRequest(task, controllers=("csm", "computed-torque"), model=model, table_cells=table_cells),
         speeds=speeds,
         jobs=jobs,
         model_error_samples=samples,
@@ -58,6 +67,7 @@ def main() -> None:
     parser.add_argument("--speeds", default="2,4")
     parser.add_argument("--samples", type=int, default=5)
     parser.add_argument("--jobs", type=int, default=None)
+    parser.add_argument("--table-cells", type=int, default=None, help="the tables' cell budget, as run --table-cells")
     parser.add_argument("--out", type=Path, default=None, help="where the two sweeps go [default: a temporary folder]")
     args = parser.parse_args()
     speeds = tuple(float(s) for s in args.speeds.split(","))
@@ -65,7 +75,7 @@ def main() -> None:
     results = {}
     for label, model in (("identified", "identified"), ("datasheet", None)):  # identified first: its cost first
         print(f"sweep with the controllers' model: {label}", flush=True)
-        results[label] = sweep(args.task, model, speeds, args.samples, args.jobs, root / label)
+        results[label] = sweep(args.task, model, speeds, args.samples, args.jobs, root / label, args.table_cells)
         print(f"  {results[label]['wall_s']:.0f} s", flush=True)
     (root / "bench_identified_sweep.json").write_text(json.dumps(results, indent=2, default=str))
     points = {

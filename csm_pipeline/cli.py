@@ -160,8 +160,16 @@ _table_choice = _options(
         "--levels",
         type=int,
         default=None,
-        help=f"Table levels per dimension, over every joint the coefficients depend on [default: the most within "
-        f"{DEFAULT_CELL_BUDGET:,} cells, over the joints worth their resolution: 16 over 4 on both shipped arms].",
+        help="Table levels per dimension, over every joint the coefficients depend on [default: the most within "
+        "--table-cells, over the joints worth their resolution: 16 over 4 on both shipped arms].",
+    ),
+    click.option(
+        "--table-cells",
+        type=int,
+        default=None,
+        help="The default table's cell budget: its design takes the most levels within it over the joints worth "
+        "their resolution (279841 = 23 over 4, the finest 4-D table the build allows on the Stanford arm) "
+        f"[default: {DEFAULT_CELL_BUDGET:,}].",
     ),
     click.option(
         "--lookup",
@@ -307,8 +315,14 @@ _table_build = _options(
         default=None,
         metavar="M[,JOINT=M...]",
         help="Grid levels per table dimension, over every joint the coefficients depend on; per-joint overrides "
-        "after a comma [default: the table a run uses, the most levels within "
-        f"{DEFAULT_CELL_BUDGET:,} cells over the joints worth their resolution].",
+        "after a comma [default: the table a run uses, the most levels within --table-cells over the joints worth "
+        "their resolution].",
+    ),
+    click.option(
+        "--table-cells",
+        type=int,
+        default=None,
+        help=f"The default table's cell budget, as for run [default: {DEFAULT_CELL_BUDGET:,}].",
     ),
     click.option(
         "--dtype",
@@ -658,7 +672,7 @@ def table() -> None:
     default=None,
     help="Also write the table to this new .npz file (an existing file is not overwritten).",
 )
-def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, model, out) -> None:
+def table_build(robot, levels, table_cells, dtype, prune, no_cache, jobs, as_json, model, out) -> None:
     """Build ROBOT's table (--model DIR: that model's of ROBOT) from Drake and save it (to the cache and/or
     --out)."""
     from csm_pipeline.reports.table_info import TableChoice, build_table_file, format_table_info
@@ -667,7 +681,7 @@ def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, model, out
     with _ProgressBar("building table") as bar:
         info = build_table_file(
             table_robot(robot, model),
-            TableChoice(levels, dtype, prune),
+            TableChoice(levels, dtype, prune, table_cells),
             out=out,
             use_cache=not no_cache,
             jobs=jobs,
@@ -680,7 +694,7 @@ def table_build(robot, levels, dtype, prune, no_cache, jobs, as_json, model, out
 @click.argument("robot_or_file")
 @_table_build
 @_model
-def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json, model) -> None:
+def table_info(robot_or_file, levels, table_cells, dtype, prune, no_cache, jobs, as_json, model) -> None:
     """Accounting and accuracy of ROBOT's table (--model DIR: that model's of ROBOT; cached, built if missing)
     or of a table FILE (.npz)."""
     from csm_pipeline.io.table_store import names_table_file
@@ -691,18 +705,21 @@ def table_info(robot_or_file, levels, dtype, prune, no_cache, jobs, as_json, mod
     def rebuilding(exc) -> None:
         click.echo(f"warning: {exc}; rebuilding", err=True)
 
-    chosen = levels is not None or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache or model
+    chosen = (
+        levels is not None or table_cells is not None or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache
+    ) or model
     if names_table_file(robot_or_file) and chosen:
         raise ConfigError(
             "table info",
             "options",
             robot_or_file,
-            "--levels, --dtype, --prune, --no-cache and --model choose a ROBOT's table; a FILE is read as it is",
+            "--levels, --table-cells, --dtype, --prune, --no-cache and --model choose a ROBOT's table; a FILE is read "
+            "as it is",
         )
     with _ProgressBar("building table") as bar:
         info = describe(
             robot_or_file if names_table_file(robot_or_file) else table_robot(robot_or_file, model),
-            TableChoice(levels, dtype, prune),
+            TableChoice(levels, dtype, prune, table_cells),
             use_cache=not no_cache,
             jobs=jobs,
             progress=bar,

@@ -8,10 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import assert_usage_error, run_cli
 
 from csm_pipeline.robots import load_robot
 from csm_pipeline.shipped import shipped_dir
-from csm_pipeline.table import TableRequest, build_table, design_table
+from csm_pipeline.study.requests import RunRequest, SweepRequest
+from csm_pipeline.study.setup import table_request
+from csm_pipeline.table import TableRequest, build_table, design_table, designed_request
 from csm_pipeline.table.design import coefficient_groups, design_samples, lookup_errors
 
 
@@ -41,6 +44,31 @@ def test_the_shipped_arms_default_designs(robot, levels, held):
     assert full[2] >= design.estimated_error
     if held:
         assert full[1] == 9 and full[2] > 1.5 * design.estimated_error
+
+
+# at 625 cells 8 levels over three joints (d3 held) beat 5 over four
+@pytest.mark.parametrize(("cells", "levels"), [(None, 16), (23**4, 23), (23**4 - 1, 22), (5**4, 8)])
+def test_a_run_takes_the_design_of_its_cell_budget(cells, levels):
+    robot = load_robot("stanford_arm")
+    request = RunRequest("assembly_task", table_cells=cells).validated()
+    chosen = table_request(request, robot)
+    assert chosen == designed_request(robot, 65536 if cells is None else cells)
+    assert chosen.levels == levels
+    identity = SweepRequest(request).identity()["run"]
+    assert identity.get("table_cells") == cells  # the default is left out, so older directories resume
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (("run", "assembly_task", "--levels", "8", "--table-cells", "100"), "run: --table-cells = 100: is the default"),
+        (("sweep", "assembly_task", "--table-cells", "1"), "run: --table-cells = 1: must be an integer >= 2"),
+        (("table", "info", "stanford_arm", "--levels", "4", "--table-cells", "9"), "table: --table-cells = 9: is the"),
+        (("table", "build", "stanford_arm", "--table-cells", "0"), "table: --table-cells = 0: must be an integer"),
+    ],
+)
+def test_a_cell_budget_beside_levels_or_below_two_cells_is_refused(tmp_path, args, message):
+    assert_usage_error(run_cli(*args, cwd=tmp_path), message)
 
 
 def test_a_hand_off_its_axis_is_held_at_home_at_the_default_budget(tmp_path):

@@ -23,7 +23,13 @@ from csm_pipeline.io.table_store import (
 )
 from csm_pipeline.progress import Progress
 from csm_pipeline.robots import Robot, load_robot
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, build_table, designed_request
+from csm_pipeline.table import (
+    ConfigurationSpaceTable,
+    TableRequest,
+    build_table,
+    checked_cell_budget,
+    designed_request,
+)
 from csm_pipeline.table.accounting import accounting, accuracy
 
 
@@ -31,16 +37,19 @@ from csm_pipeline.table.accounting import accounting, accuracy
 class TableChoice:
     """A robot's table as the table commands name it: ``levels`` as ``--levels`` text (``M`` or
     ``M,JOINT=M,...``; None: the table a run uses by default, :func:`~csm_pipeline.table.designed_request`), the
-    storage dtype and the pruning threshold (N·m, None: none)."""
+    storage dtype, the pruning threshold (N·m, None: none) and the default design's cell budget (``--table-cells``;
+    None: the default one)."""
 
     levels: str | None = None
     dtype: str = "float64"
     prune_threshold: float | None = None
+    table_cells: int | None = None
 
     def request(self, robot: Robot) -> TableRequest:
         """The table request for ``robot``, validated."""
+        budget = checked_cell_budget(self.table_cells, "table", self.levels is not None)
         if self.levels is None:
-            request = designed_request(robot, dtype=self.dtype, prune_threshold=self.prune_threshold)
+            request = designed_request(robot, budget, dtype=self.dtype, prune_threshold=self.prune_threshold)
         else:
             request = TableRequest.from_text(self.levels, self.dtype, self.prune_threshold)
         return request.validated(robot.spec.joint_names)

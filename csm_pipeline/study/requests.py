@@ -24,7 +24,7 @@ from csm_pipeline.execution.servo import (
 from csm_pipeline.planning.limits import MAX_SPEED, MIN_SPEED, check_speed
 from csm_pipeline.robots import Robot
 from csm_pipeline.study.search import DEFAULT_MAX_SPEED, LOWEST_SPEED
-from csm_pipeline.table import LOOKUP_MODES
+from csm_pipeline.table import LOOKUP_MODES, checked_cell_budget
 from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS
 from csm_pipeline.world import DEFAULT_MODEL_ERROR, WORLD_PROFILES, WorldConfig
 from csm_pipeline.world.model_error import DEFAULT_FRICTION_ERROR
@@ -67,7 +67,7 @@ IDENTIFIED = "identified"  # --model: identify the arm on each run's own world f
 
 
 # Fields added after sweep and tune directories were first saved: at these defaults, not part of their identity.
-LATER_DEFAULTS = {"cycles": 1, "learn_from": "motor", "model": None}
+LATER_DEFAULTS = {"cycles": 1, "learn_from": "motor", "model": None, "table_cells": None}
 
 
 @dataclass(frozen=True)
@@ -100,6 +100,7 @@ class RunRequest:
     cycles: int = 1  # the cycle run this many times in one world; a learning controller learns from each
     learn_from: str = "link-estimate"  # a learning controller's error: the link's estimate or the motor encoders'
     model: str | None = None  # the controllers' model: None the datasheet, an identify folder, or IDENTIFIED
+    table_cells: int | None = None  # the default table design's cell budget (None: DEFAULT_CELL_BUDGET)
 
     @classmethod
     def from_options(
@@ -187,6 +188,7 @@ class RunRequest:
             or not MIN_LEVELS <= self.levels <= MAX_LEVELS
         ):
             raise ConfigError("run", "levels", self.levels, f"must be an integer in [{MIN_LEVELS}, {MAX_LEVELS}]")
+        checked_cell_budget(self.table_cells, "run", self.levels is not None)
         self.bandwidth.checked()
         check_drive_terms(self.drive_feedforward)
         for name in ("damping", "period_s"):

@@ -40,7 +40,7 @@ from csm_pipeline.study.requests import (
     is_learning,
 )
 from csm_pipeline.study.results import ControllerServo, ServoSettings
-from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, designed_request
+from csm_pipeline.table import ConfigurationSpaceTable, TableRequest, checked_cell_budget, designed_request
 from csm_pipeline.tasks import load_task
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import TaskWorld
@@ -203,11 +203,11 @@ def planning_dynamics(torque_model: str, table: ConfigurationSpaceTable):
 
 def table_request(request: RunRequest, robot: Robot) -> TableRequest:
     """The run's table: the request's levels over every joint the coefficients depend on, or by default the
-    design (:func:`~csm_pipeline.table.designed_request`: the cell budget's levels, holding a weakly coupled joint
-    at home where the other dimensions' resolution is worth more)."""
+    design (:func:`~csm_pipeline.table.designed_request`: the levels of the request's cell budget, else the default
+    one, holding a weakly coupled joint at home where the other dimensions' resolution is worth more)."""
     if request.levels is not None:
         return TableRequest(levels=request.levels)
-    return designed_request(robot)
+    return designed_request(robot, checked_cell_budget(request.table_cells, "run", False))
 
 
 def make_law(

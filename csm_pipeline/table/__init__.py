@@ -2,7 +2,13 @@
 
 from csm_pipeline.table.build import DEFAULT_LEVELS, FORMAT_VERSION, TableRequest, build_table
 from csm_pipeline.table.dependence import Dependence, detect_dependence
-from csm_pipeline.table.design import DEFAULT_CELL_BUDGET, TableDesign, design_table, designed_request
+from csm_pipeline.table.design import (
+    DEFAULT_CELL_BUDGET,
+    TableDesign,
+    checked_cell_budget,
+    design_table,
+    designed_request,
+)
 from csm_pipeline.table.grid import LOOKUP_MODES, Grid
 from csm_pipeline.table.table import (
     STORAGE_DTYPES,
@@ -30,6 +36,7 @@ __all__ = [
     "TableRequest",
     "build_table",
     "design_table",
+    "checked_cell_budget",
     "designed_request",
     "detect_dependence",
 ]

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from csm_pipeline.errors import ConfigError
 from csm_pipeline.robots import Robot
 from csm_pipeline.robots.inertial_parameters import NUM_PARAMETERS
 from csm_pipeline.table.build import MAX_LEVELS, MIN_LEVELS, TableRequest
@@ -187,6 +188,20 @@ def _lookup_error(robot: Robot, joints: tuple[int, ...], levels: int, q: np.ndar
             looked_up += weight * np.asarray(evaluate(at))
         worst = max(worst, float(np.max(np.abs(looked_up - values))) / scale)
     return worst
+
+
+def checked_cell_budget(cells: int | None, source: str, levels_given: bool) -> int:
+    """The design's cell budget ``--table-cells`` ``cells`` (None: :data:`DEFAULT_CELL_BUDGET`), refused below 2
+    cells and beside ``--levels``, which sets the table itself."""
+    if cells is None:
+        return DEFAULT_CELL_BUDGET
+    if isinstance(cells, bool) or not isinstance(cells, int) or cells < 2:
+        raise ConfigError(source, "--table-cells", cells, "must be an integer >= 2")
+    if levels_given:
+        raise ConfigError(
+            source, "--table-cells", cells, "is the default table's budget, which --levels replaces: give one of them"
+        )
+    return cells
 
 
 def designed_request(robot: Robot, cell_budget: int = DEFAULT_CELL_BUDGET, **fields) -> TableRequest:
