@@ -23,7 +23,8 @@ plant integrated as the world integrates it, and Drake's cheapest way to step th
 (its discrete plant, TAMSI, no contact: one solve a step instead of RK2's two derivatives); under the imports,
 a process that imports only numpy and the pydrake modules a run simulates with.
 
-Run: python benchmarks/bench_closed_loop.py [--task assembly_task] [--speed 2.0] [--repeat 3]
+Run: python benchmarks/bench_closed_loop.py [--task assembly_task] [--speed 2.0] [--repeat 3] [--table-cells N]
+(``--table-cells``: the run's table design's cell budget, as ``run --table-cells``, in every figure here)
 """
 
 from __future__ import annotations
@@ -95,7 +96,9 @@ def main() -> None:
     parser.add_argument("--task", default="assembly_task")
     parser.add_argument("--speed", type=float, default=2.0)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--table-cells", type=int, default=None)
     args = parser.parse_args()
+    cells = [] if args.table_cells is None else ["--table-cells", str(args.table_cells)]
 
     task = load_task(args.task)
     robot = load_robot(task.robot)
@@ -103,7 +106,7 @@ def main() -> None:
     nominal = nominal_inertia(robot)
     paper = load_or_build(robot, PAPER_TABLE)
     for profile in ("ideal", "realistic"):
-        request = RunRequest(args.task, args.speed, world=profile).validated()
+        request = RunRequest(args.task, args.speed, world=profile, table_cells=args.table_cells).validated()
         table = load_or_build(robot, table_request(request, robot))
         world = analyse_task_world(robot, request.world_config(robot), plan, task, request.period_s)
         servo = servo_settings(request, robot, table, nominal, world, task)
@@ -189,6 +192,7 @@ def main() -> None:
                 "--world",
                 "ideal",
                 "--no-record",
+                *cells,
                 "--out",
                 str(Path(scratch) / "run"),
             ],
@@ -210,6 +214,7 @@ def main() -> None:
                     "--world",
                     profile,
                     "--no-record",
+                    *cells,
                     "--out",
                     str(Path(scratch) / "run"),
                 ]
