@@ -18,7 +18,7 @@ seed ends the output. One cycle is one full realistic run (about 2 s on a quiet 
 
 Run: python benchmarks/bench_learning.py [--task assembly_task] [--speed 4] [--cycles 10] [--seeds 0]
 [--jobs 1] [--controller csm] [--learn-from link-estimate|motor] [--gain G] [--settle-window S]
-[--lead-ticks K] [--full-updates N] [--fine-entry-tolerance MM] [--model identified|DIR]
+[--lead-ticks K] [--full-updates N] [--fine-entry-tolerance MM] [--model identified|DIR] [--table-cells N]
 
 ``--model identified`` builds the controllers, the table, the plan and the update's drives from each seed's arm as
 ``identify`` measured it on that seed's world (read from the model cache after the first time), as ``run --model``.
@@ -68,6 +68,7 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
         cycles=args.cycles,
         learn_from=args.learn_from,
         model=args.model,
+        table_cells=args.table_cells,
     )
     job_request, context = prepare_context(request.validated().for_robot(robot), task=task, robot=robot)
     setup = controller_setup(context, job_request, name)
@@ -166,6 +167,7 @@ def main() -> None:
     parser.add_argument(
         "--model", default=None, help="the controllers' model, as run --model (identified: each seed's own arm)"
     )
+    parser.add_argument("--table-cells", type=int, default=None, help="csm's table design's budget, as run's")
     parser.add_argument("--gain", type=float, default=None, help="γ (default: the update's)")
     parser.add_argument("--settle-window", type=float, default=None, help="how far into a settle it learns (s)")
     parser.add_argument("--lead-ticks", type=int, default=None, help="how far ahead L reads the error (ticks)")
