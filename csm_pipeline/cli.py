@@ -705,9 +705,9 @@ def table_info(robot_or_file, levels, table_cells, dtype, prune, no_cache, jobs,
     def rebuilding(exc) -> None:
         click.echo(f"warning: {exc}; rebuilding", err=True)
 
-    chosen = (
-        levels is not None or table_cells is not None or dtype != STORAGE_DTYPES[0] or prune is not None or no_cache
-    ) or model
+    chosen = any(
+        (levels is not None, table_cells is not None, dtype != STORAGE_DTYPES[0], prune is not None, no_cache, model)
+    )
     if names_table_file(robot_or_file) and chosen:
         raise ConfigError(
             "table info",

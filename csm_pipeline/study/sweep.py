@@ -19,7 +19,7 @@ statistics over the seeds are :mod:`.statistics`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TypeVar
 
@@ -187,7 +187,7 @@ def _recorded_setups(
         table = run.get("table") if isinstance(run, dict) else None
         if not isinstance(table, dict):
             continue  # not a job result: collecting the results names it
-        said = {key: table[key] for key in SeedSetup.__dataclass_fields__ if key in table}
+        said = {f.name: table[f.name] for f in fields(SeedSetup) if f.name in table}
         if isinstance(run.get("model"), dict) and "content_sha256" in run["model"]:  # a run from before --model: none
             said["model_sha256"] = run["model"]["content_sha256"]
         recorded.append((path, {"seeds": {str(seed): said}}))
