@@ -19,6 +19,12 @@ seed ends the output. One cycle is one full realistic run (about 2 s on a quiet 
 Run: python benchmarks/bench_learning.py [--task assembly_task] [--speed 4] [--cycles 10] [--seeds 0]
 [--jobs 1] [--controller csm] [--learn-from link-estimate|motor] [--gain G] [--settle-window S]
 [--lead-ticks K] [--full-updates N] [--fine-entry-tolerance MM] [--model identified|DIR] [--table-cells N]
+[--changes D,D,...]
+
+``--changes 0,1e-6,-1e-6,1e-4,-1e-4`` runs each seed's learning again on worlds whose motors' Coulomb friction is the
+seed's times (1 + δ), physically the same cell (see ``bench_resolution.py``: such a change moves a run's fine-move
+max by up to ±17 % and its cycle by up to ±135 ms), and ends with each cycle's median over those worlds and the
+targets on it.
 
 ``--model identified`` builds the controllers, the table, the plan and the update's drives from each seed's arm as
 ``identify`` measured it on that seed's world (read from the model cache after the first time), as ``run --model``.
@@ -47,15 +53,16 @@ class SeedOutcome:
     """One seed's printed report and its figures per cycle."""
 
     seed: int
+    change: float
     text: str
     fine_max_mm: tuple[float, ...]
     settle_s: tuple[float, ...]
     cycle_s: tuple[float, ...]
 
 
-def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOutcome:
-    """The cycles on ``seed``'s world: the study's setup, the request's update with the options given; ``live``:
-    each line printed as it comes too."""
+def run_seed(args: argparse.Namespace, seed: int, live: bool = False, change: float = 0.0) -> SeedOutcome:
+    """The cycles on ``seed``'s world, its motors' Coulomb friction times 1 + ``change``: the study's setup, the
+    request's update with the options given; ``live``: each line printed as it comes too."""
     task = load_task(args.task)
     robot = load_robot(task.robot)
     name = args.controller + LEARNING_SUFFIX
@@ -72,6 +79,12 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
     )
     job_request, context = prepare_context(request.validated().for_robot(robot), task=task, robot=robot)
     setup = controller_setup(context, job_request, name)
+    plan, truth, *rest = setup.arguments()
+    drive = truth.spec.drive
+    # the world's draws multiply the datasheet's friction, so this scales the seed's world by 1 + change
+    world = replace(
+        truth, spec=replace(truth.spec, drive=replace(drive, coulomb_friction=drive.coulomb_friction * (1 + change)))
+    )
     given = (("gain", args.gain), ("settle_window_s", args.settle_window), ("lead_ticks", args.lead_ticks))
     overrides = {field: value for field, value in given if value is not None}
     if args.full_updates is not None:
@@ -89,7 +102,7 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
         f"gain {learning.gain:g}, settle window {learning.settle_window_s:g} s, "
         f"corner {'per move' if learning.corner_per_move else 'per joint'}, lead {learning.lead_ticks} ticks, "
         f"full steps {learning.full_updates or 'all'}, seed {seed}, {args.cycles} cycles, "
-        f"model {args.model or 'datasheet'}"
+        f"model {args.model or 'datasheet'}" + (f", Coulomb friction x (1 {change:+g})" if change else "")
     )
     say("cycle  cycle_s  settle_s  fine_max_mm  fine_rms_mm  saturated  ok   wall_s")
     start = time.perf_counter()
@@ -102,7 +115,7 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
             f"  {time.perf_counter() - start:6.0f}"
         )
 
-    run = simulate_cycles(*setup.arguments(), learning, setup.drives, on_cycle=report, model=setup.model)
+    run = simulate_cycles(plan, world, *rest, learning, setup.drives, on_cycle=report, model=setup.model)
     design = run.design
     say("Q corner per joint (Hz): " + ", ".join(f"{c:.2f}" for c in design.corner_hz))
     if design.segment_corner_hz:
@@ -142,7 +155,7 @@ def run_seed(args: argparse.Namespace, seed: int, live: bool = False) -> SeedOut
         f"settle: cycle 1 {settle[0]:.3f} s, last {settle[-1]:.3f} s -> "
         f"{'falls' if settle[-1] < settle[0] else 'does NOT fall'}"
     )
-    return SeedOutcome(seed, "\n".join(lines), fine, settle, tuple(m.cycle_time_s for m in metrics))
+    return SeedOutcome(seed, change, "\n".join(lines), fine, settle, tuple(m.cycle_time_s for m in metrics))
 
 
 def third(fine: tuple[float, ...]) -> bool:
@@ -175,32 +188,67 @@ def main() -> None:
         "--full-updates", type=int, default=None, help="full steps before the steps shrink (0: every step full)"
     )
     parser.add_argument(
+        "--changes", default="0", help="relative changes of the worlds' Coulomb friction, one learning run each"
+    )
+    parser.add_argument(
         "--fine-entry-tolerance", type=float, default=None, help="at most this settle tolerance (mm) before a fine move"
     )
     args = parser.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
+    changes = [float(c) for c in args.changes.split(",")]
+    runs = [(seed, change) for seed in seeds for change in changes]
     if args.jobs == 1:
-        outcomes = [run_seed(args, seed, live=True) for seed in seeds]
+        outcomes = [run_seed(args, seed, True, change) for seed, change in runs]
     else:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            outcomes = list(pool.map(run_seed, [args] * len(seeds), seeds))
+            seeds_of, changes_of = ([run[k] for run in runs] for k in (0, 1))
+            outcomes = list(pool.map(run_seed, [args] * len(runs), seeds_of, [False] * len(runs), changes_of))
         for outcome in outcomes:
             print(outcome.text + "\n", flush=True)
-    if len(outcomes) > 1:
-        print("seed  cycle 1 → last fine max (mm)  × cycle 1  largest rise  settle 1 → last (s)  cycle 1 → last (s)")
-        for o in outcomes:
-            fine, ratio = o.fine_max_mm, o.fine_max_mm[-1] / o.fine_max_mm[0]
+    if len(seeds) > 1:
+        targets_table([o for o in outcomes if o.change == changes[0]], f"Coulomb friction x (1 {changes[0]:+g})")
+    if len(changes) > 1:
+        medians = []
+        for seed in seeds:
+            mine = [o for o in outcomes if o.seed == seed]
+            fine = np.array([o.fine_max_mm for o in mine])
             print(
-                f"{o.seed:4d}  {fine[0]:.3f} → {fine[-1]:.3f}{'':16s}{ratio:5.2f}  {100 * rise(fine):10.0f} %  "
-                f"{o.settle_s[0]:.3f} → {o.settle_s[-1]:.3f}{'':8s}{o.cycle_s[0]:.3f} → {o.cycle_s[-1]:.3f}"
+                f"seed {seed}, fine max per cycle over {len(mine)} worlds (Coulomb friction x (1 + "
+                f"{', '.join(f'{c:g}' for c in changes)})): median "
+                + ", ".join(f"{x:.3f}" for x in np.median(fine, 0))
+                + "; range "
+                + ", ".join(f"{lo:.3f}–{hi:.3f}" for lo, hi in zip(fine.min(0), fine.max(0), strict=True))
             )
-        thirds = sum(third(o.fine_max_mm) for o in outcomes)
-        steady = sum(rise(o.fine_max_mm) <= 0.05 for o in outcomes)
-        falls = sum(o.settle_s[-1] < o.settle_s[0] for o in outcomes)
+            medians.append(
+                SeedOutcome(
+                    seed,
+                    0.0,
+                    "",
+                    tuple(np.median(fine, 0)),
+                    tuple(np.median([o.settle_s for o in mine], 0)),
+                    tuple(np.median([o.cycle_s for o in mine], 0)),
+                )
+            )
+        targets_table(medians, "each cycle's median over the worlds")
+
+
+def targets_table(outcomes: list[SeedOutcome], label: str) -> None:
+    """Issue 29's targets per seed and over the seeds, on ``outcomes``' figures per cycle."""
+    print(f"{label}:")
+    print("seed  cycle 1 → last fine max (mm)  × cycle 1  largest rise  settle 1 → last (s)  cycle 1 → last (s)")
+    for o in outcomes:
+        fine, ratio = o.fine_max_mm, o.fine_max_mm[-1] / o.fine_max_mm[0]
         print(
-            f"targets over {len(outcomes)} seeds: last <= 1/3 of cycle 1 on {thirds}; no rise above 5 % on {steady}; "
-            f"settle falls on {falls}"
+            f"{o.seed:4d}  {fine[0]:.3f} → {fine[-1]:.3f}{'':16s}{ratio:5.2f}  {100 * rise(fine):10.0f} %  "
+            f"{o.settle_s[0]:.3f} → {o.settle_s[-1]:.3f}{'':8s}{o.cycle_s[0]:.3f} → {o.cycle_s[-1]:.3f}"
         )
+    thirds = sum(third(o.fine_max_mm) for o in outcomes)
+    steady = sum(rise(o.fine_max_mm) <= 0.05 for o in outcomes)
+    falls = sum(o.settle_s[-1] < o.settle_s[0] for o in outcomes)
+    print(
+        f"targets over {len(outcomes)} seeds: last <= 1/3 of cycle 1 on {thirds}; no rise above 5 % on {steady}; "
+        f"settle falls on {falls}"
+    )
 
 
 if __name__ == "__main__":
