@@ -22,9 +22,8 @@ Run: python benchmarks/bench_learning.py [--task assembly_task] [--speed 4] [--c
 [--changes D,D,...]
 
 ``--changes 0,1e-6,-1e-6,1e-4,-1e-4`` runs each seed's learning again on worlds whose motors' Coulomb friction is the
-seed's times (1 + δ), physically the same cell (see ``bench_resolution.py``: such a change moves a run's fine-move
-max by up to ±17 % and its cycle by up to ±135 ms), and ends with each cycle's median over those worlds and the
-targets on it.
+seed's times (1 + δ), physically the same cell whose discrete events (encoder counts, settle checks) fall
+otherwise (``bench_resolution.py``), and ends with each cycle's median over those worlds and the targets on it.
 
 ``--model identified`` builds the controllers, the table, the plan and the update's drives from each seed's arm as
 ``identify`` measured it on that seed's world (read from the model cache after the first time), as ``run --model``.
@@ -206,7 +205,11 @@ def main() -> None:
         for outcome in outcomes:
             print(outcome.text + "\n", flush=True)
     if len(seeds) > 1:
-        targets_table([o for o in outcomes if o.change == changes[0]], f"Coulomb friction x (1 {changes[0]:+g})")
+        first = changes[0]
+        targets_table(
+            [o for o in outcomes if o.change == first],
+            "the seeds' worlds" if first == 0 else f"the seeds' worlds, Coulomb friction x (1 {first:+g})",
+        )
     if len(changes) > 1:
         medians = []
         for seed in seeds:
