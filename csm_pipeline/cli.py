@@ -456,6 +456,15 @@ def plan(task: str, speed: float, gross_speed, fine_speed, torque_model: str, as
     default=None,
     help="Worker processes the controllers' simulations share [default: cores; 1: one after another here].",
 )
+@click.option(
+    "--resolution",
+    type=int,
+    default=1,
+    show_default=True,
+    help="Worlds each controller runs on: this one and K - 1 whose motors' Coulomb friction differs from it by "
+    "+-1e-6, +-2e-6, ... (physically nothing, enough to move a settle decision); prints each controller's spread "
+    "of cycle time and fine-move error, and the verdict names the controllers within it. Realistic world.",
+)
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the table and plan caches.")
 @_out
 @_recording
@@ -467,7 +476,7 @@ def run(task, jobs, no_cache, out_dir, spawn, connect_url, no_record, **options)
     """
     from csm_pipeline.reports.directory import report_directory
     from csm_pipeline.reports.rows import format_table
-    from csm_pipeline.reports.run_table import LEGEND, cycle_lines, run_rows, run_verdict
+    from csm_pipeline.reports.run_table import LEGEND, cycle_lines, resolution_lines, run_rows, run_verdict
     from csm_pipeline.study.run import execute_run
 
     request = _run_request(task=task, use_cache=not no_cache, **options)
@@ -486,7 +495,7 @@ def run(task, jobs, no_cache, out_dir, spawn, connect_url, no_record, **options)
             request, out_dir, progress=_say, jobs=jobs, warn=_warn, simulated=simulated, finish=finish
         )
     click.echo(format_table(run_rows(outcome.result)))
-    for line in cycle_lines(outcome.result):
+    for line in (*cycle_lines(outcome.result), *resolution_lines(outcome.result)):
         click.echo(line)
     click.echo(LEGEND)
     click.echo(run_verdict(outcome.result))

@@ -207,6 +207,26 @@ def cycle_table(cycles: list[CycleRow]) -> list[str]:
     return [*lines, "", f"![fine-move max and RMS error per cycle]({CYCLES_FIGURE})"]
 
 
+def resolution_table(resolution: dict) -> list[str]:
+    """Per speed and controller, its range over the worlds that differ by physically nothing."""
+    lines = [
+        "Each controller's headline run again on worlds whose motors' Coulomb friction differs from this one's by "
+        "a few millionths (`--resolution`): a figure's range over them is what one run resolves; controllers "
+        "whose ranges overlap are tied to it.",
+        "",
+        "| speed | controller | worlds | passed | cycle (s) | fine-move max (mm) |",
+        "|---:|---|---:|---:|---|---|",
+    ]
+    for speed, by_controller in resolution.items():
+        for name, span in by_controller.items():
+            fine = "–" if span.fine_mm is None else f"{span.fine_mm[0]:.3f}–{span.fine_mm[1]:.3f}"
+            lines.append(
+                f"| {float(speed):g} | {name} | {span.worlds} | {span.passed} | "
+                f"{span.cycle_s[0]:.3f}–{span.cycle_s[1]:.3f} | {fine} |"
+            )
+    return lines
+
+
 def step_table(steps) -> list[str]:
     """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
     lines = [
@@ -325,6 +345,8 @@ def markdown(summary: dict) -> str:
     ]
     if summary["cycles"]:
         lines += ["## Cycles", "", *cycle_table(summary["cycles"]), ""]
+    if summary.get("resolution"):
+        lines += ["## Resolution", "", *resolution_table(summary["resolution"]), ""]
     lines += [
         "## Saturation",
         "",

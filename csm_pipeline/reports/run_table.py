@@ -7,6 +7,7 @@ feedforward; "-" for none.
 
 from __future__ import annotations
 
+from csm_pipeline.reports.throughput import resolution_spans
 from csm_pipeline.study.results import RunResult
 
 TERM_CODES = {
@@ -95,9 +96,30 @@ def cycle_lines(result: RunResult) -> list[str]:
     return lines
 
 
+def resolution_lines(result: RunResult) -> list[str]:
+    """Per controller run on resolution worlds (``run --resolution K``), the range of its cycle time and fine-move
+    max over them and how many passed."""
+    if not result.resolution:
+        return []
+    some = next(iter(result.resolution.values()))
+    step = max((abs(c) for c in some.changes), default=0.0)
+    lines = [
+        f"resolution over {len(some.changes) + 1} worlds (the motors' Coulomb friction x (1 + d), |d| <= {step:g}): "
+        "each controller's range"
+    ]
+    for name, span in resolution_spans(result).items():
+        fine = "-" if span.fine_mm is None else f"{span.fine_mm[0]:.3f}-{span.fine_mm[1]:.3f} mm"
+        lines.append(
+            f"  {name}: cycle {span.cycle_s[0]:.3f}-{span.cycle_s[1]:.3f} s, fine max {fine}, "
+            f"passed {span.passed}/{span.worlds}"
+        )
+    return lines
+
+
 def run_verdict(result: RunResult) -> str:
     """What a newcomer can act on: the fastest controller that passes (cycle, cycles/hour, precision) and the
-    most precise one that passes, or that none passes and why the first failure happened."""
+    most precise one that passes, or that none passes and why the first failure happened. With resolution worlds,
+    each names the others that pass whose range overlaps its own: tied, to what the run resolves."""
     passing = {name: m for name, m in result.controllers.items() if m.success and m.fine_max_error_mm is not None}
     if not passing:
         name, m = next(iter(result.controllers.items()))
@@ -105,10 +127,26 @@ def run_verdict(result: RunResult) -> str:
     fastest = min(passing, key=lambda name: passing[name].cycle_time_s)
     precise = min(passing, key=lambda name: passing[name].fine_max_error_mm)
     f, p = passing[fastest], passing[precise]
+    ranges = resolution_spans(result) if result.resolution else {}
+
+    def tied(name: str, figure: str) -> str:
+        own = getattr(ranges[name], figure) if ranges else None
+        if own is None or len(passing) == 1:
+            return ""
+        others = [other for other in passing if other != name and _overlap(own, getattr(ranges[other], figure))]
+        return f" (within its resolution: {', '.join(others)})" if others else " (resolved: no other's range overlaps)"
+
     line = (
         f"verdict: fastest that passes: {fastest}, {f.cycle_time_s:.3f} s per cycle "
-        f"({3600.0 / f.cycle_time_s:.0f} cycles/h) at {f.fine_max_error_mm:.3f} mm"
+        f"({3600.0 / f.cycle_time_s:.0f} cycles/h) at {f.fine_max_error_mm:.3f} mm{tied(fastest, 'cycle_s')}"
     )
     if precise == fastest:
-        return line + "; also the most precise"
-    return line + f"; most precise: {precise}, {p.fine_max_error_mm:.3f} mm at {p.cycle_time_s:.3f} s per cycle"
+        return line + "; also the most precise" + tied(precise, "fine_mm")
+    return (
+        line + f"; most precise: {precise}, {p.fine_max_error_mm:.3f} mm at {p.cycle_time_s:.3f} s per cycle"
+        f"{tied(precise, 'fine_mm')}"
+    )
+
+
+def _overlap(own: tuple[float, float], other: tuple[float, float] | None) -> bool:
+    return other is not None and other[0] <= own[1] and own[0] <= other[1]

@@ -17,6 +17,8 @@ results.json).
 * **cycles** (``run --cycles N`` with a learning controller): per speed, learning controller and cycle, its
   cycle time, fine-move max and RMS error, settle time, saturated share and pass (:class:`CycleRow`); that
   controller's row above is its last cycle's.
+* **resolution** (``run --resolution K``): per speed and controller, the range of its cycle time and fine-move max
+  over the K worlds it ran on, which differ by physically nothing (:class:`ResolutionSpan`).
 * **time-optimal bound** per speed: the cycle with every gross move at its torque-limited time-optimal
   duration, fine moves and dwells as planned, and no settling — no controller can beat it at that speed;
   and the **torque floor**: every move at its torque-limited duration (``bound_duration_s``), dwells, no
@@ -72,6 +74,34 @@ class CycleRow:
     settle_time_s: float
     saturated_fraction: float
     success: bool
+
+
+@dataclass(frozen=True)
+class ResolutionSpan:
+    """A controller's range over its run's worlds (``run --resolution``: the headline's and the resolution
+    worlds'): cycle (s), fine-move max (mm; None where some run has none), and how many of them passed."""
+
+    cycle_s: tuple[float, float]
+    fine_mm: tuple[float, float] | None
+    passed: int
+    worlds: int
+
+
+def resolution_spans(run: RunResult) -> dict[str, ResolutionSpan]:
+    """Per controller of ``run``, its :class:`ResolutionSpan` (over the headline alone where it ran on one
+    world)."""
+    out = {}
+    for name, headline in run.controllers.items():
+        runs = (headline, *(run.resolution[name].metrics if name in run.resolution else ()))
+        cycle = [m.cycle_time_s for m in runs]
+        fine = [m.fine_max_error_mm for m in runs]
+        out[name] = ResolutionSpan(
+            (min(cycle), max(cycle)),
+            None if None in fine else (min(fine), max(fine)),
+            sum(m.success for m in runs),
+            len(runs),
+        )
+    return out
 
 
 def cycle_rows(run_results: list[RunResult]) -> list[CycleRow]:
@@ -245,6 +275,9 @@ def summary(run_results: list[RunResult]) -> dict:
         "torque_floor_s": torque_floor(run_results),
         "tolerances_mm": _fine_tolerances(first),
         "cycles": cycle_rows(run_results),
+        "resolution": {
+            str(r.speed): resolution_spans(r) for r in sorted(run_results, key=lambda r: r.speed) if r.resolution
+        },
     }
 
 

@@ -47,6 +47,7 @@ from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.table.build import check_build_size
 from csm_pipeline.tasks import Task, load_task
 from csm_pipeline.world.task_analysis import analyse_task_world
+from csm_pipeline.world.truth import resolution_changes
 
 
 @dataclass(frozen=True)
@@ -256,11 +257,14 @@ class ControllerRun:
     """One controller's simulation at a request: ``log``, the tick log of its (last) cycle; a learning
     controller's ``cycles``, every cycle's metrics (the first at index 0), and ``first``, its first cycle's log
     (empty and None for a controller without learning: it runs one cycle, the same in every cycle of one world,
-    whose encoders and draws are seeded per run)."""
+    whose encoders and draws are seeded per run); ``resolution``, the headline run's metrics on the request's
+    other resolution worlds (:func:`~csm_pipeline.world.truth.resolution_changes` after the first), a learning
+    controller's with the correction its last cycle ran."""
 
     log: SimulationLog
     cycles: tuple[ControllerMetrics, ...] = ()
     first: SimulationLog | None = None
+    resolution: tuple[ControllerMetrics, ...] = ()
 
     @property
     def metrics(self) -> ControllerMetrics:
@@ -314,27 +318,52 @@ def simulate_controller(
 ) -> ControllerRun:
     """Controller ``name`` (:func:`controller_setup`); a learning controller runs ``run_request.cycles`` cycles in
     one world (:func:`~csm_pipeline.execution.learning.simulate_cycles`, the request's update,
-    :func:`~csm_pipeline.study.setup.learning_config`, designed on the model's drives). ``progress``: called with
-    the simulated time (s), a learning controller's cycles scaled into one plan's duration (a run's progress counts
-    each controller up to that)."""
+    :func:`~csm_pipeline.study.setup.learning_config`, designed on the model's drives). With ``resolution`` K > 1
+    its headline run (a learning controller's last cycle, with the correction it ran) is run again on the K − 1
+    worlds of :func:`~csm_pipeline.world.truth.resolution_changes` after the first. ``progress``: called with the
+    simulated time (s), every simulation scaled into one plan's duration (a run's progress counts each controller
+    up to that)."""
     setup = controller_setup(context, run_request, name)
-    if not is_learning(name):
-        return ControllerRun(simulate(*setup.arguments(), progress))
-    from csm_pipeline.execution.learning import simulate_cycles  # SciPy's signal tools: imported only to learn
+    learning = is_learning(name)
+    first_runs = run_request.cycles if learning else 1
+    runs, planned_s = first_runs + run_request.resolution - 1, setup.plan.motion_time_s
 
-    cycles, planned_s = run_request.cycles, setup.plan.motion_time_s
+    def reported(done: int) -> Callable[[float], None] | None:
+        if progress is None:
+            return None
+        return lambda t_s: progress(planned_s * (done + min(t_s / planned_s, 1.0)) / runs)
 
-    def cycle_progress(cycle: int, t_s: float) -> None:
-        progress(planned_s * (cycle + min(t_s / planned_s, 1.0)) / cycles)
+    correction = None
+    if not learning:
+        run = ControllerRun(simulate(*setup.arguments(), reported(0)))
+    else:
+        from csm_pipeline.execution.learning import simulate_cycles  # SciPy's signal tools: imported only to learn
 
-    learned = simulate_cycles(
-        *setup.arguments(),
-        learning_config(run_request),
-        setup.drives,
-        progress=None if progress is None else cycle_progress,
-        model=setup.model,
-    )
-    return ControllerRun(learned.logs[-1], tuple(learned.metrics()), learned.logs[0])
+        learned = simulate_cycles(
+            *setup.arguments(),
+            learning_config(run_request),
+            setup.drives,
+            progress=None if progress is None else (lambda cycle, t_s: reported(cycle)(t_s)),
+            model=setup.model,
+        )
+        run = ControllerRun(learned.logs[-1], tuple(learned.metrics()), learned.logs[0])
+        correction = learned.corrections[-1].torque
+    others = []
+    for k, change in enumerate(resolution_changes(run_request.resolution)[1:]):
+        config = replace(setup.config, world=replace(setup.config.world, friction_change=change))
+        log = simulate(
+            setup.plan,
+            setup.truth,
+            setup.task,
+            setup.law,
+            setup.gains,
+            config,
+            setup.feedforward,
+            reported(first_runs + k),
+            torque_offsets=correction,
+        )
+        others.append(run_metrics(log))
+    return replace(run, resolution=tuple(others))
 
 
 def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[ControllerRun, RunResult]:

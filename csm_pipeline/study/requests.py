@@ -45,6 +45,7 @@ KNOWN_CONTROLLERS = (*ALL_CONTROLLERS, *LEARNING_CONTROLLERS)
 LEARNING_TERM = "learned correction"
 LEARNING_ERRORS = ("motor", "link-estimate")  # what a learning controller learns from (LearningConfig.error_source)
 MAX_CYCLES = 1000
+MAX_RESOLUTION = 21  # worlds per controller of a run's --resolution
 SCHEDULED = ("stanford",)  # gains scheduled by J_ii(θ) / J_ii(home): its own loop, its own max
 DRIVE_AWARE = ("csm", "computed-torque")  # the laws that add the drive feedforward (the paper's Eq. 1 has none)
 PAYLOAD_AWARE = ("csm", "stanford", "computed-torque")  # the laws that use a declared part
@@ -67,7 +68,7 @@ IDENTIFIED = "identified"  # --model: identify the arm on each run's own world f
 
 
 # Fields added after sweep and tune directories were first saved: at these defaults, not part of their identity.
-LATER_DEFAULTS = {"cycles": 1, "learn_from": "motor", "model": None, "table_cells": None}
+LATER_DEFAULTS = {"cycles": 1, "learn_from": "motor", "model": None, "table_cells": None, "resolution": 1}
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ class RunRequest:
     learn_from: str = "link-estimate"  # a learning controller's error: the link's estimate or the motor encoders'
     model: str | None = None  # the controllers' model: None the datasheet, an identify folder, or IDENTIFIED
     table_cells: int | None = None  # the default table design's cell budget (None: DEFAULT_CELL_BUDGET)
+    resolution: int = 1  # worlds per controller: this one and the others of resolution_changes (a run's spread)
 
     @classmethod
     def from_options(
@@ -133,6 +135,14 @@ class RunRequest:
                 "controller",
                 learning[0],
                 "learns on the realistic world only (its update is designed on that world's drive loop)",
+            )
+        if self.resolution > 1 and profile != "realistic":
+            raise ConfigError(
+                "run",
+                "--resolution",
+                self.resolution,
+                "changes the realistic world's motor friction by millionths: run it on the realistic world "
+                "(the ideal world has no drives)",
             )
         return replace(self, world=profile)
 
@@ -209,6 +219,9 @@ class RunRequest:
             if not (np.isfinite(value) and value >= 0):
                 raise ConfigError("run", name, value, "must be a finite number >= 0")
         self.checked_cycles()
+        resolution = self.resolution
+        if isinstance(resolution, bool) or not isinstance(resolution, int) or not 1 <= resolution <= MAX_RESOLUTION:
+            raise ConfigError("run", "--resolution", resolution, f"must be an integer in [1, {MAX_RESOLUTION}]")
         return self
 
     def identity(self, without: tuple[str, ...]) -> dict:
@@ -272,6 +285,17 @@ def check_samples(samples: int | None, run: RunRequest, source: str) -> None:
         )
 
 
+def check_one_world(run: RunRequest, source: str) -> None:
+    """A sweep's or tune's run request keeps ``resolution`` 1: their spread is the Monte Carlo's, over seeds."""
+    if run.resolution != 1:
+        raise ConfigError(
+            source,
+            "resolution",
+            run.resolution,
+            "is a run's (--resolution); a sweep's or tune's spread is its Monte Carlo (--model-error-samples)",
+        )
+
+
 def check_scheduler(scheduler: str | None, jobs: int | None, source: str) -> None:
     if scheduler is not None and not scheduler.strip():
         raise ConfigError(source, "--scheduler", scheduler, "give the scheduler's address, e.g. tcp://host:8786")
@@ -294,6 +318,7 @@ class SweepRequest:
 
     def validated(self) -> SweepRequest:
         self.run.validated()
+        check_one_world(self.run, "sweep")
         if self.run.gross_speed is not None and self.run.fine_speed is not None:
             raise ConfigError(
                 "sweep",
@@ -364,6 +389,7 @@ class TuneRequest:
 
     def validated(self) -> TuneRequest:
         self.run.validated()
+        check_one_world(self.run, "tune")
         if not self.bandwidths or len({b.text for b in self.bandwidths}) != len(self.bandwidths):
             raise ConfigError(
                 "tune",

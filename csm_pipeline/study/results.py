@@ -132,11 +132,22 @@ class TableSummary:
 
 
 @dataclass(frozen=True)
+class ResolutionRuns:
+    """A controller's headline run again on worlds that differ from the run's by physically nothing (``run
+    --resolution``): per world its motors' Coulomb friction change (relative, after the draws) and its metrics.
+    With the headline's (change 0), the spread of every figure is what the run resolves."""
+
+    changes: tuple[float, ...]
+    metrics: tuple[ControllerMetrics, ...]
+
+
+@dataclass(frozen=True)
 class RunResult:
     """One speed of a run (``results.json``): the request, the plan, the servo settings, the world, the part,
     the tables (``table_csm_1978``: the paper's, if csm-1978 ran) and each controller's metrics. ``cycles``: per
     learning controller, every cycle's metrics in the order run (its ``controllers`` entry is the last's, what
-    the learned cell does); a controller without learning runs one cycle, the same in every cycle of one world."""
+    the learned cell does); a controller without learning runs one cycle, the same in every cycle of one world.
+    ``resolution``: per controller, its headline run on the other worlds of ``request.resolution``."""
 
     format_version: int
     task: str
@@ -155,6 +166,7 @@ class RunResult:
     controllers: dict[str, ControllerMetrics]
     cycles: dict[str, tuple[ControllerMetrics, ...]] = field(default_factory=dict)
     model: ModelSummary | None = None  # the controllers' model (None: a result from before --model, the datasheet)
+    resolution: dict[str, ResolutionRuns] = field(default_factory=dict)
 
 
 def run_result(
@@ -169,10 +181,11 @@ def run_result(
     paper: ConfigurationSpaceTable | None = None,
     cycles: dict[str, tuple[ControllerMetrics, ...]] | None = None,
     model: ModelSummary | None = None,
+    resolution: dict[str, ResolutionRuns] | None = None,
 ) -> RunResult:
     """The result of one speed on the world of ``robot`` (the task's; ``paper``: csm-1978's table, if it ran;
     ``cycles``: the learning controllers' metrics per cycle; ``model``: the controllers' model, whose tables
-    ``table`` and ``paper`` are)."""
+    ``table`` and ``paper`` are; ``resolution``: each controller's runs on the resolution worlds)."""
     gross, fine = request.speeds
     segments = tuple(
         PlanSegmentSummary(s.step_index, s.name, s.kind, s.duration_s, getattr(s, "bound_duration_s", None))
@@ -196,6 +209,7 @@ def run_result(
         controllers=dict(metrics),
         cycles=dict(cycles or {}),
         model=model,
+        resolution=dict(resolution or {}),
     )
 
 

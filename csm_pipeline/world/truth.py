@@ -19,7 +19,7 @@ motor inertia, friction) are the perturbed ones too. :func:`build_world` adds th
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -48,18 +48,30 @@ DEFAULT_MODEL_ERROR = 0.1
 # small enough for the fastest drive mode and for the motors' stick-slip (docs/world.md#the-step says why 8).
 MODE_STEP = 0.2
 MIN_STEPS_PER_PERIOD = 8
+# A resolution world's change of the motors' Coulomb friction, relative: far below what a cell could hold or
+# measure, enough to move a discrete event (docs/world.md#what-a-figure-resolves).
+RESOLUTION_STEP = 1e-6
+MAX_FRICTION_CHANGE = 1e-3
+
+
+def resolution_changes(count: int) -> tuple[float, ...]:
+    """The friction changes of ``count`` worlds that differ by physically nothing: 0 (the world itself), then
+    +1, −1, +2, −2, … × ``RESOLUTION_STEP``."""
+    return tuple((-1) ** (j + 1) * ((j + 1) // 2) * RESOLUTION_STEP for j in range(count))
 
 
 @dataclass(frozen=True)
 class WorldConfig:
     """``profile``: ideal or realistic; ``model_error`` F (links; the realistic world's drives too);
     ``friction_error`` F_f (the realistic world's friction; 0: the datasheet's, the commands default to
-    ``DEFAULT_FRICTION_ERROR``); ``seed`` of the draws."""
+    ``DEFAULT_FRICTION_ERROR``); ``seed`` of the draws; ``friction_change``: the realistic world's motors' Coulomb
+    friction times 1 + this after the draws (a world of :func:`resolution_changes`; 0: the seed's own)."""
 
     profile: str = "realistic"
     model_error: float = DEFAULT_MODEL_ERROR
     seed: int = 0
     friction_error: float = 0.0
+    friction_change: float = 0.0
 
     def checked(self) -> WorldConfig:
         """The values alone (profile, model error, seed), without a robot."""
@@ -69,6 +81,11 @@ class WorldConfig:
         check_friction_error(self.friction_error)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("--seed", "seed", self.seed, "must be an integer >= 0")
+        change = self.friction_change
+        if isinstance(change, bool) or not isinstance(change, (int, float)) or not abs(change) <= MAX_FRICTION_CHANGE:
+            raise ConfigError(
+                "world", "friction_change", change, f"must be a number within ±{MAX_FRICTION_CHANGE:g} (relative)"
+            )
         return self
 
     def validated(self, robot: Robot) -> WorldConfig:
@@ -169,6 +186,8 @@ def truth_plant(robot: Robot, config: WorldConfig) -> TruthPlant:
             robot.spec.num_joints, config.model_error, config.friction_error, config.seed
         )
     drive = robot.spec.drive if drive_draw is None else drive_draw.apply(robot.spec.drive)
+    if config.friction_change:
+        drive = replace(drive, coulomb_friction=drive.coulomb_friction * (1.0 + config.friction_change))
     return TruthPlant(plant, instance, inertias, draws, drive, drive_draw)
 
 
