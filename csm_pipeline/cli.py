@@ -461,9 +461,10 @@ def plan(task: str, speed: float, gross_speed, fine_speed, torque_model: str, as
     type=int,
     default=1,
     show_default=True,
-    help="Worlds each controller runs on: this one and K - 1 whose motors' Coulomb friction differs from it by "
-    "+-1e-6, +-2e-6, ... (physically nothing, enough to move a settle decision); prints each controller's spread "
-    "of cycle time and fine-move error, and the verdict names the controllers within it. Realistic world.",
+    help="Worlds each controller runs on, 1 to 21: this one and K - 1 whose motors' Coulomb friction differs from "
+    "it by +-1e-6, +-2e-6, ... (physically nothing, enough to move a settle decision); prints each controller's "
+    "range of cycle time and fine-move error over the runs that passed, and the verdict names the controllers "
+    "within it. Realistic world.",
 )
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the table and plan caches.")
 @_out

@@ -100,52 +100,92 @@ def test_a_resolution_world_without_a_change_repeats_the_headline_run(monkeypatc
     assert result.resolution[controller].metrics == (result.controllers[controller],)
 
 
-def _with_cycles(result, cycles_s: dict[str, tuple[float, ...]]):
-    """``result`` with each controller's resolution runs at the cycle times given (the rest as they ran)."""
-    resolution = {}
-    for name, times in cycles_s.items():
-        base = result.controllers[name]
-        metrics = tuple(replace(base, cycle_time_s=t) for t in times)
-        resolution[name] = ResolutionRuns(tuple(1e-6 * (k + 1) for k in range(len(times))), metrics)
-    return replace(result, resolution=resolution)
+@pytest.fixture(scope="module")
+def two_controllers():
+    return run_experiment(RunRequest(**FAST), jobs=1).result
 
 
-def test_the_verdict_ties_the_controllers_whose_ranges_overlap(monkeypatch):
-    result = run_experiment(RunRequest(**FAST), jobs=1).result
-    csm, ct = (result.controllers[n].cycle_time_s for n in ("csm", "computed-torque"))
-    fastest, other = ("csm", "computed-torque") if csm < ct else ("computed-torque", "csm")
-    low, high = sorted((csm, ct))
-    # the faster's range reaches the slower's headline: tied
-    tied = _with_cycles(result, {fastest: (high + 0.01,), other: (high,)})
-    assert f"fastest that passes: {fastest}" in run_verdict(tied)
-    assert f"within its resolution: {other}" in run_verdict(tied)
-    # both ranges apart: resolved
-    apart = _with_cycles(result, {fastest: (low - 0.01,), other: (high + 0.01,)})
-    assert "fastest that passes" in run_verdict(apart) and "resolved" in run_verdict(apart).split(";")[0]
-    lines = resolution_lines(apart)
-    assert lines[0].startswith("resolution over 2 worlds") and len(lines) == 3
-    assert f"{fastest}: cycle {low - 0.01:.3f}-{low:.3f} s" in "\n".join(lines)
-    # one world: the verdict as before, no ranges
-    assert "resolution" not in run_verdict(result) and resolution_lines(result) == []
+def _made(base, figures: dict[str, list[tuple[float, float, bool]]]):
+    """``base`` with each controller's runs at the (cycle s, fine-move max mm, passed) given: the headline first,
+    then its resolution worlds."""
+    controllers, resolution = {}, {}
+    for name, runs in figures.items():
+        made = [replace(base.controllers[name], cycle_time_s=c, fine_max_error_mm=f, success=ok) for c, f, ok in runs]
+        controllers[name] = made[0]
+        resolution[name] = ResolutionRuns(resolution_changes(len(made))[1:], tuple(made[1:]))
+    return replace(base, controllers=controllers, resolution=resolution)
+
+
+@pytest.mark.parametrize("cycles_meet, fines_meet", [(True, False), (False, True)])
+def test_the_verdict_ties_the_controllers_whose_ranges_overlap(two_controllers, cycles_meet, fines_meet):
+    """Each half of the verdict reads its own figure's ranges: one overlapping, the other apart."""
+    csm_cycle, csm_fine = (7.96 if cycles_meet else 7.91), (0.45 if fines_meet else 0.48)
+    ranges = {
+        "csm": [(7.90, 0.50, True), (csm_cycle, csm_fine, True)],
+        "computed-torque": [(7.95, 0.40, True), (7.93, 0.46, True)],
+    }
+    fastest, precise = run_verdict(_made(two_controllers, ranges)).split("; most precise: ")
+    assert fastest.startswith("verdict: fastest that passes: csm, 7.900 s")
+    assert precise.startswith("computed-torque, 0.400 mm")
+    tied, apart = " (within its resolution: {})", " (resolved: no other's range overlaps)"
+    assert fastest.endswith(tied.format("computed-torque") if cycles_meet else apart)
+    assert precise.endswith(tied.format("csm") if fines_meet else apart)
+
+
+def test_the_verdict_resolves_ranges_apart(two_controllers):
+    ranges = {
+        "csm": [(7.90, 0.50, True), (7.91, 0.51, True)],
+        "computed-torque": [(7.95, 0.40, True), (7.96, 0.41, True)],
+    }
+    fastest, precise = run_verdict(_made(two_controllers, ranges)).split("; most precise: ")
+    assert fastest.endswith("(resolved: no other's range overlaps)")
+    assert precise.endswith("(resolved: no other's range overlaps)")
+    lines = resolution_lines(_made(two_controllers, ranges))
+    assert lines[0].startswith("resolution over 2 worlds") and "|d| <= 1e-06" in lines[0]
+    assert lines[1:] == [
+        "  csm: cycle 7.900-7.910 s, fine max 0.500-0.510 mm, passed 2/2",
+        "  computed-torque: cycle 7.950-7.960 s, fine max 0.400-0.410 mm, passed 2/2",
+    ]
+
+
+def test_a_failed_world_is_left_out_of_the_ranges_and_said(two_controllers):
+    """A failed run's figures are no draw of the cell's: counted in, its 8.0 s would tie csm with computed torque."""
+    ranges = {
+        "csm": [(7.90, 0.50, True), (8.00, 0.20, False)],
+        "computed-torque": [(7.95, 0.40, True), (7.96, 0.41, True)],
+    }
+    made = _made(two_controllers, ranges)
+    fastest = run_verdict(made).split("; most precise: ")[0]
+    assert fastest.endswith("(resolved: no other's range overlaps; it passed on 1 of 2 worlds)")
+    assert resolution_lines(made)[1] == (
+        "  csm: cycle 7.900-7.900 s, fine max 0.500-0.500 mm, passed 1/2 (the ranges: the worlds it passed on)"
+    )
+
+
+def test_a_winner_alone_or_twice_is_said_once(two_controllers):
+    alone = {
+        "csm": [(7.90, 0.50, True), (7.91, 0.51, True)],
+        "computed-torque": [(7.95, 0.40, False), (7.96, 0.41, True)],
+    }
+    verdict = run_verdict(_made(two_controllers, alone))
+    assert verdict.endswith("at 0.500 mm; also the most precise") and "resolution" not in verdict
+    both = {
+        "csm": [(7.90, 0.40, True), (7.92, 0.41, True)],
+        "computed-torque": [(7.95, 0.50, True), (7.91, 0.52, True)],
+    }
+    verdict = run_verdict(_made(two_controllers, both))
+    assert "(within its resolution: computed-torque); also the most precise (resolved" in verdict
+
+
+def test_one_world_keeps_the_verdict_as_it_was(two_controllers):
+    assert "resolution" not in run_verdict(two_controllers) and "resolved" not in run_verdict(two_controllers)
+    assert resolution_lines(two_controllers) == []
 
 
 def test_the_command_records_reports_and_regenerates_the_resolution(tmp_path):
     out = tmp_path / "run"
-    result = run_cli(
-        "run",
-        "assembly_task",
-        "--controller",
-        "computed-torque",
-        "--levels",
-        "4",
-        "--speed",
-        "2",
-        "--resolution",
-        "2",
-        "--no-record",
-        "--out",
-        str(out),
-    )
+    options = ("--controller", "computed-torque", "--levels", "4", "--speed", "2", "--resolution", "2")
+    result = run_cli("run", "assembly_task", *options, "--no-record", "--out", str(out))
     assert result.returncode == 0, result.stderr
     assert "resolution over 2 worlds" in result.stdout and "computed-torque: cycle" in result.stdout
     results = json.loads((out / "results.json").read_text())

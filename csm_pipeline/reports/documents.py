@@ -211,19 +211,18 @@ def resolution_table(resolution: dict) -> list[str]:
     """Per speed and controller, its range over the worlds that differ by physically nothing."""
     lines = [
         "Each controller's headline run again on worlds whose motors' Coulomb friction differs from this one's by "
-        "a few millionths (`--resolution`): a figure's range over them is what one run resolves; controllers "
-        "whose ranges overlap are tied to it.",
+        "a few millionths (`--resolution`): a figure's range over the runs that passed is what one run "
+        "resolves; controllers whose ranges overlap are tied to it.",
         "",
         "| speed | controller | worlds | passed | cycle (s) | fine-move max (mm) |",
         "|---:|---|---:|---:|---|---|",
     ]
     for speed, by_controller in resolution.items():
         for name, span in by_controller.items():
-            fine = "–" if span.fine_mm is None else f"{span.fine_mm[0]:.3f}–{span.fine_mm[1]:.3f}"
-            lines.append(
-                f"| {float(speed):g} | {name} | {span.worlds} | {span.passed} | "
-                f"{span.cycle_s[0]:.3f}–{span.cycle_s[1]:.3f} | {fine} |"
+            cycle, fine = (
+                "–" if value is None else f"{value[0]:.3f}–{value[1]:.3f}" for value in (span.cycle_s, span.fine_mm)
             )
+            lines.append(f"| {float(speed):g} | {name} | {span.worlds} | {span.passed} | {cycle} | {fine} |")
     return lines
 
 

@@ -108,10 +108,13 @@ def resolution_lines(result: RunResult) -> list[str]:
         "each controller's range"
     ]
     for name, span in resolution_spans(result).items():
-        fine = "-" if span.fine_mm is None else f"{span.fine_mm[0]:.3f}-{span.fine_mm[1]:.3f} mm"
+        if span.passed == 0:
+            lines.append(f"  {name}: passed on none of {span.worlds}")
+            continue
         lines.append(
-            f"  {name}: cycle {span.cycle_s[0]:.3f}-{span.cycle_s[1]:.3f} s, fine max {fine}, "
-            f"passed {span.passed}/{span.worlds}"
+            f"  {name}: cycle {span.cycle_s[0]:.3f}-{span.cycle_s[1]:.3f} s, fine max "
+            f"{span.fine_mm[0]:.3f}-{span.fine_mm[1]:.3f} mm, passed {span.passed}/{span.worlds}"
+            + ("" if span.passed == span.worlds else " (the ranges: the worlds it passed on)")
         )
     return lines
 
@@ -130,11 +133,18 @@ def run_verdict(result: RunResult) -> str:
     ranges = resolution_spans(result) if result.resolution else {}
 
     def tied(name: str, figure: str) -> str:
-        own = getattr(ranges[name], figure) if ranges else None
-        if own is None or len(passing) == 1:
+        if not ranges:
             return ""
-        others = [other for other in passing if other != name and _overlap(own, getattr(ranges[other], figure))]
-        return f" (within its resolution: {', '.join(others)})" if others else " (resolved: no other's range overlaps)"
+        own, span = getattr(ranges[name], figure), ranges[name]
+        notes = []
+        if len(passing) > 1:
+            others = [other for other in passing if other != name and _overlap(own, getattr(ranges[other], figure))]
+            notes.append(
+                f"within its resolution: {', '.join(others)}" if others else "resolved: no other's range overlaps"
+            )
+        if span.passed < span.worlds:
+            notes.append(f"it passed on {span.passed} of {span.worlds} worlds")
+        return f" ({'; '.join(notes)})" if notes else ""
 
     line = (
         f"verdict: fastest that passes: {fastest}, {f.cycle_time_s:.3f} s per cycle "
@@ -148,5 +158,5 @@ def run_verdict(result: RunResult) -> str:
     )
 
 
-def _overlap(own: tuple[float, float], other: tuple[float, float] | None) -> bool:
-    return other is not None and other[0] <= own[1] and own[0] <= other[1]
+def _overlap(own: tuple[float, float], other: tuple[float, float]) -> bool:
+    return other[0] <= own[1] and own[0] <= other[1]

@@ -78,10 +78,11 @@ class CycleRow:
 
 @dataclass(frozen=True)
 class ResolutionSpan:
-    """A controller's range over its run's worlds (``run --resolution``: the headline's and the resolution
-    worlds'): cycle (s), fine-move max (mm; None where some run has none), and how many of them passed."""
+    """A controller's range over the runs that passed among its run's worlds (``run --resolution``: the headline's
+    and the resolution worlds'): cycle (s) and fine-move max (mm), None where none passed; how many passed of how
+    many worlds. A failed run's figures (a diverged run's cycle is the time it stopped) are no draw of the cell's."""
 
-    cycle_s: tuple[float, float]
+    cycle_s: tuple[float, float] | None
     fine_mm: tuple[float, float] | None
     passed: int
     worlds: int
@@ -93,12 +94,13 @@ def resolution_spans(run: RunResult) -> dict[str, ResolutionSpan]:
     out = {}
     for name, headline in run.controllers.items():
         runs = (headline, *(run.resolution[name].metrics if name in run.resolution else ()))
-        cycle = [m.cycle_time_s for m in runs]
-        fine = [m.fine_max_error_mm for m in runs]
+        passed = [m for m in runs if m.success and m.fine_max_error_mm is not None]
+        cycle = [m.cycle_time_s for m in passed]
+        fine = [m.fine_max_error_mm for m in passed]
         out[name] = ResolutionSpan(
-            (min(cycle), max(cycle)),
-            None if None in fine else (min(fine), max(fine)),
-            sum(m.success for m in runs),
+            (min(cycle), max(cycle)) if passed else None,
+            (min(fine), max(fine)) if passed else None,
+            len(passed),
             len(runs),
         )
     return out

@@ -32,7 +32,7 @@ from csm_pipeline.planning.plan import Plan
 from csm_pipeline.robots import Robot, load_robot
 from csm_pipeline.study.models import ModelSummary, controller_models
 from csm_pipeline.study.requests import RunRequest, is_learning
-from csm_pipeline.study.results import RunResult, TableSummary, run_result
+from csm_pipeline.study.results import ResolutionRuns, RunResult, TableSummary, run_result
 from csm_pipeline.study.setup import (
     drive_feedforward,
     drive_variants,
@@ -257,14 +257,14 @@ class ControllerRun:
     """One controller's simulation at a request: ``log``, the tick log of its (last) cycle; a learning
     controller's ``cycles``, every cycle's metrics (the first at index 0), and ``first``, its first cycle's log
     (empty and None for a controller without learning: it runs one cycle, the same in every cycle of one world,
-    whose encoders and draws are seeded per run); ``resolution``, the headline run's metrics on the request's
-    other resolution worlds (:func:`~csm_pipeline.world.truth.resolution_changes` after the first), a learning
-    controller's with the correction its last cycle ran."""
+    whose encoders and draws are seeded per run); ``resolution``, the headline run on the request's other
+    resolution worlds (:func:`~csm_pipeline.world.truth.resolution_changes` after the first; None: one world), a
+    learning controller's with the correction its last cycle ran."""
 
     log: SimulationLog
     cycles: tuple[ControllerMetrics, ...] = ()
     first: SimulationLog | None = None
-    resolution: tuple[ControllerMetrics, ...] = ()
+    resolution: ResolutionRuns | None = None
 
     @property
     def metrics(self) -> ControllerMetrics:
@@ -348,8 +348,10 @@ def simulate_controller(
         )
         run = ControllerRun(learned.logs[-1], tuple(learned.metrics()), learned.logs[0])
         correction = learned.corrections[-1].torque
-    others = []
-    for k, change in enumerate(resolution_changes(run_request.resolution)[1:]):
+    if run_request.resolution == 1:
+        return run
+    changes, others = resolution_changes(run_request.resolution)[1:], []
+    for k, change in enumerate(changes):
         config = replace(setup.config, world=replace(setup.config.world, friction_change=change))
         log = simulate(
             setup.plan,
@@ -363,7 +365,7 @@ def simulate_controller(
             torque_offsets=correction,
         )
         others.append(run_metrics(log))
-    return replace(run, resolution=tuple(others))
+    return replace(run, resolution=ResolutionRuns(changes, tuple(others)))
 
 
 def simulate_job(context: JobContext, run_request: RunRequest, name: str) -> tuple[ControllerRun, RunResult]:

@@ -39,11 +39,10 @@ from csm_pipeline.robots import load_robot
 from csm_pipeline.study.jobs import ControllerRun, controller_job, job_plan, prepare_context, simulation_clocks
 from csm_pipeline.study.models import DATASHEET, check_model_option
 from csm_pipeline.study.requests import RunRequest
-from csm_pipeline.study.results import ResolutionRuns, RunResult, run_result
+from csm_pipeline.study.results import RunResult, run_result
 from csm_pipeline.study.workers import LocalWorkers, interrupts_to_this_thread
 from csm_pipeline.table import ConfigurationSpaceTable
 from csm_pipeline.tasks import load_task
-from csm_pipeline.world import resolution_changes
 
 T = TypeVar("T")  # what a command's finish adds
 
@@ -107,8 +106,7 @@ def run_experiment(
     runs = {name: runs[name] for name in request.controllers}
     metrics = {name: run.metrics for name, run in runs.items()}
     cycles = {name: run.cycles for name, run in runs.items() if run.cycles}
-    changes = resolution_changes(request.resolution)[1:]
-    resolution = {name: ResolutionRuns(changes, run.resolution) for name, run in runs.items() if run.resolution}
+    resolution = {name: run.resolution for name, run in runs.items() if run.resolution is not None}
     return RunOutcome(
         result=run_result(
             request,
