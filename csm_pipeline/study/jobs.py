@@ -352,18 +352,8 @@ def simulate_controller(
         return run
     changes, others = resolution_changes(run_request.resolution)[1:], []
     for k, change in enumerate(changes):
-        config = replace(setup.config, world=replace(setup.config.world, friction_change=change))
-        log = simulate(
-            setup.plan,
-            setup.truth,
-            setup.task,
-            setup.law,
-            setup.gains,
-            config,
-            setup.feedforward,
-            reported(first_runs + k),
-            torque_offsets=correction,
-        )
+        world = replace(setup, config=replace(setup.config, world=replace(setup.config.world, friction_change=change)))
+        log = simulate(*world.arguments(), reported(first_runs + k), torque_offsets=correction)
         others.append(run_metrics(log))
     return replace(run, resolution=ResolutionRuns(changes, tuple(others)))
 
