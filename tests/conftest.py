@@ -166,3 +166,49 @@ tool_frame: link
   current_loop_bandwidth_hz: [{current_hz}]
 """)
     return load_robot(folder / "robot.yaml")
+
+
+class MinimumJerk:
+    """A rest-to-rest move from q0 to q1 in ``duration_s`` (local time), one joint."""
+
+    def __init__(self, q0: float, q1: float, duration_s: float):
+        self.q0, self.q1, self.d = q0, q1, duration_s
+
+    def _x(self, t):
+        return np.clip(np.atleast_1d(t), 0.0, self.d) / self.d
+
+    def q(self, t):
+        x = self._x(t)
+        return (self.q0 + (self.q1 - self.q0) * (10 * x**3 - 15 * x**4 + 6 * x**5))[:, None]
+
+    def qd(self, t):
+        x = self._x(t)
+        return ((self.q1 - self.q0) * (30 * x**2 - 60 * x**3 + 30 * x**4) / self.d)[:, None]
+
+    def qdd(self, t):
+        x = self._x(t)
+        return ((self.q1 - self.q0) * (60 * x - 180 * x**2 + 120 * x**3) / self.d**2)[:, None]
+
+
+def one_link_plan(robot, radius: float, moves):
+    """A plan for a one-link robot whose tool point is ``radius`` out along its link: rest-to-rest moves (target
+    rad, duration s, settle tolerance mm) one after another from 0, as gross segments."""
+    from pydrake.math import RigidTransform
+
+    from csm_pipeline.planning.plan import GrossSegment, Plan, ReachedTarget
+
+    context = robot.plant.CreateDefaultContext()
+    segments, t, q = [], 0.0, 0.0
+    for k, (q1, duration, tolerance) in enumerate(moves):
+        robot.plant.SetPositions(context, [q1])
+        p = robot.plant.CalcPointsPositions(
+            context, robot.tool_frame, np.array([[radius], [0.0], [0.0]]), robot.plant.world_frame()
+        )[:, 0]
+        target = ReachedTarget(np.array([q1]), RigidTransform(p))
+        segments.append(
+            GrossSegment(
+                k, f"move{k}", t, duration, target, tolerance, None, False, None, MinimumJerk(q, q1, duration), duration
+            )
+        )
+        t, q = t + duration, q1
+    return Plan("out_and_back", "test", "one_link", ("j",), 1.0, 1.0, None, np.zeros(1), tuple(segments), ())

@@ -130,7 +130,7 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
         "tune",
         "assembly_task",
         "--precision",
-        "0.001",
+        "0.0001",
         "--controller",
         "pd",
         "--world",
@@ -146,7 +146,7 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
     assert result.returncode == 0, result.stderr
     entry = json.loads(result.stdout)["controllers"]["pd"]
     # three bandwidths (20, 0.5max, max), each on the grid 0.25, 0.5
-    assert not entry["met"] and "0.001 mm" in entry["reason"] and entry["runs"] == 6
+    assert not entry["met"] and "0.0001 mm" in entry["reason"] and entry["runs"] == 6
     passing = [r for r in entry["search_runs"] if r["passed"]]
     best = min(passing, key=lambda r: r["fine_max_error_mm"])  # the floor, by hand from the saved runs
     assert entry["best_fine_max_error_mm"] == best["fine_max_error_mm"]

@@ -26,7 +26,7 @@ from csm_pipeline.execution.max_servo import nominal_inertia
 from csm_pipeline.execution.servo import PAPER_BANDWIDTH, ServoGains, max_stable_bandwidth, sampled_loop_radius
 from csm_pipeline.planning.dynamics import held_part_inverse_dynamics
 from csm_pipeline.robots import ExactInverseDynamics, add_robot_model, load_robot
-from csm_pipeline.study.requests import RunRequest
+from csm_pipeline.study.requests import DRIVE_AWARE, RunRequest
 from csm_pipeline.study.run import run_experiment
 from csm_pipeline.table import TableRequest, build_table
 from csm_pipeline.tasks import load_task
@@ -331,11 +331,15 @@ def run_slow():
 
 
 def test_slow_speed_every_controller_meets_the_tolerances(run_slow):
+    """Every controller is in position by its own reading; the truth agrees for those that command their drives'
+    deflection (the transmission term), while the paper's design, without it, leaves a link hanging past one."""
     for name, metrics in run_slow.result.controllers.items():
         assert metrics.success, (name, metrics.failure, [s for s in metrics.steps if s.success is False])
-        for step in metrics.steps:
-            if step.tolerance_mm is not None:
-                assert step.final_error_mm <= step.tolerance_mm, (name, step)
+        beyond = [s.name for s in metrics.steps if s.tolerance_mm is not None and s.final_error_mm > s.tolerance_mm]
+        if name in DRIVE_AWARE:
+            assert not beyond, (name, beyond)
+        elif name == "csm-1978":
+            assert beyond, name
 
 
 def test_fine_error_ordering_at_speed_2(run_at_speed_2):
@@ -476,8 +480,9 @@ def test_controllers_side_by_side_give_the_numbers_of_one_after_another():
 
 
 def test_a_heavier_part_raises_pd_errors_and_place_error(tmp_path):
-    """The controllers do not know the part. pd's errors in the moves that carry it grow with its mass; the place
-    error is held to the insert's tolerance by the settle wait until pd can no longer settle, then it grows too."""
+    """The controllers do not know the part. pd's errors in the moves that carry it grow with its mass, and so does
+    the place error: pd holds its motors in position, so the insert settles by its reading, while the heavier part
+    deflects the drives it does not model and the true place error grows past the insert's tolerance."""
     task = yaml.safe_load(open(load_task("assembly_task").source))
     steps, place = {}, {}
     for scale in (1.0, 4.0, 10.0):
@@ -499,7 +504,8 @@ def test_a_heavier_part_raises_pd_errors_and_place_error(tmp_path):
         assert errors[0] < errors[1] < errors[2], (name, errors)
     tolerance = steps[1.0]["insert"].tolerance_mm
     assert place[1.0] <= tolerance < place[10.0], place
-    assert not steps[10.0]["insert"].success
+    assert place[1.0] < place[4.0] < place[10.0], place
+    assert steps[10.0]["insert"].success  # in position by what pd reads
 
 
 def test_a_runaway_stops_the_run_with_a_divergence_failure(robot, gains):

@@ -9,8 +9,7 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-from conftest import flexible_link_robot
-from pydrake.math import RigidTransform
+from conftest import MinimumJerk, flexible_link_robot, one_link_plan
 from scipy.signal import butter
 
 from csm_pipeline.errors import ConfigError
@@ -44,7 +43,7 @@ from csm_pipeline.execution.simulate import (
     simulate,
 )
 from csm_pipeline.io.table_store import load_or_build
-from csm_pipeline.planning.plan import FineSegment, GrossSegment, Plan, ReachedTarget
+from csm_pipeline.planning.plan import FineSegment, GrossSegment, Plan
 from csm_pipeline.planning.planner import plan_task
 from csm_pipeline.robots import load_robot
 from csm_pipeline.study.requests import RunRequest
@@ -61,28 +60,6 @@ MASS, RADIUS, IZZ = 3.0, 0.3, 0.02
 MOTOR_INERTIA, STIFFNESS, DAMPING, VISCOUS, COULOMB = 0.05, 2000.0, 1.0, 0.5, 0.3
 LINK_INERTIA = MASS * RADIUS**2 + IZZ
 BANDWIDTH_RAD_S = 40.0
-
-
-class MinimumJerk:
-    """A rest-to-rest move from q0 to q1 in ``duration_s`` (local time), one joint."""
-
-    def __init__(self, q0: float, q1: float, duration_s: float):
-        self.q0, self.q1, self.d = q0, q1, duration_s
-
-    def _x(self, t):
-        return np.clip(np.atleast_1d(t), 0.0, self.d) / self.d
-
-    def q(self, t):
-        x = self._x(t)
-        return (self.q0 + (self.q1 - self.q0) * (10 * x**3 - 15 * x**4 + 6 * x**5))[:, None]
-
-    def qd(self, t):
-        x = self._x(t)
-        return ((self.q1 - self.q0) * (30 * x**2 - 60 * x**3 + 30 * x**4) / self.d)[:, None]
-
-    def qdd(self, t):
-        x = self._x(t)
-        return ((self.q1 - self.q0) * (60 * x - 180 * x**2 + 120 * x**3) / self.d**2)[:, None]
 
 
 @pytest.fixture(scope="module")
@@ -124,25 +101,6 @@ def joint(tmp_path_factory):
         (),
     )
     return robot, gains, drives, task
-
-
-def plan_of(robot, moves) -> Plan:
-    """Moves (target, duration s, tolerance mm) one after another from 0, as gross segments."""
-    context = robot.plant.CreateDefaultContext()
-    segments, t, q = [], 0.0, 0.0
-    for k, (q1, duration, tolerance) in enumerate(moves):
-        robot.plant.SetPositions(context, [q1])
-        p = robot.plant.CalcPointsPositions(
-            context, robot.tool_frame, np.array([[RADIUS], [0.0], [0.0]]), robot.plant.world_frame()
-        )[:, 0]
-        target = ReachedTarget(np.array([q1]), RigidTransform(p))
-        segments.append(
-            GrossSegment(
-                k, f"move{k}", t, duration, target, tolerance, None, False, None, MinimumJerk(q, q1, duration), duration
-            )
-        )
-        t, q = t + duration, q1
-    return Plan("out_and_back", "test", "one_link", ("j",), 1.0, 1.0, None, np.zeros(1), tuple(segments), ())
 
 
 def realistic(**world) -> SimulationConfig:
@@ -280,7 +238,7 @@ def test_the_correction_is_indexed_by_each_moves_own_start_through_differing_set
     the next move, adding), zero after the windows; and the error the update reads for each move is the rows from
     that move's own start."""
     robot, gains, _, task = joint
-    plan = plan_of(robot, [(0.5, 0.3, 0.05), (0.0, 0.3, 0.05)])
+    plan = one_link_plan(robot, RADIUS, [(0.5, 0.3, 0.05), (0.0, 0.3, 0.05)])
     design = LearningDesign(0.5, np.array([3.0]), 0.25, np.array([0.5]))
     window = [design.window_ticks(s, PERIOD_S) for s in plan.segments]
     correction = LearnedCorrection(tuple(np.linspace(1.0 + m, 2.0 + m, rows)[:, None] for m, rows in enumerate(window)))
@@ -315,7 +273,7 @@ def test_the_link_estimate_follows_the_worlds_link(joint):
     (0.08 mrad), a tenth of what the motor encoder misses of it (the drive's deflection, up to 2.8 mrad); the test
     reads the world's true link angle to check, the estimate never does."""
     robot, gains, _, task = joint
-    plan = plan_of(robot, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
+    plan = one_link_plan(robot, RADIUS, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
     law = ComputedTorque(robot.plant, "link")
     feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
     log = simulate(plan, robot, task, law, gains, realistic(friction_error=0.0), feedforward)
@@ -336,7 +294,7 @@ def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_m
     lead), and so does the change of the measured error; the error falls monotonically, and the tool point tracks
     better."""
     robot, gains, drives, task = joint
-    plan = plan_of(robot, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
+    plan = one_link_plan(robot, RADIUS, [(0.8, 0.5, 0.05), (0.0, 0.5, 0.05)])
     learning = LearningConfig(
         cycles=5, settle_window_s=0.05, error_source=source, corner_per_move=per_move, lead_ticks=lead
     )
@@ -381,7 +339,7 @@ def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint, sour
     (δu_{k+1} = Q (I − L P) δu_k − Q L P d_k on the nominal loop, P to what the error source measures), a bound
     that does not grow with the cycles."""
     robot, gains, drives, task = joint
-    plan = plan_of(robot, [(0.8, 0.5, 0.1), (0.0, 0.5, 0.1)])
+    plan = one_link_plan(robot, RADIUS, [(0.8, 0.5, 0.1), (0.0, 0.5, 0.1)])
     learning = LearningConfig(cycles=3, error_source=source)
     design = design_learning(learning, gains, drives, PERIOD_S, drive=robot.spec.drive)
     window = [design.window_ticks(s, PERIOD_S) for s in plan.segments]
@@ -439,7 +397,7 @@ def test_learning_refuses_what_it_cannot_design(joint):
     ):
         with pytest.raises(ConfigError):
             bad.checked(PERIOD_S)
-    plan = plan_of(robot, [(0.2, 0.2, 1.0)])
+    plan = one_link_plan(robot, RADIUS, [(0.2, 0.2, 1.0)])
     law = IndependentJointPD(1)
     with pytest.raises(ConfigError, match="realistic"):
         simulate_cycles(plan, robot, task, law, gains, SimulationConfig(), None, LearningConfig(cycles=1), drives)

@@ -3,19 +3,20 @@
 Tool-point error is the distance between the tool point of the desired and of the actual joint positions
 (forward kinematics of each logged tick), in mm. Over a move's trajectory phase it measures tracking; at a
 step's end (measured in the plant when the executive ends the step), ``final_error_mm`` is the distance from
-the actual tool point to the move's target.
+the true tool point to the move's target: what the reading the executive decided on left.
 
-* ``cycle_time_s`` = ``motion_time_s`` (trajectory phases) + ``settle_time_s`` (holding the last setpoint
-  until within tolerance) + ``dwell_time_s`` (grasp, release, dwell steps); ``fine_motion_time_s`` and
-  ``gross_motion_time_s`` split the motion time, and ``composition`` gives the shares of the cycle (fine,
-  gross, dwell, settle);
+* ``cycle_time_s`` = ``motion_time_s`` (trajectory phases) + ``settle_time_s`` (holding the last setpoint until the
+  controller's reading is in position) + ``dwell_time_s`` (grasp, release, dwell steps); ``fine_motion_time_s`` and
+  ``gross_motion_time_s`` split the motion time, and ``composition`` gives the shares of the cycle (fine, gross,
+  dwell, settle);
 * ``fine_max_error_mm`` / ``fine_rms_error_mm``: over the trajectory phases of the fine moves;
 * ``carrying_max_error_mm``: over the trajectory phases of the moves made while the part is held (between a
   grasp and its release), gross and fine;
 * ``place_error_mm``: the final error of the move that ends at the first release (the insert);
 * ``peak_effort_ratio``: max |τ_commanded| / effort limit (above 1: the actuator saturated);
 * ``saturated_fraction``: fraction of ticks on which some actuator saturated;
-* ``success``: no divergence and every move settled within its tolerance before the timeout; otherwise
+* ``success``: no divergence and every move in position (by the controller's reading, as the executive decides
+  it) before the timeout; otherwise
   ``failure`` says why (a diverged run stops, and its ``cycle_time_s`` is the time it stopped; a move that
   timed out is named, and the run goes on).
 """

@@ -8,16 +8,19 @@ ticks; loggers of the plant state, the desired trajectory and the controller's t
 The plant is integrated with fixed-step second-order Runge–Kutta at the control period (the torque is
 constant over each step, so the step sees smooth arm dynamics only).
 
-The executive follows the plan item by item: a move's trajectory, then hold its final setpoint until the
-tool point is within the step's tolerance and slower than ``settle_speed_mm_s`` (or ``settle_timeout_s``
-passes: the step fails); grasp and release change the plant's payload and what the controller is told of it
-(``SimulationConfig.payload``); dwells hold still. A torque offset per move (``torque_offsets``, the learned
-feedforward of :mod:`~csm_pipeline.execution.learning`) is played from the move's own first tick, tick for tick
-with its trajectory and on, for as many rows as it has, into its settle and, where the settle ends sooner, into
-the steps after it, adding to theirs (a correction is never cut off mid-way by a settle that ended early); after
-its rows it is zero. A run whose state
-turns non-finite or whose joint speed exceeds ``divergence_factor`` × the velocity limits stops with a
-failure instead of going on.
+The executive follows the plan item by item: a move's trajectory, then hold its final setpoint until the move is in
+position (or ``settle_timeout_s`` passes: the step fails). In position is decided as a cell's controller decides
+it, from what the controller read, never the true state: the tool point its own model's kinematics put at the
+encoders' last reading less the drive deflection it commands (θ̂ − δ) within the step's tolerance, with no actuator
+commanded beyond its limit, at every check over ``settle_dwell_s``, and moved by at most ``settle_speed_mm_s`` ×
+the dwell between the first and the last (a positioning-completed signal: position, speed and a minimum time). The
+true tool point only judges the result (each step's final error, the run's metrics). Grasp and release change the
+plant's payload and what the controller is told of it (``SimulationConfig.payload``); dwells hold still. A torque
+offset per move (``torque_offsets``, the learned feedforward of :mod:`~csm_pipeline.execution.learning`) is played
+from the move's own first tick, tick for tick with its trajectory and on, for as many rows as it has, into its
+settle and, where the settle ends sooner, into the steps after it, adding to theirs (a correction is never cut off
+mid-way by a settle that ended early); after its rows it is zero. A run whose state turns non-finite or whose joint
+speed exceeds ``divergence_factor`` × the velocity limits stops with a failure instead of going on.
 """
 
 from __future__ import annotations
@@ -50,13 +53,16 @@ from csm_pipeline.world.truth import check_world_step
 
 @dataclass(frozen=True)
 class SimulationConfig:
-    """``period_s``: control period (s); settle criteria; ``encoder``: None = exact joint positions;
+    """``period_s``: control period (s); settle criteria (in position: the reading within the step's tolerance, off
+    the actuators' limits, for ``settle_dwell_s`` and moving at most ``settle_speed_mm_s`` on average over it);
+    ``encoder``: None = exact joint positions;
     ``world``: the simulated arm (default the ideal rigid one without model error); ``link_inertia_range``:
     per joint the smallest and largest link-side inertia of the run (sets the realistic world's step);
     ``payload``: what the controller is told of the part at grasp (default: nothing)."""
 
     period_s: float = 1e-3
     settle_speed_mm_s: float = 5.0
+    settle_dwell_s: float = 0.04
     settle_timeout_s: float = 2.0
     divergence_factor: float = 20.0
     settle_check_ticks: int = 5
@@ -73,6 +79,10 @@ class SimulationConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError("simulation", name, value, "must be a finite number > 0")
+        if not (np.isfinite(self.settle_dwell_s) and 0 < self.settle_dwell_s < self.settle_timeout_s):
+            raise ConfigError(
+                "simulation", "settle_dwell_s", self.settle_dwell_s, "must be a finite number > 0 below the timeout"
+            )
         if self.world_step_s is not None:
             check_world_step(self.period_s, self.world_step_s)
         entry = self.fine_entry_tolerance_mm
@@ -97,7 +107,7 @@ class StepRecord:
     settled: bool
     tolerance_mm: float | None
     p_target_W: np.ndarray | None  # the move's target tool point (m)
-    final_error_mm: float | None = None  # tool point to target when the step ended (moves only)
+    final_error_mm: float | None = None  # the true tool point to the target when the step ended (moves only)
 
 
 @dataclass(frozen=True)
@@ -190,17 +200,23 @@ def simulate(
     payload = Payload(plant, tool, p_FT, task.part) if task.part is not None else None
     declaration = config.payload.declared(robot, task)  # what the robot program tells the controller at grasp
     declared_value = declared.get_mutable_source_value(declared.GetMyMutableContextFromRoot(root))
+    reading = _InPositionReading(
+        controller, controller.GetMyContextFromRoot(root), robot, task.tool.frame or robot.spec.tool_frame, p_FT
+    )
     executive = _Executive(
         simulator,
         world,
         plant_context,
         tool,
         p_FT,
+        reading,
         config.divergence_factor * robot.spec.velocity_limits,
         period,
         config.settle_check_ticks,
         progress,
     )
+    # the in-position checks over the dwell, the first at the move's end
+    held_checks = 1 + int(np.ceil(config.settle_dwell_s / (config.settle_check_ticks * period) - 1e-9))
 
     steps: list[StepRecord] = []
     unsettled: str | None = None  # the first move that timed out (the run goes on)
@@ -235,10 +251,10 @@ def simulate(
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
         tolerance_mm = tolerances[index]
-        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s, settle_ticks)
+        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s, held_checks, settle_ticks)
         if executive.failure is not None:
             break
-        p_final, _ = executive.tool_point_and_speed()
+        p_final = executive.true_tool_point()
         final_error_mm = float(1e3 * np.linalg.norm(p_final - p_target))
         steps.append(
             StepRecord(
@@ -370,9 +386,34 @@ def _at_ticks(state_log, tick_times: np.ndarray) -> np.ndarray:
     return data[first[index]].copy()
 
 
+class _InPositionReading:
+    """What the controller's last tick gives the in-position check, from its telemetry: where it believes the tool
+    point is (its kinematic model at its reading θ̂ less the transmission offset δ it adds to its setpoint, the
+    drive deflection it expects), and whether it commanded some actuator beyond its limit (a drive at its torque
+    limit is not holding a position: a loop in a limit cycle at its limits reads in position on average).
+
+    The executive stops the simulator at tick times before that tick's update, so this is the previous tick's
+    reading: the one-tick latency of a cell's in-position signal."""
+
+    def __init__(self, controller: TorqueController, controller_context, robot: Robot, frame_name: str, p_FT):
+        self._port = controller.get_telemetry_output_port()
+        self._context = controller_context
+        layout = telemetry_layout(robot.plant.num_velocities())
+        self._q, self._offset, self._commanded = layout["q"], layout["transmission_offset"], layout["tau_commanded"]
+        self._limits = robot.spec.effort_limits
+        frame = robot.plant.GetFrameByName(frame_name, robot.model_instance)
+        self._kinematics = ToolPointKinematics(robot.plant, robot.model_instance, frame, p_FT)
+
+    def read(self) -> tuple[np.ndarray, bool]:
+        """p_WT (m) at the controller's last reading, and whether that tick saturated some actuator."""
+        telemetry = self._port.Eval(self._context)
+        saturated = bool(np.any(np.abs(telemetry[self._commanded]) > self._limits))
+        return self._kinematics.points((telemetry[self._q] - telemetry[self._offset])[None, :])[0], saturated
+
+
 class _Executive:
     """Advances the simulator tick by tick in chunks, checking between them for divergence (every
-    ``DIVERGENCE_CHECK_S``) and, while settling, for the tool point at rest within tolerance (every
+    ``DIVERGENCE_CHECK_S``) and, while settling, whether the controller's reading is in position (every
     ``settle_check_ticks`` control ticks: the resolution of the measured settle times). It counts time in
     control ticks and stops the simulator only at tick times k·T, the very times of the controller's periodic
     events, so the integrator never takes a sliver of a step to meet a stop that floating-point sums of
@@ -385,6 +426,7 @@ class _Executive:
         plant_context,
         tool,
         p_FT,
+        reading: _InPositionReading,
         limit_speed,
         period_s,
         settle_check_ticks,
@@ -398,6 +440,7 @@ class _Executive:
         self._tool = tool
         self._p_FT = p_FT.reshape(3, 1)
         self._kinematics = ToolPointKinematics(plant, world.instance, tool, p_FT)
+        self._reading = reading
         self._limit_speed = limit_speed
         self._world_frame = plant.world_frame()
         self._period_s = period_s
@@ -432,27 +475,29 @@ class _Executive:
                 return False
         return True
 
-    def settle(self, p_target: np.ndarray, tolerance_mm: float, speed_mm_s: float, timeout_ticks: int) -> bool:
-        """Hold until within tolerance and slow (True), or until ``timeout_ticks`` have passed or the loop
-        diverged (False)."""
+    def settle(
+        self, p_target: np.ndarray, tolerance_mm: float, speed_mm_s: float, held_checks: int, timeout_ticks: int
+    ) -> bool:
+        """Hold until the reading has been within tolerance, off the actuators' limits, at ``held_checks`` checks in
+        a row and has moved between the first and the last of them at most ``speed_mm_s`` on average (True), or
+        until ``timeout_ticks`` have passed or the loop diverged (False)."""
         deadline = self.tick + timeout_ticks
+        span_s = (held_checks - 1) * self._settle_ticks * self._period_s
+        held: list[np.ndarray] = []  # the readings of the current run of checks in position
         while True:
-            p, speed = self.tool_point_and_speed()
-            if 1e3 * np.linalg.norm(p - p_target) <= tolerance_mm and 1e3 * speed <= speed_mm_s:
+            p, saturated = self._reading.read()
+            inside = not saturated and 1e3 * np.linalg.norm(p - p_target) <= tolerance_mm
+            held = held[max(0, len(held) + 1 - held_checks) :] + [p] if inside else []
+            if len(held) == held_checks and 1e3 * np.linalg.norm(held[-1] - held[0]) <= speed_mm_s * span_s:
                 return True
             if self.tick >= deadline:
                 return False
             if not self._advance_to(min(deadline, self.tick + self._settle_ticks)):
                 return False
 
-    def tool_point_and_speed(self) -> tuple[np.ndarray, float]:
-        """The tool point in the world (m) and its speed (m/s) in the current simulation state."""
-        p_WT = self._plant.CalcPointsPositions(self._plant_context, self._tool, self._p_FT, self._world_frame)[:, 0]
-        V_WF = self._tool.CalcSpatialVelocityInWorld(self._plant_context)
-        r = p_WT - self._tool.CalcPoseInWorld(self._plant_context).translation()
-        w, v = V_WF.rotational(), V_WF.translational()
-        v_WT = v + np.array([w[1] * r[2] - w[2] * r[1], w[2] * r[0] - w[0] * r[2], w[0] * r[1] - w[1] * r[0]])
-        return p_WT, float(np.linalg.norm(v_WT))
+    def true_tool_point(self) -> np.ndarray:
+        """The tool point in the world (m) in the current simulation state."""
+        return self._plant.CalcPointsPositions(self._plant_context, self._tool, self._p_FT, self._world_frame)[:, 0]
 
     def tool_points(self, q: np.ndarray, q_d: np.ndarray) -> dict[str, np.ndarray]:
         """Tool points (K, 3) for logged actual and desired joint positions, all rows at once."""

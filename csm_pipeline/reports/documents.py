@@ -81,11 +81,15 @@ def controller_color(name: str) -> tuple[int, int, int]:
 PRECISION_DEFINITION = (
     "**Precision** (one definition throughout, the one `tune --precision` bounds): a run's fine-move max "
     "tool-point tracking error (`fine_max_error_mm`), the largest distance between the desired and the actual "
-    "tool point over the trajectories of the task's fine moves. A run **passes** when every move settles within "
-    "its settle tolerance (the task file's `tolerance_mm`: where the move must end, tool point within that "
-    "distance of its target and slower than 5 mm/s) before the 2 s timeout — the settling counts in the cycle "
-    "time; it **meets precision P** when it passes and its precision is at most P mm. Settle tolerances bound "
-    "where a move ends, not how closely it is tracked, so a passing run's precision may exceed them."
+    "tool point over the trajectories of the task's fine moves. A run **passes** when every move is in position "
+    "before the 2 s timeout, decided as a cell decides it, from the controller's own reading (its encoders less "
+    "the drive deflection it commands): the tool point within the move's settle tolerance (the task file's "
+    "`tolerance_mm`) of its target, no actuator at its limit, for 40 ms and at most 5 mm/s on average over them — "
+    "the settling counts in the cycle time; it **meets precision P** when it passes and its precision is at most "
+    "P mm. The true tool point judges what the reading decided: a step's *true final* error is in bold where it "
+    "is past the tolerance (a controller that does not model its drives' deflection believes itself in position "
+    "while its links hang off it). Settle tolerances bound where a "
+    "move ends, not how closely it is tracked, so a passing run's precision may exceed them."
 )
 RECORDING_LINE = (
     "Recording: `rerun recording.rrd` in this directory (the Rerun 0.41 viewer, e.g. the `rerun` of "
@@ -229,7 +233,7 @@ def resolution_table(resolution: dict) -> list[str]:
 def step_table(steps) -> list[str]:
     """Markdown lines: per step its kind, duration, settle tolerance, max tracking and final error, settle time."""
     lines = [
-        "| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | final (mm) | settle (s) "
+        "| step | kind | name | duration (s) | settle tol. (mm) | max tracking (mm) | true final (mm) | settle (s) "
         "| settled |",
         "|---:|---|---|---:|---:|---:|---:|---:|:---:|",
     ]
@@ -239,11 +243,18 @@ def step_table(steps) -> list[str]:
         lines.append(
             f"| {s.step} | {s.kind} | {s.name} | {duration:.3f} | "
             f"{'' if s.tolerance_mm is None else format(s.tolerance_mm, 'g')} | "
-            f"{_num(s.max_error_mm) if moved else ''} | {_num(s.final_error_mm) if moved else ''} | "
+            f"{_num(s.max_error_mm) if moved else ''} | {_final(s) if moved else ''} | "
             f"{_num(s.settle_time_s) if moved else ''} | "
             f"{('yes' if s.success else '**no**') if moved else ''} |"
         )
     return lines
+
+
+def _final(step) -> str:
+    """A move's true final error, in bold where it is beyond the tolerance the reading was held to."""
+    text = _num(step.final_error_mm)
+    beyond = step.final_error_mm is not None and step.tolerance_mm is not None
+    return f"**{text}**" if beyond and step.final_error_mm > step.tolerance_mm else text
 
 
 def recording_summary_markdown(summary: dict) -> str:
