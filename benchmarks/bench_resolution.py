@@ -1,13 +1,13 @@
 """What a realistic-world figure resolves: the fine-move max error and the cycle time of one run against the same
 run on worlds that differ from it by physically nothing.
 
-A realistic run is reproducible exactly, but its figures hang on discrete decisions: a move is settled at the
-first check (every 5 ms) where the tool is within its tolerance and slower than 5 mm/s, motors stick and slip,
-encoder counts flip. Where such a decision sits at its threshold, the smallest change moves it, and everything
-after it moves with it: the next move starts a check or a half period of the drives' swing later, from another
-state. Per (model, controller, speed, seed) this runs the point on worlds whose motors' Coulomb friction is the
-seed's times (1 + δ), δ in ``--changes`` (default 0, ±1e-6, ±1e-4: a millionth is nothing any cell could hold or
-measure), and prints the spread of both figures, the moves whose settle moved, and where the first one did.
+A realistic run is reproducible exactly, but its figures hang on discrete decisions: encoder counts flip, motors
+stick and slip, and a move is settled at the check (every 5 ms) where the controller's reading has held in position
+for the dwell. Where such a decision sits at its threshold, the smallest change moves it, and everything after it
+moves with it: the next move starts a check later, from another state. Per (model, controller, speed, seed) this
+runs the point on worlds whose motors' Coulomb friction is the seed's times (1 + δ), δ in ``--changes`` (default 0,
+±1e-6, ±1e-4: a millionth is nothing any cell could hold or measure), and prints the spread of both figures, the
+moves whose settle moved, and where the first one did.
 
 Then issue 26's comparison, the controllers built from the arm identified on each seed's own world against the
 datasheet's, on the sweep's five worlds (δ = 0: the figures of ``bench_identified_sweep.py``) and on the ensemble
