@@ -212,3 +212,41 @@ def one_link_plan(robot, radius: float, moves):
         )
         t, q = t + duration, q1
     return Plan("out_and_back", "test", "one_link", ("j",), 1.0, 1.0, None, np.zeros(1), tuple(segments), ())
+
+
+# The one flexible link of the learning, cycle and in-position tests: a 3 kg link, its centre of mass 0.3 m out, on
+# a drive of 2000 N·m/rad with Coulomb and viscous friction, 4096 counts a motor revolution through a 100:1 gear.
+ONE_LINK = dict(
+    mass=3.0,
+    radius=0.3,
+    izz=0.02,
+    motor_inertia=0.05,
+    stiffness=2000.0,
+    damping=1.0,
+    viscous=0.5,
+    coulomb=0.3,
+    counts=4096.0,
+    gear=100.0,
+    current_hz=1000.0,
+    effort=200.0,
+    velocity=3.0,
+    extra_yaml="acceleration_limits: [10.0]\njerk_limits: [200.0]\narmature: [0.05]\nhome_q: [0.0]\n",
+    rotor_inertia=0.05,
+)
+
+
+def one_link_task(title: str):
+    """The task object of :func:`one_link_plan`'s plans: the tool point at the link's centre of mass, no steps."""
+    from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
+
+    return Task(
+        "out_and_back",
+        title,
+        "test",
+        "one_link",
+        ToolPoint("link", (ONE_LINK["radius"], 0.0, 0.0)),
+        None,
+        TaskLimits(),
+        JointTarget((0.0,)),
+        (),
+    )

@@ -9,7 +9,7 @@ import json
 from dataclasses import replace
 
 import pytest
-from conftest import assert_usage_error, flexible_link_robot, run_cli
+from conftest import ONE_LINK, assert_usage_error, flexible_link_robot, run_cli
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.learning import simulate_cycles
@@ -32,23 +32,6 @@ CYCLES = 2
 LEVELS = "8"  # a 1-D table: 8 nodes are plenty, and cheap
 # A vertical link (no gravity torque) on a flexible drive with Coulomb and viscous friction (tests/test_learning.py's):
 # out 0.8 rad, a 3 mrad fine move (a line the one joint follows within 0.2 µm), and home.
-ROBOT = dict(
-    mass=3.0,
-    radius=0.3,
-    izz=0.02,
-    motor_inertia=0.05,
-    stiffness=2000.0,
-    damping=1.0,
-    viscous=0.5,
-    coulomb=0.3,
-    counts=4096.0,
-    gear=100.0,
-    current_hz=1000.0,
-    effort=200.0,
-    velocity=3.0,
-    extra_yaml="acceleration_limits: [10.0]\njerk_limits: [200.0]\narmature: [0.05]\nhome_q: [0.0]\n",
-    rotor_inertia=0.05,
-)
 TASK = """title: out, a fine step, back
 robot: robot.yaml
 tool: {frame: link, p_FT: [0.3, 0.0, 0.0]}
@@ -63,7 +46,7 @@ steps:
 @pytest.fixture(scope="module")
 def task_file(tmp_path_factory):
     folder = tmp_path_factory.mktemp("one_link_task")
-    flexible_link_robot(folder, **ROBOT)
+    flexible_link_robot(folder, **ONE_LINK)
     (folder / "task.yaml").write_text(TASK)
     return folder / "task.yaml"
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import flexible_link_robot, one_link_plan
+from conftest import ONE_LINK, flexible_link_robot, one_link_plan, one_link_task
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import ComputedTorque
@@ -15,11 +15,12 @@ from csm_pipeline.execution.metrics import StepMetrics
 from csm_pipeline.execution.servo import ServoGains
 from csm_pipeline.execution.simulate import SimulationConfig, simulate
 from csm_pipeline.reports.documents import step_table
-from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
 from csm_pipeline.world import WorldConfig
 
 PERIOD_S = 1e-3
-MASS, RADIUS, IZZ, STIFFNESS, MOTOR_INERTIA = 3.0, 0.3, 0.02, 2000.0, 0.05
+MASS, RADIUS, IZZ, STIFFNESS, MOTOR_INERTIA = (
+    ONE_LINK[k] for k in ("mass", "radius", "izz", "stiffness", "motor_inertia")
+)
 GRAVITY = 9.81
 
 
@@ -27,39 +28,11 @@ GRAVITY = 9.81
 def link(tmp_path_factory):
     """The link swings in the vertical plane (axis y), so gravity deflects its drive; its tool point is at the
     centre of mass."""
-    robot = flexible_link_robot(
-        tmp_path_factory.mktemp("horizontal_link"),
-        mass=MASS,
-        radius=RADIUS,
-        izz=IZZ,
-        axis="y",
-        motor_inertia=MOTOR_INERTIA,
-        stiffness=STIFFNESS,
-        damping=1.0,
-        viscous=0.5,
-        coulomb=0.3,
-        counts=4096.0,
-        gear=100.0,
-        current_hz=1000.0,
-        effort=200.0,
-        velocity=3.0,
-        extra_yaml=f"acceleration_limits: [10.0]\njerk_limits: [200.0]\narmature: [{MOTOR_INERTIA}]\nhome_q: [0.0]\n",
-        rotor_inertia=MOTOR_INERTIA,
-    )
+    robot = flexible_link_robot(tmp_path_factory.mktemp("horizontal_link"), **(ONE_LINK | {"axis": "y"}))
     gains = ServoGains.from_rule(
         40.0, 1.0, np.array([MASS * RADIUS**2 + IZZ + MOTOR_INERTIA]), robot.spec.effort_limits
     )
-    task = Task(
-        "out_and_back",
-        "moves",
-        "test",
-        "one_link",
-        ToolPoint("link", (RADIUS, 0.0, 0.0)),
-        None,
-        TaskLimits(),
-        JointTarget((0.0,)),
-        (),
-    )
+    task = one_link_task("moves")
     return robot, gains, task
 
 

@@ -9,7 +9,7 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-from conftest import MinimumJerk, flexible_link_robot, one_link_plan
+from conftest import ONE_LINK, MinimumJerk, flexible_link_robot, one_link_plan, one_link_task
 from scipy.signal import butter
 
 from csm_pipeline.errors import ConfigError
@@ -49,15 +49,15 @@ from csm_pipeline.robots import load_robot
 from csm_pipeline.study.requests import RunRequest
 from csm_pipeline.study.setup import drive_variants, learning_config, servo_settings, table_request
 from csm_pipeline.tasks import load_task
-from csm_pipeline.tasks.spec import JointTarget, Task, TaskLimits, ToolPoint
 from csm_pipeline.world import WorldConfig
 from csm_pipeline.world.sensors import velocity_filter_alpha
 from csm_pipeline.world.task_analysis import analyse_task_world, segment_link_inertias
 from csm_pipeline.world.truth import truth_plant
 
 PERIOD_S = 1e-3
-MASS, RADIUS, IZZ = 3.0, 0.3, 0.02
-MOTOR_INERTIA, STIFFNESS, DAMPING, VISCOUS, COULOMB = 0.05, 2000.0, 1.0, 0.5, 0.3
+MASS, RADIUS, IZZ, MOTOR_INERTIA, STIFFNESS, DAMPING, VISCOUS, COULOMB = (
+    ONE_LINK[k] for k in ("mass", "radius", "izz", "motor_inertia", "stiffness", "damping", "viscous", "coulomb")
+)
 LINK_INERTIA = MASS * RADIUS**2 + IZZ
 BANDWIDTH_RAD_S = 40.0
 
@@ -65,41 +65,12 @@ BANDWIDTH_RAD_S = 40.0
 @pytest.fixture(scope="module")
 def joint(tmp_path_factory):
     """One vertical link on a flexible drive with Coulomb and viscous friction, its servo and design model."""
-    folder = tmp_path_factory.mktemp("one_link")
-    extra = f"acceleration_limits: [10.0]\njerk_limits: [200.0]\narmature: [{MOTOR_INERTIA}]\nhome_q: [0.0]\n"
-    robot = flexible_link_robot(
-        folder,
-        mass=MASS,
-        radius=RADIUS,
-        izz=IZZ,
-        motor_inertia=MOTOR_INERTIA,
-        stiffness=STIFFNESS,
-        damping=DAMPING,
-        viscous=VISCOUS,
-        coulomb=COULOMB,
-        counts=4096.0,
-        gear=100.0,
-        current_hz=1000.0,
-        effort=200.0,
-        velocity=3.0,
-        extra_yaml=extra,
-        rotor_inertia=MOTOR_INERTIA,
-    )
+    robot = flexible_link_robot(tmp_path_factory.mktemp("one_link"), **ONE_LINK)
     gains = ServoGains.from_rule(
         BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]), robot.spec.effort_limits
     )
     drives = [[JointDrive(MOTOR_INERTIA, LINK_INERTIA, STIFFNESS, DAMPING, VISCOUS, 2 * np.pi * 1000.0)]]
-    task = Task(
-        "out_and_back",
-        "out and back",
-        "test",
-        "one_link",
-        ToolPoint("link", (RADIUS, 0.0, 0.0)),
-        None,
-        TaskLimits(),
-        JointTarget((0.0,)),
-        (),
-    )
+    task = one_link_task("out and back")
     return robot, gains, drives, task
 
 
