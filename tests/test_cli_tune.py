@@ -130,7 +130,7 @@ def test_a_precision_nothing_meets_is_said_per_controller(tmp_path):
         "tune",
         "assembly_task",
         "--precision",
-        "0.0001",
+        "0.0001",  # below pd's 0.15 µm floor on the ideal world, whose fine moves start from an arm at rest
         "--controller",
         "pd",
         "--world",

@@ -258,7 +258,7 @@ def test_a_tune_on_the_cluster_judges_each_point_by_its_95th_percentile(cluster,
         "tune",
         SHORT_TASK,
         "--precision",
-        "0.0001",
+        "0.0001",  # below any floor pd reaches on the ideal world
         "--controller",
         "pd",
         "--world",

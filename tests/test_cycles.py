@@ -30,7 +30,7 @@ from csm_pipeline.tasks import load_task
 BASE, LEARNING = "computed-torque", "computed-torque+ilc"
 CYCLES = 2
 LEVELS = "8"  # a 1-D table: 8 nodes are plenty, and cheap
-# A vertical link (no gravity torque) on a flexible drive with Coulomb and viscous friction (tests/test_learning.py's):
+# conftest.ONE_LINK: a vertical link (no gravity torque) on a flexible drive with Coulomb and viscous friction:
 # out 0.8 rad, a 3 mrad fine move (a line the one joint follows within 0.2 µm), and home.
 TASK = """title: out, a fine step, back
 robot: robot.yaml

@@ -83,7 +83,8 @@ def test_in_position_is_the_controllers_belief_and_the_truth_judges_it(link, ter
 
 
 @pytest.mark.parametrize(
-    "dwell_s, check_ticks, speed_mm_s", [(0.04, 5, 5.0), (0.02, 5, 5.0), (0.05, 1, 2.0), (0.03, 7, 20.0)]
+    "dwell_s, check_ticks, speed_mm_s",
+    [(0.04, 5, 5.0), (0.02, 5, 5.0), (0.05, 1, 2.0), (0.03, 7, 20.0), (0.04, 5, 0.2)],
 )
 def test_a_move_settles_at_the_first_check_that_ends_a_dwell_of_readings_in_position(
     link, dwell_s, check_ticks, speed_mm_s
@@ -91,7 +92,8 @@ def test_a_move_settles_at_the_first_check_that_ends_a_dwell_of_readings_in_posi
     """From the log alone: the reading at a check at tick k is the controller's of tick k − 1 (the tool point of
     θ̂ − δ by Drake's kinematics, and whether its command passed the effort limit); a move ends at the first check,
     counted from its trajectory's end every ``check_ticks``, that closes a run of in-position readings spanning the
-    dwell whose first and last are at most the speed × the dwell apart."""
+    dwell whose first and last are at most the speed × the dwell apart. At 0.2 mm/s (8 µm over the dwell, under two
+    counts at the tool point) some window of readings all in position is refused for its speed."""
     robot, gains, task = link
     moves = [(0.6, 0.25, 0.05), (0.2, 0.2, 0.2), (0.5, 0.3, 0.02)]
     feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, (TRANSMISSION,))
@@ -109,7 +111,7 @@ def test_a_move_settles_at_the_first_check_that_ends_a_dwell_of_readings_in_posi
     span_s = (held - 1) * check_ticks * PERIOD_S
     q_read = log.q_measured[:, 0] - log.transmission_offset[:, 0]
     saturated = np.abs(log.tau_commanded[:, 0]) > robot.spec.effort_limits[0]
-    waited = []
+    waited, refused = [], 0
     for step, (_, _, tolerance) in zip(log.steps, moves, strict=True):
         end, last = round(step.t_move_end_s / PERIOD_S), round(step.t_end_s / PERIOD_S)
         checks = range(end, last + 1, check_ticks)
@@ -118,15 +120,14 @@ def test_a_move_settles_at_the_first_check_that_ends_a_dwell_of_readings_in_posi
             not saturated[row[k - 1]] and 1e3 * np.linalg.norm(p - step.p_target_W) <= tolerance
             for k, p in zip(checks, points, strict=True)
         ]
-        first = next(
-            j
-            for j in range(held - 1, len(inside))
-            if all(inside[j - held + 1 : j + 1])
-            and 1e3 * np.linalg.norm(points[j] - points[j - held + 1]) <= speed_mm_s * span_s
-        )
+        windows = [j for j in range(held - 1, len(inside)) if all(inside[j - held + 1 : j + 1])]
+        slow = [j for j in windows if 1e3 * np.linalg.norm(points[j] - points[j - held + 1]) <= speed_mm_s * span_s]
+        first = slow[0]
+        refused += sum(j < first for j in windows)
         assert step.settled and checks[first] == last
         waited.append(last - end)
     assert max(waited) > (held - 1) * check_ticks  # some move waited beyond the dwell for its reading
+    assert (refused > 0) == (speed_mm_s < 1.0), refused  # only the strict speed refuses a window in position
 
 
 @pytest.mark.parametrize(

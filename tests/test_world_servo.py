@@ -119,15 +119,11 @@ def test_max_is_the_loop_analysis_edge_with_its_margin(speed_2, name):
     assert np.all(over.gain_margin < 1.0) and over.unstable_joints() == list(range(6))
 
 
-@pytest.mark.parametrize(
-    "name, settles_at_max, fails_above", [("pd", True, True), ("csm", True, True), ("stanford", True, False)]
-)
-def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, fails_above):
-    """On the realistic world every controller at max settles the task; at 1.5 × max the loop rings and the run
-    fails. Stanford's schedule raises its gains where the link is heaviest, so its max is lower; at 1.5 × its loop
-    rings too (more than 3 × on some joint), but the run passes: its 3 dB margin is set at its heaviest pose, which
-    the task only passes through (the linear analysis leaves out the dry friction that damps what little grows
-    there)."""
+@pytest.mark.parametrize("name", ["pd", "csm", "stanford"])
+def test_max_is_each_controllers_stiffest_servo(speed_2, name):
+    """On the realistic world every controller at max settles the task; at 1.5 × max the loop rings (more than 3 ×
+    on some joint) into a limit cycle at its effort limits, which never reads in position: the run fails. Stanford's
+    schedule raises its gains where the link is heaviest, so its max is lower, and the same holds for it."""
     request, task, robot, table, plan, world = speed_2
     request = replace(request, controllers=(name,))
     nominal = nominal_inertia(robot)
@@ -148,10 +144,9 @@ def test_max_is_each_controllers_stiffest_servo(speed_2, name, settles_at_max, f
         ringing = np.sqrt(np.mean(np.diff(log.v, axis=0) ** 2, axis=0))  # tick-to-tick link speed change
         runs[factor] = (run_metrics(log), ringing)
     (best, ringing_best), (faster, ringing_faster) = runs[1.0], runs[1.5]
-    assert best.success == settles_at_max, best.failure
+    assert best.success, best.failure
     assert np.max(ringing_faster / ringing_best) > 3.0
-    if fails_above:
-        assert not faster.success and ("did not settle" in faster.failure or "diverged" in faster.failure)
+    assert not faster.success and ("did not settle" in faster.failure or "diverged" in faster.failure)
 
 
 @pytest.mark.parametrize(

@@ -79,10 +79,6 @@ class SimulationConfig:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ConfigError("simulation", name, value, "must be a finite number > 0")
-        if not (np.isfinite(self.settle_dwell_s) and 0 < self.settle_dwell_s < self.settle_timeout_s):
-            raise ConfigError(
-                "simulation", "settle_dwell_s", self.settle_dwell_s, "must be a finite number > 0 below the timeout"
-            )
         if self.world_step_s is not None:
             check_world_step(self.period_s, self.world_step_s)
         entry = self.fine_entry_tolerance_mm
@@ -91,6 +87,23 @@ class SimulationConfig:
         self.payload.checked()
         if not (isinstance(self.settle_check_ticks, int) and self.settle_check_ticks >= 1):
             raise ConfigError("simulation", "settle_check_ticks", self.settle_check_ticks, "must be an integer >= 1")
+        # the dwell counts whole checks, so it is the rounded-up dwell that must fit in the timeout
+        if not (
+            np.isfinite(self.settle_dwell_s)
+            and self.settle_dwell_s > 0
+            and (self.held_checks - 1) * self.settle_check_ticks * self.period_s < self.settle_timeout_s
+        ):
+            raise ConfigError(
+                "simulation",
+                "settle_dwell_s",
+                self.settle_dwell_s,
+                "must be a finite number > 0 whose whole checks fit below the timeout",
+            )
+
+    @property
+    def held_checks(self) -> int:
+        """The in-position checks a dwell spans, the first at the move's end."""
+        return 1 + int(np.ceil(self.settle_dwell_s / (self.settle_check_ticks * self.period_s) - 1e-9))
 
 
 @dataclass(frozen=True)
@@ -165,7 +178,9 @@ def simulate(
     plant, instance = world.plant, world.instance
     n = plant.num_velocities()
     phases = PlanPhases(plan, period)
-    settle_ticks = int(np.ceil(config.settle_timeout_s / period - 1e-9))
+    # a settle's last check is the first on the checks' grid at or after the timeout, so every window spans the dwell
+    checks = config.settle_check_ticks
+    settle_ticks = checks * int(np.ceil(int(np.ceil(config.settle_timeout_s / period - 1e-9)) / checks))
     offsets = _checked_offsets(torque_offsets, phases, len(plan.segments), n)
     source = builder.AddSystem(TrajectorySource(phases.hold(plan.q_start)))
     source.set_name("plan_source")
@@ -215,8 +230,6 @@ def simulate(
         config.settle_check_ticks,
         progress,
     )
-    # the in-position checks over the dwell, the first at the move's end
-    held_checks = 1 + int(np.ceil(config.settle_dwell_s / (config.settle_check_ticks * period) - 1e-9))
 
     steps: list[StepRecord] = []
     unsettled: str | None = None  # the first move that timed out (the run goes on)
@@ -251,7 +264,7 @@ def simulate(
         source.UpdateTrajectory(phases.hold(item.target.q))
         p_target = item.target.X_WT.translation()
         tolerance_mm = tolerances[index]
-        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s, held_checks, settle_ticks)
+        settled = executive.settle(p_target, tolerance_mm, config.settle_speed_mm_s, config.held_checks, settle_ticks)
         if executive.failure is not None:
             break
         p_final = executive.true_tool_point()
@@ -480,7 +493,7 @@ class _Executive:
     ) -> bool:
         """Hold until the reading has been within tolerance, off the actuators' limits, at ``held_checks`` checks in
         a row and has moved between the first and the last of them at most ``speed_mm_s`` on average (True), or
-        until ``timeout_ticks`` have passed or the loop diverged (False)."""
+        until ``timeout_ticks`` (a whole number of checks) have passed or the loop diverged (False)."""
         deadline = self.tick + timeout_ticks
         span_s = (held_checks - 1) * self._settle_ticks * self._period_s
         held: list[np.ndarray] = []  # the readings of the current run of checks in position
@@ -492,7 +505,7 @@ class _Executive:
                 return True
             if self.tick >= deadline:
                 return False
-            if not self._advance_to(min(deadline, self.tick + self._settle_ticks)):
+            if not self._advance_to(self.tick + self._settle_ticks):
                 return False
 
     def true_tool_point(self) -> np.ndarray:

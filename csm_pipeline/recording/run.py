@@ -338,11 +338,15 @@ def _step_annotations(log: SimulationLog, starts: np.ndarray) -> tuple[list[str]
                 f"{label}: trajectory done after {step.t_move_end_s - step.t_start_s:.3f} s, settling",
             )
             done = (
-                f"settled within {step.tolerance_mm:g} mm"
+                f"in position within {step.tolerance_mm:g} mm by the controller's reading"
                 if step.settled
-                else f"NOT settled within {step.tolerance_mm:g} mm (timeout)"
+                else f"NOT in position within {step.tolerance_mm:g} mm (timeout)"
             )
-            final = "" if step.final_error_mm is None else f", {step.final_error_mm:.3f} mm from the target"
+            final = (
+                ""
+                if step.final_error_mm is None
+                else f"; the true tool point {step.final_error_mm:.3f} mm from the target"
+            )
             row(
                 step.t_end_s,
                 2,

@@ -1,11 +1,11 @@
 """The report documents of a run or sweep, rendered from :func:`~.throughput.summary` (no file I/O here).
 
 One definition of **precision** holds in every document (and in ``tune --precision`` and the recording): a run's
-precision is its ``fine_max_error_mm``, the largest distance between the desired and the actual tool point over
-the trajectories of the task's fine moves (:mod:`csm_pipeline.execution.metrics`). A run **passes** when every
-move settles within its settle tolerance (the task file's ``tolerance_mm``, a bound on where the move ends)
-before the timeout; it **meets precision P** when it passes and its precision is at most P mm. The settle
-tolerances are never compared with the precision.
+precision is its ``fine_max_error_mm``, the largest distance between the desired and the actual tool point over the
+trajectories of the task's fine moves (:mod:`csm_pipeline.execution.metrics`). A run **passes** when every move is
+in position within its settle tolerance (the task file's ``tolerance_mm``, a bound on where the move ends) by the
+controller's own reading before the timeout; it **meets precision P** when it passes and its precision is at most P
+mm. The settle tolerances are never compared with the precision.
 
 * ``report.md`` — the definitions; task, robot, the world and the payload knowledge the run used, the table;
   per speed × controller: cycle time and its motion/settle/dwell split, cycles/hour, precision, RMS and place
@@ -84,12 +84,12 @@ PRECISION_DEFINITION = (
     "tool point over the trajectories of the task's fine moves. A run **passes** when every move is in position "
     "before the 2 s timeout, decided as a cell decides it, from the controller's own reading (its encoders less "
     "the drive deflection it commands): the tool point within the move's settle tolerance (the task file's "
-    "`tolerance_mm`) of its target, no actuator at its limit, for 40 ms and at most 5 mm/s on average over them — "
-    "the settling counts in the cycle time; it **meets precision P** when it passes and its precision is at most "
-    "P mm. The true tool point judges what the reading decided: a step's *true final* error is in bold where it "
-    "is past the tolerance (a controller that does not model its drives' deflection believes itself in position "
-    "while its links hang off it). Settle tolerances bound where a "
-    "move ends, not how closely it is tracked, so a passing run's precision may exceed them."
+    "`tolerance_mm`) of its target, no actuator at its limit, at every 5 ms check for 40 ms, at most 5 mm/s on "
+    "average — the settling counts in the cycle time; it **meets precision P** when it passes and its precision "
+    "is at most P mm. The true tool point judges what the reading decided: a step's *true final* error is in bold"
+    " where it is past the tolerance (a controller that does not model its drives' deflection believes itself in "
+    "position while its links hang off it). Settle tolerances bound where a move ends, not how closely it is "
+    "tracked, so a passing run's precision may exceed them."
 )
 RECORDING_LINE = (
     "Recording: `rerun recording.rrd` in this directory (the Rerun 0.41 viewer, e.g. the `rerun` of "

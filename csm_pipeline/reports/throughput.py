@@ -4,10 +4,10 @@ Input: one :class:`~csm_pipeline.study.results.RunResult` per speed (what ``csm-
 results.json).
 
 * **cycles/hour** = 3600 / ``cycle_time_s``.
-* **meets tolerance** (pass): the run succeeded — every move settled within the task's tolerance for it
-  (``tolerance_mm``, the settle tolerance of the task file) before the timeout; the waits that took are in the
-  cycle time. The tracking precision of the fine moves is the other axis (``fine_max_error_mm``), compared at
-  fixed levels below.
+* **meets tolerance** (pass): the run succeeded — every move was in position within the task's tolerance for it
+  (``tolerance_mm``, the settle tolerance of the task file) by the controller's reading before the timeout; the
+  waits that took are in the cycle time. The tracking precision of the fine moves is the other axis
+  (``fine_max_error_mm``), compared at fixed levels below.
 * **best throughput** per controller: the highest cycles/hour among its passing runs.
 * **CSM gain over X at equal precision**: best passing cycles/hour of ``csm`` / that of X (None when either
   never passes).

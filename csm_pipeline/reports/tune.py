@@ -69,8 +69,8 @@ def tune_markdown(summary: dict) -> str:
     lines = [
         f"# Fastest cycle of {summary['task']} on {summary['robot']} at {summary['precision_mm']:g} mm",
         "",
-        f"World: {summary['world']}. A run is **ok** when every move settles within its tolerance and the fine moves "
-        f"track within {summary['precision_mm']:g} mm (max tool-point error); speed factors up to "
+        f"World: {summary['world']}. A run is **ok** when every move is in position (by the controller's reading) "
+        f"and the fine moves track within {summary['precision_mm']:g} mm (max tool-point error); speed factors up to "
         f"{summary['max_speed']:g}. *Limited by*: the fine move whose tracking error is the largest (the one that "
         "sets how fast the fine moves may run); for a controller that never meets the precision, the smallest "
         "fine-move error any passing run reached.",
