@@ -25,6 +25,12 @@ from csm_pipeline.study.statistics import seed_rows, statistics
 from csm_pipeline.study.sweep import execute_sweep
 
 
+def improves(error: tuple[float, float], cycle: tuple[float, float]) -> bool:
+    """Issue 26's criterion at one point, each figure (datasheet, identified): both no worse, and one better."""
+    no_worse = error[1] <= error[0] and cycle[1] <= cycle[0]
+    return no_worse and (error[1] < error[0] or cycle[1] < cycle[0])
+
+
 def sweep(
     task: str,
     model: str | None,
@@ -93,14 +99,12 @@ def main() -> None:
 
         error = (p95(sheet, "fine_max_error_mm"), p95(mine, "fine_max_error_mm"))
         cycle = (p95(sheet, "cycle_time_s"), p95(mine, "cycle_time_s"))
-        no_worse = error[1] <= error[0] and cycle[1] <= cycle[0]
-        better = error[1] < error[0] or cycle[1] < cycle[0]
-        verdicts.append(no_worse and better)
+        verdicts.append(improves(error, cycle))
         print(
             f"{key[0]:<16} {key[1]:>5g}  {error[0]:8.3f} -> {error[1]:8.3f}"
             f"                        {cycle[0]:7.3f} -> {cycle[1]:7.3f}"
             f"                      {sheet['passed']}/{sheet['samples']} -> {mine['passed']}/{mine['samples']}"
-            f"  {'better' if no_worse and better else 'NOT better'}"
+            f"  {'better' if verdicts[-1] else 'NOT better'}"
         )
     print("\nper seed (controller, speed, seed: datasheet -> identified fine error mm, cycle s)")
     rows = {label: {(r["controller"], r["speed"], r["seed"]): r for r in results[label]["seeds"]} for label in results}

@@ -25,6 +25,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
+from bench_identified_sweep import improves  # issue 26's criterion, defined with its sweep
+
 from csm_pipeline.execution.metrics import run_metrics
 from csm_pipeline.execution.simulate import simulate
 from csm_pipeline.robots import load_robot
@@ -163,12 +165,10 @@ def main() -> None:
                 sheet, mine = (figures(m, controller, speed, all_changes) for m in models)
                 error = (nearest_rank(sheet[0], 95), nearest_rank(mine[0], 95))
                 cycle = (nearest_rank(sheet[1], 95), nearest_rank(mine[1], 95))
-                no_worse = error[1] <= error[0] and cycle[1] <= cycle[0]
-                better = error[1] < error[0] or cycle[1] < cycle[0]
-                verdicts.append(no_worse and better)
+                verdicts.append(improves(error, cycle))
                 print(
                     f"    {controller:<16} {speed:g} ({len(sheet[0])} worlds): {error[0]:.3f} -> {error[1]:.3f} mm, "
-                    f"{cycle[0]:.3f} -> {cycle[1]:.3f} s  {'better' if no_worse and better else 'NOT better'}"
+                    f"{cycle[0]:.3f} -> {cycle[1]:.3f} s  {'better' if verdicts[-1] else 'NOT better'}"
                 )
         print(f"    criterion at {sum(verdicts)} of {len(verdicts)} points")
 

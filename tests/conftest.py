@@ -190,6 +190,16 @@ class MinimumJerk:
         return ((self.q1 - self.q0) * (60 * x - 180 * x**2 + 120 * x**3) / self.d**2)[:, None]
 
 
+def one_link_tool_point(robot, radius: float, q: float) -> np.ndarray:
+    """p_WT (m) of a one-link robot's tool point ``radius`` out along its link at joint position q, by Drake's own
+    kinematics."""
+    context = robot.plant.CreateDefaultContext()
+    robot.plant.SetPositions(context, [q])
+    return robot.plant.CalcPointsPositions(
+        context, robot.tool_frame, np.array([[radius], [0.0], [0.0]]), robot.plant.world_frame()
+    )[:, 0]
+
+
 def one_link_plan(robot, radius: float, moves):
     """A plan for a one-link robot whose tool point is ``radius`` out along its link: rest-to-rest moves (target
     rad, duration s, settle tolerance mm) one after another from 0, as gross segments."""
@@ -197,14 +207,9 @@ def one_link_plan(robot, radius: float, moves):
 
     from csm_pipeline.planning.plan import GrossSegment, Plan, ReachedTarget
 
-    context = robot.plant.CreateDefaultContext()
     segments, t, q = [], 0.0, 0.0
     for k, (q1, duration, tolerance) in enumerate(moves):
-        robot.plant.SetPositions(context, [q1])
-        p = robot.plant.CalcPointsPositions(
-            context, robot.tool_frame, np.array([[radius], [0.0], [0.0]]), robot.plant.world_frame()
-        )[:, 0]
-        target = ReachedTarget(np.array([q1]), RigidTransform(p))
+        target = ReachedTarget(np.array([q1]), RigidTransform(one_link_tool_point(robot, radius, q1)))
         segments.append(
             GrossSegment(
                 k, f"move{k}", t, duration, target, tolerance, None, False, None, MinimumJerk(q, q1, duration), duration

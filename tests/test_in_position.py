@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ONE_LINK, flexible_link_robot, one_link_plan, one_link_task
+from conftest import ONE_LINK, flexible_link_robot, one_link_plan, one_link_task, one_link_tool_point
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import ComputedTorque
@@ -34,15 +34,6 @@ def link(tmp_path_factory):
     )
     task = one_link_task("moves")
     return robot, gains, task
-
-
-def tool_point(robot, q: float) -> np.ndarray:
-    """p_WT at joint position q by Drake's own kinematics (the reference for the executive's)."""
-    context = robot.plant.CreateDefaultContext()
-    robot.plant.SetPositions(context, [q])
-    return robot.plant.CalcPointsPositions(
-        context, robot.tool_frame, np.array([[RADIUS], [0.0], [0.0]]), robot.plant.world_frame()
-    )[:, 0]
 
 
 def config(**fields) -> SimulationConfig:
@@ -115,7 +106,7 @@ def test_a_move_settles_at_the_first_check_that_ends_a_dwell_of_readings_in_posi
     for step, (_, _, tolerance) in zip(log.steps, moves, strict=True):
         end, last = round(step.t_move_end_s / PERIOD_S), round(step.t_end_s / PERIOD_S)
         checks = range(end, last + 1, check_ticks)
-        points = [tool_point(robot, q_read[row[k - 1]]) for k in checks]
+        points = [one_link_tool_point(robot, RADIUS, q_read[row[k - 1]]) for k in checks]
         inside = [
             not saturated[row[k - 1]] and 1e3 * np.linalg.norm(p - step.p_target_W) <= tolerance
             for k, p in zip(checks, points, strict=True)

@@ -210,14 +210,13 @@ def simulate(
     world.initialise(root, plan.q_start)
     simulator.Initialize()
 
-    tool = plant.GetFrameByName(task.tool.frame or robot.spec.tool_frame, instance)
+    tool_frame = task.tool.frame or robot.spec.tool_frame
+    tool = plant.GetFrameByName(tool_frame, instance)
     p_FT = np.asarray(task.tool.p_FT, dtype=float)
     payload = Payload(plant, tool, p_FT, task.part) if task.part is not None else None
     declaration = config.payload.declared(robot, task)  # what the robot program tells the controller at grasp
     declared_value = declared.get_mutable_source_value(declared.GetMyMutableContextFromRoot(root))
-    reading = _InPositionReading(
-        controller, controller.GetMyContextFromRoot(root), robot, task.tool.frame or robot.spec.tool_frame, p_FT
-    )
+    reading = _InPositionReading(controller, controller.GetMyContextFromRoot(root), robot, tool_frame, p_FT)
     executive = _Executive(
         simulator,
         world,
@@ -450,12 +449,9 @@ class _Executive:
         plant = world.plant
         self._plant = plant
         self._plant_context = plant_context
-        self._tool = tool
-        self._p_FT = p_FT.reshape(3, 1)
         self._kinematics = ToolPointKinematics(plant, world.instance, tool, p_FT)
         self._reading = reading
         self._limit_speed = limit_speed
-        self._world_frame = plant.world_frame()
         self._period_s = period_s
         self._settle_ticks = settle_check_ticks
         self._check_ticks = max(1, round(DIVERGENCE_CHECK_S / period_s))
@@ -510,7 +506,7 @@ class _Executive:
 
     def true_tool_point(self) -> np.ndarray:
         """The tool point in the world (m) in the current simulation state."""
-        return self._plant.CalcPointsPositions(self._plant_context, self._tool, self._p_FT, self._world_frame)[:, 0]
+        return self._kinematics.points(self._plant.GetPositions(self._plant_context)[None, :])[0]
 
     def tool_points(self, q: np.ndarray, q_d: np.ndarray) -> dict[str, np.ndarray]:
         """Tool points (K, 3) for logged actual and desired joint positions, all rows at once."""
