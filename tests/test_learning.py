@@ -1,6 +1,7 @@
 """Iterative learning control on one flexible joint with friction: the update against a hand-computed case, the
-correction indexed through differing settle waits, the error over cycles against the designed convergence factor,
-and a seeded random torque that learning does not amplify beyond the bound the design predicts."""
+correction indexed through differing settle waits, the link estimate and what of it is learned (not the deflection
+no torque moves), the error over cycles against the designed convergence factor, and a seeded random torque that
+learning does not amplify beyond the bound the design predicts."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from itertools import pairwise
 import numpy as np
 import pytest
 from conftest import ONE_LINK, MinimumJerk, flexible_link_robot, one_link_plan, one_link_task
-from scipy.signal import butter
+from scipy.signal import butter, filtfilt
 
 from csm_pipeline.errors import ConfigError
 from csm_pipeline.execution.control_laws import ComputedTorque, IndependentJointPD
@@ -23,8 +24,10 @@ from csm_pipeline.execution.learning import (
     LearningDesign,
     admissible_correction,
     convergence_factor,
+    crossover_frequency,
     design_learning,
     iteration_matrix,
+    learned_error,
     learning_operator,
     link_estimate,
     move_drives,
@@ -257,6 +260,43 @@ def test_the_link_estimate_follows_the_worlds_link(joint):
     assert error.max() <= 0.1 * missed.max(), (error.max(), missed.max())
 
 
+def test_what_no_torque_can_move_is_not_learned(tmp_path):
+    """A link in the vertical plane, 20 % heavier than its datasheet, held at 0.8 rad: the servo's integral pins the
+    motor to its setpoint and the drive carries the extra weight, so the link estimate's error exceeds the motor's
+    by the deflection the datasheet misses, 0.2 m g r cos q / K (0.27 mrad), which no added torque changes. Below
+    the servo's integral corner the learned error is the motor's: that offset is not in it (a hundredth of it
+    left), while the drive's swing above the corner is (its high-passed part the link estimate's to 1 %). Learned,
+    the offset would wind the correction up against the integral by γ K_i Σ T e an update."""
+    upright = ONE_LINK | {"axis": "y", "coulomb": 0.0}  # no stiction: at rest the drive carries the motor's torque
+    (tmp_path / "datasheet").mkdir()
+    (tmp_path / "world").mkdir()
+    robot = flexible_link_robot(tmp_path / "datasheet", **upright)
+    world = flexible_link_robot(tmp_path / "world", **(upright | {"mass": 1.2 * MASS}))
+    gains = ServoGains.from_rule(
+        BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]), robot.spec.effort_limits
+    )
+    task = one_link_task("out and hold")
+    plan = one_link_plan(robot, RADIUS, [(0.8, 0.5, 0.05)])
+    law = ComputedTorque(robot.plant, "link")  # the datasheet's weight: the world's extra fifth is model error
+    feedforward = DriveFeedforward.from_datasheet(robot.spec.drive, robot.spec.velocity_limits, DRIVE_TERMS)
+    config = replace(realistic(friction_error=0.0), settle_dwell_s=0.8)  # a hold long enough for the integral
+    log = simulate(plan, world, task, law, gains, config, feedforward)
+    crossover = (crossover_frequency(gains, 0),)
+    motor = learned_error(log, PERIOD_S, ("motor",))[:, 0]
+    estimate = link_estimate(log.q_measured, log.tau_commanded, robot.spec.drive, log.effort_limits, PERIOD_S)
+    link = (log.q_d - estimate)[:, 0]
+    learned = learned_error(log, PERIOD_S, ("link-estimate",), robot.spec.drive, crossover)[:, 0]
+    held = log.t >= log.t[-1] - 0.2  # the hold's last 0.2 s, the integral's corner (0.6 Hz) long past
+    missed = -0.2 * MASS * 9.81 * RADIUS * np.cos(0.8) / STIFFNESS  # the extra weight pulls the link below q̂
+    offset = np.mean(link[held] - motor[held])
+    assert abs(offset - missed) <= 0.05 * abs(missed), (offset, missed)
+    assert abs(np.mean(learned[held] - motor[held])) <= 0.01 * abs(missed)
+    swing = log.t <= plan.segments[0].t_end_s + 0.1  # the move and its settle's start, where the drive swings
+    b, a = butter(2, 10 * crossover[0] / (0.5 / PERIOD_S), "high")
+    fast = [filtfilt(b, a, x)[swing] for x in (link, learned)]
+    assert np.linalg.norm(fast[1] - fast[0]) <= 0.01 * np.linalg.norm(fast[0])
+
+
 @pytest.mark.parametrize(("source", "per_move", "lead"), [("motor", False, 1), ("link-estimate", True, 8)])
 def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_move, lead):
     """On the flexible joint with friction (the world's drive the datasheet's), the correction's change from cycle
@@ -279,7 +319,10 @@ def test_error_over_cycles_contracts_by_the_designed_factor(joint, source, per_m
     rho = max(float(convergence_factor(design, gains, drives, PERIOD_S, ticks, segment_index=m)[0]) for m in moves)
     assert rho < 1.0 and design.factor[0] < 1.0
     window = [u.shape[0] for u in run.learned.torque]
-    errors = [stacked(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive)) for log in run.logs]
+    errors = [
+        stacked(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive, design.crossover_hz))
+        for log in run.logs
+    ]
     corrections = [stacked(c.torque) for c in (*run.corrections, run.learned)]
     du = [np.linalg.norm(b - a) for a, b in pairwise(corrections)]
     de = [np.linalg.norm(b - a) for a, b in pairwise(errors)]
@@ -331,7 +374,9 @@ def test_a_random_torque_is_not_amplified_beyond_the_predicted_bound(joint, sour
         for d in disturbances:
             applied = tuple(u + x for u, x in zip(correction.torque, d, strict=True))
             log = simulate(plan, robot, task, law, gains, config, feedforward, torque_offsets=applied)
-            errors.append(move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive))
+            errors.append(
+                move_errors(log, plan, window, PERIOD_S, design.error_sources, design.drive, design.crossover_hz)
+            )
             correction = update_correction(correction, log, plan, gains, design, PERIOD_S)
         return errors
 

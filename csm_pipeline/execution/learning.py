@@ -12,8 +12,12 @@ per joint and per move, where
 * e_k is, by default, the motor-side error the servo itself acts on, e = θ_d + δ − θ_m (δ the transmission
   offset of the drive feedforward, θ_m the encoder reading), over the move's window (below); or
   (``error_source="link-estimate"``) the link's, e = θ_d − q̂, with q̂ estimated after the cycle from the
-  encoder and the controller's own commands through the datasheet's drive (:func:`link_estimate`). Never the
-  world's true link position: what a cell's controller can measure is what it learns from.
+  encoder and the controller's own commands through the datasheet's drive (:func:`link_estimate`), above the
+  servo's integral corner K_i / K_p, and the motor's below it (:func:`learned_error`): there the integral pins the
+  motor to its setpoint whatever torque is added, and the link sits behind it by the deflection its own load sets,
+  so the part of the link's error the datasheet's deflection misses is the setpoint's to remove, not a torque's
+  (learned, it winds the correction up against the integral). Never the world's true link position: what a cell's
+  controller can measure is what it learns from.
 * L is the servo's own PID on the error one tick ahead (``LEAD_TICKS``, the loop's one period of computation
   delay; ``lead_ticks`` ahead for a linear phase lead), times the learning gain γ:
   (L e)_j = γ (K_p e_{j+1} + K_d (e_{j+1} − e_j)/T + K_i T Σ_{i≤j+1} e_i), with the error taken as zero past the
@@ -195,6 +199,7 @@ class LearningDesign:
     lead_ticks: int = LEAD_TICKS
     segment_drives: tuple[tuple[tuple[JointDrive, ...], ...], ...] = ()  # per move and joint, the drives designed on
     full_updates: int | None = None  # LearningConfig.full_updates (None: every step full)
+    crossover_hz: tuple[float, ...] = ()  # per joint, the servo's integral corner (the link estimate's hand-over)
 
     def step(self, updates: int) -> float:
         """β, the step of the update after ``updates`` earlier ones (from 0)."""
@@ -311,6 +316,42 @@ def link_estimate(
     return theta_f - deflection
 
 
+def learned_error(
+    log: SimulationLog,
+    period_s: float,
+    sources: Sequence[str] = (),
+    drive: DriveParameters | None = None,
+    crossover_hz: Sequence[float] = (),
+) -> np.ndarray:
+    """The error (ticks, n) the controller learns from, over the whole log. ``sources``, per joint (empty: all
+    ``"motor"``): ``"motor"``, the motor-side error e_m = θ_d + δ − θ_m; ``"link-estimate"``, the link's,
+    e_l = θ_d − q̂ (:func:`link_estimate` with the datasheet ``drive``), above the joint's ``crossover_hz`` (the
+    servo's integral corner) and the motor's below it: e = e_l − Q_c (e_l − e_m), Q_c the zero-phase low-pass
+    (:func:`crossover_filter`) at the crossover. Below it the integral holds the motor on its setpoint, so no
+    torque moves the link there: what the link's error has beyond the motor's is the deflection the datasheet
+    mispredicts under the link's own load."""
+    if log.transmission_offset is None:
+        raise ConfigError(
+            "learning",
+            "log",
+            log.controller,
+            "has no transmission offset: learning needs the controller's own motor setpoint (a log from simulate)",
+        )
+    error = log.q_d + log.transmission_offset - log.q_measured
+    estimated = [i for i, source in enumerate(sources) if source == "link-estimate"]
+    if estimated:
+        if drive is None:
+            raise ConfigError("learning", "drive", None, "the link estimate needs the datasheet's drive")
+        if len(crossover_hz) != len(sources):
+            raise ConfigError(
+                "learning", "crossover_hz", tuple(crossover_hz), "one crossover per joint for the link estimate"
+            )
+        link = log.q_d - link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, period_s)
+        for i in estimated:
+            error[:, i] = link[:, i] - crossover_filter(link[:, i] - error[:, i], crossover_hz[i], period_s)
+    return error
+
+
 def move_errors(
     log: SimulationLog,
     plan: Plan,
@@ -318,13 +359,12 @@ def move_errors(
     period_s: float,
     sources: Sequence[str] = (),
     drive: DriveParameters | None = None,
+    crossover_hz: Sequence[float] = (),
 ) -> list[np.ndarray | None]:
-    """Per plan segment, the error (``rows[m]``, n) the controller measured from the move's start tick on (row k
-    at its k-th tick, through whatever steps follow it), zero past the log's end; None for a move the log does
-    not hold through its trajectory (a run that stopped before). ``sources``, per joint (empty: all
-    ``"motor"``): ``"motor"``, the motor-side error e = θ_d + δ − θ_m; ``"link-estimate"``, the link's,
-    e = θ_d − q̂ (:func:`link_estimate` with the datasheet ``drive``)."""
-    return _move_windows(log, plan, rows, period_s, sources, drive)[0]
+    """Per plan segment, the error (``rows[m]``, n) the controller learns from (:func:`learned_error`) from the
+    move's start tick on (row k at its k-th tick, through whatever steps follow it), zero past the log's end;
+    None for a move the log does not hold through its trajectory (a run that stopped before)."""
+    return _move_windows(log, plan, rows, period_s, sources, drive, crossover_hz)[0]
 
 
 def _move_windows(
@@ -334,22 +374,10 @@ def _move_windows(
     period_s: float,
     sources: Sequence[str],
     drive: DriveParameters | None,
+    crossover_hz: Sequence[float],
 ) -> tuple[list[np.ndarray | None], list[tuple[int, int] | None]]:
     """:func:`move_errors`' windows, and the log rows each covers (:func:`_window_spans`)."""
-    if log.transmission_offset is None:
-        raise ConfigError(
-            "learning",
-            "log",
-            log.controller,
-            "has no transmission offset: learning needs the controller's own motor setpoint (a log from simulate)",
-        )
-    error = log.q_d + log.transmission_offset - log.q_measured
-    estimated = np.array([source == "link-estimate" for source in sources], dtype=bool)
-    if np.any(estimated):
-        if drive is None:
-            raise ConfigError("learning", "drive", None, "the link estimate needs the datasheet's drive")
-        link = link_estimate(log.q_measured, log.tau_commanded, drive, log.effort_limits, period_s)
-        error[:, estimated] = (log.q_d - link)[:, estimated]
+    error = learned_error(log, period_s, sources, drive, crossover_hz)
     spans = _window_spans(log, plan, rows, period_s)
     return [_windowed(error, span, count) for span, count in zip(spans, rows, strict=True)], spans
 
@@ -414,7 +442,7 @@ def update_correction(
         )
     n = len(plan.joint_names)
     rows = [u.shape[0] for u in correction.torque]
-    errors, spans = _move_windows(log, plan, rows, period_s, design.error_sources, design.drive)
+    errors, spans = _move_windows(log, plan, rows, period_s, design.error_sources, design.drive, design.crossover_hz)
     feedforward = log.tau_model - log.torque_offset  # the controller's own model torque, without the correction
     beta = design.step(correction.updates)
     torque = []
@@ -450,20 +478,42 @@ def nominal_lifted_map(
     ticks: int,
     source: str = "motor",
 ) -> np.ndarray:
-    """P (ticks × ticks): the response at tick k of what ``source`` measures (the motor position, or the link's)
-    to a unit correction at tick j, on one joint's nominal sampled loop
-    (:func:`~csm_pipeline.execution.flexible_loop.loop_matrix`, the servo's gains); the error falls by P u."""
+    """P (ticks × ticks): the response at tick k of what ``source`` measures to a unit correction at tick j, on one
+    joint's nominal sampled loop (:func:`~csm_pipeline.execution.flexible_loop.loop_matrix`, the servo's gains);
+    the error falls by P u. The motor's position, or for the link estimate the link's above the servo's integral
+    corner and the motor's below it (:func:`learned_error`): P_l − Q_c (P_l − P_m)."""
     matrix = _joint_loop(gains, joint_index, joint, period_s, alpha)
     state = np.zeros(matrix.shape[0])
     state[CORRECTION_SLOT] = 1.0
-    response = np.zeros(ticks)
+    response = np.zeros((ticks, len(OUTPUT_SLOTS)))
+    slots = list(OUTPUT_SLOTS.values())
     for k in range(1, ticks):
-        response[k] = state[OUTPUT_SLOTS[source]]
+        response[k] = state[slots]
         state = matrix @ state
-    lifted = np.zeros((ticks, ticks))
-    for j in range(ticks):
-        lifted[j:, j] = response[: ticks - j]
-    return lifted
+    lifted = {}
+    for column, name in enumerate(OUTPUT_SLOTS):
+        lifted[name] = np.zeros((ticks, ticks))
+        for j in range(ticks):
+            lifted[name][j:, j] = response[: ticks - j, column]
+    if source == "motor":
+        return lifted["motor"]
+    deflection = lifted["link-estimate"] - lifted["motor"]
+    return lifted["link-estimate"] - crossover_filter(deflection, crossover_frequency(gains, joint_index), period_s)
+
+
+def crossover_filter(x: np.ndarray, corner_hz: float, period_s: float) -> np.ndarray:
+    """The link estimate's hand-over low-pass (along axis 0): the Butterworth of ``FILTER_ORDER`` at ``corner_hz``
+    forward and backward, each started in the steady state of its edge value (``filtfilt``), so that an offset
+    reaching the log's ends (a cycle ends held at home) passes whole; zero phase. It filters a measurement, not the
+    correction, so Q's norm bound has no say here."""
+    b, a = butter(FILTER_ORDER, corner_hz / (0.5 / period_s))
+    return filtfilt(b, a, np.asarray(x, dtype=float), axis=0, padtype="constant")
+
+
+def crossover_frequency(gains: ServoGains, joint_index: int) -> float:
+    """The servo's integral corner K_i / K_p (Hz) on one joint: where the link estimate hands over to the motor's
+    error (:func:`learned_error`)."""
+    return float(gains.ki[joint_index] / gains.kp[joint_index] / (2.0 * np.pi))
 
 
 def iteration_matrix(
@@ -508,9 +558,13 @@ class _JointUpdate:
         identity = np.eye(matrix.shape[0])
         # P(z) = c (zI − M)⁻¹ b: the measured position's transfer from the correction
         shifted = z[:, None, None] * identity - matrix
-        plant = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[
-            :, OUTPUT_SLOTS[self.source], 0
-        ]
+        response = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[:, :, 0]
+        plant = response[:, OUTPUT_SLOTS["motor"]]
+        if self.source == "link-estimate":  # the link's above the integral corner, the motor's below: |H_c|² blends
+            b, a = butter(FILTER_ORDER, crossover_frequency(gains, i) / (0.5 / T))
+            _, low = freqz(b, a, worN=w * T)
+            link = response[:, OUTPUT_SLOTS["link-estimate"]]
+            plant = link - np.abs(low) ** 2 * (link - plant)
         lead = z**self.lead_ticks
         learn = self.gain * (
             gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z)
@@ -682,6 +736,7 @@ def design_learning(
         learning.lead_ticks,
         tuple(designed_on),
         learning.full_updates,
+        tuple(crossover_frequency(gains, i) for i in range(len(drives))) if "link-estimate" in sources else (),
     )
 
 
