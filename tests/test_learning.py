@@ -69,12 +69,17 @@ BANDWIDTH_RAD_S = 40.0
 def joint(tmp_path_factory):
     """One vertical link on a flexible drive with Coulomb and viscous friction, its servo and design model."""
     robot = flexible_link_robot(tmp_path_factory.mktemp("one_link"), **ONE_LINK)
-    gains = ServoGains.from_rule(
-        BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]), robot.spec.effort_limits
-    )
+    gains = one_link_gains(robot)
     drives = [[JointDrive(MOTOR_INERTIA, LINK_INERTIA, STIFFNESS, DAMPING, VISCOUS, 2 * np.pi * 1000.0)]]
     task = one_link_task("out and back")
     return robot, gains, drives, task
+
+
+def one_link_gains(robot) -> ServoGains:
+    """The one link's servo: the rule at ``BANDWIDTH_RAD_S``, critically damped, on its link and rotor inertia."""
+    return ServoGains.from_rule(
+        BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]), robot.spec.effort_limits
+    )
 
 
 def realistic(**world) -> SimulationConfig:
@@ -263,7 +268,7 @@ def test_the_link_estimate_follows_the_worlds_link(joint):
 def test_what_no_torque_can_move_is_not_learned(tmp_path):
     """A link in the vertical plane, 20 % heavier than its datasheet, held at 0.8 rad: the servo's integral pins the
     motor to its setpoint and the drive carries the extra weight, so the link estimate's error exceeds the motor's
-    by the deflection the datasheet misses, 0.2 m g r cos q / K (0.27 mrad), which no added torque changes. Below
+    by the deflection the datasheet misses, 0.2 m g r cos q / K (0.62 mrad), which no added torque changes. Below
     the servo's integral corner the learned error is the motor's: that offset is not in it (a hundredth of it
     left), while the drive's swing above the corner is (its high-passed part the link estimate's to 1 %). Learned,
     the offset would wind the correction up against the integral by γ K_i Σ T e an update."""
@@ -272,9 +277,7 @@ def test_what_no_torque_can_move_is_not_learned(tmp_path):
     (tmp_path / "world").mkdir()
     robot = flexible_link_robot(tmp_path / "datasheet", **upright)
     world = flexible_link_robot(tmp_path / "world", **(upright | {"mass": 1.2 * MASS}))
-    gains = ServoGains.from_rule(
-        BANDWIDTH_RAD_S, 1.0, np.array([LINK_INERTIA + MOTOR_INERTIA]), robot.spec.effort_limits
-    )
+    gains = one_link_gains(robot)
     task = one_link_task("out and hold")
     plan = one_link_plan(robot, RADIUS, [(0.8, 0.5, 0.05)])
     law = ComputedTorque(robot.plant, "link")  # the datasheet's weight: the world's extra fifth is model error

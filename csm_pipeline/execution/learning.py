@@ -485,20 +485,24 @@ def nominal_lifted_map(
     matrix = _joint_loop(gains, joint_index, joint, period_s, alpha)
     state = np.zeros(matrix.shape[0])
     state[CORRECTION_SLOT] = 1.0
-    response = np.zeros((ticks, len(OUTPUT_SLOTS)))
-    slots = list(OUTPUT_SLOTS.values())
+    response = np.zeros((ticks, matrix.shape[0]))  # row k: the loop's state k ticks after the unit correction
     for k in range(1, ticks):
-        response[k] = state[slots]
+        response[k] = state
         state = matrix @ state
-    lifted = {}
-    for column, name in enumerate(OUTPUT_SLOTS):
-        lifted[name] = np.zeros((ticks, ticks))
-        for j in range(ticks):
-            lifted[name][j:, j] = response[: ticks - j, column]
+    motor = _lower_toeplitz(response[:, OUTPUT_SLOTS["motor"]])
     if source == "motor":
-        return lifted["motor"]
-    deflection = lifted["link-estimate"] - lifted["motor"]
-    return lifted["link-estimate"] - crossover_filter(deflection, crossover_frequency(gains, joint_index), period_s)
+        return motor
+    link = _lower_toeplitz(response[:, OUTPUT_SLOTS["link-estimate"]])
+    return link - crossover_filter(link - motor, crossover_frequency(gains, joint_index), period_s)
+
+
+def _lower_toeplitz(response: np.ndarray) -> np.ndarray:
+    """The lifted map (ticks × ticks) of a time-invariant response: column j the response delayed by j ticks."""
+    ticks = len(response)
+    lifted = np.zeros((ticks, ticks))
+    for j in range(ticks):
+        lifted[j:, j] = response[: ticks - j]
+    return lifted
 
 
 def crossover_filter(x: np.ndarray, corner_hz: float, period_s: float) -> np.ndarray:
@@ -561,10 +565,8 @@ class _JointUpdate:
         response = np.linalg.solve(shifted, np.broadcast_to(entry[:, None], (len(z), len(entry), 1)))[:, :, 0]
         plant = response[:, OUTPUT_SLOTS["motor"]]
         if self.source == "link-estimate":  # the link's above the integral corner, the motor's below: |H_c|² blends
-            b, a = butter(FILTER_ORDER, crossover_frequency(gains, i) / (0.5 / T))
-            _, low = freqz(b, a, worN=w * T)
             link = response[:, OUTPUT_SLOTS["link-estimate"]]
-            plant = link - np.abs(low) ** 2 * (link - plant)
+            plant = link - _zero_phase_gain(w, crossover_frequency(gains, i), T) * (link - plant)
         lead = z**self.lead_ticks
         learn = self.gain * (
             gains.kp[i] * lead + gains.kd[i] * lead * (1 - 1 / z) / T + gains.ki[i] * T * lead / (1 - 1 / z)
@@ -633,10 +635,16 @@ def frequency_factor(
 
 
 def _filtered_sup(w: np.ndarray, residual: np.ndarray, corner_hz: float, period_s: float) -> float:
-    """sup_ω |Q(e^{jωT})| × ``residual``, Q the zero-phase Butterworth at ``corner_hz`` (|Q| = |H|²)."""
+    """sup_ω |Q(e^{jωT})| × ``residual``, Q the zero-phase Butterworth at ``corner_hz``."""
+    return float(np.max(_zero_phase_gain(w, corner_hz, period_s) * residual))
+
+
+def _zero_phase_gain(w: np.ndarray, corner_hz: float, period_s: float) -> np.ndarray:
+    """|H(e^{jωT})|² at ``w`` (rad/s): the gain of the Butterworth of ``FILTER_ORDER`` at ``corner_hz`` run forward
+    and backward (:func:`zero_phase_filter`, :func:`crossover_filter`)."""
     b, a = butter(FILTER_ORDER, corner_hz / (0.5 / period_s))
     _, response = freqz(b, a, worN=w * period_s)
-    return float(np.max(np.abs(response) ** 2 * residual))
+    return np.abs(response) ** 2
 
 
 def design_learning(
